@@ -1,0 +1,79 @@
+//! The plan: what the planner answers with.
+
+use bytemuck::Zeroable;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+use serde::{Deserialize, Serialize};
+
+use crate::snapshot::{Behaviour, EgoState, UnknownCode};
+use crate::{Bounded, NUM_SUB_COSTS};
+
+/// Trajectory states per plan, at [`PLAN_DT`]: 10 s plus the current state.
+pub const MAX_PLAN_STEPS: usize = 101;
+/// Time between plan states, seconds.
+pub const PLAN_DT: f64 = 0.1;
+
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum PlanStatus {
+    /// A feasible, collision-free (by the overlap sub-costs) trajectory.
+    Ok = 0,
+    /// Every candidate broke a feasibility limit; the least-cost one is returned anyway.
+    NoFeasibleCandidate = 1,
+    /// The chosen trajectory overlaps an obstacle's prediction (non-zero overlap sub-cost).
+    Colliding = 2,
+}
+
+impl PlanStatus {
+    pub fn from_code(value: u8) -> Result<Self, UnknownCode> {
+        match value {
+            0 => Ok(PlanStatus::Ok),
+            1 => Ok(PlanStatus::NoFeasibleCandidate),
+            2 => Ok(PlanStatus::Colliding),
+            _ => Err(UnknownCode { what: "plan status", value }),
+        }
+    }
+}
+
+/// Wall time of each pipeline stage, microseconds.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+pub struct StageTimings {
+    /// Reference paths and the per-behaviour world (obstacles in Frenet, yield points).
+    pub prepare_us: f64,
+    /// Candidate generation, Γ⁻¹, pruning, costing and argmin.
+    pub behaviour_us: f64,
+    /// Continuous refinement (0 until the trajectory stage runs).
+    pub trajectory_us: f64,
+    pub total_us: f64,
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+pub struct Plan {
+    /// The snapshot's sequence number.
+    pub sequence: u64,
+    /// Version of the weights the plan was made with.
+    pub weights_version: u64,
+    /// [`Behaviour`] code.
+    pub behaviour: u8,
+    /// [`PlanStatus`] code.
+    pub status: u8,
+    pub _pad: [u8; 6],
+    pub candidates_evaluated: u32,
+    pub candidates_feasible: u32,
+    pub total_cost: f64,
+    /// Weighted-sum inputs: each sub-cost summed over the horizon (unweighted), indexed by `SubCost`.
+    pub sub_costs: [f64; NUM_SUB_COSTS],
+    pub trajectory: Bounded<EgoState, MAX_PLAN_STEPS>,
+    pub timings: StageTimings,
+}
+
+impl Plan {
+    pub fn behaviour(&self) -> Result<Behaviour, UnknownCode> {
+        Behaviour::from_code(self.behaviour)
+    }
+    pub fn status(&self) -> Result<PlanStatus, UnknownCode> {
+        PlanStatus::from_code(self.status)
+    }
+}
