@@ -48,7 +48,7 @@ macro_rules! wire_enum {
     ($(#[$m:meta])* $name:ident, $what:literal { $($variant:ident = $v:literal),* $(,)? }) => {
         $(#[$m])*
         #[repr(u8)]
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
         pub enum $name { $($variant = $v),* }
         impl $name {
             pub const ALL: &'static [$name] = &[$($name::$variant),*];

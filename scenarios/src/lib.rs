@@ -1,0 +1,62 @@
+//! Episodes: a world snapshot plus, where known, the human's future trajectory and behaviour.
+//!
+//! Two sources: [`synthetic`], a built-in suite of named scenario families deterministic from a
+//! seed, and [`commonroad`], an importer for CommonRoad XML (the NGSIM US-101 recordings shipped
+//! in `data/ngsim/`).
+
+pub mod commonroad;
+pub mod road;
+pub mod synthetic;
+
+use std::path::PathBuf;
+
+use ipc_types::{Behaviour, EgoState, Snapshot};
+
+#[derive(Debug, Clone)]
+pub struct Episode {
+    pub name: String,
+    pub family: String,
+    pub snapshot: Box<Snapshot>,
+    /// The human's recorded states at 0.1 s from the snapshot (state 0 = now).
+    pub human: Option<Vec<EgoState>>,
+    /// The behaviour the human took over the recorded future.
+    pub human_behaviour: Option<Behaviour>,
+    /// What a careful driver does here (synthetic families only).
+    pub expected_behaviour: Option<Behaviour>,
+}
+
+/// The NGSIM files shipped with the repository.
+pub fn ngsim_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("data").join("ngsim")
+}
+
+/// Sorted `.xml.gz` files of [`ngsim_dir`].
+pub fn ngsim_files() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(ngsim_dir())
+        .map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.to_string_lossy().ends_with(".xml.gz")).collect())
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// SplitMix64: a tiny, well-known deterministic generator, so that a seed means the same
+/// scenario on every platform and version.
+#[derive(Debug, Clone)]
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Rng(seed)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    /// Uniform in `[lo, hi)`.
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+    }
+}

@@ -1,0 +1,207 @@
+//! `planner`: a thin command line over the `planner` and `scenarios` crates.
+
+mod svg;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use ipc_types::{EgoState, SubCost};
+use planner::{BehaviourPlan, Planner, PlannerConfig, Prepared, Weights};
+use scenarios::{Episode, commonroad, synthetic};
+
+#[derive(Parser)]
+#[command(name = "planner", about = "Jointly learnable behaviour and trajectory planner")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Plan one scenario and print the chosen behaviour and its sub-cost breakdown.
+    Plan {
+        /// A built-in family (see `planner list`) or a CommonRoad file (.xml or .xml.gz).
+        #[arg(long)]
+        scenario: String,
+        /// Seed of a built-in family.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Which episode of a CommonRoad file (one per recorded vehicle).
+        #[arg(long, default_value_t = 0)]
+        episode: usize,
+        /// Write a picture of the cycle here.
+        #[arg(long)]
+        svg: Option<PathBuf>,
+    },
+    /// Plan every built-in scenario and a sample of NGSIM episodes; one table row each, and pictures.
+    Demo {
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// NGSIM files to sample (two episodes each).
+        #[arg(long, default_value_t = 4)]
+        ngsim_files: usize,
+    },
+    /// List the built-in scenario families.
+    List,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Plan { scenario, seed, episode, svg } => plan(&scenario, seed, episode, svg.as_deref()),
+        Command::Demo { out, seed, ngsim_files } => demo(&out, seed, ngsim_files),
+        Command::List => {
+            for f in synthetic::FAMILIES {
+                println!("{f}");
+            }
+            Ok(())
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn load(scenario: &str, seed: u64, episode: usize) -> Result<Episode, String> {
+    if let Some(ep) = synthetic::family(scenario, seed) {
+        return Ok(ep);
+    }
+    let path = Path::new(scenario);
+    if !path.exists() {
+        return Err(format!("`{scenario}` is neither a built-in family ({}) nor a file", synthetic::FAMILIES.join(", ")));
+    }
+    let eps = commonroad::load(path).map_err(|e| e.to_string())?;
+    let n = eps.len();
+    eps.into_iter().nth(episode).ok_or_else(|| format!("{scenario} has {n} episodes; --episode {episode} is out of range"))
+}
+
+struct Outcome {
+    prepared: Prepared,
+    plan: BehaviourPlan,
+}
+
+fn run(planner: &Planner, weights: &Weights, ep: &Episode) -> Result<Outcome, String> {
+    let prepared = planner.prepare(&ep.snapshot).map_err(|e| format!("{}: {e}", ep.name))?;
+    let plan = prepared.argmin(weights).map_err(|e| format!("{}: {e}", ep.name))?;
+    Ok(Outcome { prepared, plan })
+}
+
+fn picture(ep: &Episode, o: &Outcome, path: &Path) -> Result<(), String> {
+    // Every 7th candidate keeps the file small while showing the spread of the grid.
+    let cands: Vec<Vec<EgoState>> = o
+        .prepared
+        .sets
+        .iter()
+        .flat_map(|set| {
+            let b = set.world.behaviour;
+            (0..set.lon.len()).flat_map(move |li| (0..set.lat.params.len()).map(move |lj| (b, li, lj)))
+        })
+        .enumerate()
+        .filter(|(i, _)| i % 7 == 0)
+        .map(|(_, (behaviour, li, lj))| o.prepared.trajectory(planner::CandidateId { behaviour, lon: li as u32, lat: lj as u32 }))
+        .collect();
+    let pic = svg::Picture {
+        snapshot: &ep.snapshot,
+        candidates: cands,
+        chosen: &o.plan.trajectory,
+        human: ep.human.as_deref(),
+        title: format!("{} — {} — cost {:.1}", ep.name, o.plan.id.behaviour.name(), o.plan.total),
+    };
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::write(path, pic.render()).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>) -> Result<(), String> {
+    let ep = load(scenario, seed, episode)?;
+    let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
+    let weights = Weights::hand_set();
+    let o = run(&planner, &weights, &ep)?;
+    let p = &o.plan;
+    println!("scenario   {}", ep.name);
+    println!("behaviour  {}  (status {:?})", p.id.behaviour.name(), p.status);
+    println!("candidates {} ({} longitudinally feasible)", p.candidates, p.lon_feasible);
+    println!("total      {:.3}", p.total);
+    println!("time       prepare {:.2} ms, behaviour {:.2} ms", p.timings.prepare_us / 1e3, p.timings.behaviour_us / 1e3);
+    println!("{:<32} {:>12} {:>10} {:>12}", "sub-cost", "value", "weight", "weighted");
+    let b = p.id.behaviour.index();
+    for k in SubCost::ALL {
+        let w = weights.get(b, k.index(), 0);
+        let v = p.sub_costs[k.index()];
+        if v != 0.0 {
+            println!("{:<32} {:>12.4} {:>10.3} {:>12.4}", k.name(), v, w, v * w);
+        }
+    }
+    if let Some(path) = svg_out {
+        picture(&ep, &o, path)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// L2 distance between plan and human positions at `t` seconds.
+fn l2_at(plan: &[EgoState], human: &[EgoState], t: f64) -> Option<f64> {
+    let k = (t / 0.1).round() as usize;
+    let (a, b) = (plan.get(k)?, human.get(k)?);
+    Some((a.x - b.x).hypot(a.y - b.y))
+}
+
+fn demo(out: &Path, seed: u64, ngsim_files: usize) -> Result<(), String> {
+    let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
+    let weights = Weights::hand_set();
+    let mut episodes = synthetic::suite(seed);
+    for f in scenarios::ngsim_files().iter().take(ngsim_files) {
+        match commonroad::load(f) {
+            Ok(eps) => {
+                let step = (eps.len() / 2).max(1);
+                episodes.extend(eps.into_iter().step_by(step).take(2));
+            }
+            Err(e) => eprintln!("skipping {}: {e}", f.display()),
+        }
+    }
+    println!(
+        "{:<34} {:<13} {:<13} {:>9} {:>8} {:>6} {:>6} {:>6} {:>8}",
+        "scenario", "behaviour", "expected", "cost", "overlap", "L2@1s", "L2@2s", "L2@3s", "plan ms"
+    );
+    for ep in &episodes {
+        let o = match run(&planner, &weights, ep) {
+            Ok(o) => o,
+            Err(e) => {
+                println!("{:<34} error: {e}", ep.name);
+                continue;
+            }
+        };
+        let p = &o.plan;
+        let overlap = p.sub_costs[SubCost::OverlapVehicle.index()]
+            + p.sub_costs[SubCost::OverlapPedestrian.index()]
+            + p.sub_costs[SubCost::OverlapCyclist.index()];
+        let l2 = |t| {
+            ep.human.as_deref().and_then(|h| l2_at(&p.trajectory, h, t)).map_or("-".to_string(), |v| format!("{v:.2}"))
+        };
+        let expected = ep.expected_behaviour.or(ep.human_behaviour).map_or("-", |b| b.name());
+        println!(
+            "{:<34} {:<13} {:<13} {:>9.1} {:>8.3} {:>6} {:>6} {:>6} {:>8.2}",
+            ep.name,
+            p.id.behaviour.name(),
+            expected,
+            p.total,
+            overlap,
+            l2(1.0),
+            l2(2.0),
+            l2(3.0),
+            p.timings.total_us / 1e3
+        );
+        let file = out.join(format!("{}.svg", ep.name.replace('/', "_")));
+        picture(ep, &o, &file)?;
+    }
+    println!("pictures in {}", out.display());
+    Ok(())
+}

@@ -1,0 +1,661 @@
+//! The behaviour planner (paper Section IV-A): sample stitched-polynomial candidates for every
+//! allowed behaviour, map them to Cartesian states with Γ⁻¹, prune infeasible ones, cost each
+//! with all 30 sub-costs per time bucket, and take the argmin of `wᵀc`.
+//!
+//! Data flows one way: snapshot → [`Prepared`] (paths, per-behaviour worlds, longitudinal and
+//! lateral profiles as struct-of-arrays) → per-candidate cost tensors → argmin → trajectory.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+use ipc_types::{
+    Behaviour, EgoState, NUM_SUB_COSTS, NUM_TIME_BUCKETS, Plan, PlanStatus, Snapshot, SnapshotError, StageTimings,
+    SubCost,
+};
+use rayon::prelude::*;
+
+use crate::config::{ConfigError, LongitudinalMid, PlannerConfig, PruneMode};
+use crate::costs::{self, Acc, Step, bucket_of, obstacle::Discs};
+use crate::path::{FrenetState, PathError, frenet_to_cartesian};
+use crate::poly::Stitched;
+use crate::weights::{TENSOR_LEN, Weights};
+use crate::world::{self, BehaviourWorld};
+
+/// Why a snapshot could not be planned in.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    #[error("invalid snapshot: {0}")]
+    InvalidSnapshot(#[from] SnapshotError),
+    #[error("lane {lane} cannot be a reference path: {source}")]
+    ReferencePath { lane: usize, source: PathError },
+    #[error("the sampling grid produced no candidates")]
+    NoCandidates,
+}
+
+/// Sub-costs that depend only on the longitudinal profile, precomputed once per profile.
+const LON_ONLY: [SubCost; 5] =
+    [SubCost::Progress, SubCost::YieldPedestrian, SubCost::YieldCrossingVehicle, SubCost::YieldStopLine, SubCost::YieldRedSignal];
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LonParams {
+    pub mid_speed: f64,
+    pub mid_time: f64,
+    pub end_speed: f64,
+    pub end_time: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LatParams {
+    pub mid_offset: f64,
+    pub mid_arc: f64,
+    pub end_arc: f64,
+}
+
+/// Longitudinal profiles of one behaviour as struct-of-arrays: profile `i`, state `k` at
+/// `i * stride + k` (k = 0..=n).
+#[derive(Debug, Clone)]
+pub struct LonProfiles {
+    pub stride: usize,
+    pub params: Vec<LonParams>,
+    pub s: Vec<f64>,
+    pub v: Vec<f64>,
+    pub a: Vec<f64>,
+    pub feasible: Vec<bool>,
+    /// The [`LON_ONLY`] rows of the cost tensor, `[profile][row][bucket]`.
+    base: Vec<[[f64; NUM_TIME_BUCKETS]; LON_ONLY.len()]>,
+}
+
+impl LonProfiles {
+    pub fn len(&self) -> usize {
+        self.params.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.params.is_empty()
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct LatProfiles {
+    pub params: Vec<LatParams>,
+    pub polys: Vec<Stitched>,
+}
+
+/// One allowed behaviour, ready for costing.
+#[derive(Debug, Clone)]
+pub struct BehaviourSet {
+    pub world: BehaviourWorld,
+    pub lon: LonProfiles,
+    pub lat: LatProfiles,
+}
+
+impl BehaviourSet {
+    pub fn candidates(&self) -> usize {
+        self.lon.len() * self.lat.params.len()
+    }
+}
+
+/// A candidate: behaviour, longitudinal profile, lateral profile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct CandidateId {
+    pub behaviour: Behaviour,
+    pub lon: u32,
+    pub lat: u32,
+}
+
+/// A snapshot prepared for costing: everything that does not depend on the weights.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub sets: Vec<BehaviourSet>,
+    pub ego: EgoState,
+    pub sequence: u64,
+    discs: Discs,
+    cfg: PlannerConfig,
+    prepare_us: f64,
+}
+
+/// The chosen candidate of the behaviour stage.
+#[derive(Debug, Clone)]
+pub struct BehaviourPlan {
+    pub id: CandidateId,
+    pub total: f64,
+    pub tensor: Box<[f64; TENSOR_LEN]>,
+    pub sub_costs: [f64; NUM_SUB_COSTS],
+    /// States at 0.1 s from now (state 0 is the SDV's current state).
+    pub trajectory: Vec<EgoState>,
+    pub status: PlanStatus,
+    pub candidates: usize,
+    pub lon_feasible: usize,
+    pub timings: StageTimings,
+}
+
+impl BehaviourPlan {
+    /// The wire form of this plan.
+    pub fn to_wire(&self, sequence: u64, weights_version: u64) -> Box<Plan> {
+        let mut p = Box::new(Plan::default());
+        p.sequence = sequence;
+        p.weights_version = weights_version;
+        p.behaviour = self.id.behaviour.code();
+        p.status = self.status as u8;
+        p.candidates_evaluated = self.candidates as u32;
+        p.candidates_feasible = self.lon_feasible as u32;
+        p.total_cost = self.total;
+        p.sub_costs = self.sub_costs;
+        for s in self.trajectory.iter().take(ipc_types::MAX_PLAN_STEPS) {
+            // Capacity is checked by `take`.
+            let _ = p.trajectory.push(*s);
+        }
+        p.timings = self.timings;
+        p
+    }
+}
+
+/// All candidates' cost tensors, for learning (top-K loss-augmented inference needs them all).
+#[derive(Debug, Clone)]
+pub struct CandidateCosts {
+    pub ids: Vec<CandidateId>,
+    /// `ids.len() × TENSOR_LEN`, each `[sub-cost][bucket]`.
+    pub tensors: Vec<f64>,
+    pub feasible: Vec<bool>,
+}
+
+impl CandidateCosts {
+    pub fn tensor(&self, i: usize) -> &[f64] {
+        &self.tensors[i * TENSOR_LEN..(i + 1) * TENSOR_LEN]
+    }
+}
+
+/// The behaviour planner. Holds only its configuration: no state survives a call.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    cfg: PlannerConfig,
+}
+
+struct Outcome {
+    feasible: bool,
+    finished: bool,
+}
+
+/// f64 → u64 preserving order, for a lock-free shared minimum.
+fn ordered(f: f64) -> u64 {
+    let b = f.to_bits();
+    if b >> 63 == 0 { b | (1 << 63) } else { !b }
+}
+
+fn unordered(u: u64) -> f64 {
+    if u >> 63 == 1 { f64::from_bits(u & !(1 << 63)) } else { f64::from_bits(!u) }
+}
+
+impl Planner {
+    pub fn new(cfg: PlannerConfig) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        Ok(Planner { cfg })
+    }
+
+    pub fn config(&self) -> &PlannerConfig {
+        &self.cfg
+    }
+
+    /// Validates the snapshot and builds everything the costing needs.
+    pub fn prepare(&self, snap: &Snapshot) -> Result<Prepared, PlanError> {
+        let t0 = Instant::now();
+        snap.validate()?;
+        let cfg = &self.cfg;
+        let paths = world::lane_paths(snap, cfg);
+        let ego_lane = snap.ego_lane as usize;
+        let path_of = |lane: usize| match &paths[lane] {
+            Ok(p) => Ok(p),
+            Err(e) => Err(PlanError::ReferencePath { lane, source: e.clone() }),
+        };
+        let origin = path_of(ego_lane)?;
+        let mut behaviours = Vec::new();
+        for &b in Behaviour::ALL {
+            if let Some(t) = world::target_lane(snap, b) {
+                behaviours.push((b, t, path_of(t)?));
+            }
+        }
+        let sets: Vec<BehaviourSet> = behaviours
+            .par_iter()
+            .map(|&(b, t, path)| {
+                let w = world::prepare(snap, cfg, b, t, path, origin);
+                let lon = longitudinal_profiles(&w, cfg);
+                let lat = lateral_profiles(&w, cfg);
+                BehaviourSet { world: w, lon, lat }
+            })
+            .collect();
+        if sets.iter().all(|s| s.candidates() == 0) {
+            return Err(PlanError::NoCandidates);
+        }
+        Ok(Prepared {
+            sets,
+            ego: snap.ego,
+            sequence: snap.sequence,
+            discs: Discs::cover(snap.ego_length, snap.ego_width, cfg.costs.ego_circles),
+            cfg: cfg.clone(),
+            prepare_us: t0.elapsed().as_secs_f64() * 1e6,
+        })
+    }
+
+    /// Prepares the snapshot and returns the argmin candidate with its trajectory.
+    pub fn plan(&self, snap: &Snapshot, weights: &Weights) -> Result<BehaviourPlan, PlanError> {
+        self.prepare(snap)?.argmin(weights)
+    }
+}
+
+impl Prepared {
+    pub fn candidates(&self) -> usize {
+        self.sets.iter().map(BehaviourSet::candidates).sum()
+    }
+
+    pub fn set(&self, b: Behaviour) -> Option<&BehaviourSet> {
+        self.sets.iter().find(|s| s.world.behaviour == b)
+    }
+
+    /// The argmin of `wᵀc` over every candidate of every allowed behaviour; ties go to the
+    /// lowest [`CandidateId`], so the answer does not depend on the number of threads.
+    pub fn argmin(&self, weights: &Weights) -> Result<BehaviourPlan, PlanError> {
+        let t0 = Instant::now();
+        let mut best = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true);
+        let mut status = PlanStatus::Ok;
+        if best.is_none() {
+            // Nothing feasible: return the least-cost candidate anyway and say so.
+            best = self.search(weights, PruneMode::CostAll, false, false);
+            status = PlanStatus::NoFeasibleCandidate;
+        }
+        let (_, id) = best.ok_or(PlanError::NoCandidates)?;
+        let mut tensor = Box::new([0.0; TENSOR_LEN]);
+        let mut trajectory = Vec::with_capacity(self.cfg.steps() + 1);
+        self.evaluate_id(id, &mut tensor, Some(&mut trajectory));
+        let total = weights.dot(id.behaviour.index(), &tensor);
+        let sub_costs = costs::sum_over_time(&tensor);
+        if status == PlanStatus::Ok
+            && (sub_costs[SubCost::OverlapVehicle.index()]
+                + sub_costs[SubCost::OverlapPedestrian.index()]
+                + sub_costs[SubCost::OverlapCyclist.index()])
+                > 0.0
+        {
+            status = PlanStatus::Colliding;
+        }
+        let behaviour_us = t0.elapsed().as_secs_f64() * 1e6;
+        Ok(BehaviourPlan {
+            id,
+            total,
+            tensor,
+            sub_costs,
+            trajectory,
+            status,
+            candidates: self.candidates(),
+            lon_feasible: self.sets.iter().map(|s| s.lon.feasible.iter().filter(|f| **f).count() * s.lat.params.len()).sum(),
+            timings: StageTimings {
+                prepare_us: self.prepare_us,
+                behaviour_us,
+                trajectory_us: 0.0,
+                total_us: self.prepare_us + behaviour_us,
+            },
+        })
+    }
+
+    /// Every candidate's cost tensor (no pruning, no bounds).
+    pub fn all_costs(&self) -> CandidateCosts {
+        let mut ids = Vec::with_capacity(self.candidates());
+        for set in &self.sets {
+            for li in 0..set.lon.len() {
+                for lj in 0..set.lat.params.len() {
+                    ids.push(CandidateId { behaviour: set.world.behaviour, lon: li as u32, lat: lj as u32 });
+                }
+            }
+        }
+        let mut tensors = vec![0.0; ids.len() * TENSOR_LEN];
+        let feasible: Vec<bool> = tensors
+            .par_chunks_mut(TENSOR_LEN)
+            .zip(ids.par_iter())
+            .map(|(chunk, id)| {
+                let mut t = [0.0; TENSOR_LEN];
+                let ok = self.evaluate_id(*id, &mut t, None);
+                chunk.copy_from_slice(&t);
+                ok
+            })
+            .collect();
+        CandidateCosts { ids, tensors, feasible }
+    }
+
+    /// Re-evaluates one candidate fully; returns whether it is feasible.
+    pub fn evaluate_id(&self, id: CandidateId, tensor: &mut [f64; TENSOR_LEN], out: Option<&mut Vec<EgoState>>) -> bool {
+        let Some(set) = self.set(id.behaviour) else { return false };
+        let mut windows = vec![(0u32, 0u32); self.cfg.steps() + 1];
+        fill_windows(set, &self.cfg, id.lon as usize, &mut windows);
+        let o = evaluate(set, &self.cfg, &self.discs, &self.ego, id.lon as usize, id.lat as usize, &windows, tensor, PruneMode::CostAll, None, out);
+        o.feasible
+    }
+
+    /// The trajectory of any candidate (for drawing them all).
+    pub fn trajectory(&self, id: CandidateId) -> Vec<EgoState> {
+        let mut out = Vec::with_capacity(self.cfg.steps() + 1);
+        let mut t = [0.0; TENSOR_LEN];
+        self.evaluate_id(id, &mut t, Some(&mut out));
+        out
+    }
+
+    /// Lowest-cost feasible (or, with `require_feasible = false`, any) candidate.
+    fn search(&self, weights: &Weights, prune: PruneMode, bound: bool, require_feasible: bool) -> Option<(f64, CandidateId)> {
+        // Order the longitudinal profiles by a cheap estimate so good candidates come first and the
+        // bound bites early; the order only changes the time, never the answer.
+        let mut tasks: Vec<(f64, usize, usize)> = Vec::new();
+        for (si, set) in self.sets.iter().enumerate() {
+            let wb = weights.behaviour(set.world.behaviour.index());
+            for li in 0..set.lon.len() {
+                if prune == PruneMode::Skip && !set.lon.feasible[li] {
+                    continue;
+                }
+                tasks.push((lon_estimate(set, li, wb, &self.cfg), si, li));
+            }
+        }
+        tasks.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let best_bits = AtomicU64::new(ordered(f64::INFINITY));
+        let n = self.cfg.steps();
+        tasks
+            .par_iter()
+            .with_max_len(4)
+            .map_init(
+                || (vec![(0u32, 0u32); n + 1], Box::new([0.0; TENSOR_LEN])),
+                |(windows, tensor), &(_, si, li)| {
+                    let set = &self.sets[si];
+                    let b = set.world.behaviour;
+                    let wb = weights.behaviour(b.index());
+                    let suffix = lon_bound_suffix(set, li, wb);
+                    fill_windows(set, &self.cfg, li, windows);
+                    let mut local: Option<(f64, CandidateId)> = None;
+                    for lj in 0..set.lat.params.len() {
+                        let bnd = bound.then_some((wb, &best_bits, &suffix));
+                        let o = evaluate(set, &self.cfg, &self.discs, &self.ego, li, lj, windows, tensor, prune, bnd, None);
+                        if !o.finished || (require_feasible && !o.feasible) {
+                            continue;
+                        }
+                        let total: f64 = wb.iter().zip(tensor.iter()).map(|(w, c)| w * c).sum();
+                        let id = CandidateId { behaviour: b, lon: li as u32, lat: lj as u32 };
+                        if local.is_none_or(|(bt, bid)| total < bt || (total == bt && id < bid)) {
+                            local = Some((total, id));
+                        }
+                        best_bits.fetch_min(ordered(total), Ordering::Relaxed);
+                    }
+                    local
+                },
+            )
+            .reduce(
+                || None,
+                |a, b| match (a, b) {
+                    (None, x) | (x, None) => x,
+                    (Some(x), Some(y)) => Some(if y.0 < x.0 || (y.0 == x.0 && y.1 < x.1) { y } else { x }),
+                },
+            )
+    }
+}
+
+/// Σ over future buckets of the weighted longitudinal-only rows: with every other sub-cost ≥ 0
+/// and every weight ≥ 0, `partial + suffix[t+1]` is a lower bound on a candidate's total after
+/// bucket `t`. `suffix[b]` covers buckets `b..`.
+fn lon_bound_suffix(set: &BehaviourSet, li: usize, wb: &[f64]) -> [f64; NUM_TIME_BUCKETS + 1] {
+    let base = &set.lon.base[li];
+    let mut suffix = [0.0; NUM_TIME_BUCKETS + 1];
+    for t in (0..NUM_TIME_BUCKETS).rev() {
+        let mut v = 0.0;
+        for (r, k) in LON_ONLY.iter().enumerate() {
+            v += wb[k.index() * NUM_TIME_BUCKETS + t] * base[r][t];
+        }
+        suffix[t] = suffix[t + 1] + v;
+    }
+    suffix
+}
+
+/// A cheap longitudinal-only cost estimate for ordering.
+fn lon_estimate(set: &BehaviourSet, li: usize, wb: &[f64], cfg: &PlannerConfig) -> f64 {
+    let base = lon_bound_suffix(set, li, wb)[0];
+    let st = set.lon.stride;
+    let w_acc = wb[SubCost::Acceleration.index() * NUM_TIME_BUCKETS];
+    let w_lim = wb[SubCost::SpeedLimit.index() * NUM_TIME_BUCKETS];
+    let mut extra = 0.0;
+    for k in 1..st {
+        let (v, a, s) = (set.lon.v[li * st + k], set.lon.a[li * st + k], set.lon.s[li * st + k]);
+        extra += (w_acc * a * a + w_lim * costs::viol2(v - set.world.origin.limit_at(s))) * cfg.dt;
+    }
+    base + extra
+}
+
+/// For each step, the range of obstacle entries (sorted by `fs`) near the profile's `s`.
+fn fill_windows(set: &BehaviourSet, cfg: &PlannerConfig, li: usize, windows: &mut [(u32, u32)]) {
+    let w = &set.world;
+    let p = &cfg.costs;
+    let max_safety = p.safety_distance.iter().fold(0.0f64, |a, b| a.max(*b));
+    let ego_reach = w.ego_half_length.hypot(w.ego_half_width);
+    let back = ego_reach + w.max_reach + max_safety + 4.0;
+    let st = set.lon.stride;
+    for (k, win) in windows.iter_mut().enumerate().take(st) {
+        let s = set.lon.s[li * st + k];
+        // Cartesian speed can exceed ṡ off the path on a curve: pad it for the headway reach.
+        let v = set.lon.v[li * st + k].max(0.0) * 1.2 + 1.0;
+        let fwd = back.max(costs::headway::required_gap(v, 0.0, p) + w.ego_half_length + w.max_reach);
+        let e = w.step_entries(k);
+        let lo = e.partition_point(|x| x.fs < s - back);
+        let hi = e.partition_point(|x| x.fs <= s + fwd);
+        *win = (lo as u32, hi.max(lo) as u32);
+    }
+}
+
+/// Costs one candidate into `tensor`. With a bound, gives up (finished = false) once the cost
+/// is certain to exceed the best found; with `PruneMode::Skip`, at the first limit violation.
+#[allow(clippy::too_many_arguments)]
+fn evaluate(
+    set: &BehaviourSet,
+    cfg: &PlannerConfig,
+    discs: &Discs,
+    ego: &EgoState,
+    li: usize,
+    lj: usize,
+    windows: &[(u32, u32)],
+    tensor: &mut [f64; TENSOR_LEN],
+    prune: PruneMode,
+    bound: Option<(&[f64], &AtomicU64, &[f64; NUM_TIME_BUCKETS + 1])>,
+    mut out: Option<&mut Vec<EgoState>>,
+) -> Outcome {
+    let w = &set.world;
+    let lon = &set.lon;
+    let lat = &set.lat.polys[lj];
+    let lim = &cfg.limits;
+    let dt = cfg.dt;
+    let n = lon.stride - 1;
+    let base = li * lon.stride;
+    tensor.fill(0.0);
+    for (r, k) in LON_ONLY.iter().enumerate() {
+        let row = k.index() * NUM_TIME_BUCKETS;
+        tensor[row..row + NUM_TIME_BUCKETS].copy_from_slice(&lon.base[li][r]);
+    }
+    let mut feasible = lon.feasible[li];
+    if !feasible && prune == PruneMode::Skip {
+        return Outcome { feasible, finished: false };
+    }
+    if let Some(o) = out.as_deref_mut() {
+        o.clear();
+        o.push(*ego);
+    }
+    let (mut px, mut py, mut pc, mut ps) = (ego.x, ego.y, ego.theta.cos(), ego.theta.sin());
+    let (mut pa, mut pk, mut pkd) = (ego.a, ego.kappa, ego.kappa_dot);
+    let mut plat = ego.v * ego.v * ego.kappa;
+    let mut partial = 0.0;
+    let mut bucket = 0;
+    let s0 = w.start.s;
+    for i in 1..=n {
+        let s = lon.s[base + i];
+        let [d, dp, dpp, _] = lat.eval(s - s0);
+        let pp = w.path.eval(s);
+        let f = FrenetState { s, s_dot: lon.v[base + i], s_ddot: lon.a[base + i], d, dp, dpp };
+        let Some(c) = frenet_to_cartesian(&pp, &f) else {
+            // Past the path's centre of curvature: not a drivable state.
+            return Outcome { feasible: false, finished: false };
+        };
+        let jerk = (c.a - pa) / dt;
+        let kdot = (c.kappa - pk) / dt;
+        let wrench = (kdot - pkd) / dt;
+        let lat_acc = c.v * c.v * c.kappa;
+        let lat_jerk = (lat_acc - plat) / dt;
+        if c.a > lim.max_acceleration
+            || c.a < -lim.max_deceleration
+            || c.kappa.abs() > lim.max_curvature
+            || kdot.abs() > lim.max_curvature_rate
+            || lat_acc.abs() > lim.max_lateral_acceleration
+        {
+            feasible = false;
+            if prune == PruneMode::Skip {
+                return Outcome { feasible, finished: false };
+            }
+        }
+        let b = bucket_of(i, n);
+        if b != bucket {
+            if let Some((wb, best, suffix)) = bound {
+                partial += column_dot(wb, tensor, bucket, LON_ONLY.len());
+                if partial + suffix[bucket + 1] > unordered(best.load(Ordering::Relaxed)) {
+                    return Outcome { feasible, finished: false };
+                }
+            }
+            bucket = b;
+        }
+        let step = Step {
+            i,
+            s,
+            s_prev: lon.s[base + i - 1],
+            d,
+            path_cos: pp.cos,
+            path_sin: pp.sin,
+            x: c.x,
+            y: c.y,
+            cos: c.cos,
+            sin: c.sin,
+            prev_x: px,
+            prev_y: py,
+            prev_cos: pc,
+            prev_sin: ps,
+            kappa: c.kappa,
+            v: c.v,
+            a: c.a,
+            jerk,
+            kappa_dot: kdot,
+            wrench,
+            lat_acc,
+            lat_jerk,
+        };
+        let (lo, hi) = windows[i];
+        let near = &w.step_entries(i)[lo as usize..hi as usize];
+        let mut acc = Acc { tensor, bucket: b, dt };
+        costs::obstacle::add(&step, near, w, &cfg.costs, discs, &mut acc);
+        costs::path::add(&step, w, &cfg.costs, &mut acc);
+        costs::headway::add(&step, near, w, &cfg.costs, &mut acc);
+        costs::route::add(&step, w, &cfg.costs, &mut acc);
+        costs::speed::add(&step, w, &cfg.costs, &mut acc);
+        costs::dynamics::add(&step, &cfg.costs, &mut acc);
+        if let Some(o) = out.as_deref_mut() {
+            o.push(EgoState { x: c.x, y: c.y, theta: c.theta(), kappa: c.kappa, v: c.v, a: c.a, kappa_dot: kdot });
+        }
+        (px, py, pc, ps) = (c.x, c.y, c.cos, c.sin);
+        (pa, pk, pkd, plat) = (c.a, c.kappa, kdot, lat_acc);
+    }
+    Outcome { feasible, finished: true }
+}
+
+/// `Σ_k w[k][t]·c[k][t]` over the sub-costs that are not longitudinal-only (those are in the bound's suffix).
+#[inline]
+fn column_dot(wb: &[f64], tensor: &[f64; TENSOR_LEN], t: usize, _skip: usize) -> f64 {
+    let mut v = 0.0;
+    for k in SubCost::ALL {
+        if LON_ONLY.contains(&k) {
+            continue;
+        }
+        let idx = k.index() * NUM_TIME_BUCKETS + t;
+        v += wb[idx] * tensor[idx];
+    }
+    v
+}
+
+fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles {
+    let n = cfg.steps();
+    let stride = n + 1;
+    let st = &w.start;
+    let limit = w.origin.limit_at(st.s);
+    let limit = if limit.is_finite() { limit } else { 30.0 };
+    let ends = &cfg.longitudinal;
+    let end_speeds = ends.end_speeds.resolve(limit);
+    let mut params = Vec::new();
+    for &te in &ends.end_times {
+        for &ve in &end_speeds {
+            match &ends.mid {
+                LongitudinalMid::Grid { speeds, times } => {
+                    for &t1 in times {
+                        if t1 >= te {
+                            continue;
+                        }
+                        for v1 in speeds.resolve(limit) {
+                            params.push(LonParams { mid_speed: v1, mid_time: t1, end_speed: ve, end_time: te });
+                        }
+                    }
+                }
+                LongitudinalMid::Halfway => params.push(LonParams {
+                    mid_speed: (st.s_dot + ve) / 2.0,
+                    mid_time: te / 2.0,
+                    end_speed: ve,
+                    end_time: te,
+                }),
+            }
+        }
+    }
+    let mut s = vec![0.0; params.len() * stride];
+    let mut v = vec![0.0; params.len() * stride];
+    let mut a = vec![0.0; params.len() * stride];
+    let mut feasible = vec![true; params.len()];
+    let mut base = vec![[[0.0; NUM_TIME_BUCKETS]; LON_ONLY.len()]; params.len()];
+    let lim = &cfg.limits;
+    for (i, p) in params.iter().enumerate() {
+        let Some(poly) = Stitched::longitudinal(st.s, st.s_dot, st.s_ddot, p.mid_speed, p.mid_time, p.end_speed, p.end_time) else {
+            feasible[i] = false;
+            continue;
+        };
+        for k in 0..stride {
+            let [x, xd, xdd, _] = poly.eval(k as f64 * cfg.dt);
+            s[i * stride + k] = x;
+            v[i * stride + k] = xd;
+            a[i * stride + k] = xdd;
+            if k > 0 && (xd < -0.05 || xdd > lim.max_acceleration || xdd < -lim.max_deceleration) {
+                feasible[i] = false;
+            }
+        }
+        // Longitudinal-only rows: progress and the yield stopping points.
+        let mut t = [0.0; TENSOR_LEN];
+        for k in 1..=n {
+            let b = bucket_of(k, n);
+            let mut acc = Acc { tensor: &mut t, bucket: b, dt: cfg.dt };
+            acc.add(SubCost::Progress, costs::speed::progress(s[i * stride + k], s[i * stride + k - 1], cfg.dt));
+            costs::yielding::add(k, s[i * stride + k], w, &mut acc);
+        }
+        for (r, kk) in LON_ONLY.iter().enumerate() {
+            let row = kk.index() * NUM_TIME_BUCKETS;
+            base[i][r].copy_from_slice(&t[row..row + NUM_TIME_BUCKETS]);
+        }
+    }
+    LonProfiles { stride, params, s, v, a, feasible, base }
+}
+
+fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LatProfiles {
+    let g = &cfg.lateral;
+    let speed = w.start.s_dot.max(g.min_speed);
+    let start = [w.start.d, w.start.dp, w.start.dpp];
+    let mut params = Vec::new();
+    let mut polys = Vec::new();
+    for &t1 in &g.mid_times {
+        for &t2 in &g.end_times {
+            for &d1 in &g.mid_offsets {
+                let (u1, u2) = (speed * t1, speed * (t1 + t2));
+                if let Some(p) = Stitched::lateral(start, d1, u1, u2) {
+                    params.push(LatParams { mid_offset: d1, mid_arc: u1, end_arc: u2 });
+                    polys.push(p);
+                }
+            }
+        }
+    }
+    LatProfiles { params, polys }
+}

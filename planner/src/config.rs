@@ -1,0 +1,249 @@
+//! Planner configuration: sampling grids, vehicle limits and sub-cost parameters.
+//! Everything is data; nothing here is a compile-time constant of the algorithm.
+
+use serde::{Deserialize, Serialize};
+
+/// Speeds of a grid, absolute or as fractions of the ego lane's speed limit at the SDV.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum SpeedGrid {
+    Absolute(Vec<f64>),
+    FractionOfLimit(Vec<f64>),
+}
+
+impl SpeedGrid {
+    pub fn resolve(&self, limit: f64) -> Vec<f64> {
+        match self {
+            SpeedGrid::Absolute(v) => v.clone(),
+            SpeedGrid::FractionOfLimit(f) => f.iter().map(|x| x * limit).collect(),
+        }
+    }
+}
+
+/// Mid-conditions `[ṡ(t1), t1]` of the stitched longitudinal quartics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum LongitudinalMid {
+    /// The exhaustive grid `speeds × times`; pairs with `t1 ≥ T` are skipped.
+    Grid { speeds: SpeedGrid, times: Vec<f64> },
+    /// One mid-condition per end-condition: `t1 = T/2`, `ṡ(t1) = (ṡ(0) + ṡ(T))/2`, which makes
+    /// the stitched profile close to a single quartic (as the peer planners sample).
+    Halfway,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LongitudinalGrid {
+    pub mid: LongitudinalMid,
+    pub end_speeds: SpeedGrid,
+    pub end_times: Vec<f64>,
+}
+
+/// Mid-conditions `[d(s1), s1]` of the stitched lateral quintics, and where they return to the path.
+///
+/// Arc lengths are given as times at the SDV's current speed (at least `min_speed`), so a lane
+/// change takes as long at 30 m/s as at 10 m/s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LateralGrid {
+    /// `d(s1)`, metres from the behaviour's driving path (positive left).
+    pub mid_offsets: Vec<f64>,
+    /// `s1 − s0 = max(v0, min_speed) · time`.
+    pub mid_times: Vec<f64>,
+    /// `s_end − s1 = max(v0, min_speed) · time`.
+    pub end_times: Vec<f64>,
+    pub min_speed: f64,
+}
+
+/// Hard limits: a candidate that breaks any of them is infeasible.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehicleLimits {
+    pub max_acceleration: f64,
+    pub max_deceleration: f64,
+    pub max_curvature: f64,
+    pub max_curvature_rate: f64,
+    pub max_lateral_acceleration: f64,
+}
+
+/// Parameters of the sub-costs (the weights are separate: see [`crate::Weights`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CostParams {
+    /// Circles covering the SDV footprint along its length.
+    pub ego_circles: usize,
+    /// Safety distance by class (vehicle/unknown, pedestrian, cyclist), m.
+    pub safety_distance: [f64; 3],
+    /// Comfortable braking of the SDV for headway, m/s².
+    pub headway_ego_brake: f64,
+    /// Hard braking assumed for the leader, m/s².
+    pub headway_leader_brake: f64,
+    pub headway_reaction_time: f64,
+    pub headway_min_gap: f64,
+    /// Lateral offset beyond full overlap over which the headway weight fades to 0, m.
+    pub headway_lateral_fade: f64,
+    /// Extra clearance kept from the corridor boundary, m.
+    pub lane_boundary_margin: f64,
+    /// Distance kept before a stopping point, m.
+    pub stop_margin: f64,
+    /// Seconds before a predicted crosswalk or conflict-zone entry that yielding starts.
+    pub yield_lead_time: f64,
+    /// Heading difference above which a vehicle counts as crossing, rad.
+    pub crossing_heading: f64,
+    /// Distance to the end of a lane below which staying in it costs, m.
+    pub lane_end_threshold: f64,
+    /// Comfortable deceleration for upcoming speed limits, m/s².
+    pub cost_to_go_deceleration: f64,
+    pub comfort_jerk: f64,
+    pub comfort_acceleration: f64,
+    pub comfort_deceleration: f64,
+    pub comfort_lateral_acceleration: f64,
+    pub comfort_lateral_jerk: f64,
+}
+
+/// What happens to a candidate that breaks a hard limit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PruneMode {
+    /// Stop costing it at the first violation (the normal planning path).
+    Skip,
+    /// Cost it fully anyway and only mark it infeasible (for benchmarks that cost every candidate,
+    /// and for learning, where infeasible candidates are still contrastive examples).
+    CostAll,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlannerConfig {
+    /// Planning horizon, s (at most 10 s: the plan's capacity).
+    pub horizon: f64,
+    /// Step between evaluated states, s (0.1 s: predictions come at that step).
+    pub dt: f64,
+    pub longitudinal: LongitudinalGrid,
+    pub lateral: LateralGrid,
+    pub limits: VehicleLimits,
+    pub costs: CostParams,
+    pub prune: PruneMode,
+    /// Skip a candidate as soon as a lower bound on its cost exceeds the best found so far.
+    /// Never changes the argmin (ties are kept), only the time.
+    pub branch_and_bound: bool,
+    /// Knot spacing of the reference paths, m.
+    pub path_spacing: f64,
+    /// Heading smoothing of the reference paths, ± m.
+    pub path_smoothing: f64,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            horizon: 10.0,
+            dt: 0.1,
+            longitudinal: LongitudinalGrid {
+                mid: LongitudinalMid::Grid {
+                    speeds: SpeedGrid::FractionOfLimit(vec![0.0, 0.35, 0.6, 0.8, 0.95, 1.05]),
+                    times: vec![3.0, 6.0],
+                },
+                end_speeds: SpeedGrid::FractionOfLimit(vec![0.0, 0.2, 0.4, 0.55, 0.7, 0.8, 0.9, 1.0, 1.05]),
+                end_times: vec![7.0, 10.0],
+            },
+            lateral: LateralGrid {
+                mid_offsets: vec![-0.8, -0.4, 0.0, 0.4, 0.8],
+                mid_times: vec![2.5],
+                end_times: vec![3.5],
+                min_speed: 4.0,
+            },
+            limits: VehicleLimits {
+                max_acceleration: 4.0,
+                max_deceleration: 8.0,
+                max_curvature: 0.25,
+                max_curvature_rate: 0.5,
+                max_lateral_acceleration: 6.0,
+            },
+            costs: CostParams {
+                ego_circles: 3,
+                safety_distance: [1.0, 2.0, 1.0],
+                headway_ego_brake: 3.0,
+                headway_leader_brake: 6.0,
+                headway_reaction_time: 0.5,
+                headway_min_gap: 3.0,
+                headway_lateral_fade: 1.0,
+                lane_boundary_margin: 0.0,
+                stop_margin: 1.0,
+                yield_lead_time: 1.0,
+                crossing_heading: 0.6,
+                lane_end_threshold: 60.0,
+                cost_to_go_deceleration: 2.0,
+                comfort_jerk: 2.5,
+                comfort_acceleration: 2.0,
+                comfort_deceleration: 3.0,
+                comfort_lateral_acceleration: 2.5,
+                comfort_lateral_jerk: 2.5,
+            },
+            prune: PruneMode::Skip,
+            branch_and_bound: true,
+            path_spacing: 0.5,
+            path_smoothing: 3.0,
+        }
+    }
+}
+
+/// A configuration the planner cannot run with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    #[error("horizon {0} s must be in (0, 10]")]
+    Horizon(f64),
+    #[error("dt {0} s must be 0.1 (the prediction step)")]
+    Dt(f64),
+    #[error("grid `{0}` is empty")]
+    EmptyGrid(&'static str),
+    #[error("grid `{0}` holds a non-finite or negative value")]
+    BadGridValue(&'static str),
+    #[error("ego_circles must be between 1 and 8")]
+    Circles,
+    #[error("parameter `{0}` must be positive and finite")]
+    Parameter(&'static str),
+}
+
+impl PlannerConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(self.horizon > 0.0 && self.horizon <= 10.0 + 1e-9) {
+            return Err(ConfigError::Horizon(self.horizon));
+        }
+        if (self.dt - 0.1).abs() > 1e-12 {
+            return Err(ConfigError::Dt(self.dt));
+        }
+        let check = |name: &'static str, v: &[f64], allow_neg: bool| {
+            if v.is_empty() {
+                return Err(ConfigError::EmptyGrid(name));
+            }
+            if v.iter().any(|x| !x.is_finite() || (!allow_neg && *x < 0.0)) {
+                return Err(ConfigError::BadGridValue(name));
+            }
+            Ok(())
+        };
+        let speeds = |g: &SpeedGrid| match g {
+            SpeedGrid::Absolute(v) | SpeedGrid::FractionOfLimit(v) => v.clone(),
+        };
+        if let LongitudinalMid::Grid { speeds: s, times } = &self.longitudinal.mid {
+            check("longitudinal.mid.speeds", &speeds(s), false)?;
+            check("longitudinal.mid.times", times, false)?;
+        }
+        check("longitudinal.end_speeds", &speeds(&self.longitudinal.end_speeds), false)?;
+        check("longitudinal.end_times", &self.longitudinal.end_times, false)?;
+        check("lateral.mid_offsets", &self.lateral.mid_offsets, true)?;
+        check("lateral.mid_times", &self.lateral.mid_times, false)?;
+        check("lateral.end_times", &self.lateral.end_times, false)?;
+        if !(1..=8).contains(&self.costs.ego_circles) {
+            return Err(ConfigError::Circles);
+        }
+        for (name, v) in [
+            ("path_spacing", self.path_spacing),
+            ("lateral.min_speed", self.lateral.min_speed),
+            ("headway_ego_brake", self.costs.headway_ego_brake),
+            ("headway_leader_brake", self.costs.headway_leader_brake),
+            ("cost_to_go_deceleration", self.costs.cost_to_go_deceleration),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(ConfigError::Parameter(name));
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of evaluated future steps (the state at t = 0 is given).
+    pub fn steps(&self) -> usize {
+        (self.horizon / self.dt).round() as usize
+    }
+}

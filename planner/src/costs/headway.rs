@@ -1,0 +1,52 @@
+//! Headway family (paper III-C): the gap to each leader must let the SDV stop with a comfortable
+//! brake if the leader brakes hard. The squared violation is weighted by how much the leader
+//! overlaps the SDV laterally (1 when their lateral extents overlap, fading to 0 over
+//! `headway_lateral_fade` metres), so that nudging past or changing lanes releases it.
+
+use ipc_types::SubCost::Headway;
+
+use super::{Acc, Step, viol2};
+use crate::config::CostParams;
+use crate::world::{BehaviourWorld, ObstacleEntry};
+
+/// Gap the SDV needs behind a leader at `v_leader` when driving at `v`.
+#[inline(always)]
+pub fn required_gap(v: f64, v_leader: f64, p: &CostParams) -> f64 {
+    v * v / (2.0 * p.headway_ego_brake) - v_leader * v_leader / (2.0 * p.headway_leader_brake)
+        + v * p.headway_reaction_time
+        + p.headway_min_gap
+}
+
+/// Lateral weight of a leader whose lateral extents are `sep` metres apart (≤ 0: overlapping).
+#[inline(always)]
+pub fn lateral_weight(sep: f64, fade: f64) -> f64 {
+    if sep <= 0.0 {
+        1.0
+    } else if sep >= fade {
+        0.0
+    } else {
+        let x = sep / fade;
+        1.0 - x * x * (3.0 - 2.0 * x)
+    }
+}
+
+#[inline(always)]
+pub fn add(step: &Step, entries: &[ObstacleEntry], w: &BehaviourWorld, p: &CostParams, acc: &mut Acc) {
+    let v = step.v.max(0.0);
+    let mut total = 0.0;
+    for e in entries {
+        // Pedestrians do not lead; they are kept clear of by distance, overlap and yield.
+        if e.fs <= step.s || e.class == 1 {
+            continue;
+        }
+        let sep = (e.fd - step.d).abs() - (w.ego_half_width + e.half_width);
+        let lw = lateral_weight(sep, p.headway_lateral_fade);
+        if lw == 0.0 {
+            continue;
+        }
+        let gap = e.fs - step.s - w.ego_half_length - e.half_length;
+        let need = required_gap(v, e.v_along.max(0.0), p);
+        total += lw * e.probability * viol2(need - gap);
+    }
+    acc.add(Headway, total);
+}

@@ -1,0 +1,87 @@
+//! The 30 sub-costs, one file per family. Each family adds its per-step values for one candidate
+//! step into the candidate's cost tensor through [`Acc`]; the values are time-integrated (× dt)
+//! there, so a sub-cost's entry in bucket `t` is `Σ_{steps i in t} c_k(i)·dt`.
+//!
+//! Families never allocate and read only the prepared [`BehaviourWorld`] and the [`Step`].
+
+pub mod dynamics;
+pub mod headway;
+pub mod obstacle;
+pub mod path;
+pub mod route;
+pub mod speed;
+pub mod yielding;
+
+use ipc_types::{NUM_SUB_COSTS, NUM_TIME_BUCKETS, SubCost};
+
+use crate::weights::TENSOR_LEN;
+
+/// One evaluated state of a candidate and what the dynamics need from the one before.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Step {
+    /// Step index, 1..=n (0 is the current state, which no candidate can change).
+    pub i: usize,
+    /// Frenet coordinates along the behaviour's path.
+    pub s: f64,
+    pub s_prev: f64,
+    pub d: f64,
+    /// Heading of the path at `s`, as cosine and sine.
+    pub path_cos: f64,
+    pub path_sin: f64,
+    pub x: f64,
+    pub y: f64,
+    pub cos: f64,
+    pub sin: f64,
+    pub prev_x: f64,
+    pub prev_y: f64,
+    pub prev_cos: f64,
+    pub prev_sin: f64,
+    pub kappa: f64,
+    pub v: f64,
+    pub a: f64,
+    pub jerk: f64,
+    pub kappa_dot: f64,
+    pub wrench: f64,
+    pub lat_acc: f64,
+    pub lat_jerk: f64,
+}
+
+/// Time bucket of step `i` of `n`: buckets split (0, T] into 21 equal spans.
+#[inline(always)]
+pub fn bucket_of(i: usize, n: usize) -> usize {
+    (((i - 1) * NUM_TIME_BUCKETS) / n).min(NUM_TIME_BUCKETS - 1)
+}
+
+/// Adds per-step values into a `[sub-cost][bucket]` tensor.
+pub struct Acc<'t> {
+    pub tensor: &'t mut [f64; TENSOR_LEN],
+    pub bucket: usize,
+    pub dt: f64,
+}
+
+impl Acc<'_> {
+    #[inline(always)]
+    pub fn add(&mut self, k: SubCost, value: f64) {
+        self.tensor[k.index() * NUM_TIME_BUCKETS + self.bucket] += value * self.dt;
+    }
+}
+
+/// Sums a tensor over time buckets: the plan's 30-entry sub-cost vector.
+pub fn sum_over_time(tensor: &[f64; TENSOR_LEN]) -> [f64; NUM_SUB_COSTS] {
+    let mut out = [0.0; NUM_SUB_COSTS];
+    for (k, o) in out.iter_mut().enumerate() {
+        *o = tensor[k * NUM_TIME_BUCKETS..(k + 1) * NUM_TIME_BUCKETS].iter().sum();
+    }
+    out
+}
+
+#[inline(always)]
+pub fn sq(x: f64) -> f64 {
+    x * x
+}
+
+/// `max(0, x)²`: the squared violation of `x ≤ 0`.
+#[inline(always)]
+pub fn viol2(x: f64) -> f64 {
+    if x > 0.0 { x * x } else { 0.0 }
+}

@@ -1,0 +1,398 @@
+//! Reference paths and the Frenet frame (Werling et al. 2010) along them.
+//!
+//! A path is a chain of circular arcs of equal length `h`: knot `i` has heading `θᵢ`, and the arc
+//! from knot `i` to `i+1` has constant curvature `κᵢ = (θᵢ₊₁ − θᵢ)/h`. The chain is parameterised
+//! exactly by arc length, `dθ/ds = κ` and `dr/ds = (cos θ, sin θ)` hold everywhere, so Γ and Γ⁻¹
+//! below are exact inverses of each other (up to the projection's Newton tolerance), and the
+//! curvature terms of the transforms use the path's true curvature (`κ' = 0` inside an arc).
+
+use ipc_types::Point2;
+
+/// Why a polyline could not become a reference path.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PathError {
+    #[error("a reference path needs at least 2 distinct points")]
+    TooShort,
+    #[error("knot spacing {0} must be positive and finite")]
+    BadSpacing(f64),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Knot {
+    x: f64,
+    y: f64,
+    theta: f64,
+    cos: f64,
+    sin: f64,
+    /// Curvature of the arc that starts at this knot.
+    kappa: f64,
+}
+
+/// A point on the path: position, heading (and its cosine and sine) and curvature.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathPoint {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub cos: f64,
+    pub sin: f64,
+    pub kappa: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct ReferencePath {
+    h: f64,
+    knots: Vec<Knot>,
+}
+
+/// `sin(x)/x` and `(1 − cos x)/x`, accurate to ~1e-16 for |x| ≤ 0.25 by their series.
+#[inline(always)]
+fn arc_factors(x: f64) -> (f64, f64) {
+    if x.abs() <= 0.25 {
+        let x2 = x * x;
+        let s = 1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0)));
+        let c = x / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0))));
+        (s, c)
+    } else {
+        let (sn, cs) = x.sin_cos();
+        (sn / x, (1.0 - cs) / x)
+    }
+}
+
+impl ReferencePath {
+    /// Fits an arc chain with knot spacing `h` to a polyline.
+    ///
+    /// The polyline is resampled every `h`; headings come from central differences, smoothed over
+    /// ±`smoothing` metres so that small kinks of surveyed lane centres do not turn into curvature
+    /// spikes (a moving average keeps a constant-curvature arc exact).
+    pub fn from_polyline(points: &[Point2], h: f64, smoothing: f64) -> Result<Self, PathError> {
+        if !(h > 0.0 && h.is_finite()) {
+            return Err(PathError::BadSpacing(h));
+        }
+        let mut cum = Vec::with_capacity(points.len());
+        let mut acc = 0.0;
+        cum.push(0.0);
+        for w in points.windows(2) {
+            acc += (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
+            cum.push(acc);
+        }
+        if points.len() < 2 || acc < h {
+            return Err(PathError::TooShort);
+        }
+        let n = (acc / h).floor() as usize + 1;
+        let mut q = Vec::with_capacity(n);
+        let mut seg = 0;
+        for i in 0..n {
+            let s = i as f64 * h;
+            while seg + 2 < points.len() && cum[seg + 1] < s {
+                seg += 1;
+            }
+            let len = cum[seg + 1] - cum[seg];
+            let u = if len > 0.0 { ((s - cum[seg]) / len).clamp(0.0, 1.0) } else { 0.0 };
+            let (a, b) = (points[seg], points[seg + 1]);
+            q.push((a.x + u * (b.x - a.x), a.y + u * (b.y - a.y)));
+        }
+        // Unwrapped headings by differences.
+        let mut theta = Vec::with_capacity(n);
+        for i in 0..n {
+            let (i0, i1) = (i.saturating_sub(1), (i + 1).min(n - 1));
+            let (i0, i1) = if i0 == i1 { (0, n - 1) } else { (i0, i1) };
+            let t = (q[i1].1 - q[i0].1).atan2(q[i1].0 - q[i0].0);
+            theta.push(t);
+        }
+        for i in 1..n {
+            let mut t = theta[i];
+            while t - theta[i - 1] > std::f64::consts::PI {
+                t -= 2.0 * std::f64::consts::PI;
+            }
+            while t - theta[i - 1] < -std::f64::consts::PI {
+                t += 2.0 * std::f64::consts::PI;
+            }
+            theta[i] = t;
+        }
+        let half = (smoothing / h).round() as usize;
+        let smoothed: Vec<f64> = (0..n)
+            .map(|i| {
+                // Symmetric window, shrunk at the ends, so linear headings stay exact.
+                let w = half.min(i).min(n - 1 - i);
+                let sum: f64 = theta[i - w..=i + w].iter().sum();
+                sum / (2 * w + 1) as f64
+            })
+            .collect();
+        let mut knots = Vec::with_capacity(n);
+        let (mut x, mut y) = q[0];
+        for i in 0..n {
+            let th = smoothed[i];
+            let kappa = if i + 1 < n { (smoothed[i + 1] - th) / h } else { 0.0 };
+            knots.push(Knot { x, y, theta: th, cos: th.cos(), sin: th.sin(), kappa });
+            let (sf, cf) = arc_factors(kappa * h);
+            let (c, s) = (th.cos(), th.sin());
+            x += h * (c * sf - s * cf);
+            y += h * (s * sf + c * cf);
+        }
+        Ok(ReferencePath { h, knots })
+    }
+
+    pub fn length(&self) -> f64 {
+        (self.knots.len() - 1) as f64 * self.h
+    }
+
+    pub fn spacing(&self) -> f64 {
+        self.h
+    }
+
+    /// The point at arc length `s`. Before 0 and past the end the path goes on straight.
+    #[inline]
+    pub fn eval(&self, s: f64) -> PathPoint {
+        let last = self.knots.len() - 1;
+        let (i, u) = if s <= 0.0 {
+            (0, s)
+        } else {
+            let i = ((s / self.h) as usize).min(last);
+            (i, s - i as f64 * self.h)
+        };
+        let k = &self.knots[i];
+        let kappa = if s <= 0.0 || i == last { 0.0 } else { k.kappa };
+        let xk = kappa * u;
+        let (sf, cf) = arc_factors(xk);
+        let x = k.x + u * (k.cos * sf - k.sin * cf);
+        let y = k.y + u * (k.sin * sf + k.cos * cf);
+        // cos/sin of θ + xk without trig: cos xk = 1 − xk·cf, sin xk = xk·sf.
+        let (cx, sx) = (1.0 - xk * cf, xk * sf);
+        PathPoint {
+            x,
+            y,
+            theta: k.theta + xk,
+            cos: k.cos * cx - k.sin * sx,
+            sin: k.sin * cx + k.cos * sx,
+            kappa,
+        }
+    }
+
+    /// Γ⁻¹ for a position: Frenet `(s, d)` to Cartesian `(x, y)`.
+    pub fn to_cartesian(&self, s: f64, d: f64) -> (f64, f64) {
+        let p = self.eval(s);
+        (p.x - d * p.sin, p.y + d * p.cos)
+    }
+
+    /// Γ for a position: the Frenet `(s, d)` of `(x, y)`, `d` positive to the left.
+    ///
+    /// `hint` is an arc length near the answer (the previous step's, say); without it the nearest
+    /// knot is searched over the whole path.
+    pub fn project(&self, x: f64, y: f64, hint: Option<f64>) -> (f64, f64) {
+        let n = self.knots.len();
+        let d2 = |i: usize| {
+            let k = &self.knots[i];
+            (k.x - x).powi(2) + (k.y - y).powi(2)
+        };
+        let mut best = match hint {
+            Some(s) => ((s / self.h).round().max(0.0) as usize).min(n - 1),
+            None => (0..n).min_by(|&a, &b| d2(a).total_cmp(&d2(b))).unwrap_or(0),
+        };
+        // Walk downhill from the hint.
+        loop {
+            let here = d2(best);
+            if best + 1 < n && d2(best + 1) < here {
+                best += 1;
+            } else if best > 0 && d2(best - 1) < here {
+                best -= 1;
+            } else {
+                break;
+            }
+        }
+        // Newton on f(s) = (p − r(s))·t(s) = 0; f'(s) = −(1 − κ d).
+        let mut s = best as f64 * self.h;
+        for _ in 0..20 {
+            let p = self.eval(s);
+            let (ex, ey) = (x - p.x, y - p.y);
+            let f = ex * p.cos + ey * p.sin;
+            let d = -ex * p.sin + ey * p.cos;
+            let fp = -(1.0 - p.kappa * d);
+            let step = if fp.abs() > 1e-9 { -f / fp } else { f };
+            let step = step.clamp(-2.0 * self.h, 2.0 * self.h);
+            s += step;
+            if step.abs() < 1e-12 {
+                break;
+            }
+        }
+        let p = self.eval(s);
+        (s, -(x - p.x) * p.sin + (y - p.y) * p.cos)
+    }
+
+    /// Γ for a full state: Cartesian `[x, y, θ, κ, v, a]` to Frenet `(s, ṡ, s̈, d, d', d'')`
+    /// with `'` = d/ds.
+    pub fn state_to_frenet(&self, x: f64, y: f64, theta: f64, kappa: f64, v: f64, a: f64) -> FrenetState {
+        let (s, d) = self.project(x, y, None);
+        let p = self.eval(s);
+        let dth = wrap_angle(theta - p.theta);
+        let q = 1.0 - p.kappa * d;
+        let (tan, cos) = (dth.tan(), dth.cos());
+        let dp = q * tan;
+        let s_dot = v * cos / q;
+        // κr' = 0 inside an arc.
+        let kd = kappa * q / cos - p.kappa;
+        let dpp = -(p.kappa * dp) * tan + q / (cos * cos) * kd;
+        let s_ddot = (a * cos - s_dot * s_dot * (dp * kd - p.kappa * dp)) / q;
+        FrenetState { s, s_dot, s_ddot, d, dp, dpp }
+    }
+
+    /// Γ⁻¹ for a full state. Returns `None` past the path's centre of curvature (`1 − κd ≤ 0`).
+    #[inline]
+    pub fn state_to_cartesian(&self, f: &FrenetState) -> Option<CartesianState> {
+        let p = self.eval(f.s);
+        frenet_to_cartesian(&p, f)
+    }
+}
+
+/// Frenet state of a point moving along a path.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrenetState {
+    pub s: f64,
+    pub s_dot: f64,
+    pub s_ddot: f64,
+    pub d: f64,
+    /// dd/ds
+    pub dp: f64,
+    /// d²d/ds²
+    pub dpp: f64,
+}
+
+/// Cartesian state with the heading as cosine and sine (the angle itself costs an `atan2`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CartesianState {
+    pub x: f64,
+    pub y: f64,
+    pub cos: f64,
+    pub sin: f64,
+    pub kappa: f64,
+    pub v: f64,
+    pub a: f64,
+}
+
+impl CartesianState {
+    pub fn theta(&self) -> f64 {
+        self.sin.atan2(self.cos)
+    }
+}
+
+/// Werling et al. (2010), eqs. for Γ⁻¹, with κr' = 0.
+#[inline(always)]
+pub fn frenet_to_cartesian(p: &PathPoint, f: &FrenetState) -> Option<CartesianState> {
+    let q = 1.0 - p.kappa * f.d;
+    if q <= 1e-6 {
+        return None;
+    }
+    let tan = f.dp / q;
+    let cos = 1.0 / (1.0 + tan * tan).sqrt();
+    let sin = tan * cos;
+    let kappa = ((f.dpp + p.kappa * f.dp * tan) * cos * cos / q + p.kappa) * cos / q;
+    let v = f.s_dot * q / cos;
+    let dth_p = kappa * q / cos - p.kappa;
+    let a = f.s_ddot * q / cos + f.s_dot * f.s_dot / cos * (q * tan * dth_p - p.kappa * f.dp);
+    Some(CartesianState {
+        x: p.x - f.d * p.sin,
+        y: p.y + f.d * p.cos,
+        cos: p.cos * cos - p.sin * sin,
+        sin: p.sin * cos + p.cos * sin,
+        kappa,
+        v,
+        a,
+    })
+}
+
+pub fn wrap_angle(a: f64) -> f64 {
+    let two_pi = 2.0 * std::f64::consts::PI;
+    let mut a = a % two_pi;
+    if a > std::f64::consts::PI {
+        a -= two_pi;
+    } else if a < -std::f64::consts::PI {
+        a += two_pi;
+    }
+    a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn arc(radius: f64, length: f64, ds: f64) -> Vec<Point2> {
+        let n = (length / ds) as usize + 1;
+        (0..n)
+            .map(|i| {
+                let th = i as f64 * ds / radius;
+                Point2 { x: radius * th.sin(), y: radius * (1.0 - th.cos()) }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn arc_chain_reproduces_a_circle() {
+        let path = ReferencePath::from_polyline(&arc(50.0, 120.0, 1.0), 0.5, 3.0).unwrap();
+        for i in 0..200 {
+            let s = i as f64 * 0.55;
+            let p = path.eval(s);
+            let r = (p.x.powi(2) + (p.y - 50.0).powi(2)).sqrt();
+            assert!((r - 50.0).abs() < 2e-3, "radius {r} at s {s}");
+            assert!((p.kappa - 0.02).abs() < 1e-3, "kappa {} at {s}", p.kappa);
+        }
+    }
+
+    #[test]
+    fn position_round_trip_on_a_curve() {
+        let path = ReferencePath::from_polyline(&arc(30.0, 80.0, 0.7), 0.5, 2.0).unwrap();
+        for i in 0..60 {
+            let s = 1.0 + i as f64 * 1.3;
+            for d in [-4.0, -1.5, 0.0, 0.7, 3.9] {
+                let (x, y) = path.to_cartesian(s, d);
+                let (s2, d2) = path.project(x, y, None);
+                let (x2, y2) = path.to_cartesian(s2, d2);
+                assert!((x - x2).hypot(y - y2) < 1e-6, "round trip {s} {d}");
+                assert!((s - s2).abs() < 1e-6 && (d - d2).abs() < 1e-6);
+            }
+        }
+    }
+
+    #[test]
+    fn state_round_trip_on_a_curve() {
+        let path = ReferencePath::from_polyline(&arc(40.0, 100.0, 1.0), 0.5, 2.0).unwrap();
+        let f = FrenetState { s: 33.3, s_dot: 12.0, s_ddot: -0.7, d: 1.2, dp: 0.05, dpp: -0.004 };
+        let c = path.state_to_cartesian(&f).unwrap();
+        let g = path.state_to_frenet(c.x, c.y, c.theta(), c.kappa, c.v, c.a);
+        for (a, b) in [
+            (f.s, g.s),
+            (f.d, g.d),
+            (f.s_dot, g.s_dot),
+            (f.s_ddot, g.s_ddot),
+            (f.dp, g.dp),
+            (f.dpp, g.dpp),
+        ] {
+            assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn cartesian_state_matches_finite_differences_of_positions() {
+        // The Γ⁻¹ heading, speed and curvature must be those of the curve it traces.
+        let path = ReferencePath::from_polyline(&arc(25.0, 100.0, 0.5), 0.5, 1.0).unwrap();
+        let traj = |t: f64| FrenetState {
+            s: 10.0 + 8.0 * t + 0.3 * t * t,
+            s_dot: 8.0 + 0.6 * t,
+            s_ddot: 0.6,
+            d: 0.5 + 0.1 * (10.0 + 8.0 * t + 0.3 * t * t - 10.0),
+            dp: 0.1,
+            dpp: 0.0,
+        };
+        let t = 1.0;
+        let e = 1e-4;
+        let c = path.state_to_cartesian(&traj(t)).unwrap();
+        let cp = path.state_to_cartesian(&traj(t + e)).unwrap();
+        let cm = path.state_to_cartesian(&traj(t - e)).unwrap();
+        let (vx, vy) = ((cp.x - cm.x) / (2.0 * e), (cp.y - cm.y) / (2.0 * e));
+        assert!((vx.hypot(vy) - c.v).abs() < 1e-5);
+        assert!((vy.atan2(vx) - c.theta()).abs() < 1e-6);
+        let speed_fd = |a: &CartesianState| a.v;
+        assert!(((speed_fd(&cp) - speed_fd(&cm)) / (2.0 * e) - c.a).abs() < 1e-4);
+        let dth = wrap_angle(cp.theta() - cm.theta()) / (2.0 * e);
+        assert!((dth / c.v - c.kappa).abs() < 1e-5);
+    }
+}

@@ -1,0 +1,413 @@
+//! The world as one behaviour sees it: its driving path, the SDV and obstacles in that path's
+//! Frenet frame, its corridor, and the stopping points it must respect. Built once per planning
+//! cycle and behaviour; read-only while candidates are costed.
+
+use ipc_types::{
+    Behaviour, Lane, NO_SIGNAL, ObstacleClass, PREDICTION_DT, SignalState, Snapshot, SubCost,
+};
+
+use crate::config::PlannerConfig;
+use crate::path::{FrenetState, PathError, ReferencePath, wrap_angle};
+
+/// Steps are at most 10 s / 0.1 s plus the current one: a mask of 128 bits covers them.
+pub type StepMask = [u64; 2];
+
+pub fn mask_set(m: &mut StepMask, i: usize) {
+    if i < 128 {
+        m[i / 64] |= 1 << (i % 64);
+    }
+}
+
+#[inline(always)]
+pub fn mask_get(m: &StepMask, i: usize) -> bool {
+    i < 128 && m[i / 64] & (1 << (i % 64)) != 0
+}
+
+/// Obstacle class as the sub-costs split it: 0 vehicle (and unknown), 1 pedestrian, 2 cyclist.
+pub fn class_slot(c: ObstacleClass) -> usize {
+    match c {
+        ObstacleClass::Vehicle | ObstacleClass::Unknown => 0,
+        ObstacleClass::Pedestrian => 1,
+        ObstacleClass::Cyclist => 2,
+    }
+}
+
+/// A lane as seen from the behaviour's path frame.
+#[derive(Debug, Clone)]
+pub struct LaneView {
+    pub half_width: f64,
+    pub route_changes: f64,
+    /// Path arc length where the lane ends, if it does.
+    pub end_s: Option<f64>,
+    /// `(s_start, limit)` in path arc length, sorted.
+    pub zones: Vec<(f64, f64)>,
+}
+
+impl LaneView {
+    fn new(lane: &Lane, offset: f64, ego_s: f64) -> Self {
+        LaneView {
+            half_width: lane.width / 2.0,
+            route_changes: f64::from(lane.route_changes.unsigned_abs()),
+            end_s: (lane.ends == 1).then_some(ego_s + lane.distance_to_end),
+            zones: lane.speed_zones.as_slice().iter().map(|z| (z.s_start + offset, z.limit)).collect(),
+        }
+    }
+
+    #[inline]
+    pub fn limit_at(&self, s: f64) -> f64 {
+        let mut lim = self.zones.first().map_or(f64::INFINITY, |z| z.1);
+        for &(s0, l) in &self.zones {
+            if s >= s0 {
+                lim = l;
+            }
+        }
+        lim
+    }
+}
+
+/// One obstacle mode at one step, with the previous step's pose for the swept check.
+#[derive(Debug, Clone, Copy)]
+pub struct ObstacleEntry {
+    pub x: f64,
+    pub y: f64,
+    pub cos: f64,
+    pub sin: f64,
+    pub prev_x: f64,
+    pub prev_y: f64,
+    pub prev_cos: f64,
+    pub prev_sin: f64,
+    pub half_length: f64,
+    pub half_width: f64,
+    /// Half diagonal: no point of the footprint is farther from its centre.
+    pub reach: f64,
+    pub fs: f64,
+    pub fd: f64,
+    /// Speed along the path (negative when against it).
+    pub v_along: f64,
+    pub probability: f64,
+    pub class: usize,
+    pub obstacle: u16,
+    pub mode: u8,
+}
+
+/// A point the SDV's front must not pass while `active` (per step).
+#[derive(Debug, Clone)]
+pub struct YieldPoint {
+    pub kind: SubCost,
+    pub s_stop: f64,
+    pub probability: f64,
+    pub active: StepMask,
+}
+
+#[derive(Debug, Clone)]
+pub struct BehaviourWorld {
+    pub behaviour: Behaviour,
+    pub path: ReferencePath,
+    /// The SDV now, in this path's frame.
+    pub start: FrenetState,
+    /// Corridor boundaries in `d` (left > right).
+    pub corridor_left: f64,
+    pub corridor_right: f64,
+    pub target: LaneView,
+    pub origin: LaneView,
+    /// Obstacle entries of all steps, each step's sorted by `fs`; step `i` is
+    /// `entries[offsets[i]..offsets[i + 1]]`.
+    pub entries: Vec<ObstacleEntry>,
+    pub offsets: Vec<usize>,
+    pub max_reach: f64,
+    pub yields: Vec<YieldPoint>,
+    pub ego_half_length: f64,
+    pub ego_half_width: f64,
+}
+
+impl BehaviourWorld {
+    #[inline(always)]
+    pub fn step_entries(&self, i: usize) -> &[ObstacleEntry] {
+        if i + 1 < self.offsets.len() { &self.entries[self.offsets[i]..self.offsets[i + 1]] } else { &[] }
+    }
+
+    /// The lane the SDV occupies at lateral offset `d`: the target once within its half width.
+    #[inline(always)]
+    pub fn occupied(&self, d: f64) -> &LaneView {
+        if d.abs() <= self.target.half_width { &self.target } else { &self.origin }
+    }
+}
+
+/// Reference paths of every lane, built once per cycle.
+pub fn lane_paths(snapshot: &Snapshot, cfg: &PlannerConfig) -> Vec<Result<ReferencePath, PathError>> {
+    snapshot
+        .lanes
+        .as_slice()
+        .iter()
+        .map(|l| ReferencePath::from_polyline(l.centre.as_slice(), cfg.path_spacing, cfg.path_smoothing))
+        .collect()
+}
+
+/// The lane a behaviour drives to, if the behaviour is allowed in this snapshot.
+pub fn target_lane(snapshot: &Snapshot, b: Behaviour) -> Option<usize> {
+    let ego = snapshot.lanes.as_slice().get(snapshot.ego_lane as usize)?;
+    match b {
+        Behaviour::KeepLane => Some(snapshot.ego_lane as usize),
+        Behaviour::ChangeLeft => ego.left_lane().filter(|_| ego.change_left_permitted == 1),
+        Behaviour::ChangeRight => ego.right_lane().filter(|_| ego.change_right_permitted == 1),
+    }
+}
+
+pub fn prepare(
+    snapshot: &Snapshot,
+    cfg: &PlannerConfig,
+    behaviour: Behaviour,
+    target_idx: usize,
+    target_path: &ReferencePath,
+    origin_path: &ReferencePath,
+) -> BehaviourWorld {
+    let lanes = snapshot.lanes.as_slice();
+    let origin_idx = snapshot.ego_lane as usize;
+    let (target_lane, origin_lane) = (&lanes[target_idx], &lanes[origin_idx]);
+    let e = &snapshot.ego;
+    let path = target_path.clone();
+    let start = path.state_to_frenet(e.x, e.y, e.theta, e.kappa, e.v, e.a);
+    let (origin_s, _) = origin_path.project(e.x, e.y, None);
+    let origin_offset = start.s - origin_s;
+
+    let wt = target_lane.width;
+    let wo = origin_lane.width;
+    let (corridor_left, corridor_right) = match behaviour {
+        Behaviour::KeepLane => (wt / 2.0, -wt / 2.0),
+        Behaviour::ChangeLeft => (wt / 2.0, -wt / 2.0 - wo),
+        Behaviour::ChangeRight => (wt / 2.0 + wo, -wt / 2.0),
+    };
+    let target = LaneView::new(target_lane, 0.0, start.s);
+    let origin = LaneView::new(origin_lane, origin_offset, start.s);
+
+    let n = cfg.steps();
+    let lateral_reach = corridor_left.max(-corridor_right) + 12.0;
+    let mut per_step: Vec<Vec<ObstacleEntry>> = vec![Vec::new(); n + 1];
+    let mut max_reach: f64 = 0.0;
+    let mut yields = Vec::new();
+    let ego_half_length = snapshot.ego_length / 2.0;
+    let ego_front0 = start.s + ego_half_length;
+
+    for (oi, ob) in snapshot.obstacles.as_slice().iter().enumerate() {
+        let Ok(class) = ob.class() else { continue };
+        let (hl, hw) = (ob.length / 2.0, ob.width / 2.0);
+        let reach = hl.hypot(hw);
+        max_reach = max_reach.max(reach);
+        for (mi, mode) in ob.modes.as_slice().iter().enumerate() {
+            if mode.probability <= 0.0 {
+                continue;
+            }
+            let states = mode.states.as_slice();
+            let mut hint: Option<f64> = None;
+            let mut crossing = StepMask::default();
+            let mut crossing_s = f64::INFINITY;
+            for (i, st) in states.iter().enumerate().take(n + 1) {
+                let (fs, fd) = path.project(st.x, st.y, hint);
+                hint = Some(fs);
+                let prev = if i > 0 { states[i - 1] } else { *st };
+                let pp = path.eval(fs);
+                let rel = wrap_angle(st.theta - pp.theta);
+                if fd.abs() <= lateral_reach {
+                    per_step[i].push(ObstacleEntry {
+                        x: st.x,
+                        y: st.y,
+                        cos: st.theta.cos(),
+                        sin: st.theta.sin(),
+                        prev_x: prev.x,
+                        prev_y: prev.y,
+                        prev_cos: prev.theta.cos(),
+                        prev_sin: prev.theta.sin(),
+                        half_length: hl,
+                        half_width: hw,
+                        reach,
+                        fs,
+                        fd,
+                        v_along: st.v * rel.cos(),
+                        probability: mode.probability,
+                        class: class_slot(class),
+                        obstacle: oi as u16,
+                        mode: mi as u8,
+                    });
+                }
+                // A vehicle crossing the corridor ahead: yield to it while it is in the way.
+                if matches!(class, ObstacleClass::Vehicle | ObstacleClass::Unknown)
+                    && rel.abs() > cfg.costs.crossing_heading
+                    && rel.abs() < std::f64::consts::PI - cfg.costs.crossing_heading
+                    && fd <= corridor_left + reach
+                    && fd >= corridor_right - reach
+                    && fs - reach > ego_front0
+                {
+                    mask_set(&mut crossing, i);
+                    crossing_s = crossing_s.min(fs - reach - cfg.costs.stop_margin);
+                }
+            }
+            if crossing != StepMask::default() {
+                yields.push(YieldPoint {
+                    kind: SubCost::YieldCrossingVehicle,
+                    s_stop: crossing_s,
+                    probability: mode.probability,
+                    active: lead_in(crossing, cfg.costs.yield_lead_time),
+                });
+            }
+        }
+    }
+    let mut entries = Vec::with_capacity(per_step.iter().map(Vec::len).sum());
+    let mut offsets = Vec::with_capacity(n + 2);
+    for step in &mut per_step {
+        step.sort_by(|a, b| a.fs.total_cmp(&b.fs).then(a.obstacle.cmp(&b.obstacle)).then(a.mode.cmp(&b.mode)));
+        offsets.push(entries.len());
+        entries.extend_from_slice(step);
+    }
+    offsets.push(entries.len());
+
+    crosswalk_yields(snapshot, cfg, &path, corridor_left, corridor_right, ego_front0, n, &mut yields);
+    stop_line_yields(
+        snapshot,
+        cfg,
+        [(target_idx, 0.0), (origin_idx, origin_offset)],
+        ego_front0,
+        &mut yields,
+    );
+
+    BehaviourWorld {
+        behaviour,
+        path,
+        start,
+        corridor_left,
+        corridor_right,
+        target,
+        origin,
+        entries,
+        offsets,
+        max_reach,
+        yields,
+        ego_half_length,
+        ego_half_width: snapshot.ego_width / 2.0,
+    }
+}
+
+/// Extends a mask backwards by `lead` seconds from each first active step.
+fn lead_in(mask: StepMask, lead: f64) -> StepMask {
+    let k = (lead / PREDICTION_DT).round() as usize;
+    let mut out = mask;
+    for i in 0..128 {
+        if mask_get(&mask, i) {
+            for j in i.saturating_sub(k)..i {
+                mask_set(&mut out, j);
+            }
+        }
+    }
+    out
+}
+
+#[allow(clippy::too_many_arguments)]
+fn crosswalk_yields(
+    snapshot: &Snapshot,
+    cfg: &PlannerConfig,
+    path: &ReferencePath,
+    left: f64,
+    right: f64,
+    ego_front0: f64,
+    n: usize,
+    yields: &mut Vec<YieldPoint>,
+) {
+    for cw in snapshot.crosswalks.as_slice() {
+        let fr: Vec<(f64, f64)> = cw.corners.iter().map(|c| path.project(c.x, c.y, None)).collect();
+        let s_min = fr.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+        let d_min = fr.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+        let d_max = fr.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+        let s_stop = s_min - cfg.costs.stop_margin;
+        if d_max < right || d_min > left || s_stop < ego_front0 - 0.5 {
+            continue; // not across this corridor, or already entered
+        }
+        for ob in snapshot.obstacles.as_slice() {
+            if !matches!(ob.class(), Ok(ObstacleClass::Pedestrian | ObstacleClass::Cyclist)) {
+                continue;
+            }
+            for mode in ob.modes.as_slice() {
+                let mut on = StepMask::default();
+                for (i, st) in mode.states.as_slice().iter().enumerate().take(n + 1) {
+                    if inside_convex(&cw.corners, st.x, st.y, 1.0) {
+                        mask_set(&mut on, i);
+                    }
+                }
+                if on != StepMask::default() {
+                    yields.push(YieldPoint {
+                        kind: SubCost::YieldPedestrian,
+                        s_stop,
+                        probability: mode.probability,
+                        active: lead_in(on, cfg.costs.yield_lead_time),
+                    });
+                }
+            }
+        }
+    }
+}
+
+/// Whether `(x, y)` is inside the convex quadrilateral grown by `margin`.
+pub fn inside_convex(c: &[ipc_types::Point2; 4], x: f64, y: f64, margin: f64) -> bool {
+    let mut area2 = 0.0;
+    for j in 0..4 {
+        let (a, b) = (c[j], c[(j + 1) % 4]);
+        area2 += a.x * b.y - b.x * a.y;
+    }
+    let sign = if area2 >= 0.0 { 1.0 } else { -1.0 };
+    (0..4).all(|j| {
+        let (a, b) = (c[j], c[(j + 1) % 4]);
+        let (ex, ey) = (b.x - a.x, b.y - a.y);
+        let len = ex.hypot(ey).max(1e-12);
+        // Signed distance of the point to the edge's line, positive inside.
+        let dist = sign * (ex * (y - a.y) - ey * (x - a.x)) / len;
+        dist >= -margin
+    })
+}
+
+fn stop_line_yields(
+    snapshot: &Snapshot,
+    cfg: &PlannerConfig,
+    lanes: [(usize, f64); 2],
+    ego_front0: f64,
+    yields: &mut Vec<YieldPoint>,
+) {
+    let v0 = snapshot.ego.v;
+    let mut seen = Vec::new();
+    for sl in snapshot.stop_lines.as_slice() {
+        let Some(&(_, offset)) = lanes.iter().find(|(l, _)| *l == sl.lane as usize) else { continue };
+        if seen.contains(&(sl.lane, sl.s.to_bits())) {
+            continue;
+        }
+        seen.push((sl.lane, sl.s.to_bits()));
+        // Stop lines are given in their lane's arc length; the origin lane's is shifted to the path.
+        let s_line = sl.s + offset;
+        let s_stop = s_line - cfg.costs.stop_margin;
+        if s_stop < ego_front0 - 0.5 {
+            continue; // already at or over the line: nothing to stop for
+        }
+        let (kind, steps) = if sl.signal == NO_SIGNAL {
+            if sl.cleared == 1 {
+                continue;
+            }
+            (SubCost::YieldStopLine, usize::MAX)
+        } else {
+            let Some(sig) = snapshot.signals.as_slice().get(sl.signal as usize) else { continue };
+            let stoppable = v0 * v0 / (2.0 * cfg.costs.comfort_deceleration) < s_stop - ego_front0;
+            // Unknown states are held as red: the cautious reading.
+            match sig.state() {
+                Ok(SignalState::Green) => continue,
+                Ok(SignalState::Amber) if !stoppable => continue,
+                _ => {}
+            }
+            let steps = if sig.time_to_change >= 0.0 {
+                (sig.time_to_change / PREDICTION_DT).floor() as usize
+            } else {
+                usize::MAX
+            };
+            (SubCost::YieldRedSignal, steps)
+        };
+        let mut active = StepMask::default();
+        for i in 0..128.min(steps.saturating_add(1)) {
+            mask_set(&mut active, i);
+        }
+        yields.push(YieldPoint { kind, s_stop, probability: 1.0, active });
+    }
+}
