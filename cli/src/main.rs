@@ -140,6 +140,31 @@ fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>) -> Re
             println!("{:<32} {:>12.4} {:>10.3} {:>12.4}", k.name(), v, w, v * w);
         }
     }
+    // The best of each behaviour, to see what the choice was made against.
+    let all = o.prepared.all_costs();
+    for set in &o.prepared.sets {
+        let beh = set.world.behaviour;
+        let best = (0..all.ids.len())
+            .filter(|&i| all.ids[i].behaviour == beh && all.feasible[i])
+            .map(|i| (weights.behaviour(beh.index()).iter().zip(all.tensor(i)).map(|(w, c)| w * c).sum::<f64>(), i))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        match best {
+            Some((c, i)) => {
+                let t: &[f64] = all.tensor(i);
+                let mut top: Vec<(f64, SubCost)> = SubCost::ALL
+                    .iter()
+                    .map(|k| {
+                        let v: f64 = (0..21).map(|b| t[k.index() * 21 + b] * weights.get(beh.index(), k.index(), b)).sum();
+                        (v, *k)
+                    })
+                    .collect();
+                top.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
+                let parts: Vec<String> = top.iter().take(4).map(|(v, k)| format!("{} {v:.1}", k.name())).collect();
+                println!("best {:<13} {c:>10.2}  ({})", beh.name(), parts.join(", "));
+            }
+            None => println!("best {:<13} no feasible candidate", beh.name()),
+        }
+    }
     if let Some(path) = svg_out {
         picture(&ep, &o, path)?;
         println!("wrote {}", path.display());

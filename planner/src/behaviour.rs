@@ -361,11 +361,11 @@ impl Prepared {
                     let set = &self.sets[si];
                     let b = set.world.behaviour;
                     let wb = weights.behaviour(b.index());
-                    let suffix = lon_bound_suffix(set, li, wb);
+                    let lon_cost = lon_only_cost(set, li, wb);
                     fill_windows(set, &self.cfg, li, windows);
                     let mut local: Option<(f64, CandidateId)> = None;
                     for lj in 0..set.lat.params.len() {
-                        let bnd = bound.then_some((wb, &best_bits, &suffix));
+                        let bnd = bound.then_some((wb, &best_bits, lon_cost));
                         let o = evaluate(set, &self.cfg, &self.discs, &self.ego, li, lj, windows, tensor, prune, bnd, None);
                         if !o.finished || (require_feasible && !o.feasible) {
                             continue;
@@ -390,25 +390,23 @@ impl Prepared {
     }
 }
 
-/// Σ over future buckets of the weighted longitudinal-only rows: with every other sub-cost ≥ 0
-/// and every weight ≥ 0, `partial + suffix[t+1]` is a lower bound on a candidate's total after
-/// bucket `t`. `suffix[b]` covers buckets `b..`.
-fn lon_bound_suffix(set: &BehaviourSet, li: usize, wb: &[f64]) -> [f64; NUM_TIME_BUCKETS + 1] {
+/// The weighted longitudinal-only part of a profile's cost, over the whole horizon. Every other
+/// sub-cost is ≥ 0 and every weight ≥ 0, so this plus the other sub-costs of the buckets costed
+/// so far is a lower bound on the candidate's total.
+fn lon_only_cost(set: &BehaviourSet, li: usize, wb: &[f64]) -> f64 {
     let base = &set.lon.base[li];
-    let mut suffix = [0.0; NUM_TIME_BUCKETS + 1];
-    for t in (0..NUM_TIME_BUCKETS).rev() {
-        let mut v = 0.0;
-        for (r, k) in LON_ONLY.iter().enumerate() {
-            v += wb[k.index() * NUM_TIME_BUCKETS + t] * base[r][t];
+    let mut v = 0.0;
+    for (r, k) in LON_ONLY.iter().enumerate() {
+        for (t, c) in base[r].iter().enumerate() {
+            v += wb[k.index() * NUM_TIME_BUCKETS + t] * c;
         }
-        suffix[t] = suffix[t + 1] + v;
     }
-    suffix
+    v
 }
 
 /// A cheap longitudinal-only cost estimate for ordering.
 fn lon_estimate(set: &BehaviourSet, li: usize, wb: &[f64], cfg: &PlannerConfig) -> f64 {
-    let base = lon_bound_suffix(set, li, wb)[0];
+    let base = lon_only_cost(set, li, wb);
     let st = set.lon.stride;
     let w_acc = wb[SubCost::Acceleration.index() * NUM_TIME_BUCKETS];
     let w_lim = wb[SubCost::SpeedLimit.index() * NUM_TIME_BUCKETS];
@@ -453,7 +451,7 @@ fn evaluate(
     windows: &[(u32, u32)],
     tensor: &mut [f64; TENSOR_LEN],
     prune: PruneMode,
-    bound: Option<(&[f64], &AtomicU64, &[f64; NUM_TIME_BUCKETS + 1])>,
+    bound: Option<(&[f64], &AtomicU64, f64)>,
     mut out: Option<&mut Vec<EgoState>>,
 ) -> Outcome {
     let w = &set.world;
@@ -509,9 +507,9 @@ fn evaluate(
         }
         let b = bucket_of(i, n);
         if b != bucket {
-            if let Some((wb, best, suffix)) = bound {
-                partial += column_dot(wb, tensor, bucket, LON_ONLY.len());
-                if partial + suffix[bucket + 1] > unordered(best.load(Ordering::Relaxed)) {
+            if let Some((wb, best, lon_cost)) = bound {
+                partial += column_dot(wb, tensor, bucket);
+                if partial + lon_cost > unordered(best.load(Ordering::Relaxed)) {
                     return Outcome { feasible, finished: false };
                 }
             }
@@ -561,7 +559,7 @@ fn evaluate(
 
 /// `Σ_k w[k][t]·c[k][t]` over the sub-costs that are not longitudinal-only (those are in the bound's suffix).
 #[inline]
-fn column_dot(wb: &[f64], tensor: &[f64; TENSOR_LEN], t: usize, _skip: usize) -> f64 {
+fn column_dot(wb: &[f64], tensor: &[f64; TENSOR_LEN], t: usize) -> f64 {
     let mut v = 0.0;
     for k in SubCost::ALL {
         if LON_ONLY.contains(&k) {

@@ -46,7 +46,7 @@ pub fn family(name: &str, seed: u64) -> Option<Episode> {
         }
         "overtake_slow" => {
             let road = straight(2, 3.5);
-            let (gap, v_slow) = (j(&mut rng, 40.0), j(&mut rng, 4.0));
+            let (gap, v_slow) = (j(&mut rng, 60.0), j(&mut rng, 5.0));
             let mut s = base(&road, 0, j(&mut rng, 14.0), 20.0);
             push_ob(&mut s, follower(&road, 1, ObstacleClass::Vehicle, CAR, &[(1.0, &move |t| (gap + v_slow * t, 0.0, v_slow))]));
             (s, Some(Behaviour::ChangeLeft))
