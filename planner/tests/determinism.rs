@@ -1,0 +1,52 @@
+//! The argmin is the brute-force minimum, and neither the bound nor the thread count changes it.
+
+use planner::{Planner, PlannerConfig, PruneMode, Weights};
+use scenarios::synthetic;
+
+fn pool(n: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap()
+}
+
+#[test]
+fn argmin_equals_the_brute_force_minimum() {
+    let weights = Weights::hand_set();
+    for ep in synthetic::suite(1) {
+        let planner = Planner::new(PlannerConfig::default()).unwrap();
+        let prepared = planner.prepare(&ep.snapshot).unwrap();
+        let plan = prepared.argmin(&weights).unwrap();
+        let all = prepared.all_costs();
+        let brute = (0..all.ids.len())
+            .filter(|&i| all.feasible[i])
+            .map(|i| {
+                let b = all.ids[i].behaviour.index();
+                (weights.behaviour(b).iter().zip(all.tensor(i)).map(|(w, c)| w * c).sum::<f64>(), all.ids[i])
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
+            .unwrap();
+        assert_eq!(plan.id, brute.1, "{}", ep.name);
+        assert!((plan.total - brute.0).abs() <= 1e-9 * brute.0.abs().max(1.0), "{}", ep.name);
+    }
+}
+
+#[test]
+fn same_plan_for_any_thread_count_and_with_or_without_bounds() {
+    let weights = Weights::hand_set();
+    let mut unbounded = PlannerConfig::default();
+    unbounded.branch_and_bound = false;
+    let mut cost_all = unbounded.clone();
+    cost_all.prune = PruneMode::CostAll;
+    for ep in synthetic::suite(2) {
+        let mut plans = Vec::new();
+        for threads in [1, 2, 3] {
+            for cfg in [PlannerConfig::default(), unbounded.clone(), cost_all.clone()] {
+                let planner = Planner::new(cfg).unwrap();
+                plans.push(pool(threads).install(|| planner.plan(&ep.snapshot, &weights).unwrap()));
+            }
+        }
+        for p in &plans[1..] {
+            assert_eq!(p.id, plans[0].id, "{}", ep.name);
+            assert_eq!(p.total.to_bits(), plans[0].total.to_bits(), "{}", ep.name);
+            assert_eq!(p.trajectory, plans[0].trajectory, "{}", ep.name);
+        }
+    }
+}

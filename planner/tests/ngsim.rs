@@ -1,0 +1,57 @@
+//! The CommonRoad importer on the NGSIM US-101 recordings shipped in `data/ngsim/`.
+
+use ipc_types::SubCost;
+use planner::{Planner, PlannerConfig, Weights};
+use scenarios::commonroad;
+
+#[test]
+fn every_shipped_file_imports_into_valid_episodes() {
+    let files = scenarios::ngsim_files();
+    assert_eq!(files.len(), 25, "data/ngsim holds the 25 US-101 files");
+    let mut total = 0;
+    for f in &files {
+        let eps = commonroad::load(f).unwrap();
+        for ep in &eps {
+            ep.snapshot.validate().unwrap_or_else(|e| panic!("{}: {e}", ep.name));
+            let human = ep.human.as_ref().unwrap();
+            assert!(human.len() > commonroad::MIN_FUTURE_STEPS, "{}: at least 3 s of future", ep.name);
+            assert!(ep.snapshot.lanes.len() >= 2, "{}: US-101 has 5-6 lanes", ep.name);
+        }
+        total += eps.len();
+    }
+    assert!(total > 300, "{total} episodes");
+}
+
+#[test]
+fn ngsim_episodes_plan_mostly_without_collision_and_near_the_human() {
+    // Predictions here are the other drivers' recorded futures: they do not react to the SDV, so
+    // a vehicle closing in from behind can make every candidate overlap. Most episodes must still
+    // be collision-free.
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let weights = Weights::hand_set();
+    let mut l2_1s = Vec::new();
+    let mut colliding = Vec::new();
+    for f in scenarios::ngsim_files().iter().take(6) {
+        for ep in commonroad::load(f).unwrap().iter().step_by(7) {
+            let p = planner.plan(&ep.snapshot, &weights).unwrap();
+            let overlap = p.sub_costs[SubCost::OverlapVehicle.index()];
+            if overlap > 0.0 {
+                colliding.push(ep.name.clone());
+            }
+            let h = &ep.human.as_ref().unwrap()[10];
+            let s = &p.trajectory[10];
+            l2_1s.push((h.x - s.x).hypot(h.y - s.y));
+        }
+    }
+    assert!(colliding.len() * 10 <= l2_1s.len(), "{} of {} overlap: {colliding:?}", colliding.len(), l2_1s.len());
+    l2_1s.sort_by(f64::total_cmp);
+    let median = l2_1s[l2_1s.len() / 2];
+    assert!(median < 1.5, "median L2 at 1 s is {median} m over {} episodes", l2_1s.len());
+}
+
+#[test]
+fn malformed_xml_is_an_error_not_a_panic() {
+    assert!(commonroad::parse("<commonRoad><lanelet id=\"x\"></commonRoad>", "bad").is_err());
+    assert!(matches!(commonroad::parse("<commonRoad></commonRoad>", "empty"), Err(commonroad::ImportError::NoLanelets)));
+    assert!(commonroad::load(std::path::Path::new("/nonexistent.xml")).is_err());
+}

@@ -1,0 +1,275 @@
+//! Each sub-cost against a value worked out by hand on a constructed case.
+
+use ipc_types::{
+    Behaviour, Crosswalk, EgoState, Lane, ObstacleClass, Point2, SignalState, Snapshot, SpeedZone, StopLine, SubCost,
+    TrafficSignal, NO_LANE, NO_SIGNAL,
+};
+use planner::costs::obstacle::{Discs, clearance};
+use planner::costs::{self, Acc, Step};
+use planner::world::{self, BehaviourWorld, ObstacleEntry, YieldPoint};
+use planner::{PlannerConfig, TENSOR_LEN};
+use scenarios::road::straight_mover;
+
+const DT: f64 = 0.1;
+
+/// One straight lane along +x from x = −30 (so path s = x + 30), 3.5 m wide, limit 10 m/s.
+fn snapshot() -> Box<Snapshot> {
+    let mut s = Snapshot::new_boxed();
+    let mut lane = Lane { width: 3.5, left: NO_LANE, right: NO_LANE, on_route: 1, ..Lane::default() };
+    for i in 0..=200 {
+        lane.centre.push(Point2 { x: -30.0 + 2.0 * i as f64, y: 0.0 }).unwrap();
+    }
+    lane.speed_zones.push(SpeedZone { s_start: 0.0, limit: 10.0 }).unwrap();
+    s.lanes.push(lane).unwrap();
+    s.ego = EgoState { v: 10.0, ..EgoState::default() };
+    s.ego_length = 4.5;
+    s.ego_width = 1.8;
+    s
+}
+
+fn world_of(s: &Snapshot) -> BehaviourWorld {
+    let cfg = PlannerConfig::default();
+    let paths = world::lane_paths(s, &cfg);
+    let p = paths[0].as_ref().unwrap();
+    world::prepare(s, &cfg, Behaviour::KeepLane, 0, p, p)
+}
+
+/// The SDV at `x` (on the lane centre unless `d` says otherwise), heading +x, at 10 m/s.
+fn step(x: f64, d: f64) -> Step {
+    Step {
+        i: 1,
+        s: x + 30.0,
+        s_prev: x + 29.0,
+        d,
+        path_cos: 1.0,
+        path_sin: 0.0,
+        x,
+        y: d,
+        cos: 1.0,
+        sin: 0.0,
+        prev_x: x - 1.0,
+        prev_y: d,
+        prev_cos: 1.0,
+        prev_sin: 0.0,
+        v: 10.0,
+        ..Step::default()
+    }
+}
+
+fn run(f: impl FnOnce(&mut Acc)) -> [f64; TENSOR_LEN] {
+    let mut t = [0.0; TENSOR_LEN];
+    let mut acc = Acc { tensor: &mut t, bucket: 3, dt: DT };
+    f(&mut acc);
+    t
+}
+
+fn val(t: &[f64; TENSOR_LEN], k: SubCost) -> f64 {
+    costs::sum_over_time(t)[k.index()]
+}
+
+fn close(a: f64, b: f64) {
+    assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()), "{a} vs {b}");
+}
+
+fn entry(x: f64, y: f64, hl: f64, hw: f64, class: usize, p: f64) -> ObstacleEntry {
+    ObstacleEntry {
+        x,
+        y,
+        cos: 1.0,
+        sin: 0.0,
+        prev_x: x,
+        prev_y: y,
+        prev_cos: 1.0,
+        prev_sin: 0.0,
+        half_length: hl,
+        half_width: hw,
+        reach: hl.hypot(hw),
+        fs: x + 30.0,
+        fd: y,
+        v_along: 0.0,
+        probability: p,
+        class,
+        obstacle: 0,
+        mode: 0,
+    }
+}
+
+#[test]
+fn overlap_is_the_mode_probability_per_step() {
+    let w = world_of(&snapshot());
+    let cfg = PlannerConfig::default();
+    let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
+    for (class, k) in [(0, SubCost::OverlapVehicle), (1, SubCost::OverlapPedestrian), (2, SubCost::OverlapCyclist)] {
+        let e = entry(13.0, 0.5, 2.0, 0.9, class, 0.4);
+        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &w, &cfg.costs, &discs, acc));
+        close(val(&t, k), 0.4 * DT);
+    }
+}
+
+#[test]
+fn overlap_catches_a_fast_crossing_obstacle_between_two_steps() {
+    let w = world_of(&snapshot());
+    let cfg = PlannerConfig::default();
+    let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
+    // A 1 m box crossing at 50 m/s: 2.5 m right of the SDV at the previous step, 2.5 m left now.
+    let mut e = entry(10.0, 2.5, 0.5, 0.5, 0, 1.0);
+    e.prev_y = -2.5;
+    e.cos = 0.0;
+    e.sin = 1.0;
+    e.prev_cos = 0.0;
+    e.prev_sin = 1.0;
+    let mut st = step(10.0, 0.0);
+    st.prev_x = 10.0; // the SDV stands still
+    let now = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, 2.5, 0.0, 1.0), 0.5, 0.5);
+    let before = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, -2.5, 0.0, 1.0), 0.5, 0.5);
+    assert!(now > 0.0 && before > 0.0, "clear at both evaluation steps");
+    let t = run(|acc| costs::obstacle::add(&st, &[e], &w, &cfg.costs, &discs, acc));
+    close(val(&t, SubCost::OverlapVehicle), DT);
+}
+
+#[test]
+fn safety_distance_is_the_squared_violation_times_speed() {
+    let w = world_of(&snapshot());
+    let cfg = PlannerConfig::default();
+    let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
+    for (class, k) in [(0, SubCost::DistanceVehicle), (1, SubCost::DistancePedestrian), (2, SubCost::DistanceCyclist)] {
+        // Aligned box beside the SDV: clearance = y − 0.9 (box half width) − circle radius = 0.3.
+        let y = 0.9 + discs.radius + 0.3;
+        let e = entry(10.0, y, 2.0, 0.9, class, 0.5);
+        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &w, &cfg.costs, &discs, acc));
+        let viol: f64 = cfg.costs.safety_distance[class] - 0.3;
+        close(val(&t, k), 0.5 * 10.0 * viol * viol * DT);
+        assert_eq!(val(&t, SubCost::OverlapVehicle), 0.0);
+    }
+}
+
+#[test]
+fn driving_path_and_lane_boundaries() {
+    let w = world_of(&snapshot());
+    let p = PlannerConfig::default().costs;
+    let t = run(|acc| costs::path::add(&step(10.0, 1.2), &w, &p, acc));
+    close(val(&t, SubCost::DrivingPath), 1.44 * DT);
+    close(val(&t, SubCost::LaneBoundaryLeft), (1.2f64 + 0.9 - 1.75).powi(2) * DT);
+    assert_eq!(val(&t, SubCost::LaneBoundaryRight), 0.0);
+    let t = run(|acc| costs::path::add(&step(10.0, -1.0), &w, &p, acc));
+    close(val(&t, SubCost::LaneBoundaryRight), (1.0f64 + 0.9 - 1.75).powi(2) * DT);
+}
+
+#[test]
+fn headway_is_the_gap_violation_weighted_by_lateral_overlap() {
+    let w = world_of(&snapshot());
+    let p = PlannerConfig::default().costs;
+    let mut lead = entry(30.0, 0.0, 2.25, 0.9, 0, 1.0);
+    lead.v_along = 5.0;
+    // need = 10²/(2·3) − 5²/(2·6) + 10·0.5 + 3 ; gap = 20 − 2.25 − 2.25
+    let need = 100.0 / 6.0 - 25.0 / 12.0 + 5.0 + 3.0;
+    let viol: f64 = need - 15.5;
+    let t = run(|acc| costs::headway::add(&step(10.0, 0.0), &[lead], &w, &p, acc));
+    close(val(&t, SubCost::Headway), viol * viol * DT);
+    // Lateral extents 0.25 m apart with a 0.5 m fade: weight 1 − 0.5²·(3 − 2·0.5) = 0.5.
+    lead.fd = 1.8 + 0.25;
+    lead.y = lead.fd;
+    let t = run(|acc| costs::headway::add(&step(10.0, 0.0), &[lead], &w, &p, acc));
+    close(val(&t, SubCost::Headway), 0.5 * viol * viol * DT);
+}
+
+#[test]
+fn yield_is_the_squared_overshoot_of_the_stopping_point_while_active() {
+    let mut w = world_of(&snapshot());
+    let mut active = [0u64; 2];
+    world::mask_set(&mut active, 1);
+    w.yields = vec![YieldPoint { kind: SubCost::YieldCrossingVehicle, s_stop: 40.0, probability: 0.3, active }];
+    // Front at s = 39.75 + 2.25 = 42: 2 m past the point.
+    let t = run(|acc| costs::yielding::add(1, 39.75, &w, acc));
+    close(val(&t, SubCost::YieldCrossingVehicle), 0.3 * 4.0 * DT);
+    let t = run(|acc| costs::yielding::add(2, 39.75, &w, acc));
+    assert_eq!(val(&t, SubCost::YieldCrossingVehicle), 0.0, "inactive at step 2");
+}
+
+#[test]
+fn yield_points_come_from_signals_stop_signs_crosswalks_and_crossing_vehicles() {
+    let cfg = PlannerConfig::default();
+    let mut s = snapshot();
+    s.signals.push(TrafficSignal { id: 7, state: SignalState::Red.code(), time_to_change: 2.0, ..Default::default() }).unwrap();
+    s.stop_lines.push(StopLine { s: 70.0, lane: 0, signal: 0, ..Default::default() }).unwrap();
+    s.stop_lines.push(StopLine { s: 90.0, lane: 0, signal: NO_SIGNAL, ..Default::default() }).unwrap();
+    s.crosswalks
+        .push(Crosswalk { corners: [(50.0, -3.0), (54.0, -3.0), (54.0, 3.0), (50.0, 3.0)].map(|(x, y)| Point2 { x, y }) })
+        .unwrap();
+    s.obstacles.push(straight_mover(1, ObstacleClass::Pedestrian, (0.5, 0.5), (52.0, -2.0), 1.57, 1.0)).unwrap();
+    // A car crossing 60 m ahead, from the right, at 10 m/s.
+    s.obstacles.push(straight_mover(2, ObstacleClass::Vehicle, (4.5, 1.8), (60.0, -20.0), std::f64::consts::FRAC_PI_2, 10.0)).unwrap();
+    let w = world_of(&s);
+    let find = |k: SubCost| w.yields.iter().find(|y| y.kind == k).unwrap_or_else(|| panic!("no {k:?}"));
+    let red = find(SubCost::YieldRedSignal);
+    close(red.s_stop, 70.0 - cfg.costs.stop_margin);
+    assert!(world::mask_get(&red.active, 20) && !world::mask_get(&red.active, 21), "red for 2 s");
+    close(find(SubCost::YieldStopLine).s_stop, 90.0 - cfg.costs.stop_margin);
+    close(find(SubCost::YieldPedestrian).s_stop, 80.0 - cfg.costs.stop_margin);
+    let cross = find(SubCost::YieldCrossingVehicle);
+    close(cross.s_stop, 90.0 - 2.25f64.hypot(0.9) - cfg.costs.stop_margin);
+    // It reaches the lane (|y| ≤ 1.75 + reach) after about 1.5 s, and yielding starts 1 s before.
+    assert!(!world::mask_get(&cross.active, 0) && world::mask_get(&cross.active, 10));
+}
+
+#[test]
+fn route_lane_changes_and_lane_end() {
+    let mut s = snapshot();
+    s.lanes.as_mut_slice()[0].route_changes = -2;
+    s.lanes.as_mut_slice()[0].ends = 1;
+    s.lanes.as_mut_slice()[0].distance_to_end = 50.0;
+    let w = world_of(&s);
+    let p = PlannerConfig::default().costs;
+    // Lane end at s = 30 + 50 = 80; front at 40 + 30 + 2.25: 7.75 m left, threshold 60.
+    let t = run(|acc| costs::route::add(&step(40.0, 0.0), &w, &p, acc));
+    close(val(&t, SubCost::RouteLaneChanges), 2.0 * DT);
+    close(val(&t, SubCost::RouteLaneEnd), (60.0f64 - 7.75).powi(2) * DT);
+}
+
+#[test]
+fn speed_limit_cost_to_go_and_progress() {
+    let mut s = snapshot();
+    s.lanes.as_mut_slice()[0].speed_zones.push(SpeedZone { s_start: 80.0, limit: 5.0 }).unwrap();
+    let w = world_of(&s);
+    let p = PlannerConfig::default().costs;
+    let mut st = step(10.0, 0.0);
+    st.v = 15.0;
+    // Front at 42.25; zone at 80: gap 37.75; needed (225 − 25)/(2·37.75); comfortable 2.
+    let needed = 200.0 / 75.5;
+    let t = run(|acc| costs::speed::add(&st, &w, &p, acc));
+    close(val(&t, SubCost::SpeedLimit), 25.0 * DT);
+    close(val(&t, SubCost::CostToGo), (needed - 2.0f64).powi(2) * DT);
+    let t = run(|acc| acc.add(SubCost::Progress, costs::speed::progress(41.5, 40.0, DT)));
+    close(val(&t, SubCost::Progress), -1.5);
+}
+
+#[test]
+fn dynamics_terms() {
+    let p = PlannerConfig::default().costs;
+    let st = Step { jerk: 3.0, a: -4.0, lat_acc: 3.0, lat_jerk: -3.0, kappa: 0.1, kappa_dot: 0.2, wrench: 0.5, ..step(0.0, 0.0) };
+    let t = run(|acc| costs::dynamics::add(&st, &p, acc));
+    close(val(&t, SubCost::Jerk), 9.0 * DT);
+    close(val(&t, SubCost::JerkViolation), 0.25 * DT);
+    close(val(&t, SubCost::Acceleration), 16.0 * DT);
+    close(val(&t, SubCost::AccelerationViolation), 1.0 * DT);
+    close(val(&t, SubCost::LateralAcceleration), 9.0 * DT);
+    close(val(&t, SubCost::LateralAccelerationViolation), 0.25 * DT);
+    close(val(&t, SubCost::LateralJerk), 9.0 * DT);
+    close(val(&t, SubCost::LateralJerkViolation), 0.25 * DT);
+    close(val(&t, SubCost::Curvature), 0.01 * DT);
+    close(val(&t, SubCost::Twist), 0.04 * DT);
+    close(val(&t, SubCost::Wrench), 0.25 * DT);
+}
+
+#[test]
+fn buckets_split_the_horizon_evenly() {
+    let n = 100;
+    let mut counts = [0; 21];
+    for i in 1..=n {
+        counts[costs::bucket_of(i, n)] += 1;
+    }
+    assert!(counts.iter().all(|&c| (4..=5).contains(&c)), "{counts:?}");
+    assert_eq!(costs::bucket_of(n, n), 20);
+    assert_eq!(costs::bucket_of(1, 30), 0);
+    assert_eq!(costs::bucket_of(30, 30), 20);
+}
