@@ -5,7 +5,7 @@ use core::marker::PhantomData;
 
 use bytemuck::Zeroable;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
-use serde::de::{Deserialize, Deserializer, SeqAccess, Visitor};
+use serde::de::{Deserialize, DeserializeSeed, Deserializer, SeqAccess, Visitor};
 use serde::ser::{Serialize, SerializeSeq, Serializer};
 
 /// Returned by [`Bounded::push`] when the vector is full.
@@ -144,6 +144,48 @@ where
             }
         }
         deserializer.deserialize_seq(BoundedVisitor::<T, N>(PhantomData))
+    }
+
+    /// Decodes straight into existing storage: a snapshot is hundreds of KiB, and building it
+    /// by value would put several copies of it on the stack.
+    fn deserialize_in_place<D: Deserializer<'de>>(deserializer: D, place: &mut Self) -> Result<(), D::Error> {
+        struct InPlace<'a, T, const N: usize>(&'a mut Bounded<T, N>);
+        struct Slot<'a, T>(&'a mut T);
+        impl<'de, T: Deserialize<'de>> DeserializeSeed<'de> for Slot<'_, T> {
+            type Value = ();
+            fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+                T::deserialize_in_place(d, self.0)
+            }
+        }
+        impl<'de, T, const N: usize> Visitor<'de> for InPlace<'_, T, N>
+        where
+            T: Deserialize<'de> + Copy + Zeroable,
+        {
+            type Value = ();
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write!(f, "a sequence of at most {N} items")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+                let v = self.0;
+                v.len = 0;
+                loop {
+                    let len = v.len as usize;
+                    if len == N {
+                        // Full: anything more is an error, nothing is the end.
+                        if seq.next_element::<serde::de::IgnoredAny>()?.is_some() {
+                            return Err(serde::de::Error::invalid_length(N + 1, &"at most the capacity"));
+                        }
+                        return Ok(());
+                    }
+                    v.items[len] = T::zeroed();
+                    if seq.next_element_seed(Slot(&mut v.items[len]))?.is_none() {
+                        return Ok(());
+                    }
+                    v.len = (len + 1) as u32;
+                }
+            }
+        }
+        deserializer.deserialize_seq(InPlace(place))
     }
 }
 

@@ -268,4 +268,11 @@ impl Snapshot {
     pub fn new_boxed() -> Box<Snapshot> {
         bytemuck::zeroed_box()
     }
+
+    /// Decodes a serde-encoded snapshot (postcard, JSON, ...) directly into heap storage.
+    pub fn decode_boxed<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<Box<Snapshot>, D::Error> {
+        let mut s = Snapshot::new_boxed();
+        Snapshot::deserialize_in_place(deserializer, &mut s)?;
+        Ok(s)
+    }
 }
