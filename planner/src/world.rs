@@ -118,6 +118,10 @@ pub struct BehaviourWorld {
     pub yields: Vec<YieldPoint>,
     pub ego_half_length: f64,
     pub ego_half_width: f64,
+    /// Half diagonal of the SDV footprint.
+    pub ego_reach: f64,
+    /// Largest safety distance of any class.
+    pub max_safety: f64,
 }
 
 impl BehaviourWorld {
@@ -283,6 +287,8 @@ pub fn prepare(
         yields,
         ego_half_length,
         ego_half_width: snapshot.ego_width / 2.0,
+        ego_reach: ego_half_length.hypot(snapshot.ego_width / 2.0),
+        max_safety: cfg.costs.safety_distance.iter().fold(0.0, |a: f64, b| a.max(*b)),
     }
 }
 

@@ -34,7 +34,12 @@ pub fn lateral_weight(sep: f64, fade: f64) -> f64 {
 pub fn add(step: &Step, entries: &[ObstacleEntry], w: &BehaviourWorld, p: &CostParams, acc: &mut Acc) {
     let v = step.v.max(0.0);
     let mut total = 0.0;
+    // No leader farther than the gap needed behind a stopped one can be violated (sorted by `fs`).
+    let reach = required_gap(v, 0.0, p) + w.ego_half_length + w.max_reach;
     for e in entries {
+        if e.fs - step.s > reach {
+            break;
+        }
         // Pedestrians do not lead; they are kept clear of by distance, overlap and yield.
         if e.fs <= step.s || e.class == 1 {
             continue;

@@ -48,7 +48,8 @@ pub fn point_box_distance(px: f64, py: f64, bx: f64, by: f64, bc: f64, bs: f64, 
     if lx <= 0.0 && ly <= 0.0 {
         lx.max(ly)
     } else {
-        lx.max(0.0).hypot(ly.max(0.0))
+        let (qx, qy) = (lx.max(0.0), ly.max(0.0));
+        (qx * qx + qy * qy).sqrt()
     }
 }
 
@@ -80,7 +81,7 @@ pub fn collides_between(step: &Step, e: &ObstacleEntry, discs: &Discs, clear_now
     let ego_rot = (step.sin * step.prev_cos - step.cos * step.prev_sin).abs();
     let obs_rot = (e.sin * e.prev_cos - e.cos * e.prev_sin).abs();
     let reach_e = discs.offsets[discs.count - 1].abs();
-    let sweep = rel_dx.hypot(rel_dy) + ego_rot * reach_e + obs_rot * e.reach;
+    let sweep = (rel_dx * rel_dx + rel_dy * rel_dy).sqrt() + ego_rot * reach_e + obs_rot * e.reach;
     if clear_now > sweep {
         return false; // clearance shrinks by at most `sweep` over the step
     }
@@ -108,10 +109,14 @@ pub fn collides_between(step: &Step, e: &ObstacleEntry, discs: &Discs, clear_now
 
 #[inline(always)]
 pub fn add(step: &Step, entries: &[ObstacleEntry], w: &BehaviourWorld, p: &CostParams, discs: &Discs, acc: &mut Acc) {
-    let ego_reach = w.ego_half_length.hypot(w.ego_half_width);
+    let far = w.ego_reach + w.max_reach + w.max_safety + 4.0;
     for e in entries {
+        // Entries are sorted by `fs`: past this one, every later one is farther ahead.
+        if e.fs - step.s > far {
+            break;
+        }
         // Frenet prefilter: beyond this, neither overlap nor a safety-distance violation is possible.
-        let lim = ego_reach + e.reach + p.safety_distance[e.class] + 4.0;
+        let lim = w.ego_reach + e.reach + p.safety_distance[e.class] + 4.0;
         if (e.fd - step.d).abs() > lim || (e.fs - step.s).abs() > lim {
             continue;
         }
