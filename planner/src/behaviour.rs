@@ -15,10 +15,10 @@ use ipc_types::{
 use rayon::prelude::*;
 
 use crate::config::{ConfigError, LongitudinalMid, PlannerConfig, PruneMode};
-use crate::costs::{self, Acc, Step, bucket_of, obstacle::Discs};
+use crate::costs::{self, BucketRow, Sink, Step, bucket_of, obstacle::Discs};
 use crate::path::{FrenetState, PathError, frenet_to_cartesian};
 use crate::poly::Stitched;
-use crate::weights::{TENSOR_LEN, Weights};
+use crate::weights::{TENSOR_LEN, Weights, tensor_index};
 use crate::world::{self, BehaviourWorld};
 
 /// Why a snapshot could not be planned in.
@@ -35,6 +35,7 @@ pub enum PlanError {
 /// Sub-costs that depend only on the longitudinal profile, precomputed once per profile.
 const LON_ONLY: [SubCost; 5] =
     [SubCost::Progress, SubCost::YieldPedestrian, SubCost::YieldCrossingVehicle, SubCost::YieldStopLine, SubCost::YieldRedSignal];
+
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LonParams {
@@ -63,6 +64,8 @@ pub struct LonProfiles {
     pub feasible: Vec<bool>,
     /// The [`LON_ONLY`] rows of the cost tensor, `[profile][row][bucket]`.
     base: Vec<[[f64; NUM_TIME_BUCKETS]; LON_ONLY.len()]>,
+    /// Time bucket of each step.
+    buckets: Vec<u8>,
 }
 
 impl LonProfiles {
@@ -398,7 +401,7 @@ fn lon_only_cost(set: &BehaviourSet, li: usize, wb: &[f64]) -> f64 {
     let mut v = 0.0;
     for (r, k) in LON_ONLY.iter().enumerate() {
         for (t, c) in base[r].iter().enumerate() {
-            v += wb[k.index() * NUM_TIME_BUCKETS + t] * c;
+            v += wb[tensor_index(k.index(), t)] * c;
         }
     }
     v
@@ -408,8 +411,8 @@ fn lon_only_cost(set: &BehaviourSet, li: usize, wb: &[f64]) -> f64 {
 fn lon_estimate(set: &BehaviourSet, li: usize, wb: &[f64], cfg: &PlannerConfig) -> f64 {
     let base = lon_only_cost(set, li, wb);
     let st = set.lon.stride;
-    let w_acc = wb[SubCost::Acceleration.index() * NUM_TIME_BUCKETS];
-    let w_lim = wb[SubCost::SpeedLimit.index() * NUM_TIME_BUCKETS];
+    let w_acc = wb[tensor_index(SubCost::Acceleration.index(), 0)];
+    let w_lim = wb[tensor_index(SubCost::SpeedLimit.index(), 0)];
     let mut extra = 0.0;
     for k in 1..st {
         let (v, a, s) = (set.lon.v[li * st + k], set.lon.a[li * st + k], set.lon.s[li * st + k]);
@@ -461,11 +464,7 @@ fn evaluate(
     let dt = cfg.dt;
     let n = lon.stride - 1;
     let base = li * lon.stride;
-    tensor.fill(0.0);
-    for (r, k) in LON_ONLY.iter().enumerate() {
-        let row = k.index() * NUM_TIME_BUCKETS;
-        tensor[row..row + NUM_TIME_BUCKETS].copy_from_slice(&lon.base[li][r]);
-    }
+    // The tensor is written bucket by bucket below; nothing needs clearing.
     let mut feasible = lon.feasible[li];
     if !feasible && prune == PruneMode::Skip {
         return Outcome { feasible, finished: false };
@@ -479,6 +478,8 @@ fn evaluate(
     let mut plat = ego.v * ego.v * ego.kappa;
     let mut partial = 0.0;
     let mut bucket = 0;
+    let mut row = BucketRow { row: [0.0; NUM_SUB_COSTS] };
+    let lon_base = &lon.base[li];
     let s0 = w.start.s;
     for i in 1..=n {
         let s = lon.s[base + i];
@@ -505,10 +506,11 @@ fn evaluate(
                 return Outcome { feasible, finished: false };
             }
         }
-        let b = bucket_of(i, n);
+        let b = cfg_bucket(&lon.buckets, i);
         if b != bucket {
-            if let Some((wb, best, lon_cost)) = bound {
-                partial += column_dot(wb, tensor, bucket);
+            let stepped = flush(&mut row, lon_base, tensor, bucket, b, dt, bound.map(|x| x.0));
+            if let Some((_, best, lon_cost)) = bound {
+                partial += stepped;
                 if partial + lon_cost > unordered(best.load(Ordering::Relaxed)) {
                     return Outcome { feasible, finished: false };
                 }
@@ -541,34 +543,56 @@ fn evaluate(
         };
         let (lo, hi) = windows[i];
         let near = &w.step_entries(i)[lo as usize..hi as usize];
-        let mut acc = Acc { tensor, bucket: b, dt };
-        costs::obstacle::add(&step, near, w, &cfg.costs, discs, &mut acc);
-        costs::path::add(&step, w, &cfg.costs, &mut acc);
-        costs::headway::add(&step, near, w, &cfg.costs, &mut acc);
-        costs::route::add(&step, w, &cfg.costs, &mut acc);
-        costs::speed::add(&step, w, &cfg.costs, &mut acc);
-        costs::dynamics::add(&step, &cfg.costs, &mut acc);
+        costs::obstacle::add(&step, near, w, &cfg.costs, discs, &mut row);
+        costs::path::add(&step, w, &cfg.costs, &mut row);
+        costs::headway::add(&step, near, w, &cfg.costs, &mut row);
+        costs::route::add(&step, w, &cfg.costs, &mut row);
+        costs::speed::add(&step, w, &cfg.costs, &mut row);
+        costs::dynamics::add(&step, &cfg.costs, &mut row);
         if let Some(o) = out.as_deref_mut() {
             o.push(EgoState { x: c.x, y: c.y, theta: c.theta(), kappa: c.kappa, v: c.v, a: c.a, kappa_dot: kdot });
         }
         (px, py, pc, ps) = (c.x, c.y, c.cos, c.sin);
         (pa, pk, pkd, plat) = (c.a, c.kappa, kdot, lat_acc);
     }
+    flush(&mut row, lon_base, tensor, bucket, NUM_TIME_BUCKETS, dt, None);
     Outcome { feasible, finished: true }
 }
 
-/// `Σ_k w[k][t]·c[k][t]` over the sub-costs that are not longitudinal-only (those are in the bound's suffix).
+#[inline(always)]
+fn cfg_bucket(buckets: &[u8], i: usize) -> usize {
+    buckets[i] as usize
+}
+
+/// Writes bucket `t` into the tensor: the stepped sub-costs accumulated in `row` (× dt) and the
+/// precomputed longitudinal-only ones, plus rows of only the latter for any bucket before `next`
+/// that no step fell into. Returns the weighted sum of the stepped part when weights are given.
 #[inline]
-fn column_dot(wb: &[f64], tensor: &[f64; TENSOR_LEN], t: usize) -> f64 {
-    let mut v = 0.0;
-    for k in SubCost::ALL {
-        if LON_ONLY.contains(&k) {
-            continue;
+fn flush(
+    row: &mut BucketRow,
+    lon_base: &[[f64; NUM_TIME_BUCKETS]; LON_ONLY.len()],
+    tensor: &mut [f64; TENSOR_LEN],
+    t: usize,
+    next: usize,
+    dt: f64,
+    weights: Option<&[f64]>,
+) -> f64 {
+    let mut stepped = 0.0;
+    for tb in t..next.max(t + 1) {
+        let out = &mut tensor[tensor_index(0, tb)..tensor_index(0, tb) + NUM_SUB_COSTS];
+        for (o, r) in out.iter_mut().zip(row.row.iter()) {
+            *o = r * dt;
         }
-        let idx = k.index() * NUM_TIME_BUCKETS + t;
-        v += wb[idx] * tensor[idx];
+        if let Some(w) = weights {
+            let wrow = &w[tensor_index(0, tb)..tensor_index(0, tb) + NUM_SUB_COSTS];
+            stepped += wrow.iter().zip(out.iter()).map(|(a, b)| a * b).sum::<f64>();
+        }
+        for (r, k) in LON_ONLY.iter().enumerate() {
+            out[k.index()] = lon_base[r][tb];
+        }
+        row.row = [0.0; NUM_SUB_COSTS];
     }
-    v
+    stepped
 }
 
 fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles {
@@ -623,19 +647,17 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
             }
         }
         // Longitudinal-only rows: progress and the yield stopping points.
-        let mut t = [0.0; TENSOR_LEN];
         for k in 1..=n {
-            let b = bucket_of(k, n);
-            let mut acc = Acc { tensor: &mut t, bucket: b, dt: cfg.dt };
-            acc.add(SubCost::Progress, costs::speed::progress(s[i * stride + k], s[i * stride + k - 1], cfg.dt));
-            costs::yielding::add(k, s[i * stride + k], w, &mut acc);
-        }
-        for (r, kk) in LON_ONLY.iter().enumerate() {
-            let row = kk.index() * NUM_TIME_BUCKETS;
-            base[i][r].copy_from_slice(&t[row..row + NUM_TIME_BUCKETS]);
+            let mut row = BucketRow { row: [0.0; NUM_SUB_COSTS] };
+            row.add(SubCost::Progress, costs::speed::progress(s[i * stride + k], s[i * stride + k - 1], cfg.dt));
+            costs::yielding::add(k, s[i * stride + k], w, &mut row);
+            for (r, kk) in LON_ONLY.iter().enumerate() {
+                base[i][r][bucket_of(k, n)] += row.row[kk.index()] * cfg.dt;
+            }
         }
     }
-    LonProfiles { stride, params, s, v, a, feasible, base }
+    let buckets = (0..stride).map(|k| if k == 0 { 0 } else { bucket_of(k, n) as u8 }).collect();
+    LonProfiles { stride, params, s, v, a, feasible, base, buckets }
 }
 
 fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LatProfiles {

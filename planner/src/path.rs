@@ -110,6 +110,11 @@ impl ReferencePath {
             }
             theta[i] = t;
         }
+        // One-sided differences give the chord heading half a knot inwards: extrapolate instead.
+        if n >= 4 {
+            theta[0] = 2.0 * theta[1] - theta[2];
+            theta[n - 1] = 2.0 * theta[n - 2] - theta[n - 3];
+        }
         let half = (smoothing / h).round() as usize;
         let smoothed: Vec<f64> = (0..n)
             .map(|i| {
@@ -145,14 +150,14 @@ impl ReferencePath {
     #[inline]
     pub fn eval(&self, s: f64) -> PathPoint {
         let last = self.knots.len() - 1;
-        let (i, u) = if s <= 0.0 {
+        let (i, u) = if s < 0.0 {
             (0, s)
         } else {
             let i = ((s / self.h) as usize).min(last);
             (i, s - i as f64 * self.h)
         };
         let k = &self.knots[i];
-        let kappa = if s <= 0.0 || i == last { 0.0 } else { k.kappa };
+        let kappa = if s < 0.0 || i == last { 0.0 } else { k.kappa };
         let xk = kappa * u;
         let (sf, cf) = arc_factors(xk);
         let x = k.x + u * (k.cos * sf - k.sin * cf);

@@ -6,6 +6,14 @@ use serde::{Deserialize, Serialize};
 /// Entries of one behaviour's weights (and of one candidate's cost tensor): sub-cost × bucket.
 pub const TENSOR_LEN: usize = NUM_SUB_COSTS * NUM_TIME_BUCKETS;
 
+/// Where sub-cost `k` of bucket `t` lives in a cost tensor or a behaviour's weights. Tensors are
+/// bucket-major (`[t][k]`) so that the costing loop writes each finished bucket as one
+/// contiguous row.
+#[inline(always)]
+pub const fn tensor_index(k: usize, t: usize) -> usize {
+    t * NUM_SUB_COSTS + k
+}
+
 /// Which entries of the full `3 × 30 × 21` tensor are free parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum WeightLayout {
@@ -75,7 +83,7 @@ impl Weights {
         for b in 0..NUM_BEHAVIOURS {
             for k in 0..NUM_SUB_COSTS {
                 for t in 0..NUM_TIME_BUCKETS {
-                    full[b * TENSOR_LEN + k * NUM_TIME_BUCKETS + t] = params[layout.parameter_index(b, k, t)];
+                    full[b * TENSOR_LEN + tensor_index(k, t)] = params[layout.parameter_index(b, k, t)];
                 }
             }
         }
@@ -111,10 +119,10 @@ impl Weights {
 
     #[inline]
     pub fn get(&self, b: usize, k: usize, t: usize) -> f64 {
-        self.full[b * TENSOR_LEN + k * NUM_TIME_BUCKETS + t]
+        self.full[b * TENSOR_LEN + tensor_index(k, t)]
     }
 
-    /// Behaviour `b`'s weights as a `[sub-cost][bucket]` slice, the layout of a cost tensor.
+    /// Behaviour `b`'s weights in the layout of a cost tensor (see [`tensor_index`]).
     #[inline]
     pub fn behaviour(&self, b: usize) -> &[f64] {
         &self.full[b * TENSOR_LEN..(b + 1) * TENSOR_LEN]
@@ -132,7 +140,7 @@ impl Weights {
         let mut g = vec![0.0; self.layout.parameter_count()];
         for k in 0..NUM_SUB_COSTS {
             for t in 0..NUM_TIME_BUCKETS {
-                g[self.layout.parameter_index(b, k, t)] += tensor[k * NUM_TIME_BUCKETS + t];
+                g[self.layout.parameter_index(b, k, t)] += tensor[tensor_index(k, t)];
             }
         }
         g
@@ -216,7 +224,7 @@ mod tests {
             *v = i as f64;
         }
         let g = w.parameter_gradient(1, &c);
-        let expected: f64 = (0..NUM_TIME_BUCKETS).map(|t| (4 * NUM_TIME_BUCKETS + t) as f64).sum();
+        let expected: f64 = (0..NUM_TIME_BUCKETS).map(|t| tensor_index(4, t) as f64).sum();
         assert_eq!(g[4], expected);
     }
 

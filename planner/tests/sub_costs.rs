@@ -5,7 +5,7 @@ use ipc_types::{
     TrafficSignal, NO_LANE, NO_SIGNAL,
 };
 use planner::costs::obstacle::{Discs, clearance};
-use planner::costs::{self, Acc, Step};
+use planner::costs::{self, Acc, Sink, Step};
 use planner::world::{self, BehaviourWorld, ObstacleEntry, YieldPoint};
 use planner::{PlannerConfig, TENSOR_LEN};
 use scenarios::road::straight_mover;

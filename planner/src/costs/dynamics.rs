@@ -7,11 +7,11 @@
 
 use ipc_types::SubCost::*;
 
-use super::{Acc, Step, sq, viol2};
+use super::{Sink, Step, sq, viol2};
 use crate::config::CostParams;
 
 #[inline(always)]
-pub fn add(step: &Step, p: &CostParams, acc: &mut Acc) {
+pub fn add(step: &Step, p: &CostParams, acc: &mut impl Sink) {
     acc.add(Jerk, sq(step.jerk));
     acc.add(JerkViolation, viol2(step.jerk.abs() - p.comfort_jerk));
     acc.add(Acceleration, sq(step.a));

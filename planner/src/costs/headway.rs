@@ -5,7 +5,7 @@
 
 use ipc_types::SubCost::Headway;
 
-use super::{Acc, Step, viol2};
+use super::{Sink, Step, viol2};
 use crate::config::CostParams;
 use crate::world::{BehaviourWorld, ObstacleEntry};
 
@@ -31,7 +31,7 @@ pub fn lateral_weight(sep: f64, fade: f64) -> f64 {
 }
 
 #[inline(always)]
-pub fn add(step: &Step, entries: &[ObstacleEntry], w: &BehaviourWorld, p: &CostParams, acc: &mut Acc) {
+pub fn add(step: &Step, entries: &[ObstacleEntry], w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
     let v = step.v.max(0.0);
     let mut total = 0.0;
     // No leader farther than the gap needed behind a stopped one can be violated (sorted by `fs`).

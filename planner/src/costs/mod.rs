@@ -14,7 +14,7 @@ pub mod yielding;
 
 use ipc_types::{NUM_SUB_COSTS, NUM_TIME_BUCKETS, SubCost};
 
-use crate::weights::TENSOR_LEN;
+use crate::weights::{TENSOR_LEN, tensor_index};
 
 /// One evaluated state of a candidate and what the dynamics need from the one before.
 #[derive(Debug, Clone, Copy, Default)]
@@ -46,10 +46,15 @@ pub struct Step {
     pub lat_jerk: f64,
 }
 
-/// Time bucket of step `i` of `n`: buckets split (0, T] into 21 equal spans.
+/// Time bucket of step `i` of `n` (1 ≤ i ≤ n): buckets split (0, T] into 21 equal spans.
 #[inline(always)]
 pub fn bucket_of(i: usize, n: usize) -> usize {
     (((i - 1) * NUM_TIME_BUCKETS) / n).min(NUM_TIME_BUCKETS - 1)
+}
+
+/// Where families put their per-step values.
+pub trait Sink {
+    fn add(&mut self, k: SubCost, value: f64);
 }
 
 /// Adds per-step values into a `[sub-cost][bucket]` tensor.
@@ -59,10 +64,23 @@ pub struct Acc<'t> {
     pub dt: f64,
 }
 
-impl Acc<'_> {
+impl Sink for Acc<'_> {
     #[inline(always)]
-    pub fn add(&mut self, k: SubCost, value: f64) {
-        self.tensor[k.index() * NUM_TIME_BUCKETS + self.bucket] += value * self.dt;
+    fn add(&mut self, k: SubCost, value: f64) {
+        self.tensor[tensor_index(k.index(), self.bucket)] += value * self.dt;
+    }
+}
+
+/// Accumulates one time bucket's 30 raw per-step sums (the hot loop's sink); scaled by `dt` and
+/// written into the tensor as one row when the bucket is complete.
+pub struct BucketRow {
+    pub row: [f64; NUM_SUB_COSTS],
+}
+
+impl Sink for BucketRow {
+    #[inline(always)]
+    fn add(&mut self, k: SubCost, value: f64) {
+        self.row[k.index()] += value;
     }
 }
 
@@ -70,7 +88,7 @@ impl Acc<'_> {
 pub fn sum_over_time(tensor: &[f64; TENSOR_LEN]) -> [f64; NUM_SUB_COSTS] {
     let mut out = [0.0; NUM_SUB_COSTS];
     for (k, o) in out.iter_mut().enumerate() {
-        *o = tensor[k * NUM_TIME_BUCKETS..(k + 1) * NUM_TIME_BUCKETS].iter().sum();
+        *o = (0..NUM_TIME_BUCKETS).map(|t| tensor[tensor_index(k, t)]).sum();
     }
     out
 }

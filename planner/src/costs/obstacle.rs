@@ -9,7 +9,7 @@
 
 use ipc_types::SubCost::{self, *};
 
-use super::{Acc, Step, viol2};
+use super::{Sink, Step, viol2};
 use crate::config::CostParams;
 use crate::world::{BehaviourWorld, ObstacleEntry};
 
@@ -108,7 +108,7 @@ pub fn collides_between(step: &Step, e: &ObstacleEntry, discs: &Discs, clear_now
 }
 
 #[inline(always)]
-pub fn add(step: &Step, entries: &[ObstacleEntry], w: &BehaviourWorld, p: &CostParams, discs: &Discs, acc: &mut Acc) {
+pub fn add(step: &Step, entries: &[ObstacleEntry], w: &BehaviourWorld, p: &CostParams, discs: &Discs, acc: &mut impl Sink) {
     let far = w.ego_reach + w.max_reach + w.max_safety + 4.0;
     for e in entries {
         // Entries are sorted by `fs`: past this one, every later one is farther ahead.

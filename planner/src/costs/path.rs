@@ -2,12 +2,12 @@
 
 use ipc_types::SubCost::*;
 
-use super::{Acc, Step, sq, viol2};
+use super::{Sink, Step, sq, viol2};
 use crate::config::CostParams;
 use crate::world::BehaviourWorld;
 
 #[inline(always)]
-pub fn add(step: &Step, w: &BehaviourWorld, p: &CostParams, acc: &mut Acc) {
+pub fn add(step: &Step, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
     acc.add(DrivingPath, sq(step.d));
     // The footprint's lateral half extent, from its heading relative to the path.
     let rel_sin = (step.sin * step.path_cos - step.cos * step.path_sin).abs();

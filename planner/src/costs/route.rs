@@ -3,12 +3,12 @@
 
 use ipc_types::SubCost::*;
 
-use super::{Acc, Step, viol2};
+use super::{Sink, Step, viol2};
 use crate::config::CostParams;
 use crate::world::BehaviourWorld;
 
 #[inline(always)]
-pub fn add(step: &Step, w: &BehaviourWorld, p: &CostParams, acc: &mut Acc) {
+pub fn add(step: &Step, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
     let lane = w.occupied(step.d);
     acc.add(RouteLaneChanges, lane.route_changes);
     if let Some(end) = lane.end_s {

@@ -2,13 +2,13 @@
 
 use ipc_types::SubCost::*;
 
-use super::{Acc, Step, viol2};
+use super::{Sink, Step, viol2};
 use crate::config::CostParams;
 use crate::world::BehaviourWorld;
 
 /// Speed limit and cost-to-go, which depend on the occupied lane.
 #[inline(always)]
-pub fn add(step: &Step, w: &BehaviourWorld, p: &CostParams, acc: &mut Acc) {
+pub fn add(step: &Step, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
     let lane = w.occupied(step.d);
     acc.add(SpeedLimit, viol2(step.v - lane.limit_at(step.s)));
     let front = step.s + w.ego_half_length;
