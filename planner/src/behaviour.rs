@@ -81,6 +81,11 @@ impl LonProfiles {
 pub struct LatProfiles {
     pub params: Vec<LatParams>,
     pub polys: Vec<Stitched>,
+    /// Range of `d` over every profile: the band that obstacles are looked for in.
+    pub d_lo: f64,
+    pub d_hi: f64,
+    /// Largest |d'| of any profile, which bounds the SDV's heading relative to the path.
+    pub max_slope: f64,
 }
 
 /// One allowed behaviour, ready for costing.
@@ -324,9 +329,9 @@ impl Prepared {
     /// Re-evaluates one candidate fully; returns whether it is feasible.
     pub fn evaluate_id(&self, id: CandidateId, tensor: &mut [f64; TENSOR_LEN], out: Option<&mut Vec<EgoState>>) -> bool {
         let Some(set) = self.set(id.behaviour) else { return false };
-        let mut windows = vec![(0u32, 0u32); self.cfg.steps() + 1];
-        fill_windows(set, &self.cfg, id.lon as usize, &mut windows);
-        let o = evaluate(set, &self.cfg, &self.discs, &self.ego, id.lon as usize, id.lat as usize, &windows, tensor, PruneMode::CostAll, None, out);
+        let mut near = Near::default();
+        near.fill(set, &self.cfg, &self.discs, id.lon as usize);
+        let o = evaluate(set, &self.cfg, &self.discs, &self.ego, id.lon as usize, id.lat as usize, &near, tensor, PruneMode::CostAll, None, out);
         o.feasible
     }
 
@@ -354,22 +359,21 @@ impl Prepared {
         }
         tasks.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         let best_bits = AtomicU64::new(ordered(f64::INFINITY));
-        let n = self.cfg.steps();
         tasks
             .par_iter()
             .with_max_len(4)
             .map_init(
-                || (vec![(0u32, 0u32); n + 1], Box::new([0.0; TENSOR_LEN])),
-                |(windows, tensor), &(_, si, li)| {
+                || (Near::default(), Box::new([0.0; TENSOR_LEN])),
+                |(near, tensor), &(_, si, li)| {
                     let set = &self.sets[si];
                     let b = set.world.behaviour;
                     let wb = weights.behaviour(b.index());
                     let lon_cost = lon_only_cost(set, li, wb);
-                    fill_windows(set, &self.cfg, li, windows);
+                    near.fill(set, &self.cfg, &self.discs, li);
                     let mut local: Option<(f64, CandidateId)> = None;
                     for lj in 0..set.lat.params.len() {
                         let bnd = bound.then_some((wb, &best_bits, lon_cost));
-                        let o = evaluate(set, &self.cfg, &self.discs, &self.ego, li, lj, windows, tensor, prune, bnd, None);
+                        let o = evaluate(set, &self.cfg, &self.discs, &self.ego, li, lj, near, tensor, prune, bnd, None);
                         if !o.finished || (require_feasible && !o.feasible) {
                             continue;
                         }
@@ -421,23 +425,67 @@ fn lon_estimate(set: &BehaviourSet, li: usize, wb: &[f64], cfg: &PlannerConfig) 
     base + extra
 }
 
-/// For each step, the range of obstacle entries (sorted by `fs`) near the profile's `s`.
-fn fill_windows(set: &BehaviourSet, cfg: &PlannerConfig, li: usize, windows: &mut [(u32, u32)]) {
-    let w = &set.world;
-    let p = &cfg.costs;
-    let max_safety = p.safety_distance.iter().fold(0.0f64, |a, b| a.max(*b));
-    let ego_reach = w.ego_half_length.hypot(w.ego_half_width);
-    let back = ego_reach + w.max_reach + max_safety + 4.0;
-    let st = set.lon.stride;
-    for (k, win) in windows.iter_mut().enumerate().take(st) {
-        let s = set.lon.s[li * st + k];
-        // Cartesian speed can exceed ṡ off the path on a curve: pad it for the headway reach.
-        let v = set.lon.v[li * st + k].max(0.0) * 1.2 + 1.0;
-        let fwd = back.max(costs::headway::required_gap(v, 0.0, p) + w.ego_half_length + w.max_reach);
-        let e = w.step_entries(k);
-        let lo = e.partition_point(|x| x.fs < s - back);
-        let hi = e.partition_point(|x| x.fs <= s + fwd);
-        *win = (lo as u32, hi.max(lo) as u32);
+/// For one longitudinal profile, per step, the obstacle entries (indices into the world's
+/// entries, in `fs` order) that any lateral profile of the behaviour could be charged for:
+/// `prox` for overlap and safety distance, `lead` for headway. Built once and shared by all
+/// lateral profiles; the families still test each entry exactly.
+#[derive(Debug, Default, Clone)]
+pub struct Near {
+    prox: Vec<u32>,
+    prox_off: Vec<u32>,
+    lead: Vec<u32>,
+    lead_off: Vec<u32>,
+}
+
+impl Near {
+    fn prox(&self, i: usize) -> &[u32] {
+        &self.prox[self.prox_off[i] as usize..self.prox_off[i + 1] as usize]
+    }
+    fn lead(&self, i: usize) -> &[u32] {
+        &self.lead[self.lead_off[i] as usize..self.lead_off[i + 1] as usize]
+    }
+
+    fn fill(&mut self, set: &BehaviourSet, cfg: &PlannerConfig, discs: &Discs, li: usize) {
+        let w = &set.world;
+        let p = &cfg.costs;
+        let (d_lo, d_hi) = (set.lat.d_lo, set.lat.d_hi);
+        // The SDV's circles reach at most this far across the path, at the steepest heading.
+        let slope_sin = set.lat.max_slope / (1.0 + set.lat.max_slope * set.lat.max_slope).sqrt();
+        let ego_lat = discs.offsets[discs.count - 1].abs() * slope_sin.min(1.0) + discs.radius;
+        let back = w.ego_reach + w.max_reach + w.max_safety + 4.0;
+        let st = set.lon.stride;
+        self.prox.clear();
+        self.lead.clear();
+        self.prox_off.clear();
+        self.lead_off.clear();
+        for k in 0..st {
+            self.prox_off.push(self.prox.len() as u32);
+            self.lead_off.push(self.lead.len() as u32);
+            let s = set.lon.s[li * st + k];
+            // Cartesian speed can exceed ṡ off the path on a curve: pad it for the headway reach.
+            let v = set.lon.v[li * st + k].max(0.0) * 1.2 + 1.0;
+            let fwd = costs::headway::required_gap(v, 0.0, p) + w.ego_half_length + w.max_reach;
+            let e = w.step_entries(k);
+            let lo = e.partition_point(|x| x.fs < s - back);
+            let base = w.offsets.get(k).copied().unwrap_or(0);
+            for (j, x) in e.iter().enumerate().skip(lo) {
+                let ds = x.fs - s;
+                if ds > back.max(fwd) {
+                    break;
+                }
+                let ix = (base + j) as u32;
+                let lat = ego_lat + x.lat_extent + p.safety_distance[x.class] + 0.2;
+                if ds <= back && x.fd >= d_lo - lat && x.fd <= d_hi + lat {
+                    self.prox.push(ix);
+                }
+                let lat_hw = w.ego_half_width + x.half_width + p.headway_lateral_fade;
+                if ds > 0.0 && ds <= fwd && x.class != 1 && x.fd > d_lo - lat_hw && x.fd < d_hi + lat_hw {
+                    self.lead.push(ix);
+                }
+            }
+        }
+        self.prox_off.push(self.prox.len() as u32);
+        self.lead_off.push(self.lead.len() as u32);
     }
 }
 
@@ -451,7 +499,7 @@ fn evaluate(
     ego: &EgoState,
     li: usize,
     lj: usize,
-    windows: &[(u32, u32)],
+    near: &Near,
     tensor: &mut [f64; TENSOR_LEN],
     prune: PruneMode,
     bound: Option<(&[f64], &AtomicU64, f64)>,
@@ -541,11 +589,9 @@ fn evaluate(
             lat_acc,
             lat_jerk,
         };
-        let (lo, hi) = windows[i];
-        let near = &w.step_entries(i)[lo as usize..hi as usize];
-        costs::obstacle::add(&step, near, w, &cfg.costs, discs, &mut row);
+        costs::obstacle::add(&step, &w.entries, near.prox(i), w, &cfg.costs, discs, &mut row);
         costs::path::add(&step, w, &cfg.costs, &mut row);
-        costs::headway::add(&step, near, w, &cfg.costs, &mut row);
+        costs::headway::add(&step, &w.entries, near.lead(i), w, &cfg.costs, &mut row);
         costs::route::add(&step, w, &cfg.costs, &mut row);
         costs::speed::add(&step, w, &cfg.costs, &mut row);
         costs::dynamics::add(&step, &cfg.costs, &mut row);
@@ -677,5 +723,14 @@ fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LatProfiles {
             }
         }
     }
-    LatProfiles { params, polys }
+    let (mut d_lo, mut d_hi, mut max_slope) = (start[0], start[0], start[1].abs());
+    for (p, q) in polys.iter().zip(&params) {
+        for k in 0..=64 {
+            let [d, dp, ..] = p.eval(q.end_arc * k as f64 / 64.0);
+            d_lo = d_lo.min(d);
+            d_hi = d_hi.max(d);
+            max_slope = max_slope.max(dp.abs());
+        }
+    }
+    LatProfiles { params, polys, d_lo, d_hi, max_slope }
 }

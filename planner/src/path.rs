@@ -185,6 +185,12 @@ impl ReferencePath {
     /// `hint` is an arc length near the answer (the previous step's, say); without it the nearest
     /// knot is searched over the whole path.
     pub fn project(&self, x: f64, y: f64, hint: Option<f64>) -> (f64, f64) {
+        let (s, d, _) = self.project_point(x, y, hint);
+        (s, d)
+    }
+
+    /// [`Self::project`], also returning the path point at the projection.
+    pub fn project_point(&self, x: f64, y: f64, hint: Option<f64>) -> (f64, f64, PathPoint) {
         let n = self.knots.len();
         let d2 = |i: usize| {
             let k = &self.knots[i];
@@ -192,7 +198,8 @@ impl ReferencePath {
         };
         let mut best = match hint {
             Some(s) => ((s / self.h).round().max(0.0) as usize).min(n - 1),
-            None => (0..n).min_by(|&a, &b| d2(a).total_cmp(&d2(b))).unwrap_or(0),
+            // A coarse scan; the downhill walk below finishes it.
+            None => (0..n).step_by(4).min_by(|&a, &b| d2(a).total_cmp(&d2(b))).unwrap_or(0),
         };
         // Walk downhill from the hint.
         loop {
@@ -207,8 +214,8 @@ impl ReferencePath {
         }
         // Newton on f(s) = (p − r(s))·t(s) = 0; f'(s) = −(1 − κ d).
         let mut s = best as f64 * self.h;
+        let mut p = self.eval(s);
         for _ in 0..20 {
-            let p = self.eval(s);
             let (ex, ey) = (x - p.x, y - p.y);
             let f = ex * p.cos + ey * p.sin;
             let d = -ex * p.sin + ey * p.cos;
@@ -216,12 +223,13 @@ impl ReferencePath {
             let step = if fp.abs() > 1e-9 { -f / fp } else { f };
             let step = step.clamp(-2.0 * self.h, 2.0 * self.h);
             s += step;
-            if step.abs() < 1e-12 {
+            p = self.eval(s);
+            // Quadratic convergence: below 1e-10 m the next step is far below rounding.
+            if step.abs() < 1e-10 {
                 break;
             }
         }
-        let p = self.eval(s);
-        (s, -(x - p.x) * p.sin + (y - p.y) * p.cos)
+        (s, -(x - p.x) * p.sin + (y - p.y) * p.cos, p)
     }
 
     /// Γ for a full state: Cartesian `[x, y, θ, κ, v, a]` to Frenet `(s, ṡ, s̈, d, d', d'')`

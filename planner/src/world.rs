@@ -7,7 +7,9 @@ use ipc_types::{
 };
 
 use crate::config::PlannerConfig;
-use crate::path::{FrenetState, PathError, ReferencePath, wrap_angle};
+use rayon::prelude::*;
+
+use crate::path::{FrenetState, PathError, ReferencePath};
 
 /// Steps are at most 10 s / 0.1 s plus the current one: a mask of 128 bits covers them.
 pub type StepMask = [u64; 2];
@@ -80,6 +82,8 @@ pub struct ObstacleEntry {
     pub half_width: f64,
     /// Half diagonal: no point of the footprint is farther from its centre.
     pub reach: f64,
+    /// Half extent of the footprint across the path at this step.
+    pub lat_extent: f64,
     pub fs: f64,
     pub fd: f64,
     /// Speed along the path (negative when against it).
@@ -192,68 +196,21 @@ pub fn prepare(
     let ego_half_length = snapshot.ego_length / 2.0;
     let ego_front0 = start.s + ego_half_length;
 
-    for (oi, ob) in snapshot.obstacles.as_slice().iter().enumerate() {
-        let Ok(class) = ob.class() else { continue };
-        let (hl, hw) = (ob.length / 2.0, ob.width / 2.0);
-        let reach = hl.hypot(hw);
-        max_reach = max_reach.max(reach);
-        for (mi, mode) in ob.modes.as_slice().iter().enumerate() {
-            if mode.probability <= 0.0 {
-                continue;
-            }
-            let states = mode.states.as_slice();
-            let mut hint: Option<f64> = None;
-            let mut crossing = StepMask::default();
-            let mut crossing_s = f64::INFINITY;
-            for (i, st) in states.iter().enumerate().take(n + 1) {
-                let (fs, fd) = path.project(st.x, st.y, hint);
-                hint = Some(fs);
-                let prev = if i > 0 { states[i - 1] } else { *st };
-                let pp = path.eval(fs);
-                let rel = wrap_angle(st.theta - pp.theta);
-                if fd.abs() <= lateral_reach {
-                    per_step[i].push(ObstacleEntry {
-                        x: st.x,
-                        y: st.y,
-                        cos: st.theta.cos(),
-                        sin: st.theta.sin(),
-                        prev_x: prev.x,
-                        prev_y: prev.y,
-                        prev_cos: prev.theta.cos(),
-                        prev_sin: prev.theta.sin(),
-                        half_length: hl,
-                        half_width: hw,
-                        reach,
-                        fs,
-                        fd,
-                        v_along: st.v * rel.cos(),
-                        probability: mode.probability,
-                        class: class_slot(class),
-                        obstacle: oi as u16,
-                        mode: mi as u8,
-                    });
-                }
-                // A vehicle crossing the corridor ahead: yield to it while it is in the way.
-                if matches!(class, ObstacleClass::Vehicle | ObstacleClass::Unknown)
-                    && rel.abs() > cfg.costs.crossing_heading
-                    && rel.abs() < std::f64::consts::PI - cfg.costs.crossing_heading
-                    && fd <= corridor_left + reach
-                    && fd >= corridor_right - reach
-                    && fs - reach > ego_front0
-                {
-                    mask_set(&mut crossing, i);
-                    crossing_s = crossing_s.min(fs - reach - cfg.costs.stop_margin);
-                }
-            }
-            if crossing != StepMask::default() {
-                yields.push(YieldPoint {
-                    kind: SubCost::YieldCrossingVehicle,
-                    s_stop: crossing_s,
-                    probability: mode.probability,
-                    active: lead_in(crossing, cfg.costs.yield_lead_time),
-                });
-            }
+    // Obstacles are projected into this path's frame independently, in parallel; merged in
+    // obstacle order and then sorted, so the result does not depend on the thread count.
+    let per_obstacle: Vec<(Vec<(usize, ObstacleEntry)>, Vec<YieldPoint>)> = snapshot
+        .obstacles
+        .as_slice()
+        .par_iter()
+        .enumerate()
+        .map(|(oi, ob)| project_obstacle(oi, ob, &path, cfg, n, lateral_reach, corridor_left, corridor_right, ego_front0))
+        .collect();
+    for (ob, (list, ys)) in snapshot.obstacles.as_slice().iter().zip(per_obstacle) {
+        max_reach = max_reach.max((ob.length / 2.0).hypot(ob.width / 2.0));
+        for (i, e) in list {
+            per_step[i].push(e);
         }
+        yields.extend(ys);
     }
     let mut entries = Vec::with_capacity(per_step.iter().map(Vec::len).sum());
     let mut offsets = Vec::with_capacity(n + 2);
@@ -290,6 +247,91 @@ pub fn prepare(
         ego_reach: ego_half_length.hypot(snapshot.ego_width / 2.0),
         max_safety: cfg.costs.safety_distance.iter().fold(0.0, |a: f64, b| a.max(*b)),
     }
+}
+
+/// One obstacle's entries (step, entry) in a path's frame, and the yield points it makes.
+#[allow(clippy::too_many_arguments)]
+fn project_obstacle(
+    oi: usize,
+    ob: &ipc_types::Obstacle,
+    path: &ReferencePath,
+    cfg: &PlannerConfig,
+    n: usize,
+    lateral_reach: f64,
+    corridor_left: f64,
+    corridor_right: f64,
+    ego_front0: f64,
+) -> (Vec<(usize, ObstacleEntry)>, Vec<YieldPoint>) {
+    let mut out = Vec::new();
+    let mut yields = Vec::new();
+    let Ok(class) = ob.class() else { return (out, yields) };
+    let (hl, hw) = (ob.length / 2.0, ob.width / 2.0);
+    let reach = hl.hypot(hw);
+    let crossing_cos = cfg.costs.crossing_heading.cos();
+    for (mi, mode) in ob.modes.as_slice().iter().enumerate() {
+        if mode.probability <= 0.0 {
+            continue;
+        }
+        let states = mode.states.as_slice();
+        let mut hint: Option<f64> = None;
+        let mut crossing = StepMask::default();
+        let mut crossing_s = f64::INFINITY;
+        let mut prev: Option<(f64, f64, f64, f64)> = None;
+        for (i, st) in states.iter().enumerate().take(n + 1) {
+            let (fs, fd, pp) = path.project_point(st.x, st.y, hint);
+            hint = Some(fs);
+            let (sn, cs) = st.theta.sin_cos();
+            // Heading relative to the path, as cosine and sine.
+            let (rc, rs) = (cs * pp.cos + sn * pp.sin, sn * pp.cos - cs * pp.sin);
+            let (px, py, pc, ps) = prev.unwrap_or((st.x, st.y, cs, sn));
+            prev = Some((st.x, st.y, cs, sn));
+            if fd.abs() <= lateral_reach {
+                out.push((
+                    i,
+                    ObstacleEntry {
+                        x: st.x,
+                        y: st.y,
+                        cos: cs,
+                        sin: sn,
+                        prev_x: px,
+                        prev_y: py,
+                        prev_cos: pc,
+                        prev_sin: ps,
+                        half_length: hl,
+                        half_width: hw,
+                        reach,
+                        lat_extent: hl * rs.abs() + hw * rc.abs(),
+                        fs,
+                        fd,
+                        v_along: st.v * rc,
+                        probability: mode.probability,
+                        class: class_slot(class),
+                        obstacle: oi as u16,
+                        mode: mi as u8,
+                    },
+                ));
+            }
+            // A vehicle crossing the corridor ahead: yield to it while it is in the way.
+            if matches!(class, ObstacleClass::Vehicle | ObstacleClass::Unknown)
+                && rc.abs() < crossing_cos
+                && fd <= corridor_left + reach
+                && fd >= corridor_right - reach
+                && fs - reach > ego_front0
+            {
+                mask_set(&mut crossing, i);
+                crossing_s = crossing_s.min(fs - reach - cfg.costs.stop_margin);
+            }
+        }
+        if crossing != StepMask::default() {
+            yields.push(YieldPoint {
+                kind: SubCost::YieldCrossingVehicle,
+                s_stop: crossing_s,
+                probability: mode.probability,
+                active: lead_in(crossing, cfg.costs.yield_lead_time),
+            });
+        }
+    }
+    (out, yields)
 }
 
 /// Extends a mask backwards by `lead` seconds from each first active step.

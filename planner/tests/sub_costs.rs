@@ -84,6 +84,7 @@ fn entry(x: f64, y: f64, hl: f64, hw: f64, class: usize, p: f64) -> ObstacleEntr
         half_length: hl,
         half_width: hw,
         reach: hl.hypot(hw),
+        lat_extent: hw,
         fs: x + 30.0,
         fd: y,
         v_along: 0.0,
@@ -101,7 +102,7 @@ fn overlap_is_the_mode_probability_per_step() {
     let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
     for (class, k) in [(0, SubCost::OverlapVehicle), (1, SubCost::OverlapPedestrian), (2, SubCost::OverlapCyclist)] {
         let e = entry(13.0, 0.5, 2.0, 0.9, class, 0.4);
-        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &w, &cfg.costs, &discs, acc));
+        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &[0], &w, &cfg.costs, &discs, acc));
         close(val(&t, k), 0.4 * DT);
     }
 }
@@ -123,7 +124,7 @@ fn overlap_catches_a_fast_crossing_obstacle_between_two_steps() {
     let now = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, 2.5, 0.0, 1.0), 0.5, 0.5);
     let before = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, -2.5, 0.0, 1.0), 0.5, 0.5);
     assert!(now > 0.0 && before > 0.0, "clear at both evaluation steps");
-    let t = run(|acc| costs::obstacle::add(&st, &[e], &w, &cfg.costs, &discs, acc));
+    let t = run(|acc| costs::obstacle::add(&st, &[e], &[0], &w, &cfg.costs, &discs, acc));
     close(val(&t, SubCost::OverlapVehicle), DT);
 }
 
@@ -136,7 +137,7 @@ fn safety_distance_is_the_squared_violation_times_speed() {
         // Aligned box beside the SDV: clearance = y − 0.9 (box half width) − circle radius = 0.3.
         let y = 0.9 + discs.radius + 0.3;
         let e = entry(10.0, y, 2.0, 0.9, class, 0.5);
-        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &w, &cfg.costs, &discs, acc));
+        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &[0], &w, &cfg.costs, &discs, acc));
         let viol: f64 = cfg.costs.safety_distance[class] - 0.3;
         close(val(&t, k), 0.5 * 10.0 * viol * viol * DT);
         assert_eq!(val(&t, SubCost::OverlapVehicle), 0.0);
@@ -164,12 +165,12 @@ fn headway_is_the_gap_violation_weighted_by_lateral_overlap() {
     // need = 10²/(2·3) − 5²/(2·6) + 10·0.5 + 3 ; gap = 20 − 2.25 − 2.25
     let need = 100.0 / 6.0 - 25.0 / 12.0 + 5.0 + 3.0;
     let viol: f64 = need - 15.5;
-    let t = run(|acc| costs::headway::add(&step(10.0, 0.0), &[lead], &w, &p, acc));
+    let t = run(|acc| costs::headway::add(&step(10.0, 0.0), &[lead], &[0], &w, &p, acc));
     close(val(&t, SubCost::Headway), viol * viol * DT);
     // Lateral extents 0.25 m apart with a 0.5 m fade: weight 1 − 0.5²·(3 − 2·0.5) = 0.5.
     lead.fd = 1.8 + 0.25;
     lead.y = lead.fd;
-    let t = run(|acc| costs::headway::add(&step(10.0, 0.0), &[lead], &w, &p, acc));
+    let t = run(|acc| costs::headway::add(&step(10.0, 0.0), &[lead], &[0], &w, &p, acc));
     close(val(&t, SubCost::Headway), 0.5 * viol * viol * DT);
 }
 

@@ -108,16 +108,30 @@ pub fn collides_between(step: &Step, e: &ObstacleEntry, discs: &Discs, clear_now
 }
 
 #[inline(always)]
-pub fn add(step: &Step, entries: &[ObstacleEntry], w: &BehaviourWorld, p: &CostParams, discs: &Discs, acc: &mut impl Sink) {
+pub fn add(
+    step: &Step,
+    entries: &[ObstacleEntry],
+    near: &[u32],
+    w: &BehaviourWorld,
+    p: &CostParams,
+    discs: &Discs,
+    acc: &mut impl Sink,
+) {
     let far = w.ego_reach + w.max_reach + w.max_safety + 4.0;
-    for e in entries {
+    // Half extent of the SDV's circles across the path at this step.
+    let rel_sin = (step.sin * step.path_cos - step.cos * step.path_sin).abs();
+    let ego_lat = discs.offsets[discs.count - 1].abs() * rel_sin + discs.radius;
+    for &ix in near {
+        let e = &entries[ix as usize];
         // Entries are sorted by `fs`: past this one, every later one is farther ahead.
         if e.fs - step.s > far {
             break;
         }
-        // Frenet prefilter: beyond this, neither overlap nor a safety-distance violation is possible.
-        let lim = w.ego_reach + e.reach + p.safety_distance[e.class] + 4.0;
-        if (e.fd - step.d).abs() > lim || (e.fs - step.s).abs() > lim {
+        // Frenet prefilter. The signed distance to the path is 1-Lipschitz, so a lateral gap
+        // beyond both half extents and the safety distance rules out overlap and violation
+        // (with 0.2 m for the circle centres' curvature error); the longitudinal one is loose.
+        let lat = ego_lat + e.lat_extent + p.safety_distance[e.class] + 0.2;
+        if (e.fd - step.d).abs() > lat || (e.fs - step.s).abs() > w.ego_reach + e.reach + p.safety_distance[e.class] + 4.0 {
             continue;
         }
         let clear = clearance(
