@@ -369,6 +369,10 @@ impl Prepared {
                     let b = set.world.behaviour;
                     let wb = weights.behaviour(b.index());
                     let lon_cost = lon_only_cost(set, li, wb);
+                    // The longitudinal part alone already loses: no lateral profile can win.
+                    if bound && lon_cost > unordered(best_bits.load(Ordering::Relaxed)) {
+                        return None;
+                    }
                     near.fill(set, &self.cfg, &self.discs, li);
                     let mut local: Option<(f64, CandidateId)> = None;
                     for lj in 0..set.lat.params.len() {
@@ -431,6 +435,8 @@ fn lon_estimate(set: &BehaviourSet, li: usize, wb: &[f64], cfg: &PlannerConfig) 
 /// lateral profiles; the families still test each entry exactly.
 #[derive(Debug, Default, Clone)]
 pub struct Near {
+    /// The path point at the profile's `s` of each step, shared by all lateral profiles.
+    points: Vec<crate::path::PathPoint>,
     prox: Vec<u32>,
     prox_off: Vec<u32>,
     lead: Vec<u32>,
@@ -454,6 +460,7 @@ impl Near {
         let ego_lat = discs.offsets[discs.count - 1].abs() * slope_sin.min(1.0) + discs.radius;
         let back = w.ego_reach + w.max_reach + w.max_safety + 4.0;
         let st = set.lon.stride;
+        self.points.clear();
         self.prox.clear();
         self.lead.clear();
         self.prox_off.clear();
@@ -462,6 +469,7 @@ impl Near {
             self.prox_off.push(self.prox.len() as u32);
             self.lead_off.push(self.lead.len() as u32);
             let s = set.lon.s[li * st + k];
+            self.points.push(w.path.eval(s));
             // Cartesian speed can exceed ṡ off the path on a curve: pad it for the headway reach.
             let v = set.lon.v[li * st + k].max(0.0) * 1.2 + 1.0;
             let fwd = costs::headway::required_gap(v, 0.0, p) + w.ego_half_length + w.max_reach;
@@ -532,7 +540,7 @@ fn evaluate(
     for i in 1..=n {
         let s = lon.s[base + i];
         let [d, dp, dpp, _] = lat.eval(s - s0);
-        let pp = w.path.eval(s);
+        let pp = near.points[i];
         let f = FrenetState { s, s_dot: lon.v[base + i], s_ddot: lon.a[base + i], d, dp, dpp };
         let Some(c) = frenet_to_cartesian(&pp, &f) else {
             // Past the path's centre of curvature: not a drivable state.

@@ -42,6 +42,7 @@ pub struct PathPoint {
 #[derive(Debug, Clone)]
 pub struct ReferencePath {
     h: f64,
+    inv_h: f64,
     knots: Vec<Knot>,
 }
 
@@ -50,8 +51,17 @@ pub struct ReferencePath {
 fn arc_factors(x: f64) -> (f64, f64) {
     if x.abs() <= 0.25 {
         let x2 = x * x;
-        let s = 1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0)));
-        let c = x / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0))));
+        // Reciprocals as constants: a division per term would dominate the path lookups.
+        const S3: f64 = 1.0 / 6.0;
+        const S5: f64 = 1.0 / 20.0;
+        const S7: f64 = 1.0 / 42.0;
+        const S9: f64 = 1.0 / 72.0;
+        const C4: f64 = 1.0 / 12.0;
+        const C6: f64 = 1.0 / 30.0;
+        const C8: f64 = 1.0 / 56.0;
+        const C10: f64 = 1.0 / 90.0;
+        let s = 1.0 - x2 * S3 * (1.0 - x2 * S5 * (1.0 - x2 * S7 * (1.0 - x2 * S9)));
+        let c = x * 0.5 * (1.0 - x2 * C4 * (1.0 - x2 * C6 * (1.0 - x2 * C8 * (1.0 - x2 * C10))));
         (s, c)
     } else {
         let (sn, cs) = x.sin_cos();
@@ -135,7 +145,7 @@ impl ReferencePath {
             x += h * (c * sf - s * cf);
             y += h * (s * sf + c * cf);
         }
-        Ok(ReferencePath { h, knots })
+        Ok(ReferencePath { h, inv_h: 1.0 / h, knots })
     }
 
     pub fn length(&self) -> f64 {
@@ -153,7 +163,7 @@ impl ReferencePath {
         let (i, u) = if s < 0.0 {
             (0, s)
         } else {
-            let i = ((s / self.h) as usize).min(last);
+            let i = ((s * self.inv_h) as usize).min(last);
             (i, s - i as f64 * self.h)
         };
         let k = &self.knots[i];
@@ -182,8 +192,8 @@ impl ReferencePath {
 
     /// Γ for a position: the Frenet `(s, d)` of `(x, y)`, `d` positive to the left.
     ///
-    /// `hint` is an arc length near the answer (the previous step's, say); without it the nearest
-    /// knot is searched over the whole path.
+    /// `hint` is a guess of the answer (the previous step's, moved on, say), from which Newton's
+    /// method starts; without it the nearest knot is searched over the whole path first.
     pub fn project(&self, x: f64, y: f64, hint: Option<f64>) -> (f64, f64) {
         let (s, d, _) = self.project_point(x, y, hint);
         (s, d)
@@ -196,24 +206,25 @@ impl ReferencePath {
             let k = &self.knots[i];
             (k.x - x).powi(2) + (k.y - y).powi(2)
         };
-        let mut best = match hint {
-            Some(s) => ((s / self.h).round().max(0.0) as usize).min(n - 1),
-            // A coarse scan; the downhill walk below finishes it.
-            None => (0..n).step_by(4).min_by(|&a, &b| d2(a).total_cmp(&d2(b))).unwrap_or(0),
-        };
-        // Walk downhill from the hint.
-        loop {
-            let here = d2(best);
-            if best + 1 < n && d2(best + 1) < here {
-                best += 1;
-            } else if best > 0 && d2(best - 1) < here {
-                best -= 1;
-            } else {
-                break;
+        let mut s = match hint {
+            Some(s) => s,
+            None => {
+                // A coarse scan, then downhill to the nearest knot.
+                let mut best = (0..n).step_by(4).min_by(|&a, &b| d2(a).total_cmp(&d2(b))).unwrap_or(0);
+                loop {
+                    let here = d2(best);
+                    if best + 1 < n && d2(best + 1) < here {
+                        best += 1;
+                    } else if best > 0 && d2(best - 1) < here {
+                        best -= 1;
+                    } else {
+                        break;
+                    }
+                }
+                best as f64 * self.h
             }
-        }
+        };
         // Newton on f(s) = (p − r(s))·t(s) = 0; f'(s) = −(1 − κ d).
-        let mut s = best as f64 * self.h;
         let mut p = self.eval(s);
         for _ in 0..20 {
             let (ex, ey) = (x - p.x, y - p.y);
@@ -221,7 +232,7 @@ impl ReferencePath {
             let d = -ex * p.sin + ey * p.cos;
             let fp = -(1.0 - p.kappa * d);
             let step = if fp.abs() > 1e-9 { -f / fp } else { f };
-            let step = step.clamp(-2.0 * self.h, 2.0 * self.h);
+            let step = step.clamp(-8.0, 8.0);
             s += step;
             p = self.eval(s);
             // Quadratic convergence: below 1e-10 m the next step is far below rounding.
@@ -295,13 +306,15 @@ pub fn frenet_to_cartesian(p: &PathPoint, f: &FrenetState) -> Option<CartesianSt
     if q <= 1e-6 {
         return None;
     }
-    let tan = f.dp / q;
-    let cos = 1.0 / (1.0 + tan * tan).sqrt();
+    let inv_q = 1.0 / q;
+    let tan = f.dp * inv_q;
+    let sec = (1.0 + tan * tan).sqrt();
+    let cos = 1.0 / sec;
     let sin = tan * cos;
-    let kappa = ((f.dpp + p.kappa * f.dp * tan) * cos * cos / q + p.kappa) * cos / q;
-    let v = f.s_dot * q / cos;
-    let dth_p = kappa * q / cos - p.kappa;
-    let a = f.s_ddot * q / cos + f.s_dot * f.s_dot / cos * (q * tan * dth_p - p.kappa * f.dp);
+    let kappa = ((f.dpp + p.kappa * f.dp * tan) * cos * cos * inv_q + p.kappa) * cos * inv_q;
+    let v = f.s_dot * q * sec;
+    let dth_p = kappa * q * sec - p.kappa;
+    let a = f.s_ddot * q * sec + f.s_dot * f.s_dot * sec * (q * tan * dth_p - p.kappa * f.dp);
     Some(CartesianState {
         x: p.x - f.d * p.sin,
         y: p.y + f.d * p.cos,

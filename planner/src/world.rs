@@ -190,7 +190,6 @@ pub fn prepare(
 
     let n = cfg.steps();
     let lateral_reach = corridor_left.max(-corridor_right) + 12.0;
-    let mut per_step: Vec<Vec<ObstacleEntry>> = vec![Vec::new(); n + 1];
     let mut max_reach: f64 = 0.0;
     let mut yields = Vec::new();
     let ego_half_length = snapshot.ego_length / 2.0;
@@ -205,21 +204,31 @@ pub fn prepare(
         .enumerate()
         .map(|(oi, ob)| project_obstacle(oi, ob, &path, cfg, n, lateral_reach, corridor_left, corridor_right, ego_front0))
         .collect();
+    let mut all: Vec<(usize, ObstacleEntry)> = Vec::new();
     for (ob, (list, ys)) in snapshot.obstacles.as_slice().iter().zip(per_obstacle) {
         max_reach = max_reach.max((ob.length / 2.0).hypot(ob.width / 2.0));
-        for (i, e) in list {
-            per_step[i].push(e);
-        }
+        all.extend(list);
         yields.extend(ys);
     }
-    let mut entries = Vec::with_capacity(per_step.iter().map(Vec::len).sum());
-    let mut offsets = Vec::with_capacity(n + 2);
-    for step in &mut per_step {
-        step.sort_by(|a, b| a.fs.total_cmp(&b.fs).then(a.obstacle.cmp(&b.obstacle)).then(a.mode.cmp(&b.mode)));
-        offsets.push(entries.len());
-        entries.extend_from_slice(step);
+    // Bucket by step (counting sort), sort each step's few small keys (fs, position), then gather
+    // once: entries are large and the order must not depend on the thread count.
+    let mut offsets = vec![0usize; n + 2];
+    for (i, _) in &all {
+        offsets[i + 1] += 1;
     }
-    offsets.push(entries.len());
+    for i in 0..=n {
+        offsets[i + 1] += offsets[i];
+    }
+    let mut keys: Vec<(f64, u32)> = vec![(0.0, 0); all.len()];
+    let mut fill = offsets.clone();
+    for (j, (i, e)) in all.iter().enumerate() {
+        keys[fill[*i]] = (e.fs, j as u32);
+        fill[*i] += 1;
+    }
+    for i in 0..=n {
+        keys[offsets[i]..offsets[i + 1]].sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    }
+    let entries: Vec<ObstacleEntry> = keys.iter().map(|k| all[k.1 as usize].1).collect();
 
     crosswalk_yields(snapshot, cfg, &path, corridor_left, corridor_right, ego_front0, n, &mut yields);
     stop_line_yields(
@@ -279,7 +288,10 @@ fn project_obstacle(
         let mut prev: Option<(f64, f64, f64, f64)> = None;
         for (i, st) in states.iter().enumerate().take(n + 1) {
             let (fs, fd, pp) = path.project_point(st.x, st.y, hint);
-            hint = Some(fs);
+            // Next guess: this projection moved on by the obstacle's own motion along the path.
+            let (vs, vc) = st.theta.sin_cos();
+            let q = (1.0 - pp.kappa * fd).max(0.1);
+            hint = Some(fs + st.v * crate::PREDICTION_STEP * (vc * pp.cos + vs * pp.sin) / q);
             let (sn, cs) = st.theta.sin_cos();
             // Heading relative to the path, as cosine and sine.
             let (rc, rs) = (cs * pp.cos + sn * pp.sin, sn * pp.cos - cs * pp.sin);

@@ -121,6 +121,7 @@ pub fn add(
     // Half extent of the SDV's circles across the path at this step.
     let rel_sin = (step.sin * step.path_cos - step.cos * step.path_sin).abs();
     let ego_lat = discs.offsets[discs.count - 1].abs() * rel_sin + discs.radius;
+    let disc_reach = discs.offsets[discs.count - 1].abs() + discs.radius;
     for &ix in near {
         let e = &entries[ix as usize];
         // Entries are sorted by `fs`: past this one, every later one is farther ahead.
@@ -132,6 +133,13 @@ pub fn add(
         // (with 0.2 m for the circle centres' curvature error); the longitudinal one is loose.
         let lat = ego_lat + e.lat_extent + p.safety_distance[e.class] + 0.2;
         if (e.fd - step.d).abs() > lat || (e.fs - step.s).abs() > w.ego_reach + e.reach + p.safety_distance[e.class] + 4.0 {
+            continue;
+        }
+        // Centres farther apart than both reaches, the safety distance and the step's sweep
+        // (≤ 8 m at 40 m/s closing speed) can neither touch nor violate: skip the exact test.
+        let (dx, dy) = (e.x - step.x, e.y - step.y);
+        let r = disc_reach + e.reach + p.safety_distance[e.class] + 8.0;
+        if dx * dx + dy * dy > r * r {
             continue;
         }
         let clear = clearance(
