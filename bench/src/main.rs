@@ -131,7 +131,15 @@ fn main() -> ExitCode {
             };
             println!(
                 "behaviour {:<6} {:<8} threads={} candidates={:5} median={:8.3} ms p99={:8.3} ms (prepare {:.3} ms) cand/s={:>10.0} -> {}",
-                row.workload, row.mode, n, row.candidates, row.median_ms, row.p99_ms, row.prepare_median_ms, row.cand_per_s, row.behaviour
+                row.workload,
+                row.mode,
+                n,
+                row.candidates,
+                row.median_ms,
+                row.p99_ms,
+                row.prepare_median_ms,
+                row.cand_per_s,
+                row.behaviour
             );
             rows.push(row);
         }

@@ -36,7 +36,9 @@ pub fn peer() -> (Box<Snapshot>, PlannerConfig) {
     let road = three_lanes(400.0);
     let mut s = snapshot(&road, 15.0, 16.0);
     // (id, s0, lane offset d relative to the middle lane, v), from common.py; s is from the SDV.
-    for (id, s0, d, v) in [(1, 40.0, 0.0, 10.0), (2, 25.0, 3.5, 14.0), (3, 60.0, -3.5, 12.0), (4, 95.0, -3.5, 0.0), (5, 80.0, 3.5, 16.0)] {
+    for (id, s0, d, v) in
+        [(1, 40.0, 0.0, 10.0), (2, 25.0, 3.5, 14.0), (3, 60.0, -3.5, 12.0), (4, 95.0, -3.5, 0.0), (5, 80.0, 3.5, 16.0)]
+    {
         let f = move |t: f64| (s0 - 10.0 + v * t, d + 3.5, v);
         let _ = s.obstacles.push(follower(&road, id, ObstacleClass::Vehicle, CAR, &[(1.0, &f)]));
     }
@@ -44,8 +46,17 @@ pub fn peer() -> (Box<Snapshot>, PlannerConfig) {
     let end_speeds: Vec<f64> = (0..15).map(|i| 8.0 + i as f64).collect();
     let cfg = PlannerConfig {
         horizon: 3.0,
-        longitudinal: LongitudinalGrid { mid: LongitudinalMid::Halfway, end_speeds: SpeedGrid::Absolute(end_speeds), end_times },
-        lateral: LateralGrid { mid_offsets: vec![-1.0, -0.5, 0.0, 0.5, 1.0], mid_times: vec![1.5], end_times: vec![1.5], min_speed: 4.0 },
+        longitudinal: LongitudinalGrid {
+            mid: LongitudinalMid::Halfway,
+            end_speeds: SpeedGrid::Absolute(end_speeds),
+            end_times,
+        },
+        lateral: LateralGrid {
+            mid_offsets: vec![-1.0, -0.5, 0.0, 0.5, 1.0],
+            mid_times: vec![1.5],
+            end_times: vec![1.5],
+            min_speed: 4.0,
+        },
         // BMW 320i (CommonRoad vehicle 2), as the peers use.
         limits: VehicleLimits {
             max_acceleration: 11.5,
@@ -77,7 +88,13 @@ pub fn paper() -> (Box<Snapshot>, PlannerConfig) {
             let tb = (v / 2.0).min(t);
             (s0 + v * tb - tb * tb, lane, (v - 2.0 * t).max(0.0))
         };
-        let _ = s.obstacles.push(follower(&road, id, ObstacleClass::Vehicle, CAR, &[(0.6, &keep), (0.2, &fast), (0.2, &brake)]));
+        let _ = s.obstacles.push(follower(
+            &road,
+            id,
+            ObstacleClass::Vehicle,
+            CAR,
+            &[(0.6, &keep), (0.2, &fast), (0.2, &brake)],
+        ));
         id += 1;
     }
     // Two pedestrians walking along the right edge.
@@ -87,9 +104,15 @@ pub fn paper() -> (Box<Snapshot>, PlannerConfig) {
         let _ = s.obstacles.push(straight_mover(id, ObstacleClass::Pedestrian, (0.5, 0.5), (x, y), th, 1.3));
         id += 1;
     }
-    let _ = s.signals.push(TrafficSignal { id: 1, state: SignalState::Red.code(), time_to_change: 6.0, ..Default::default() });
+    let _ = s.signals.push(TrafficSignal {
+        id: 1,
+        state: SignalState::Red.code(),
+        time_to_change: 6.0,
+        ..Default::default()
+    });
     for lane in 0..3u8 {
-        let _ = s.stop_lines.push(StopLine { s: road.lane_s(lane as usize, 150.0), lane, signal: 0, ..Default::default() });
+        let _ =
+            s.stop_lines.push(StopLine { s: road.lane_s(lane as usize, 150.0), lane, signal: 0, ..Default::default() });
     }
     (s, PlannerConfig::default())
 }

@@ -46,6 +46,8 @@ enum Command {
     },
     /// List the built-in scenario families.
     List,
+    /// Print the table of the 30 sub-costs (the one in planner/README.md).
+    SubCosts,
 }
 
 fn main() -> ExitCode {
@@ -53,6 +55,10 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Plan { scenario, seed, episode, svg } => plan(&scenario, seed, episode, svg.as_deref()),
         Command::Demo { out, seed, ngsim_files } => demo(&out, seed, ngsim_files),
+        Command::SubCosts => {
+            print!("{}", planner::docs::sub_cost_table());
+            Ok(())
+        }
         Command::List => {
             for f in synthetic::FAMILIES {
                 println!("{f}");
@@ -75,11 +81,16 @@ fn load(scenario: &str, seed: u64, episode: usize) -> Result<Episode, String> {
     }
     let path = Path::new(scenario);
     if !path.exists() {
-        return Err(format!("`{scenario}` is neither a built-in family ({}) nor a file", synthetic::FAMILIES.join(", ")));
+        return Err(format!(
+            "`{scenario}` is neither a built-in family ({}) nor a file",
+            synthetic::FAMILIES.join(", ")
+        ));
     }
     let eps = commonroad::load(path).map_err(|e| e.to_string())?;
     let n = eps.len();
-    eps.into_iter().nth(episode).ok_or_else(|| format!("{scenario} has {n} episodes; --episode {episode} is out of range"))
+    eps.into_iter()
+        .nth(episode)
+        .ok_or_else(|| format!("{scenario} has {n} episodes; --episode {episode} is out of range"))
 }
 
 struct Outcome {
@@ -105,7 +116,9 @@ fn picture(ep: &Episode, o: &Outcome, path: &Path) -> Result<(), String> {
         })
         .enumerate()
         .filter(|(i, _)| i % 7 == 0)
-        .map(|(_, (behaviour, li, lj))| o.prepared.trajectory(planner::CandidateId { behaviour, lon: li as u32, lat: lj as u32 }))
+        .map(|(_, (behaviour, li, lj))| {
+            o.prepared.trajectory(planner::CandidateId { behaviour, lon: li as u32, lat: lj as u32 })
+        })
         .collect();
     let pic = svg::Picture {
         snapshot: &ep.snapshot,
@@ -130,7 +143,11 @@ fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>) -> Re
     println!("behaviour  {}  (status {:?})", p.id.behaviour.name(), p.status);
     println!("candidates {} ({} longitudinally feasible)", p.candidates, p.lon_feasible);
     println!("total      {:.3}", p.total);
-    println!("time       prepare {:.2} ms, behaviour {:.2} ms", p.timings.prepare_us / 1e3, p.timings.behaviour_us / 1e3);
+    println!(
+        "time       prepare {:.2} ms, behaviour {:.2} ms",
+        p.timings.prepare_us / 1e3,
+        p.timings.behaviour_us / 1e3
+    );
     println!("{:<32} {:>12} {:>10} {:>12}", "sub-cost", "value", "weight", "weighted");
     let b = p.id.behaviour.index();
     for k in SubCost::ALL {
@@ -154,7 +171,8 @@ fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>) -> Re
                 let mut top: Vec<(f64, SubCost)> = SubCost::ALL
                     .iter()
                     .map(|k| {
-                        let v: f64 = (0..21).map(|b| t[k.index() * 21 + b] * weights.get(beh.index(), k.index(), b)).sum();
+                        let v: f64 =
+                            (0..21).map(|b| t[k.index() * 21 + b] * weights.get(beh.index(), k.index(), b)).sum();
                         (v, *k)
                     })
                     .collect();

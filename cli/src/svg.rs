@@ -26,7 +26,10 @@ impl Picture<'_> {
         };
         let (w, h) = (1200.0, 360.0);
         let mut o = String::new();
-        let _ = writeln!(o, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif">"#);
+        let _ = writeln!(
+            o,
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif">"#
+        );
         let _ = writeln!(o, r##"<rect width="{w}" height="{h}" fill="#f4f4f0"/>"##);
         let poly = |o: &mut String, pts: &[(f64, f64)], style: &str| {
             let p: Vec<String> = pts.iter().map(|&(x, y)| format!("{:.1},{:.1}", tf(x, y).0, tf(x, y).1)).collect();
@@ -47,12 +50,16 @@ impl Picture<'_> {
             poly(&mut o, &pts, r##"fill="#fff3b0" stroke="#c8a800""##);
         }
         for sl in s.stop_lines.as_slice() {
-            if let Some(l) = s.lanes.as_slice().get(sl.lane as usize) {
-                if let Some((x, y, th)) = along(l.centre.as_slice(), sl.s) {
-                    let hw = l.width / 2.0;
-                    let col = if sl.signal == ipc_types::NO_SIGNAL { "#b00" } else { "#e00" };
-                    poly(&mut o, &[(x - hw * th.sin(), y + hw * th.cos()), (x + hw * th.sin(), y - hw * th.cos())], &format!(r#"stroke="{col}" stroke-width="4""#));
-                }
+            if let Some(l) = s.lanes.as_slice().get(sl.lane as usize)
+                && let Some((x, y, th)) = along(l.centre.as_slice(), sl.s)
+            {
+                let hw = l.width / 2.0;
+                let col = if sl.signal == ipc_types::NO_SIGNAL { "#b00" } else { "#e00" };
+                poly(
+                    &mut o,
+                    &[(x - hw * th.sin(), y + hw * th.cos()), (x + hw * th.sin(), y - hw * th.cos())],
+                    &format!(r#"stroke="{col}" stroke-width="4""#),
+                );
             }
         }
         for cand in &self.candidates {
@@ -63,10 +70,24 @@ impl Picture<'_> {
             for mode in ob.modes.as_slice() {
                 let pts: Vec<(f64, f64)> = mode.states.as_slice().iter().map(|p| (p.x, p.y)).collect();
                 let op = 0.3 + 0.7 * mode.probability;
-                poly(&mut o, &pts, &format!(r##"fill="none" stroke="#d9822b" stroke-opacity="{op:.2}" stroke-width="1.5" stroke-dasharray="3 3""##));
+                poly(
+                    &mut o,
+                    &pts,
+                    &format!(
+                        r##"fill="none" stroke="#d9822b" stroke-opacity="{op:.2}" stroke-width="1.5" stroke-dasharray="3 3""##
+                    ),
+                );
                 for (k, st) in mode.states.as_slice().iter().enumerate() {
                     if k % 10 == 0 {
-                        rect(&mut o, &tf, (st.x, st.y, st.theta), ob.length, ob.width, "#d9822b", if k == 0 { 0.9 } else { 0.15 });
+                        rect(
+                            &mut o,
+                            &tf,
+                            (st.x, st.y, st.theta),
+                            ob.length,
+                            ob.width,
+                            "#d9822b",
+                            if k == 0 { 0.9 } else { 0.15 },
+                        );
                     }
                 }
             }
@@ -79,7 +100,15 @@ impl Picture<'_> {
         poly(&mut o, &pts, r##"fill="none" stroke="#1f4e9e" stroke-width="3""##);
         for (k, st) in self.chosen.iter().enumerate() {
             if k % 10 == 0 {
-                rect(&mut o, &tf, (st.x, st.y, st.theta), s.ego_length, s.ego_width, "#1f4e9e", if k == 0 { 0.9 } else { 0.2 });
+                rect(
+                    &mut o,
+                    &tf,
+                    (st.x, st.y, st.theta),
+                    s.ego_length,
+                    s.ego_width,
+                    "#1f4e9e",
+                    if k == 0 { 0.9 } else { 0.2 },
+                );
             }
         }
         let _ = writeln!(o, r##"<text x="10" y="20" font-size="14" fill="#222">{}</text>"##, esc(&self.title));
@@ -93,7 +122,15 @@ impl Picture<'_> {
     }
 }
 
-fn rect(o: &mut String, tf: &dyn Fn(f64, f64) -> (f64, f64), (x, y, th): (f64, f64, f64), l: f64, w: f64, col: &str, op: f64) {
+fn rect(
+    o: &mut String,
+    tf: &dyn Fn(f64, f64) -> (f64, f64),
+    (x, y, th): (f64, f64, f64),
+    l: f64,
+    w: f64,
+    col: &str,
+    op: f64,
+) {
     let (c, s) = (th.cos(), th.sin());
     let pts: Vec<String> = [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
         .iter()
@@ -103,7 +140,12 @@ fn rect(o: &mut String, tf: &dyn Fn(f64, f64) -> (f64, f64), (x, y, th): (f64, f
             format!("{u:.1},{v:.1}")
         })
         .collect();
-    let _ = writeln!(o, r#"<polygon points="{}" fill="{col}" fill-opacity="{op:.2}" stroke="{col}" stroke-opacity="{:.2}"/>"#, pts.join(" "), (op * 2.0).min(1.0));
+    let _ = writeln!(
+        o,
+        r#"<polygon points="{}" fill="{col}" fill-opacity="{op:.2}" stroke="{col}" stroke-opacity="{:.2}"/>"#,
+        pts.join(" "),
+        (op * 2.0).min(1.0)
+    );
 }
 
 fn along(pts: &[ipc_types::Point2], s: f64) -> Option<(f64, f64, f64)> {
@@ -112,7 +154,11 @@ fn along(pts: &[ipc_types::Point2], s: f64) -> Option<(f64, f64, f64)> {
         let len = (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
         if acc + len >= s && len > 0.0 {
             let u = (s - acc) / len;
-            return Some((w[0].x + u * (w[1].x - w[0].x), w[0].y + u * (w[1].y - w[0].y), (w[1].y - w[0].y).atan2(w[1].x - w[0].x)));
+            return Some((
+                w[0].x + u * (w[1].x - w[0].x),
+                w[0].y + u * (w[1].y - w[0].y),
+                (w[1].y - w[0].y).atan2(w[1].x - w[0].x),
+            ));
         }
         acc += len;
     }

@@ -136,9 +136,7 @@ where
             fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
                 let mut out = Bounded::<T, N>::zeroed();
                 while let Some(item) = seq.next_element()? {
-                    out.push(item).map_err(|_| {
-                        serde::de::Error::invalid_length(N + 1, &"at most the capacity")
-                    })?;
+                    out.push(item).map_err(|_| serde::de::Error::invalid_length(N + 1, &"at most the capacity"))?;
                 }
                 Ok(out)
             }

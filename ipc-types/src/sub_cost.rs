@@ -22,7 +22,7 @@ pub enum CostFamily {
 }
 
 macro_rules! sub_costs {
-    ($( $variant:ident = $idx:literal, $name:literal, $family:ident, $unit:literal, $section:literal, $doc:literal; )*) => {
+    ($( $variant:ident = $idx:literal, $name:literal, $family:ident, $unit:literal, $section:literal, $doc:literal, $formula:literal; )*) => {
         /// One named entry of the cost vector. The discriminant is the index into every
         /// sub-cost vector, weight vector and cost tensor.
         #[repr(u8)]
@@ -53,71 +53,75 @@ macro_rules! sub_costs {
             pub const fn description(self) -> &'static str {
                 match self { $( SubCost::$variant => $doc, )* }
             }
+            /// The per-step value, before `× dt` (symbols: see the planner README).
+            pub const fn formula(self) -> &'static str {
+                match self { $( SubCost::$variant => $formula, )* }
+            }
         }
     };
 }
 
 sub_costs! {
     OverlapVehicle = 0, "overlap_vehicle", Obstacle, "1 (indicator) x probability", "III-A Obstacle",
-        "SDV circles intersect a vehicle or unknown obstacle's footprint at a step or between two steps.";
+        "SDV circles intersect a vehicle or unknown obstacle's footprint at a step or between two steps.", "Σ_modes p·1[circles ∩ box ≠ ∅ at t or in (t−Δt, t)]";
     OverlapPedestrian = 1, "overlap_pedestrian", Obstacle, "1 (indicator) x probability", "III-A Obstacle",
-        "SDV circles intersect a pedestrian's footprint at a step or between two steps.";
+        "SDV circles intersect a pedestrian's footprint at a step or between two steps.", "Σ_modes p·1[circles ∩ box ≠ ∅ at t or in (t−Δt, t)]";
     OverlapCyclist = 2, "overlap_cyclist", Obstacle, "1 (indicator) x probability", "III-A Obstacle",
-        "SDV circles intersect a cyclist's footprint at a step or between two steps.";
+        "SDV circles intersect a cyclist's footprint at a step or between two steps.", "Σ_modes p·1[circles ∩ box ≠ ∅ at t or in (t−Δt, t)]";
     DistanceVehicle = 3, "distance_vehicle", Obstacle, "m^2 m/s x probability", "III-A Obstacle",
-        "Squared violation of the safety distance to a vehicle, scaled by SDV speed.";
+        "Squared violation of the safety distance to a vehicle, scaled by SDV speed.", "Σ_modes p·v·max(0, d_safe − clearance)²";
     DistancePedestrian = 4, "distance_pedestrian", Obstacle, "m^2 m/s x probability", "III-A Obstacle",
-        "Squared violation of the safety distance to a pedestrian, scaled by SDV speed.";
+        "Squared violation of the safety distance to a pedestrian, scaled by SDV speed.", "Σ_modes p·v·max(0, d_safe − clearance)²";
     DistanceCyclist = 5, "distance_cyclist", Obstacle, "m^2 m/s x probability", "III-A Obstacle",
-        "Squared violation of the safety distance to a cyclist, scaled by SDV speed.";
+        "Squared violation of the safety distance to a cyclist, scaled by SDV speed.", "Σ_modes p·v·max(0, d_safe − clearance)²";
     DrivingPath = 6, "driving_path", Path, "m^2", "III-B Driving path",
-        "Squared lateral distance between the SDV and the behaviour's driving path.";
+        "Squared lateral distance between the SDV and the behaviour's driving path.", "d²";
     LaneBoundaryLeft = 7, "lane_boundary_left", Path, "m^2", "III-B Lane boundary",
-        "Squared distance by which the SDV footprint crosses the left corridor boundary (plus margin).";
+        "Squared distance by which the SDV footprint crosses the left corridor boundary (plus margin).", "max(0, d + h_lat − (b_left − m))²";
     LaneBoundaryRight = 8, "lane_boundary_right", Path, "m^2", "III-B Lane boundary",
-        "Squared distance by which the SDV footprint crosses the right corridor boundary (plus margin).";
+        "Squared distance by which the SDV footprint crosses the right corridor boundary (plus margin).", "max(0, (b_right + m) − (d − h_lat))²";
     Headway = 9, "headway", Headway, "m^2 x probability", "III-C Headway",
-        "Squared violation of the gap needed to stop comfortably if the leader brakes hard, weighted by lateral overlap with the leader.";
+        "Squared violation of the gap needed to stop comfortably if the leader brakes hard, weighted by lateral overlap with the leader.", "Σ_leaders ω(sep)·p·max(0, v²/2b_e − v_l²/2b_l + v·t_r + g_min − gap)²";
     YieldPedestrian = 10, "yield_pedestrian", Yield, "m^2 x probability", "III-D Yield",
-        "Squared longitudinal violation of the stopping point before a crosswalk while a pedestrian is on it.";
+        "Squared longitudinal violation of the stopping point before a crosswalk while a pedestrian is on it.", "Σ_active p·max(0, s_front − s_stop)²";
     YieldCrossingVehicle = 11, "yield_crossing_vehicle", Yield, "m^2 x probability", "III-D Yield",
-        "Squared longitudinal violation of the stopping point before a crossing vehicle's conflict zone while it occupies it.";
+        "Squared longitudinal violation of the stopping point before a crossing vehicle's conflict zone while it occupies it.", "Σ_active p·max(0, s_front − s_stop)²";
     YieldStopLine = 12, "yield_stop_line", Yield, "m^2", "III-D Yield",
-        "Squared longitudinal violation of a stop-sign line that the SDV has not yet stopped at.";
+        "Squared longitudinal violation of a stop-sign line that the SDV has not yet stopped at.", "Σ_active max(0, s_front − s_stop)²";
     YieldRedSignal = 13, "yield_red_signal", Yield, "m^2", "III-D Yield",
-        "Squared longitudinal violation of a stop line whose signal is red (or amber and stoppable).";
+        "Squared longitudinal violation of a stop line whose signal is red (or amber and stoppable).", "Σ_active max(0, s_front − s_stop)²";
     RouteLaneChanges = 14, "route_lane_changes", Route, "lane changes", "III-E Route",
-        "Number of lane changes still needed to reach the route from the lane the SDV occupies.";
+        "Number of lane changes still needed to reach the route from the lane the SDV occupies.", "|n_route(lane(d))|";
     RouteLaneEnd = 15, "route_lane_end", Route, "m^2", "III-E Route",
-        "Squared violation of the distance-to-lane-end threshold in the lane the SDV occupies.";
+        "Squared violation of the distance-to-lane-end threshold in the lane the SDV occupies.", "max(0, D_end − (s_end − s_front))²";
     CostToGo = 16, "cost_to_go", Speed, "(m/s^2)^2", "III-F Cost-to-go",
-        "Squared violation of a comfortable deceleration by the deceleration needed for upcoming speed limits.";
+        "Squared violation of a comfortable deceleration by the deceleration needed for upcoming speed limits.", "max(0, max_zones (v² − v_z²)/2(s_z − s_front) − a_ctg)²";
     SpeedLimit = 17, "speed_limit", Speed, "(m/s)^2", "III-G Speed limit",
-        "Squared excess of speed over the limit of the lane the SDV occupies.";
+        "Squared excess of speed over the limit of the lane the SDV occupies.", "max(0, v − v_lim(lane(d), s))²";
     Progress = 18, "progress", Speed, "m (negative: a reward)", "III-H Progress",
-        "Distance travelled along the driving path, negated so that lower cost is more progress.";
+        "Distance travelled along the driving path, negated so that lower cost is more progress.", "−(s_t − s_{t−1})/Δt";
     Jerk = 19, "jerk", Dynamics, "(m/s^3)^2", "III-I Dynamics",
-        "Squared longitudinal jerk.";
+        "Squared longitudinal jerk.", "j², j = (a_t − a_{t−1})/Δt";
     JerkViolation = 20, "jerk_violation", Dynamics, "(m/s^3)^2", "III-I Dynamics",
-        "Squared violation of the comfortable longitudinal jerk limit.";
+        "Squared violation of the comfortable longitudinal jerk limit.", "max(0, |j| − j_c)²";
     Acceleration = 21, "acceleration", Dynamics, "(m/s^2)^2", "III-I Dynamics",
-        "Squared longitudinal acceleration.";
+        "Squared longitudinal acceleration.", "a²";
     AccelerationViolation = 22, "acceleration_violation", Dynamics, "(m/s^2)^2", "III-I Dynamics",
-        "Squared violation of the comfortable acceleration/deceleration limits.";
+        "Squared violation of the comfortable acceleration/deceleration limits.", "max(0, a − a_c)² if a ≥ 0, else max(0, −a − b_c)²";
     LateralAcceleration = 23, "lateral_acceleration", Dynamics, "(m/s^2)^2", "III-I Dynamics",
-        "Squared lateral acceleration v^2 kappa.";
+        "Squared lateral acceleration v^2 kappa.", "(v²κ)²";
     LateralAccelerationViolation = 24, "lateral_acceleration_violation", Dynamics, "(m/s^2)^2", "III-I Dynamics",
-        "Squared violation of the comfortable lateral acceleration limit.";
+        "Squared violation of the comfortable lateral acceleration limit.", "max(0, |v²κ| − a_lat,c)²";
     LateralJerk = 25, "lateral_jerk", Dynamics, "(m/s^3)^2", "III-I Dynamics",
-        "Squared lateral jerk d(v^2 kappa)/dt.";
+        "Squared lateral jerk d(v^2 kappa)/dt.", "j_lat², j_lat = ((v²κ)_t − (v²κ)_{t−1})/Δt";
     LateralJerkViolation = 26, "lateral_jerk_violation", Dynamics, "(m/s^3)^2", "III-I Dynamics",
-        "Squared violation of the comfortable lateral jerk limit.";
+        "Squared violation of the comfortable lateral jerk limit.", "max(0, |j_lat| − j_lat,c)²";
     Curvature = 27, "curvature", Dynamics, "(1/m)^2", "III-I Dynamics",
-        "Squared path curvature kappa.";
+        "Squared path curvature kappa.", "κ²";
     Twist = 28, "twist", Dynamics, "(1/(m s))^2", "III-I Dynamics",
-        "Squared curvature rate kappa-dot.";
+        "Squared curvature rate kappa-dot.", "κ̇², κ̇ = (κ_t − κ_{t−1})/Δt";
     Wrench = 29, "wrench", Dynamics, "(1/(m s^2))^2", "III-I Dynamics",
-        "Squared curvature acceleration kappa-double-dot.";
+        "Squared curvature acceleration kappa-double-dot.", "κ̈², κ̈ = (κ̇_t − κ̇_{t−1})/Δt";
 }
 
 impl SubCost {

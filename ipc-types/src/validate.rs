@@ -1,7 +1,7 @@
 //! `Snapshot::validate`: one typed error for each way a snapshot can be malformed.
 
-use crate::snapshot::*;
 use crate::Bounded;
+use crate::snapshot::*;
 
 /// Shortest centre-line segment accepted, m: shorter ones are repeated points.
 pub const MIN_SEGMENT_LENGTH: f64 = 1e-3;
@@ -47,11 +47,7 @@ fn finite(field: impl FnOnce() -> String, v: f64) -> Result {
 }
 
 fn positive(field: impl FnOnce() -> String, v: f64) -> Result {
-    if v > 0.0 {
-        Ok(())
-    } else {
-        Err(SnapshotError::OutOfRange { field: field(), value: v, expected: "> 0" })
-    }
+    if v > 0.0 { Ok(()) } else { Err(SnapshotError::OutOfRange { field: field(), value: v, expected: "> 0" }) }
 }
 
 fn flag(field: impl FnOnce() -> String, v: u8) -> Result {

@@ -16,7 +16,8 @@ fn valid() -> Box<Snapshot> {
         lane.right = if k == 1 { 0 } else { NO_LANE };
         s.lanes.push(lane).unwrap();
     }
-    let mut ob = Obstacle { id: 1, class: ObstacleClass::Vehicle.code(), length: 4.5, width: 1.8, ..Obstacle::default() };
+    let mut ob =
+        Obstacle { id: 1, class: ObstacleClass::Vehicle.code(), length: 4.5, width: 1.8, ..Obstacle::default() };
     for p in [0.7, 0.3] {
         let mut m = PredictionMode { probability: p, ..PredictionMode::default() };
         for i in 0..20 {
@@ -25,7 +26,9 @@ fn valid() -> Box<Snapshot> {
         ob.modes.push(m).unwrap();
     }
     s.obstacles.push(ob).unwrap();
-    s.signals.push(TrafficSignal { id: 1, state: SignalState::Red.code(), time_to_change: -1.0, ..Default::default() }).unwrap();
+    s.signals
+        .push(TrafficSignal { id: 1, state: SignalState::Red.code(), time_to_change: -1.0, ..Default::default() })
+        .unwrap();
     s.stop_lines.push(StopLine { s: 40.0, lane: 0, signal: 0, ..Default::default() }).unwrap();
     s.ego = EgoState { x: 5.0, v: 10.0, ..EgoState::default() };
     s.ego_length = 4.5;

@@ -33,9 +33,13 @@ pub enum PlanError {
 }
 
 /// Sub-costs that depend only on the longitudinal profile, precomputed once per profile.
-const LON_ONLY: [SubCost; 5] =
-    [SubCost::Progress, SubCost::YieldPedestrian, SubCost::YieldCrossingVehicle, SubCost::YieldStopLine, SubCost::YieldRedSignal];
-
+const LON_ONLY: [SubCost; 5] = [
+    SubCost::Progress,
+    SubCost::YieldPedestrian,
+    SubCost::YieldCrossingVehicle,
+    SubCost::YieldStopLine,
+    SubCost::YieldRedSignal,
+];
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LonParams {
@@ -292,7 +296,11 @@ impl Prepared {
             trajectory,
             status,
             candidates: self.candidates(),
-            lon_feasible: self.sets.iter().map(|s| s.lon.feasible.iter().filter(|f| **f).count() * s.lat.params.len()).sum(),
+            lon_feasible: self
+                .sets
+                .iter()
+                .map(|s| s.lon.feasible.iter().filter(|f| **f).count() * s.lat.params.len())
+                .sum(),
             timings: StageTimings {
                 prepare_us: self.prepare_us,
                 behaviour_us,
@@ -327,11 +335,28 @@ impl Prepared {
     }
 
     /// Re-evaluates one candidate fully; returns whether it is feasible.
-    pub fn evaluate_id(&self, id: CandidateId, tensor: &mut [f64; TENSOR_LEN], out: Option<&mut Vec<EgoState>>) -> bool {
+    pub fn evaluate_id(
+        &self,
+        id: CandidateId,
+        tensor: &mut [f64; TENSOR_LEN],
+        out: Option<&mut Vec<EgoState>>,
+    ) -> bool {
         let Some(set) = self.set(id.behaviour) else { return false };
         let mut near = Near::default();
         near.fill(set, &self.cfg, &self.discs, id.lon as usize);
-        let o = evaluate(set, &self.cfg, &self.discs, &self.ego, id.lon as usize, id.lat as usize, &near, tensor, PruneMode::CostAll, None, out);
+        let o = evaluate(
+            set,
+            &self.cfg,
+            &self.discs,
+            &self.ego,
+            id.lon as usize,
+            id.lat as usize,
+            &near,
+            tensor,
+            PruneMode::CostAll,
+            None,
+            out,
+        );
         o.feasible
     }
 
@@ -344,7 +369,13 @@ impl Prepared {
     }
 
     /// Lowest-cost feasible (or, with `require_feasible = false`, any) candidate.
-    fn search(&self, weights: &Weights, prune: PruneMode, bound: bool, require_feasible: bool) -> Option<(f64, CandidateId)> {
+    fn search(
+        &self,
+        weights: &Weights,
+        prune: PruneMode,
+        bound: bool,
+        require_feasible: bool,
+    ) -> Option<(f64, CandidateId)> {
         // Order the longitudinal profiles by a cheap estimate so good candidates come first and the
         // bound bites early; the order only changes the time, never the answer.
         let mut tasks: Vec<(f64, usize, usize)> = Vec::new();
@@ -377,7 +408,8 @@ impl Prepared {
                     let mut local: Option<(f64, CandidateId)> = None;
                     for lj in 0..set.lat.params.len() {
                         let bnd = bound.then_some((wb, &best_bits, lon_cost));
-                        let o = evaluate(set, &self.cfg, &self.discs, &self.ego, li, lj, near, tensor, prune, bnd, None);
+                        let o =
+                            evaluate(set, &self.cfg, &self.discs, &self.ego, li, lj, near, tensor, prune, bnd, None);
                         if !o.finished || (require_feasible && !o.feasible) {
                             continue;
                         }
@@ -687,7 +719,9 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
     let mut base = vec![[[0.0; NUM_TIME_BUCKETS]; LON_ONLY.len()]; params.len()];
     let lim = &cfg.limits;
     for (i, p) in params.iter().enumerate() {
-        let Some(poly) = Stitched::longitudinal(st.s, st.s_dot, st.s_ddot, p.mid_speed, p.mid_time, p.end_speed, p.end_time) else {
+        let Some(poly) =
+            Stitched::longitudinal(st.s, st.s_dot, st.s_ddot, p.mid_speed, p.mid_time, p.end_speed, p.end_time)
+        else {
             feasible[i] = false;
             continue;
         };

@@ -9,6 +9,7 @@
 pub mod behaviour;
 pub mod config;
 pub mod costs;
+pub mod docs;
 pub mod path;
 pub mod poly;
 pub mod weights;

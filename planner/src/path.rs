@@ -174,14 +174,7 @@ impl ReferencePath {
         let y = k.y + u * (k.sin * sf + k.cos * cf);
         // cos/sin of θ + xk without trig: cos xk = 1 − xk·cf, sin xk = xk·sf.
         let (cx, sx) = (1.0 - xk * cf, xk * sf);
-        PathPoint {
-            x,
-            y,
-            theta: k.theta + xk,
-            cos: k.cos * cx - k.sin * sx,
-            sin: k.sin * cx + k.cos * sx,
-            kappa,
-        }
+        PathPoint { x, y, theta: k.theta + xk, cos: k.cos * cx - k.sin * sx, sin: k.sin * cx + k.cos * sx, kappa }
     }
 
     /// Γ⁻¹ for a position: Frenet `(s, d)` to Cartesian `(x, y)`.
@@ -384,14 +377,7 @@ mod tests {
         let f = FrenetState { s: 33.3, s_dot: 12.0, s_ddot: -0.7, d: 1.2, dp: 0.05, dpp: -0.004 };
         let c = path.state_to_cartesian(&f).unwrap();
         let g = path.state_to_frenet(c.x, c.y, c.theta(), c.kappa, c.v, c.a);
-        for (a, b) in [
-            (f.s, g.s),
-            (f.d, g.d),
-            (f.s_dot, g.s_dot),
-            (f.s_ddot, g.s_ddot),
-            (f.dp, g.dp),
-            (f.dpp, g.dpp),
-        ] {
+        for (a, b) in [(f.s, g.s), (f.d, g.d), (f.s_dot, g.s_dot), (f.s_ddot, g.s_ddot), (f.dp, g.dp), (f.dpp, g.dpp)] {
             assert!((a - b).abs() < 1e-6, "{a} vs {b}");
         }
     }

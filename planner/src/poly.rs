@@ -23,7 +23,7 @@ impl Poly5 {
 
     /// Quartic with `x(0)=x0, x'(0)=v0, x''(0)=a0, x'(T)=v1, x''(T)=a1`. `None` if `T ≤ 0`.
     pub fn quartic(x0: f64, v0: f64, a0: f64, v1: f64, a1: f64, t: f64) -> Option<Poly5> {
-        if !(t > 0.0) {
+        if t.is_nan() || t <= 0.0 {
             return None;
         }
         let m = Matrix2::new(3.0 * t * t, 4.0 * t * t * t, 6.0 * t, 12.0 * t * t);
@@ -34,28 +34,14 @@ impl Poly5 {
 
     /// Quintic with value, slope and second derivative given at 0 and `T`. `None` if `T ≤ 0`.
     pub fn quintic(start: [f64; 3], end: [f64; 3], t: f64) -> Option<Poly5> {
-        if !(t > 0.0) {
+        if t.is_nan() || t <= 0.0 {
             return None;
         }
         let [x0, v0, a0] = start;
         let [x1, v1, a1] = end;
         let (t2, t3) = (t * t, t * t * t);
-        let m = Matrix3::new(
-            t3,
-            t2 * t2,
-            t3 * t2,
-            3.0 * t2,
-            4.0 * t3,
-            5.0 * t2 * t2,
-            6.0 * t,
-            12.0 * t2,
-            20.0 * t3,
-        );
-        let rhs = Vector3::new(
-            x1 - (x0 + v0 * t + a0 / 2.0 * t2),
-            v1 - (v0 + a0 * t),
-            a1 - a0,
-        );
+        let m = Matrix3::new(t3, t2 * t2, t3 * t2, 3.0 * t2, 4.0 * t3, 5.0 * t2 * t2, 6.0 * t, 12.0 * t2, 20.0 * t3);
+        let rhs = Vector3::new(x1 - (x0 + v0 * t + a0 / 2.0 * t2), v1 - (v0 + a0 * t), a1 - a0);
         let sol = m.lu().solve(&rhs)?;
         Some(Poly5 { c: [x0, v0, a0 / 2.0, sol[0], sol[1], sol[2]] })
     }
@@ -118,11 +104,9 @@ mod tests {
 
     #[test]
     fn stitched_longitudinal_meets_every_condition() {
-        for &(v0, a0, v1, t1, ve, te) in &[
-            (15.0, 0.5, 10.0, 2.0, 12.0, 6.0),
-            (0.0, 0.0, 5.0, 3.0, 8.0, 10.0),
-            (20.0, -1.0, 0.0, 4.0, 0.0, 7.0),
-        ] {
+        for &(v0, a0, v1, t1, ve, te) in
+            &[(15.0, 0.5, 10.0, 2.0, 12.0, 6.0), (0.0, 0.0, 5.0, 3.0, 8.0, 10.0), (20.0, -1.0, 0.0, 4.0, 0.0, 7.0)]
+        {
             let p = Stitched::longitudinal(3.0, v0, a0, v1, t1, ve, te).unwrap();
             let e0 = p.eval(0.0);
             assert!(close(e0[0], 3.0) && close(e0[1], v0) && close(e0[2], a0));

@@ -2,9 +2,7 @@
 //! Frenet frame, its corridor, and the stopping points it must respect. Built once per planning
 //! cycle and behaviour; read-only while candidates are costed.
 
-use ipc_types::{
-    Behaviour, Lane, NO_SIGNAL, ObstacleClass, PREDICTION_DT, SignalState, Snapshot, SubCost,
-};
+use ipc_types::{Behaviour, Lane, NO_SIGNAL, ObstacleClass, PREDICTION_DT, SignalState, Snapshot, SubCost};
 
 use crate::config::PlannerConfig;
 use rayon::prelude::*;
@@ -197,12 +195,14 @@ pub fn prepare(
 
     // Obstacles are projected into this path's frame independently, in parallel; merged in
     // obstacle order and then sorted, so the result does not depend on the thread count.
-    let per_obstacle: Vec<(Vec<(usize, ObstacleEntry)>, Vec<YieldPoint>)> = snapshot
+    let per_obstacle: Vec<Projected> = snapshot
         .obstacles
         .as_slice()
         .par_iter()
         .enumerate()
-        .map(|(oi, ob)| project_obstacle(oi, ob, &path, cfg, n, lateral_reach, corridor_left, corridor_right, ego_front0))
+        .map(|(oi, ob)| {
+            project_obstacle(oi, ob, &path, cfg, n, lateral_reach, corridor_left, corridor_right, ego_front0)
+        })
         .collect();
     let mut all: Vec<(usize, ObstacleEntry)> = Vec::new();
     for (ob, (list, ys)) in snapshot.obstacles.as_slice().iter().zip(per_obstacle) {
@@ -231,13 +231,7 @@ pub fn prepare(
     let entries: Vec<ObstacleEntry> = keys.iter().map(|k| all[k.1 as usize].1).collect();
 
     crosswalk_yields(snapshot, cfg, &path, corridor_left, corridor_right, ego_front0, n, &mut yields);
-    stop_line_yields(
-        snapshot,
-        cfg,
-        [(target_idx, 0.0), (origin_idx, origin_offset)],
-        ego_front0,
-        &mut yields,
-    );
+    stop_line_yields(snapshot, cfg, [(target_idx, 0.0), (origin_idx, origin_offset)], ego_front0, &mut yields);
 
     BehaviourWorld {
         behaviour,
@@ -258,7 +252,10 @@ pub fn prepare(
     }
 }
 
-/// One obstacle's entries (step, entry) in a path's frame, and the yield points it makes.
+/// One obstacle's entries `(step, entry)` in a path's frame, and the yield points it makes.
+type Projected = (Vec<(usize, ObstacleEntry)>, Vec<YieldPoint>);
+
+/// Projects one obstacle's predictions into a path's frame.
 #[allow(clippy::too_many_arguments)]
 fn project_obstacle(
     oi: usize,
@@ -270,7 +267,7 @@ fn project_obstacle(
     corridor_left: f64,
     corridor_right: f64,
     ego_front0: f64,
-) -> (Vec<(usize, ObstacleEntry)>, Vec<YieldPoint>) {
+) -> Projected {
     let mut out = Vec::new();
     let mut yields = Vec::new();
     let Ok(class) = ob.class() else { return (out, yields) };

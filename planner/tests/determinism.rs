@@ -31,8 +31,7 @@ fn argmin_equals_the_brute_force_minimum() {
 #[test]
 fn same_plan_for_any_thread_count_and_with_or_without_bounds() {
     let weights = Weights::hand_set();
-    let mut unbounded = PlannerConfig::default();
-    unbounded.branch_and_bound = false;
+    let unbounded = PlannerConfig { branch_and_bound: false, ..PlannerConfig::default() };
     let mut cost_all = unbounded.clone();
     cost_all.prune = PruneMode::CostAll;
     for ep in synthetic::suite(2) {

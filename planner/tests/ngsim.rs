@@ -52,6 +52,9 @@ fn ngsim_episodes_plan_mostly_without_collision_and_near_the_human() {
 #[test]
 fn malformed_xml_is_an_error_not_a_panic() {
     assert!(commonroad::parse("<commonRoad><lanelet id=\"x\"></commonRoad>", "bad").is_err());
-    assert!(matches!(commonroad::parse("<commonRoad></commonRoad>", "empty"), Err(commonroad::ImportError::NoLanelets)));
+    assert!(matches!(
+        commonroad::parse("<commonRoad></commonRoad>", "empty"),
+        Err(commonroad::ImportError::NoLanelets)
+    ));
     assert!(commonroad::load(std::path::Path::new("/nonexistent.xml")).is_err());
 }

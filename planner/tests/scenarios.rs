@@ -13,7 +13,10 @@ fn plan(ep: &Episode) -> BehaviourPlan {
 }
 
 fn overlap(p: &BehaviourPlan) -> f64 {
-    [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist].iter().map(|k| p.sub_costs[k.index()]).sum()
+    [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist]
+        .iter()
+        .map(|k| p.sub_costs[k.index()])
+        .sum()
 }
 
 /// Runs a family over the seeds, checks behaviour and zero overlap, then `extra`.
@@ -81,7 +84,12 @@ fn stops_for_the_pedestrian_on_the_crosswalk() {
         for (k, s) in p.trajectory.iter().enumerate() {
             let on = ped.as_slice()[k].y.abs() < 3.5 + 1.0;
             if on {
-                assert!(x_front(s, 2.25) <= cw + 0.05, "{}: front {} past the crosswalk {cw} at {k}", ep.name, x_front(s, 2.25));
+                assert!(
+                    x_front(s, 2.25) <= cw + 0.05,
+                    "{}: front {} past the crosswalk {cw} at {k}",
+                    ep.name,
+                    x_front(s, 2.25)
+                );
             }
         }
     });
@@ -129,7 +137,10 @@ fn curved_road_is_driven_within_lateral_limits() {
         for s in &p.trajectory {
             assert!((s.v * s.v * s.kappa).abs() < 3.0, "{}: lateral acceleration", ep.name);
         }
-        assert_eq!(p.sub_costs[SubCost::LaneBoundaryLeft.index()] + p.sub_costs[SubCost::LaneBoundaryRight.index()], 0.0);
+        assert_eq!(
+            p.sub_costs[SubCost::LaneBoundaryLeft.index()] + p.sub_costs[SubCost::LaneBoundaryRight.index()],
+            0.0
+        );
     });
 }
 

@@ -1,8 +1,8 @@
 //! Each sub-cost against a value worked out by hand on a constructed case.
 
 use ipc_types::{
-    Behaviour, Crosswalk, EgoState, Lane, ObstacleClass, Point2, SignalState, Snapshot, SpeedZone, StopLine, SubCost,
-    TrafficSignal, NO_LANE, NO_SIGNAL,
+    Behaviour, Crosswalk, EgoState, Lane, NO_LANE, NO_SIGNAL, ObstacleClass, Point2, SignalState, Snapshot, SpeedZone,
+    StopLine, SubCost, TrafficSignal,
 };
 use planner::costs::obstacle::{Discs, clearance};
 use planner::costs::{self, Acc, Sink, Step};
@@ -191,15 +191,21 @@ fn yield_is_the_squared_overshoot_of_the_stopping_point_while_active() {
 fn yield_points_come_from_signals_stop_signs_crosswalks_and_crossing_vehicles() {
     let cfg = PlannerConfig::default();
     let mut s = snapshot();
-    s.signals.push(TrafficSignal { id: 7, state: SignalState::Red.code(), time_to_change: 2.0, ..Default::default() }).unwrap();
+    s.signals
+        .push(TrafficSignal { id: 7, state: SignalState::Red.code(), time_to_change: 2.0, ..Default::default() })
+        .unwrap();
     s.stop_lines.push(StopLine { s: 70.0, lane: 0, signal: 0, ..Default::default() }).unwrap();
     s.stop_lines.push(StopLine { s: 90.0, lane: 0, signal: NO_SIGNAL, ..Default::default() }).unwrap();
     s.crosswalks
-        .push(Crosswalk { corners: [(50.0, -3.0), (54.0, -3.0), (54.0, 3.0), (50.0, 3.0)].map(|(x, y)| Point2 { x, y }) })
+        .push(Crosswalk {
+            corners: [(50.0, -3.0), (54.0, -3.0), (54.0, 3.0), (50.0, 3.0)].map(|(x, y)| Point2 { x, y }),
+        })
         .unwrap();
     s.obstacles.push(straight_mover(1, ObstacleClass::Pedestrian, (0.5, 0.5), (52.0, -2.0), 1.57, 1.0)).unwrap();
     // A car crossing 60 m ahead, from the right, at 10 m/s.
-    s.obstacles.push(straight_mover(2, ObstacleClass::Vehicle, (4.5, 1.8), (60.0, -20.0), std::f64::consts::FRAC_PI_2, 10.0)).unwrap();
+    s.obstacles
+        .push(straight_mover(2, ObstacleClass::Vehicle, (4.5, 1.8), (60.0, -20.0), std::f64::consts::FRAC_PI_2, 10.0))
+        .unwrap();
     let w = world_of(&s);
     let find = |k: SubCost| w.yields.iter().find(|y| y.kind == k).unwrap_or_else(|| panic!("no {k:?}"));
     let red = find(SubCost::YieldRedSignal);
@@ -247,7 +253,16 @@ fn speed_limit_cost_to_go_and_progress() {
 #[test]
 fn dynamics_terms() {
     let p = PlannerConfig::default().costs;
-    let st = Step { jerk: 3.0, a: -4.0, lat_acc: 3.0, lat_jerk: -3.0, kappa: 0.1, kappa_dot: 0.2, wrench: 0.5, ..step(0.0, 0.0) };
+    let st = Step {
+        jerk: 3.0,
+        a: -4.0,
+        lat_acc: 3.0,
+        lat_jerk: -3.0,
+        kappa: 0.1,
+        kappa_dot: 0.2,
+        wrench: 0.5,
+        ..step(0.0, 0.0)
+    };
     let t = run(|acc| costs::dynamics::add(&st, &p, acc));
     close(val(&t, SubCost::Jerk), 9.0 * DT);
     close(val(&t, SubCost::JerkViolation), 0.25 * DT);

@@ -138,6 +138,9 @@ struct XTrajectory {
     states: Vec<XState>,
 }
 
+/// A recorded state: x, y, heading, speed, acceleration.
+type Recorded = (f64, f64, f64, f64, f64);
+
 /// A recorded vehicle: states at consecutive steps from `t0`.
 struct Track {
     id: u32,
@@ -145,11 +148,11 @@ struct Track {
     length: f64,
     width: f64,
     t0: i64,
-    states: Vec<(f64, f64, f64, f64, f64)>,
+    states: Vec<Recorded>,
 }
 
 impl Track {
-    fn at(&self, t: i64) -> Option<&(f64, f64, f64, f64, f64)> {
+    fn at(&self, t: i64) -> Option<&Recorded> {
         usize::try_from(t - self.t0).ok().and_then(|i| self.states.get(i))
     }
 }
@@ -173,7 +176,8 @@ pub fn load(path: &Path) -> Result<Vec<Episode>, ImportError> {
     } else {
         String::from_utf8_lossy(&bytes).into_owned()
     };
-    let stem = path.file_name().map(|n| n.to_string_lossy().replace(".xml.gz", "").replace(".xml", "")).unwrap_or_default();
+    let stem =
+        path.file_name().map(|n| n.to_string_lossy().replace(".xml.gz", "").replace(".xml", "")).unwrap_or_default();
     parse(&text, &stem)
 }
 
@@ -208,9 +212,15 @@ fn track(o: &XObstacle) -> Option<Track> {
         Some("bicycle" | "motorcycle") => ObstacleClass::Cyclist,
         _ => ObstacleClass::Unknown,
     };
-    let conv = |s: &XState| -> Option<(i64, (f64, f64, f64, f64, f64))> {
+    let conv = |s: &XState| -> Option<(i64, Recorded)> {
         let p = s.position.point?;
-        let vals = (p.x, p.y, s.orientation.exact?, s.velocity.exact?, s.acceleration.as_ref().and_then(|a| a.exact).unwrap_or(0.0));
+        let vals = (
+            p.x,
+            p.y,
+            s.orientation.exact?,
+            s.velocity.exact?,
+            s.acceleration.as_ref().and_then(|a| a.exact).unwrap_or(0.0),
+        );
         let ok = [vals.0, vals.1, vals.2, vals.3, vals.4].iter().all(|v| v.is_finite());
         ok.then_some((s.time.exact? as i64, vals))
     };
@@ -358,7 +368,8 @@ fn episode(name: &str, ego: &Track, tracks: &[Track], chains: &[Chain], lanelets
     order.truncate(MAX_LANES);
     let index_of = |chain: usize| order.iter().position(|&c| c == chain);
     let heading = (theta.cos(), theta.sin());
-    let reach = |c: &Chain| c.centre.last().map_or(f64::NEG_INFINITY, |p| (p.x - x) * heading.0 + (p.y - y) * heading.1);
+    let reach =
+        |c: &Chain| c.centre.last().map_or(f64::NEG_INFINITY, |p| (p.x - x) * heading.0 + (p.y - y) * heading.1);
     let farthest = order.iter().map(|&c| reach(&chains[c])).fold(f64::NEG_INFINITY, f64::max);
     let by_id: HashMap<i64, &XLanelet> = lanelets.iter().map(|l| (l.id, l)).collect();
     let neighbour = |c: &Chain, left: bool| -> Option<usize> {
@@ -413,7 +424,8 @@ fn episode(name: &str, ego: &Track, tracks: &[Track], chains: &[Chain], lanelets
             let Some(&(ox, oy, oth, ov, _)) = t.at(ego.t0 + k) else { break };
             let _ = mode.states.push(PredictedState { x: ox, y: oy, theta: oth, v: ov });
         }
-        let mut ob = Obstacle { id: t.id, class: t.class.code(), length: t.length, width: t.width, ..Obstacle::default() };
+        let mut ob =
+            Obstacle { id: t.id, class: t.class.code(), length: t.length, width: t.width, ..Obstacle::default() };
         let _ = ob.modes.push(mode);
         let _ = snap.obstacles.push(ob);
     }

@@ -33,7 +33,9 @@ pub fn ngsim_dir() -> PathBuf {
 /// Sorted `.xml.gz` files of [`ngsim_dir`].
 pub fn ngsim_files() -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(ngsim_dir())
-        .map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.to_string_lossy().ends_with(".xml.gz")).collect())
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.to_string_lossy().ends_with(".xml.gz")).collect()
+        })
         .unwrap_or_default();
     v.sort();
     v

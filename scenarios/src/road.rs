@@ -2,8 +2,8 @@
 //! arc, and obstacles that follow it.
 
 use ipc_types::{
-    Bounded, Lane, NO_LANE, Obstacle, ObstacleClass, Point2, PredictedState, PredictionMode, SpeedZone,
-    MAX_PREDICTION_STEPS, PREDICTION_DT,
+    Bounded, Lane, MAX_PREDICTION_STEPS, NO_LANE, Obstacle, ObstacleClass, PREDICTION_DT, Point2, PredictedState,
+    PredictionMode, SpeedZone,
 };
 
 /// The road's reference line: lane `k` is at lateral offset `k·width` from lane 0, positive left.
@@ -68,13 +68,16 @@ impl Road {
 
 const MAX_LANE_POINTS_USED: usize = 201;
 
-/// An obstacle whose prediction is `frenet(t) -> (s, d, v)` along the road, sampled at 0.1 s.
+/// A motion along the road: time → (lane-0 arc length, lateral offset, speed).
+pub type Motion<'a> = &'a dyn Fn(f64) -> (f64, f64, f64);
+
+/// An obstacle whose prediction modes are `(probability, motion)` along the road, sampled at 0.1 s.
 pub fn follower(
     road: &Road,
     id: u32,
     class: ObstacleClass,
     (length, width): (f64, f64),
-    modes: &[(f64, &dyn Fn(f64) -> (f64, f64, f64))],
+    modes: &[(f64, Motion)],
 ) -> Obstacle {
     let mut ob = Obstacle { id, class: class.code(), length, width, ..Obstacle::default() };
     for (p, f) in modes {
@@ -97,12 +100,24 @@ pub fn follower(
 }
 
 /// A road user walking or driving in a straight line at constant velocity from `(x, y)`.
-pub fn straight_mover(id: u32, class: ObstacleClass, (length, width): (f64, f64), (x, y): (f64, f64), heading: f64, v: f64) -> Obstacle {
+pub fn straight_mover(
+    id: u32,
+    class: ObstacleClass,
+    (length, width): (f64, f64),
+    (x, y): (f64, f64),
+    heading: f64,
+    v: f64,
+) -> Obstacle {
     let mut ob = Obstacle { id, class: class.code(), length, width, ..Obstacle::default() };
     let mut mode = PredictionMode { probability: 1.0, states: Bounded::default() };
     for k in 0..MAX_PREDICTION_STEPS {
         let t = k as f64 * PREDICTION_DT;
-        let _ = mode.states.push(PredictedState { x: x + v * t * heading.cos(), y: y + v * t * heading.sin(), theta: heading, v });
+        let _ = mode.states.push(PredictedState {
+            x: x + v * t * heading.cos(),
+            y: y + v * t * heading.sin(),
+            theta: heading,
+            v,
+        });
     }
     let _ = ob.modes.push(mode);
     ob

@@ -41,21 +41,36 @@ pub fn family(name: &str, seed: u64) -> Option<Episode> {
             let road = straight(1, 3.5);
             let (gap, v_lead) = (j(&mut rng, 35.0), j(&mut rng, 10.0));
             let mut s = base(&road, 0, j(&mut rng, 15.0), 20.0);
-            push_ob(&mut s, follower(&road, 1, ObstacleClass::Vehicle, CAR, &[(1.0, &move |t| (gap + v_lead * t, 0.0, v_lead))]));
+            push_ob(
+                &mut s,
+                follower(&road, 1, ObstacleClass::Vehicle, CAR, &[(1.0, &move |t| (gap + v_lead * t, 0.0, v_lead))]),
+            );
             (s, Some(Behaviour::KeepLane))
         }
         "overtake_slow" => {
             let road = straight(2, 3.5);
             let (gap, v_slow) = (j(&mut rng, 60.0), j(&mut rng, 5.0));
             let mut s = base(&road, 0, j(&mut rng, 14.0), 20.0);
-            push_ob(&mut s, follower(&road, 1, ObstacleClass::Vehicle, CAR, &[(1.0, &move |t| (gap + v_slow * t, 0.0, v_slow))]));
+            push_ob(
+                &mut s,
+                follower(&road, 1, ObstacleClass::Vehicle, CAR, &[(1.0, &move |t| (gap + v_slow * t, 0.0, v_slow))]),
+            );
             (s, Some(Behaviour::ChangeLeft))
         }
         "cyclist_nudge" => {
             let road = straight(1, 3.75);
             let (gap, v_cyc) = (j(&mut rng, 30.0), j(&mut rng, 4.0));
             let mut s = base(&road, 0, j(&mut rng, 10.0), 13.0);
-            push_ob(&mut s, follower(&road, 1, ObstacleClass::Cyclist, (1.8, 0.6), &[(1.0, &move |t| (gap + v_cyc * t, -1.4, v_cyc))]));
+            push_ob(
+                &mut s,
+                follower(
+                    &road,
+                    1,
+                    ObstacleClass::Cyclist,
+                    (1.8, 0.6),
+                    &[(1.0, &move |t| (gap + v_cyc * t, -1.4, v_cyc))],
+                ),
+            );
             (s, Some(Behaviour::KeepLane))
         }
         "parked_car" => {
@@ -78,14 +93,29 @@ pub fn family(name: &str, seed: u64) -> Option<Episode> {
                 ],
             });
             let v_ped = j(&mut rng, 1.2);
-            push_ob(&mut s, straight_mover(1, ObstacleClass::Pedestrian, (0.5, 0.5), (cw_s + 2.0, -3.0), std::f64::consts::FRAC_PI_2, v_ped));
+            push_ob(
+                &mut s,
+                straight_mover(
+                    1,
+                    ObstacleClass::Pedestrian,
+                    (0.5, 0.5),
+                    (cw_s + 2.0, -3.0),
+                    std::f64::consts::FRAC_PI_2,
+                    v_ped,
+                ),
+            );
             (s, Some(Behaviour::KeepLane))
         }
         "red_light" => {
             let road = straight(1, 3.5);
             let line = j(&mut rng, 45.0);
             let mut s = base(&road, 0, j(&mut rng, 12.0), 14.0);
-            let _ = s.signals.push(TrafficSignal { id: 1, state: SignalState::Red.code(), time_to_change: -1.0, ..Default::default() });
+            let _ = s.signals.push(TrafficSignal {
+                id: 1,
+                state: SignalState::Red.code(),
+                time_to_change: -1.0,
+                ..Default::default()
+            });
             let _ = s.stop_lines.push(StopLine { s: road.lane_s(0, line), lane: 0, signal: 0, ..Default::default() });
             (s, Some(Behaviour::KeepLane))
         }
@@ -99,7 +129,10 @@ pub fn family(name: &str, seed: u64) -> Option<Episode> {
             lane.on_route = 0;
             lane.route_changes = 1;
             // Traffic behind in the target lane keeps the change honest but leaves room.
-            push_ob(&mut s, follower(&road, 1, ObstacleClass::Vehicle, CAR, &[(1.0, &|t| (-30.0 + 14.0 * t, 3.5, 14.0))]));
+            push_ob(
+                &mut s,
+                follower(&road, 1, ObstacleClass::Vehicle, CAR, &[(1.0, &|t| (-30.0 + 14.0 * t, 3.5, 14.0))]),
+            );
             (s, Some(Behaviour::ChangeLeft))
         }
         "speed_limit_drop" => {
@@ -111,7 +144,8 @@ pub fn family(name: &str, seed: u64) -> Option<Episode> {
             (s, Some(Behaviour::KeepLane))
         }
         "curved_road" => {
-            let road = Road { shape: Shape::Arc(j(&mut rng, 120.0)), length: 360.0, lanes: 1, width: 3.5, behind: 30.0 };
+            let road =
+                Road { shape: Shape::Arc(j(&mut rng, 120.0)), length: 360.0, lanes: 1, width: 3.5, behind: 30.0 };
             let s = base(&road, 0, j(&mut rng, 16.0), 20.0);
             (s, Some(Behaviour::KeepLane))
         }

@@ -31,7 +31,14 @@ pub fn lateral_weight(sep: f64, fade: f64) -> f64 {
 }
 
 #[inline(always)]
-pub fn add(step: &Step, entries: &[ObstacleEntry], near: &[u32], w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
+pub fn add(
+    step: &Step,
+    entries: &[ObstacleEntry],
+    near: &[u32],
+    w: &BehaviourWorld,
+    p: &CostParams,
+    acc: &mut impl Sink,
+) {
     let v = step.v.max(0.0);
     let mut total = 0.0;
     // No leader farther than the gap needed behind a stopped one can be violated (sorted by `fs`).

@@ -41,7 +41,7 @@ impl Discs {
 
 /// Distance from a point to an oriented rectangle (negative inside: minus the depth).
 #[inline(always)]
-pub fn point_box_distance(px: f64, py: f64, bx: f64, by: f64, bc: f64, bs: f64, hl: f64, hw: f64) -> f64 {
+pub fn point_box_distance((px, py): (f64, f64), (bx, by, bc, bs): (f64, f64, f64, f64), hl: f64, hw: f64) -> f64 {
     let (rx, ry) = (px - bx, py - by);
     let lx = (rx * bc + ry * bs).abs() - hl;
     let ly = (-rx * bs + ry * bc).abs() - hw;
@@ -65,7 +65,7 @@ pub fn clearance(
 ) -> f64 {
     let mut best = f64::INFINITY;
     for &o in &discs.offsets[..discs.count] {
-        let d = point_box_distance(x + o * c, y + o * s, bx, by, bc, bs, hl, hw);
+        let d = point_box_distance((x + o * c, y + o * s), (bx, by, bc, bs), hl, hw);
         best = best.min(d);
     }
     best - discs.radius
@@ -132,7 +132,9 @@ pub fn add(
         // beyond both half extents and the safety distance rules out overlap and violation
         // (with 0.2 m for the circle centres' curvature error); the longitudinal one is loose.
         let lat = ego_lat + e.lat_extent + p.safety_distance[e.class] + 0.2;
-        if (e.fd - step.d).abs() > lat || (e.fs - step.s).abs() > w.ego_reach + e.reach + p.safety_distance[e.class] + 4.0 {
+        if (e.fd - step.d).abs() > lat
+            || (e.fs - step.s).abs() > w.ego_reach + e.reach + p.safety_distance[e.class] + 4.0
+        {
             continue;
         }
         // Centres farther apart than both reaches, the safety distance and the step's sweep
