@@ -490,8 +490,15 @@ impl Near {
         // The SDV's circles reach at most this far across the path, at the steepest heading.
         let slope_sin = set.lat.max_slope / (1.0 + set.lat.max_slope * set.lat.max_slope).sqrt();
         let ego_lat = discs.offsets[discs.count - 1].abs() * slope_sin.min(1.0) + discs.radius;
-        let back = w.ego_reach + w.max_reach + w.max_safety + 4.0;
         let st = set.lon.stride;
+        // Fastest the SDV's circles can move in a step: speed bound plus a full rotation sweep.
+        let v_max = (0..st).map(|k| set.lon.v[li * st + k]).fold(0.0f64, f64::max) * 1.2 + 1.0;
+        // Heading change per step of a feasible candidate: yaw rate vκ ≤ √(κ_max·a_lat,max).
+        let max_turn = (cfg.limits.max_curvature * cfg.limits.max_lateral_acceleration).sqrt() * cfg.dt;
+        let ego_sweep = v_max * cfg.dt + discs.offsets[discs.count - 1].abs() * max_turn;
+        let max_sweep = w.max_sweep + ego_sweep;
+        let back =
+            discs.offsets[discs.count - 1].abs() + discs.radius + w.max_reach + w.max_safety.max(max_sweep) + 4.0;
         self.points.clear();
         self.prox.clear();
         self.lead.clear();
@@ -514,12 +521,17 @@ impl Near {
                     break;
                 }
                 let ix = (base + j) as u32;
-                let lat = ego_lat + x.lat_extent + p.safety_distance[x.class] + 0.2;
+                // As the obstacle family's own prefilter, with the largest SDV sweep of a step.
+                let lat = ego_lat + x.lat_extent + p.safety_distance[x.class].max(ego_sweep + x.sweep) + 0.2;
                 if ds <= back && x.fd >= d_lo - lat && x.fd <= d_hi + lat {
                     self.prox.push(ix);
                 }
                 let lat_hw = w.ego_half_width + x.half_width + p.headway_lateral_fade;
-                if ds > 0.0 && ds <= fwd && x.class != 1 && x.fd > d_lo - lat_hw && x.fd < d_hi + lat_hw {
+                // A leader whose gap exceeds what the (padded) speed needs behind it cannot count.
+                let vl = x.v_along.max(0.0);
+                let gap = ds - w.ego_half_length - x.half_length;
+                let need = costs::headway::required_gap(v, vl, p);
+                if ds > 0.0 && gap < need && x.class != 1 && x.fd > d_lo - lat_hw && x.fd < d_hi + lat_hw {
                     self.lead.push(ix);
                 }
             }

@@ -82,6 +82,9 @@ pub struct ObstacleEntry {
     pub reach: f64,
     /// Half extent of the footprint across the path at this step.
     pub lat_extent: f64,
+    /// How far any point of the footprint moved since the previous step (translation plus
+    /// rotation sweep): bounds how much the clearance can change between the two.
+    pub sweep: f64,
     pub fs: f64,
     pub fd: f64,
     /// Speed along the path (negative when against it).
@@ -124,6 +127,8 @@ pub struct BehaviourWorld {
     pub ego_reach: f64,
     /// Largest safety distance of any class.
     pub max_safety: f64,
+    /// Largest per-step sweep of any obstacle entry.
+    pub max_sweep: f64,
 }
 
 impl BehaviourWorld {
@@ -229,6 +234,7 @@ pub fn prepare(
         keys[offsets[i]..offsets[i + 1]].sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     }
     let entries: Vec<ObstacleEntry> = keys.iter().map(|k| all[k.1 as usize].1).collect();
+    let max_sweep = entries.iter().map(|e| e.sweep).fold(0.0, f64::max);
 
     crosswalk_yields(snapshot, cfg, &path, corridor_left, corridor_right, ego_front0, n, &mut yields);
     stop_line_yields(snapshot, cfg, [(target_idx, 0.0), (origin_idx, origin_offset)], ego_front0, &mut yields);
@@ -249,6 +255,7 @@ pub fn prepare(
         ego_half_width: snapshot.ego_width / 2.0,
         ego_reach: ego_half_length.hypot(snapshot.ego_width / 2.0),
         max_safety: cfg.costs.safety_distance.iter().fold(0.0, |a: f64, b| a.max(*b)),
+        max_sweep,
     }
 }
 
@@ -310,6 +317,7 @@ fn project_obstacle(
                         half_width: hw,
                         reach,
                         lat_extent: hl * rs.abs() + hw * rc.abs(),
+                        sweep: (st.x - px).hypot(st.y - py) + reach * (sn * pc - cs * ps).abs(),
                         fs,
                         fd,
                         v_along: st.v * rc,

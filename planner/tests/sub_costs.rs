@@ -85,6 +85,7 @@ fn entry(x: f64, y: f64, hl: f64, hw: f64, class: usize, p: f64) -> ObstacleEntr
         half_width: hw,
         reach: hl.hypot(hw),
         lat_extent: hw,
+        sweep: 0.0,
         fs: x + 30.0,
         fd: y,
         v_along: 0.0,
@@ -112,20 +113,24 @@ fn overlap_catches_a_fast_crossing_obstacle_between_two_steps() {
     let w = world_of(&snapshot());
     let cfg = PlannerConfig::default();
     let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
-    // A 1 m box crossing at 50 m/s: 2.5 m right of the SDV at the previous step, 2.5 m left now.
-    let mut e = entry(10.0, 2.5, 0.5, 0.5, 0, 1.0);
-    e.prev_y = -2.5;
-    e.cos = 0.0;
-    e.sin = 1.0;
-    e.prev_cos = 0.0;
-    e.prev_sin = 1.0;
-    let mut st = step(10.0, 0.0);
-    st.prev_x = 10.0; // the SDV stands still
-    let now = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, 2.5, 0.0, 1.0), 0.5, 0.5);
-    let before = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, -2.5, 0.0, 1.0), 0.5, 0.5);
-    assert!(now > 0.0 && before > 0.0, "clear at both evaluation steps");
-    let t = run(|acc| costs::obstacle::add(&st, &[e], &[0], &w, &cfg.costs, &discs, acc));
-    close(val(&t, SubCost::OverlapVehicle), DT);
+    // A 1 m box crossing at 50 and at 80 m/s: `y` m right of the SDV at the previous step,
+    // `y` m left now, far enough that it is clear at both evaluation steps.
+    for y in [2.5, 4.0] {
+        let mut e = entry(10.0, y, 0.5, 0.5, 0, 1.0);
+        e.prev_y = -y;
+        e.cos = 0.0;
+        e.sin = 1.0;
+        e.prev_cos = 0.0;
+        e.prev_sin = 1.0;
+        e.sweep = 2.0 * y;
+        let mut st = step(10.0, 0.0);
+        st.prev_x = 10.0; // the SDV stands still
+        let now = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, y, 0.0, 1.0), 0.5, 0.5);
+        let before = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, -y, 0.0, 1.0), 0.5, 0.5);
+        assert!(now > 0.5 && before > 0.5, "clear at both evaluation steps");
+        let t = run(|acc| costs::obstacle::add(&st, &[e], &[0], &w, &cfg.costs, &discs, acc));
+        close(val(&t, SubCost::OverlapVehicle), DT);
+    }
 }
 
 #[test]

@@ -5,7 +5,7 @@
 
 use ipc_types::SubCost::Headway;
 
-use super::{Sink, Step, viol2};
+use super::{Sink, Step};
 use crate::config::CostParams;
 use crate::world::{BehaviourWorld, ObstacleEntry};
 
@@ -41,8 +41,10 @@ pub fn add(
 ) {
     let v = step.v.max(0.0);
     let mut total = 0.0;
+    // The SDV's part of the needed gap; the leader's part is per entry.
+    let own = required_gap(v, 0.0, p);
     // No leader farther than the gap needed behind a stopped one can be violated (sorted by `fs`).
-    let reach = required_gap(v, 0.0, p) + w.ego_half_length + w.max_reach;
+    let reach = own + w.ego_half_length + w.max_reach;
     for &ix in near {
         let e = &entries[ix as usize];
         if e.fs - step.s > reach {
@@ -52,14 +54,15 @@ pub fn add(
         if e.fs <= step.s || e.class == 1 {
             continue;
         }
-        let sep = (e.fd - step.d).abs() - (w.ego_half_width + e.half_width);
-        let lw = lateral_weight(sep, p.headway_lateral_fade);
-        if lw == 0.0 {
+        let vl = e.v_along.max(0.0);
+        let gap = e.fs - step.s - w.ego_half_length - e.half_length;
+        let viol = own - vl * vl / (2.0 * p.headway_leader_brake) - gap;
+        if viol <= 0.0 {
             continue;
         }
-        let gap = e.fs - step.s - w.ego_half_length - e.half_length;
-        let need = required_gap(v, e.v_along.max(0.0), p);
-        total += lw * e.probability * viol2(need - gap);
+        let sep = (e.fd - step.d).abs() - (w.ego_half_width + e.half_width);
+        let lw = lateral_weight(sep, p.headway_lateral_fade);
+        total += lw * e.probability * viol * viol;
     }
     acc.add(Headway, total);
 }

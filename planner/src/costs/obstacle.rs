@@ -117,30 +117,32 @@ pub fn add(
     discs: &Discs,
     acc: &mut impl Sink,
 ) {
-    let far = w.ego_reach + w.max_reach + w.max_safety + 4.0;
-    // Half extent of the SDV's circles across the path at this step.
+    // Half extent of the SDV's circles across the path at this step, and how far any point of
+    // them moved since the previous step.
     let rel_sin = (step.sin * step.path_cos - step.cos * step.path_sin).abs();
-    let ego_lat = discs.offsets[discs.count - 1].abs() * rel_sin + discs.radius;
-    let disc_reach = discs.offsets[discs.count - 1].abs() + discs.radius;
+    let reach_e = discs.offsets[discs.count - 1].abs();
+    let ego_lat = reach_e * rel_sin + discs.radius;
+    let disc_reach = reach_e + discs.radius;
+    let ego_sweep = (step.x - step.prev_x).hypot(step.y - step.prev_y)
+        + reach_e * (step.sin * step.prev_cos - step.cos * step.prev_sin).abs();
+    let far = disc_reach + w.max_reach + w.max_safety + 4.0 + ego_sweep;
     for &ix in near {
         let e = &entries[ix as usize];
         // Entries are sorted by `fs`: past this one, every later one is farther ahead.
         if e.fs - step.s > far {
             break;
         }
-        // Frenet prefilter. The signed distance to the path is 1-Lipschitz, so a lateral gap
-        // beyond both half extents and the safety distance rules out overlap and violation
-        // (with 0.2 m for the circle centres' curvature error); the longitudinal one is loose.
-        let lat = ego_lat + e.lat_extent + p.safety_distance[e.class] + 0.2;
-        if (e.fd - step.d).abs() > lat
-            || (e.fs - step.s).abs() > w.ego_reach + e.reach + p.safety_distance[e.class] + 4.0
-        {
+        // Neither an overlap (now or since the previous step) nor a safety-distance violation is
+        // possible when the gap exceeds both extents plus the larger of the safety distance and
+        // the relative sweep. The signed distance to the path is 1-Lipschitz, so the lateral
+        // Frenet gap is a lower bound of the Euclidean one (0.2 m covers the circle centres'
+        // offset on curves).
+        let margin = p.safety_distance[e.class].max(ego_sweep + e.sweep);
+        if (e.fd - step.d).abs() > ego_lat + e.lat_extent + margin + 0.2 {
             continue;
         }
-        // Centres farther apart than both reaches, the safety distance and the step's sweep
-        // (≤ 8 m at 40 m/s closing speed) can neither touch nor violate: skip the exact test.
         let (dx, dy) = (e.x - step.x, e.y - step.y);
-        let r = disc_reach + e.reach + p.safety_distance[e.class] + 8.0;
+        let r = disc_reach + e.reach + margin;
         if dx * dx + dy * dy > r * r {
             continue;
         }
