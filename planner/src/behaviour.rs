@@ -581,20 +581,24 @@ fn evaluate(
     let mut row = BucketRow { row: [0.0; NUM_SUB_COSTS] };
     let lon_base = &lon.base[li];
     let s0 = w.start.s;
+    let inv_dt = 1.0 / dt;
+    // Slices of exactly n + 1 states, so indexing by 1..=n needs no bounds checks.
+    let (ls, lv, la) = (&lon.s[base..base + n + 1], &lon.v[base..base + n + 1], &lon.a[base..base + n + 1]);
+    let (pts, buckets) = (&near.points[..n + 1], &lon.buckets[..n + 1]);
     for i in 1..=n {
-        let s = lon.s[base + i];
-        let [d, dp, dpp, _] = lat.eval(s - s0);
-        let pp = near.points[i];
-        let f = FrenetState { s, s_dot: lon.v[base + i], s_ddot: lon.a[base + i], d, dp, dpp };
+        let s = ls[i];
+        let [d, dp, dpp] = lat.eval3(s - s0);
+        let pp = pts[i];
+        let f = FrenetState { s, s_dot: lv[i], s_ddot: la[i], d, dp, dpp };
         let Some(c) = frenet_to_cartesian(&pp, &f) else {
             // Past the path's centre of curvature: not a drivable state.
             return Outcome { feasible: false, finished: false };
         };
-        let jerk = (c.a - pa) / dt;
-        let kdot = (c.kappa - pk) / dt;
-        let wrench = (kdot - pkd) / dt;
+        let jerk = (c.a - pa) * inv_dt;
+        let kdot = (c.kappa - pk) * inv_dt;
+        let wrench = (kdot - pkd) * inv_dt;
         let lat_acc = c.v * c.v * c.kappa;
-        let lat_jerk = (lat_acc - plat) / dt;
+        let lat_jerk = (lat_acc - plat) * inv_dt;
         if c.a > lim.max_acceleration
             || c.a < -lim.max_deceleration
             || c.kappa.abs() > lim.max_curvature
@@ -606,7 +610,7 @@ fn evaluate(
                 return Outcome { feasible, finished: false };
             }
         }
-        let b = cfg_bucket(&lon.buckets, i);
+        let b = buckets[i] as usize;
         if b != bucket {
             let stepped = flush(&mut row, lon_base, tensor, bucket, b, dt, bound.map(|x| x.0));
             if let Some((_, best, lon_cost)) = bound {
@@ -620,7 +624,7 @@ fn evaluate(
         let step = Step {
             i,
             s,
-            s_prev: lon.s[base + i - 1],
+            s_prev: ls[i - 1],
             d,
             path_cos: pp.cos,
             path_sin: pp.sin,
@@ -644,8 +648,9 @@ fn evaluate(
         costs::obstacle::add(&step, &w.entries, near.prox(i), w, &cfg.costs, discs, &mut row);
         costs::path::add(&step, w, &cfg.costs, &mut row);
         costs::headway::add(&step, &w.entries, near.lead(i), w, &cfg.costs, &mut row);
-        costs::route::add(&step, w, &cfg.costs, &mut row);
-        costs::speed::add(&step, w, &cfg.costs, &mut row);
+        let lane = w.occupied(d);
+        costs::route::add(&step, lane, w, &cfg.costs, &mut row);
+        costs::speed::add(&step, lane, w, &cfg.costs, &mut row);
         costs::dynamics::add(&step, &cfg.costs, &mut row);
         if let Some(o) = out.as_deref_mut() {
             o.push(EgoState { x: c.x, y: c.y, theta: c.theta(), kappa: c.kappa, v: c.v, a: c.a, kappa_dot: kdot });
@@ -655,11 +660,6 @@ fn evaluate(
     }
     flush(&mut row, lon_base, tensor, bucket, NUM_TIME_BUCKETS, dt, None);
     Outcome { feasible, finished: true }
-}
-
-#[inline(always)]
-fn cfg_bucket(buckets: &[u8], i: usize) -> usize {
-    buckets[i] as usize
 }
 
 /// Writes bucket `t` into the tensor: the stepped sub-costs accumulated in `row` (× dt) and the

@@ -77,6 +77,23 @@ impl Stitched {
         }
     }
 
+    /// Value, first and second derivative at `u ≥ 0` (the costing loop needs no third).
+    #[inline(always)]
+    pub fn eval3(&self, u: f64) -> [f64; 3] {
+        let (p, u) = if u <= self.u1 {
+            (&self.first, u)
+        } else if u <= self.u2 {
+            (&self.second, u - self.u1)
+        } else {
+            return [self.end[0] + self.end[1] * (u - self.u2), self.end[1], 0.0];
+        };
+        let c = &p.c;
+        let x = c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))));
+        let d1 = c[1] + u * (2.0 * c[2] + u * (3.0 * c[3] + u * (4.0 * c[4] + u * 5.0 * c[5])));
+        let d2 = 2.0 * c[2] + u * (6.0 * c[3] + u * (12.0 * c[4] + u * 20.0 * c[5]));
+        [x, d1, d2]
+    }
+
     /// Longitudinal: two quartics in t, `s̈ = 0` at `t1` and `T` (paper Section IV-A).
     pub fn longitudinal(s0: f64, v0: f64, a0: f64, v1: f64, t1: f64, v_end: f64, t_end: f64) -> Option<Self> {
         let first = Poly5::quartic(s0, v0, a0, v1, 0.0, t1)?;

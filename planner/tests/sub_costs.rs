@@ -233,7 +233,7 @@ fn route_lane_changes_and_lane_end() {
     let w = world_of(&s);
     let p = PlannerConfig::default().costs;
     // Lane end at s = 30 + 50 = 80; front at 40 + 30 + 2.25: 7.75 m left, threshold 60.
-    let t = run(|acc| costs::route::add(&step(40.0, 0.0), &w, &p, acc));
+    let t = run(|acc| costs::route::add(&step(40.0, 0.0), w.occupied(0.0), &w, &p, acc));
     close(val(&t, SubCost::RouteLaneChanges), 2.0 * DT);
     close(val(&t, SubCost::RouteLaneEnd), (60.0f64 - 7.75).powi(2) * DT);
 }
@@ -248,7 +248,7 @@ fn speed_limit_cost_to_go_and_progress() {
     st.v = 15.0;
     // Front at 42.25; zone at 80: gap 37.75; needed (225 − 25)/(2·37.75); comfortable 2.
     let needed = 200.0 / 75.5;
-    let t = run(|acc| costs::speed::add(&st, &w, &p, acc));
+    let t = run(|acc| costs::speed::add(&st, w.occupied(0.0), &w, &p, acc));
     close(val(&t, SubCost::SpeedLimit), 25.0 * DT);
     close(val(&t, SubCost::CostToGo), (needed - 2.0f64).powi(2) * DT);
     let t = run(|acc| acc.add(SubCost::Progress, costs::speed::progress(41.5, 40.0, DT)));

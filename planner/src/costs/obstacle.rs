@@ -123,8 +123,8 @@ pub fn add(
     let reach_e = discs.offsets[discs.count - 1].abs();
     let ego_lat = reach_e * rel_sin + discs.radius;
     let disc_reach = reach_e + discs.radius;
-    let ego_sweep = (step.x - step.prev_x).hypot(step.y - step.prev_y)
-        + reach_e * (step.sin * step.prev_cos - step.cos * step.prev_sin).abs();
+    let (mx, my) = (step.x - step.prev_x, step.y - step.prev_y);
+    let ego_sweep = (mx * mx + my * my).sqrt() + reach_e * (step.sin * step.prev_cos - step.cos * step.prev_sin).abs();
     let far = disc_reach + w.max_reach + w.max_safety + 4.0 + ego_sweep;
     for &ix in near {
         let e = &entries[ix as usize];

@@ -5,11 +5,11 @@ use ipc_types::SubCost::*;
 
 use super::{Sink, Step, viol2};
 use crate::config::CostParams;
-use crate::world::BehaviourWorld;
+use crate::world::{BehaviourWorld, LaneView};
 
+/// `lane` is the lane the SDV occupies at this step ([`BehaviourWorld::occupied`]).
 #[inline(always)]
-pub fn add(step: &Step, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
-    let lane = w.occupied(step.d);
+pub fn add(step: &Step, lane: &LaneView, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
     acc.add(RouteLaneChanges, lane.route_changes);
     if let Some(end) = lane.end_s {
         let remaining = end - (step.s + w.ego_half_length);

@@ -4,22 +4,25 @@ use ipc_types::SubCost::*;
 
 use super::{Sink, Step, viol2};
 use crate::config::CostParams;
-use crate::world::BehaviourWorld;
+use crate::world::{BehaviourWorld, LaneView};
 
-/// Speed limit and cost-to-go, which depend on the occupied lane.
+/// Speed limit and cost-to-go in `lane`, the lane the SDV occupies at this step.
 #[inline(always)]
-pub fn add(step: &Step, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
-    let lane = w.occupied(step.d);
-    acc.add(SpeedLimit, viol2(step.v - lane.limit_at(step.s)));
+pub fn add(step: &Step, lane: &LaneView, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
     let front = step.s + w.ego_half_length;
+    let mut limit_here = lane.zones.first().map_or(f64::INFINITY, |z| z.1);
     let mut worst: f64 = 0.0;
     for &(s0, limit) in &lane.zones {
+        if step.s >= s0 {
+            limit_here = limit;
+        }
         let gap = s0 - front;
         if gap > 0.0 && limit < step.v {
             let needed = (step.v * step.v - limit * limit) / (2.0 * gap);
             worst = worst.max(needed - p.cost_to_go_deceleration);
         }
     }
+    acc.add(SpeedLimit, viol2(step.v - limit_here));
     acc.add(CostToGo, viol2(worst));
 }
 
