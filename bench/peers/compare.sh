@@ -9,9 +9,9 @@ venv=${PEERS_VENV:-$HOME/.cache/peers-venv}
 reps=${REPS:-300}
 out=${OUT:-$root/out/peers}
 mkdir -p "$out"
-if ! "$venv/bin/python" -c "import frenetix, fiss_planner" 2>/dev/null; then
+if ! "$venv/bin/python" -c "import frenetix, fiss_planner, commonroad_dc.pycrcc" 2>/dev/null; then
   python3 -m venv "$venv"
-  "$venv/bin/pip" install -q frenetix==0.4.0 fiss-planner==1.0.0
+  "$venv/bin/pip" install -q frenetix==0.4.0 fiss-planner==1.0.0 commonroad-drivability-checker==2025.4.0
 fi
 cargo build --release -q -p bench --manifest-path "$root/Cargo.toml"
 "$root/target/release/bench" behaviour --workload peer --reps "$reps" --json "$out/ours_1.json"

@@ -662,6 +662,21 @@ fn evaluate(
     Outcome { feasible, finished: true }
 }
 
+/// The longitudinal-only sub-costs of one step, in [`LON_ONLY`] order.
+struct LonRow {
+    row: [f64; LON_ONLY.len()],
+}
+
+impl Sink for LonRow {
+    #[inline(always)]
+    fn add(&mut self, k: SubCost, value: f64) {
+        // Only progress and the yields are ever added here.
+        if let Some(r) = LON_ONLY.iter().position(|x| *x == k) {
+            self.row[r] += value;
+        }
+    }
+}
+
 /// Writes bucket `t` into the tensor: the stepped sub-costs accumulated in `row` (× dt) and the
 /// precomputed longitudinal-only ones, plus rows of only the latter for any bucket before `next`
 /// that no step fell into. Returns the weighted sum of the stepped part when weights are given.
@@ -730,6 +745,7 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
     let mut feasible = vec![true; params.len()];
     let mut base = vec![[[0.0; NUM_TIME_BUCKETS]; LON_ONLY.len()]; params.len()];
     let lim = &cfg.limits;
+    let buckets: Vec<u8> = (0..stride).map(|k| if k == 0 { 0 } else { bucket_of(k, n) as u8 }).collect();
     for (i, p) in params.iter().enumerate() {
         let Some(poly) =
             Stitched::longitudinal(st.s, st.s_dot, st.s_ddot, p.mid_speed, p.mid_time, p.end_speed, p.end_time)
@@ -747,16 +763,19 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
             }
         }
         // Longitudinal-only rows: progress and the yield stopping points.
+        let mut row = LonRow { row: [0.0; LON_ONLY.len()] };
         for k in 1..=n {
-            let mut row = BucketRow { row: [0.0; NUM_SUB_COSTS] };
+            let b = buckets[k] as usize;
+            row.row = [0.0; LON_ONLY.len()];
             row.add(SubCost::Progress, costs::speed::progress(s[i * stride + k], s[i * stride + k - 1], cfg.dt));
-            costs::yielding::add(k, s[i * stride + k], w, &mut row);
-            for (r, kk) in LON_ONLY.iter().enumerate() {
-                base[i][r][bucket_of(k, n)] += row.row[kk.index()] * cfg.dt;
+            if !w.yields.is_empty() {
+                costs::yielding::add(k, s[i * stride + k], w, &mut row);
+            }
+            for (r, v) in row.row.iter().enumerate() {
+                base[i][r][b] += v * cfg.dt;
             }
         }
     }
-    let buckets = (0..stride).map(|k| if k == 0 { 0 } else { bucket_of(k, n) as u8 }).collect();
     LonProfiles { stride, params, s, v, a, feasible, base, buckets }
 }
 

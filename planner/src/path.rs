@@ -217,9 +217,11 @@ impl ReferencePath {
                 best as f64 * self.h
             }
         };
-        // Newton on f(s) = (p − r(s))·t(s) = 0; f'(s) = −(1 − κ d).
+        // Newton on f(s) = (p − r(s))·t(s) = 0; f'(s) = −(1 − κ d). Once a step is below
+        // 1e-7 m, the next would be below 1e-13 m: stop there, taking that last step (the
+        // offset `d` changes only to second order in it).
         let mut p = self.eval(s);
-        for _ in 0..20 {
+        for _ in 0..30 {
             let (ex, ey) = (x - p.x, y - p.y);
             let f = ex * p.cos + ey * p.sin;
             let d = -ex * p.sin + ey * p.cos;
@@ -227,11 +229,10 @@ impl ReferencePath {
             let step = if fp.abs() > 1e-9 { -f / fp } else { f };
             let step = step.clamp(-8.0, 8.0);
             s += step;
-            p = self.eval(s);
-            // Quadratic convergence: below 1e-10 m the next step is far below rounding.
-            if step.abs() < 1e-10 {
-                break;
+            if step.abs() < 1e-7 {
+                return (s, d, p);
             }
+            p = self.eval(s);
         }
         (s, -(x - p.x) * p.sin + (y - p.y) * p.cos, p)
     }

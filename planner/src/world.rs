@@ -317,7 +317,7 @@ fn project_obstacle(
                         half_width: hw,
                         reach,
                         lat_extent: hl * rs.abs() + hw * rc.abs(),
-                        sweep: (st.x - px).hypot(st.y - py) + reach * (sn * pc - cs * ps).abs(),
+                        sweep: ((st.x - px).powi(2) + (st.y - py).powi(2)).sqrt() + reach * (sn * pc - cs * ps).abs(),
                         fs,
                         fd,
                         v_along: st.v * rc,
