@@ -407,6 +407,11 @@ impl Prepared {
                     near.fill(set, &self.cfg, &self.discs, li);
                     let mut local: Option<(f64, CandidateId)> = None;
                     for lj in 0..set.lat.params.len() {
+                        if bound
+                            && !screen(set, &self.cfg, &self.discs, &self.ego, li, lj, near, wb, lon_cost, &best_bits)
+                        {
+                            continue;
+                        }
                         let bnd = bound.then_some((wb, &best_bits, lon_cost));
                         let o =
                             evaluate(set, &self.cfg, &self.discs, &self.ego, li, lj, near, tensor, prune, bnd, None);
@@ -645,13 +650,7 @@ fn evaluate(
             lat_acc,
             lat_jerk,
         };
-        costs::obstacle::add(&step, &w.entries, near.prox(i), w, &cfg.costs, discs, &mut row);
-        costs::path::add(&step, w, &cfg.costs, &mut row);
-        costs::headway::add(&step, &w.entries, near.lead(i), w, &cfg.costs, &mut row);
-        let lane = w.occupied(d);
-        costs::route::add(&step, lane, w, &cfg.costs, &mut row);
-        costs::speed::add(&step, lane, w, &cfg.costs, &mut row);
-        costs::dynamics::add(&step, &cfg.costs, &mut row);
+        step_costs(&step, w, cfg, discs, near, &mut row);
         if let Some(o) = out.as_deref_mut() {
             o.push(EgoState { x: c.x, y: c.y, theta: c.theta(), kappa: c.kappa, v: c.v, a: c.a, kappa_dot: kdot });
         }
@@ -660,6 +659,130 @@ fn evaluate(
     }
     flush(&mut row, lon_base, tensor, bucket, NUM_TIME_BUCKETS, dt, None);
     Outcome { feasible, finished: true }
+}
+
+/// Every stepped family's values for one step (the longitudinal-only ones are precomputed).
+#[inline(always)]
+fn step_costs(step: &Step, w: &BehaviourWorld, cfg: &PlannerConfig, discs: &Discs, near: &Near, row: &mut BucketRow) {
+    costs::obstacle::add(step, &w.entries, near.prox(step.i), w, &cfg.costs, discs, row);
+    costs::path::add(step, w, &cfg.costs, row);
+    costs::headway::add(step, &w.entries, near.lead(step.i), w, &cfg.costs, row);
+    let lane = w.occupied(step.d);
+    costs::route::add(step, lane, w, &cfg.costs, row);
+    costs::speed::add(step, lane, w, &cfg.costs, row);
+    costs::dynamics::add(step, &cfg.costs, row);
+}
+
+/// Steps between the states a screening pass looks at.
+const SCREEN_STRIDE: usize = 4;
+
+/// A cheap exact test before costing a candidate in full: the weighted stepped sub-costs of every
+/// `SCREEN_STRIDE`-th step (each with the two states before it, for the differences) are a subset
+/// of its non-negative terms, so if they and the longitudinal-only part already exceed the best
+/// total the candidate cannot win. Returns false for candidates that lose or break a hard limit.
+/// Costs that would be found late in a sequential pass (a collision at 8 s) are found early.
+#[allow(clippy::too_many_arguments)]
+fn screen(
+    set: &BehaviourSet,
+    cfg: &PlannerConfig,
+    discs: &Discs,
+    ego: &EgoState,
+    li: usize,
+    lj: usize,
+    near: &Near,
+    wb: &[f64],
+    lon_cost: f64,
+    best: &AtomicU64,
+) -> bool {
+    let w = &set.world;
+    let lon = &set.lon;
+    let lat = &set.lat.polys[lj];
+    let lim = &cfg.limits;
+    let (dt, inv_dt) = (cfg.dt, 1.0 / cfg.dt);
+    let n = lon.stride - 1;
+    let base = li * lon.stride;
+    let (ls, lv, la) = (&lon.s[base..base + n + 1], &lon.v[base..base + n + 1], &lon.a[base..base + n + 1]);
+    let pts = &near.points[..n + 1];
+    let s0 = w.start.s;
+    let ego_c = crate::path::CartesianState {
+        x: ego.x,
+        y: ego.y,
+        cos: ego.theta.cos(),
+        sin: ego.theta.sin(),
+        kappa: ego.kappa,
+        v: ego.v,
+        a: ego.a,
+    };
+    let state = |i: usize| -> Option<(crate::path::CartesianState, f64)> {
+        if i == 0 {
+            return Some((ego_c, 0.0));
+        }
+        let [d, dp, dpp] = lat.eval3(ls[i] - s0);
+        let f = FrenetState { s: ls[i], s_dot: lv[i], s_ddot: la[i], d, dp, dpp };
+        frenet_to_cartesian(&pts[i], &f).map(|c| (c, d))
+    };
+    let mut partial = 0.0;
+    let mut checked = 0;
+    // Every 4th step, then the steps halfway between them: half the horizon, spread evenly.
+    let order = (1..=n / SCREEN_STRIDE)
+        .map(|k| k * SCREEN_STRIDE)
+        .chain((0..n / SCREEN_STRIDE).map(|k| k * SCREEN_STRIDE + SCREEN_STRIDE / 2).filter(|&i| i >= 1 && i <= n));
+    for i in order {
+        let (Some((c, d)), Some((c1, _))) = (state(i), state(i - 1)) else { return false };
+        let kd_prev = if i >= 2 {
+            let Some((c2, _)) = state(i - 2) else { return false };
+            (c1.kappa - c2.kappa) * inv_dt
+        } else {
+            ego.kappa_dot
+        };
+        let kdot = (c.kappa - c1.kappa) * inv_dt;
+        let lat_acc = c.v * c.v * c.kappa;
+        if c.a > lim.max_acceleration
+            || c.a < -lim.max_deceleration
+            || c.kappa.abs() > lim.max_curvature
+            || kdot.abs() > lim.max_curvature_rate
+            || lat_acc.abs() > lim.max_lateral_acceleration
+        {
+            if cfg.prune == PruneMode::Skip {
+                return false;
+            }
+        }
+        let pp = pts[i];
+        let step = Step {
+            i,
+            s: ls[i],
+            s_prev: ls[i - 1],
+            d,
+            path_cos: pp.cos,
+            path_sin: pp.sin,
+            x: c.x,
+            y: c.y,
+            cos: c.cos,
+            sin: c.sin,
+            prev_x: c1.x,
+            prev_y: c1.y,
+            prev_cos: c1.cos,
+            prev_sin: c1.sin,
+            kappa: c.kappa,
+            v: c.v,
+            a: c.a,
+            jerk: (c.a - c1.a) * inv_dt,
+            kappa_dot: kdot,
+            wrench: (kdot - kd_prev) * inv_dt,
+            lat_acc,
+            lat_jerk: (lat_acc - c1.v * c1.v * c1.kappa) * inv_dt,
+        };
+        let mut row = BucketRow { row: [0.0; NUM_SUB_COSTS] };
+        step_costs(&step, w, cfg, discs, near, &mut row);
+        let t = lon.buckets[i] as usize;
+        let wrow = &wb[tensor_index(0, t)..tensor_index(0, t) + NUM_SUB_COSTS];
+        partial += wrow.iter().zip(row.row.iter()).map(|(a, b)| a * b).sum::<f64>() * dt;
+        checked += 1;
+        if checked % 4 == 0 && partial + lon_cost > unordered(best.load(Ordering::Relaxed)) {
+            return false;
+        }
+    }
+    partial + lon_cost <= unordered(best.load(Ordering::Relaxed))
 }
 
 /// The longitudinal-only sub-costs of one step, in [`LON_ONLY`] order.

@@ -149,7 +149,7 @@ pub fn lane_paths(snapshot: &Snapshot, cfg: &PlannerConfig) -> Vec<Result<Refere
     snapshot
         .lanes
         .as_slice()
-        .iter()
+        .par_iter()
         .map(|l| ReferencePath::from_polyline(l.centre.as_slice(), cfg.path_spacing, cfg.path_smoothing))
         .collect()
 }
@@ -209,31 +209,36 @@ pub fn prepare(
             project_obstacle(oi, ob, &path, cfg, n, lateral_reach, corridor_left, corridor_right, ego_front0)
         })
         .collect();
-    let mut all: Vec<(usize, ObstacleEntry)> = Vec::new();
-    for (ob, (list, ys)) in snapshot.obstacles.as_slice().iter().zip(per_obstacle) {
+    for (ob, (_, ys)) in snapshot.obstacles.as_slice().iter().zip(&per_obstacle) {
         max_reach = max_reach.max((ob.length / 2.0).hypot(ob.width / 2.0));
-        all.extend(list);
-        yields.extend(ys);
+        yields.extend(ys.iter().cloned());
     }
-    // Bucket by step (counting sort), sort each step's few small keys (fs, position), then gather
-    // once: entries are large and the order must not depend on the thread count.
+    // Bucket by step (counting sort), sort each step's few small keys (fs, obstacle, position),
+    // then gather once: entries are large, and the order must not depend on the thread count.
     let mut offsets = vec![0usize; n + 2];
-    for (i, _) in &all {
-        offsets[i + 1] += 1;
+    for (list, _) in &per_obstacle {
+        for (i, _) in list {
+            offsets[i + 1] += 1;
+        }
     }
     for i in 0..=n {
         offsets[i + 1] += offsets[i];
     }
-    let mut keys: Vec<(f64, u32)> = vec![(0.0, 0); all.len()];
+    let total = offsets[n + 1];
+    let mut keys: Vec<(f64, u32, u32)> = vec![(0.0, 0, 0); total];
     let mut fill = offsets.clone();
-    for (j, (i, e)) in all.iter().enumerate() {
-        keys[fill[*i]] = (e.fs, j as u32);
-        fill[*i] += 1;
+    for (o, (list, _)) in per_obstacle.iter().enumerate() {
+        for (j, (i, e)) in list.iter().enumerate() {
+            keys[fill[*i]] = (e.fs, o as u32, j as u32);
+            fill[*i] += 1;
+        }
     }
     for i in 0..=n {
-        keys[offsets[i]..offsets[i + 1]].sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        // The input order is fixed (obstacle, then mode and step), and the unstable sort is
+        // deterministic for a given input, so ties need no further keys.
+        keys[offsets[i]..offsets[i + 1]].sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     }
-    let entries: Vec<ObstacleEntry> = keys.iter().map(|k| all[k.1 as usize].1).collect();
+    let entries: Vec<ObstacleEntry> = keys.iter().map(|k| per_obstacle[k.1 as usize].0[k.2 as usize].1).collect();
     let max_sweep = entries.iter().map(|e| e.sweep).fold(0.0, f64::max);
 
     crosswalk_yields(snapshot, cfg, &path, corridor_left, corridor_right, ego_front0, n, &mut yields);
@@ -275,7 +280,7 @@ fn project_obstacle(
     corridor_right: f64,
     ego_front0: f64,
 ) -> Projected {
-    let mut out = Vec::new();
+    let mut out = Vec::with_capacity(ob.modes.len() * (n + 1));
     let mut yields = Vec::new();
     let Ok(class) = ob.class() else { return (out, yields) };
     let (hl, hw) = (ob.length / 2.0, ob.width / 2.0);
