@@ -604,12 +604,7 @@ fn evaluate(
         let wrench = (kdot - pkd) * inv_dt;
         let lat_acc = c.v * c.v * c.kappa;
         let lat_jerk = (lat_acc - plat) * inv_dt;
-        if c.a > lim.max_acceleration
-            || c.a < -lim.max_deceleration
-            || c.kappa.abs() > lim.max_curvature
-            || kdot.abs() > lim.max_curvature_rate
-            || lat_acc.abs() > lim.max_lateral_acceleration
-        {
+        if breaks_limits(&c, kdot, lat_acc, lim) {
             feasible = false;
             if prune == PruneMode::Skip {
                 return Outcome { feasible, finished: false };
@@ -659,6 +654,16 @@ fn evaluate(
     }
     flush(&mut row, lon_base, tensor, bucket, NUM_TIME_BUCKETS, dt, None);
     Outcome { feasible, finished: true }
+}
+
+/// Whether a state breaks a hard limit of the vehicle.
+#[inline(always)]
+fn breaks_limits(c: &crate::path::CartesianState, kdot: f64, lat_acc: f64, lim: &crate::config::VehicleLimits) -> bool {
+    c.a > lim.max_acceleration
+        || c.a < -lim.max_deceleration
+        || c.kappa.abs() > lim.max_curvature
+        || kdot.abs() > lim.max_curvature_rate
+        || lat_acc.abs() > lim.max_lateral_acceleration
 }
 
 /// Every stepped family's values for one step (the longitudinal-only ones are precomputed).
@@ -737,15 +742,8 @@ fn screen(
         };
         let kdot = (c.kappa - c1.kappa) * inv_dt;
         let lat_acc = c.v * c.v * c.kappa;
-        if c.a > lim.max_acceleration
-            || c.a < -lim.max_deceleration
-            || c.kappa.abs() > lim.max_curvature
-            || kdot.abs() > lim.max_curvature_rate
-            || lat_acc.abs() > lim.max_lateral_acceleration
-        {
-            if cfg.prune == PruneMode::Skip {
-                return false;
-            }
+        if cfg.prune == PruneMode::Skip && breaks_limits(&c, kdot, lat_acc, lim) {
+            return false;
         }
         let pp = pts[i];
         let step = Step {
