@@ -10,6 +10,16 @@ use clap::{Parser, Subcommand};
 use planner::{Planner, PlannerConfig, PruneMode, Weights};
 use serde::Serialize;
 
+/// Writes a line to stdout; a closed pipe (`| head`) ends the command quietly instead of panicking.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if writeln!(std::io::stdout(), $($t)*).is_err() {
+            std::process::exit(0);
+        }
+    }};
+}
+
 #[derive(Parser)]
 #[command(name = "bench", about = "Planner latency benchmarks")]
 struct Cli {
@@ -129,7 +139,7 @@ fn main() -> ExitCode {
                 cand_per_s: plan.candidates as f64 / (median / 1e3),
                 behaviour: plan.id.behaviour.name().to_string(),
             };
-            println!(
+            say!(
                 "behaviour {:<6} {:<8} threads={} candidates={:5} median={:8.3} ms p99={:8.3} ms (prepare {:.3} ms) cand/s={:>10.0} -> {}",
                 row.workload,
                 row.mode,

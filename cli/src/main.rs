@@ -10,6 +10,16 @@ use ipc_types::{EgoState, SubCost};
 use planner::{BehaviourPlan, Planner, PlannerConfig, Prepared, Weights};
 use scenarios::{Episode, commonroad, synthetic};
 
+/// Writes a line to stdout; a closed pipe (`| head`) ends the command quietly instead of panicking.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if writeln!(std::io::stdout(), $($t)*).is_err() {
+            std::process::exit(0);
+        }
+    }};
+}
+
 #[derive(Parser)]
 #[command(name = "planner", about = "Jointly learnable behaviour and trajectory planner")]
 struct Cli {
@@ -56,12 +66,12 @@ fn main() -> ExitCode {
         Command::Plan { scenario, seed, episode, svg } => plan(&scenario, seed, episode, svg.as_deref()),
         Command::Demo { out, seed, ngsim_files } => demo(&out, seed, ngsim_files),
         Command::SubCosts => {
-            print!("{}", planner::docs::sub_cost_table());
+            say!("{}", planner::docs::sub_cost_table().trim_end());
             Ok(())
         }
         Command::List => {
             for f in synthetic::FAMILIES {
-                println!("{f}");
+                say!("{f}");
             }
             Ok(())
         }
@@ -139,22 +149,18 @@ fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>) -> Re
     let weights = Weights::hand_set();
     let o = run(&planner, &weights, &ep)?;
     let p = &o.plan;
-    println!("scenario   {}", ep.name);
-    println!("behaviour  {}  (status {:?})", p.id.behaviour.name(), p.status);
-    println!("candidates {} ({} longitudinally feasible)", p.candidates, p.lon_feasible);
-    println!("total      {:.3}", p.total);
-    println!(
-        "time       prepare {:.2} ms, behaviour {:.2} ms",
-        p.timings.prepare_us / 1e3,
-        p.timings.behaviour_us / 1e3
-    );
-    println!("{:<32} {:>12} {:>10} {:>12}", "sub-cost", "value", "weight", "weighted");
+    say!("scenario   {}", ep.name);
+    say!("behaviour  {}  (status {:?})", p.id.behaviour.name(), p.status);
+    say!("candidates {} ({} longitudinally feasible)", p.candidates, p.lon_feasible);
+    say!("total      {:.3}", p.total);
+    say!("time       prepare {:.2} ms, behaviour {:.2} ms", p.timings.prepare_us / 1e3, p.timings.behaviour_us / 1e3);
+    say!("{:<32} {:>12} {:>10} {:>12}", "sub-cost", "value", "weight", "weighted");
     let b = p.id.behaviour.index();
     for k in SubCost::ALL {
         let w = weights.get(b, k.index(), 0);
         let v = p.sub_costs[k.index()];
         if v != 0.0 {
-            println!("{:<32} {:>12.4} {:>10.3} {:>12.4}", k.name(), v, w, v * w);
+            say!("{:<32} {:>12.4} {:>10.3} {:>12.4}", k.name(), v, w, v * w);
         }
     }
     // The best of each behaviour, to see what the choice was made against.
@@ -178,14 +184,14 @@ fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>) -> Re
                     .collect();
                 top.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
                 let parts: Vec<String> = top.iter().take(4).map(|(v, k)| format!("{} {v:.1}", k.name())).collect();
-                println!("best {:<13} {c:>10.2}  ({})", beh.name(), parts.join(", "));
+                say!("best {:<13} {c:>10.2}  ({})", beh.name(), parts.join(", "));
             }
-            None => println!("best {:<13} no feasible candidate", beh.name()),
+            None => say!("best {:<13} no feasible candidate", beh.name()),
         }
     }
     if let Some(path) = svg_out {
         picture(&ep, &o, path)?;
-        println!("wrote {}", path.display());
+        say!("wrote {}", path.display());
     }
     Ok(())
 }
@@ -210,15 +216,23 @@ fn demo(out: &Path, seed: u64, ngsim_files: usize) -> Result<(), String> {
             Err(e) => eprintln!("skipping {}: {e}", f.display()),
         }
     }
-    println!(
+    say!(
         "{:<34} {:<13} {:<13} {:>9} {:>8} {:>6} {:>6} {:>6} {:>8}",
-        "scenario", "behaviour", "expected", "cost", "overlap", "L2@1s", "L2@2s", "L2@3s", "plan ms"
+        "scenario",
+        "behaviour",
+        "expected",
+        "cost",
+        "overlap",
+        "L2@1s",
+        "L2@2s",
+        "L2@3s",
+        "plan ms"
     );
     for ep in &episodes {
         let o = match run(&planner, &weights, ep) {
             Ok(o) => o,
             Err(e) => {
-                println!("{:<34} error: {e}", ep.name);
+                say!("{:<34} error: {e}", ep.name);
                 continue;
             }
         };
@@ -230,7 +244,7 @@ fn demo(out: &Path, seed: u64, ngsim_files: usize) -> Result<(), String> {
             ep.human.as_deref().and_then(|h| l2_at(&p.trajectory, h, t)).map_or("-".to_string(), |v| format!("{v:.2}"))
         };
         let expected = ep.expected_behaviour.or(ep.human_behaviour).map_or("-", |b| b.name());
-        println!(
+        say!(
             "{:<34} {:<13} {:<13} {:>9.1} {:>8.3} {:>6} {:>6} {:>6} {:>8.2}",
             ep.name,
             p.id.behaviour.name(),
@@ -245,6 +259,6 @@ fn demo(out: &Path, seed: u64, ngsim_files: usize) -> Result<(), String> {
         let file = out.join(format!("{}.svg", ep.name.replace('/', "_")));
         picture(ep, &o, &file)?;
     }
-    println!("pictures in {}", out.display());
+    say!("pictures in {}", out.display());
     Ok(())
 }
