@@ -16,6 +16,10 @@ fn every_shipped_file_imports_into_valid_episodes() {
             let human = ep.human.as_ref().unwrap();
             assert!(human.len() > commonroad::MIN_FUTURE_STEPS, "{}: at least 3 s of future", ep.name);
             assert!(ep.snapshot.lanes.len() >= 2, "{}: US-101 has 5-6 lanes", ep.name);
+            for lane in ep.snapshot.lanes.as_slice() {
+                // Surveyed lanes are 3.2–4.4 m wide; a bad pairing of the bounds gives tens of metres.
+                assert!((2.5..6.0).contains(&lane.width), "{}: lane width {}", ep.name, lane.width);
+            }
         }
         total += eps.len();
     }

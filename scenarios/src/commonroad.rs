@@ -289,8 +289,11 @@ fn sample(p: &[XPoint], f: f64) -> XPoint {
     let mut target = f * total;
     for w in p.windows(2) {
         let len = (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
-        if target <= len || len <= 0.0 {
-            let u = if len > 0.0 { target / len } else { 0.0 };
+        if len <= 0.0 {
+            continue; // a repeated point
+        }
+        if target <= len {
+            let u = target / len;
             return XPoint { x: w[0].x + u * (w[1].x - w[0].x), y: w[0].y + u * (w[1].y - w[0].y) };
         }
         target -= len;
