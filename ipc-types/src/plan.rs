@@ -60,7 +60,10 @@ pub struct Plan {
     /// [`PlanStatus`] code.
     pub status: u8,
     pub _pad: [u8; 6],
+    /// Candidates sampled over all allowed behaviours.
     pub candidates_evaluated: u32,
+    /// Of those, candidates whose longitudinal profile is within the limits (the rest are never
+    /// costed). Counted before costing, so it does not depend on pruning or thread count.
     pub candidates_feasible: u32,
     pub total_cost: f64,
     /// Weighted-sum inputs: each sub-cost summed over the horizon (unweighted), indexed by `SubCost`.

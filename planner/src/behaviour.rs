@@ -90,6 +90,8 @@ pub struct LatProfiles {
     pub d_hi: f64,
     /// Largest |d'| of any profile, which bounds the SDV's heading relative to the path.
     pub max_slope: f64,
+    /// The profile that returns to the path soonest with no offset (for ordering estimates).
+    pub straight: usize,
 }
 
 /// One allowed behaviour, ready for costing.
@@ -376,26 +378,47 @@ impl Prepared {
         bound: bool,
         require_feasible: bool,
     ) -> Option<(f64, CandidateId)> {
-        // Order the longitudinal profiles by a cheap estimate so good candidates come first and the
-        // bound bites early; the order only changes the time, never the answer.
-        let mut tasks: Vec<(f64, usize, usize)> = Vec::new();
+        // Phase 1, per longitudinal profile: its near-obstacle lists, and an estimate of its best
+        // candidate (the longitudinal-only part plus every 10th step of the lateral profile that
+        // goes straight back to the path). Phase 2 costs candidates in that order, so a good total
+        // is found early and the bounds bite; the order changes the time, never the answer.
+        let mut keys: Vec<(usize, usize)> = Vec::new();
         for (si, set) in self.sets.iter().enumerate() {
-            let wb = weights.behaviour(set.world.behaviour.index());
             for li in 0..set.lon.len() {
                 if prune == PruneMode::Skip && !set.lon.feasible[li] {
                     continue;
                 }
-                tasks.push((lon_estimate(set, li, wb, &self.cfg), si, li));
+                keys.push((si, li));
             }
         }
+        let mut tasks: Vec<(f64, usize, usize, Near)> = keys
+            .par_iter()
+            .map(|&(si, li)| {
+                let set = &self.sets[si];
+                let wb = weights.behaviour(set.world.behaviour.index());
+                let mut near = Near::default();
+                near.fill(set, &self.cfg, &self.discs, li);
+                if !bound {
+                    return (0.0, si, li, near); // no bound: the order does not matter
+                }
+                let n = set.lon.stride - 1;
+                let lj = set.lat.straight;
+                let coarse = (ESTIMATE_STRIDE..=n).step_by(ESTIMATE_STRIDE);
+                let est = partial_cost(set, &self.cfg, &self.discs, &self.ego, (li, lj), &near, wb, coarse, None)
+                    .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
+                    + lon_estimate(set, li, wb, &self.cfg);
+                (est, si, li, near)
+            })
+            .collect();
         tasks.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         let best_bits = AtomicU64::new(ordered(f64::INFINITY));
         tasks
             .par_iter()
-            .with_max_len(4)
+            .with_max_len(1)
             .map_init(
-                || (Near::default(), Box::new([0.0; TENSOR_LEN])),
-                |(near, tensor), &(_, si, li)| {
+                || Box::new([0.0; TENSOR_LEN]),
+                |tensor, (_, si, li, near)| {
+                    let (si, li) = (*si, *li);
                     let set = &self.sets[si];
                     let b = set.world.behaviour;
                     let wb = weights.behaviour(b.index());
@@ -404,7 +427,6 @@ impl Prepared {
                     if bound && lon_cost > unordered(best_bits.load(Ordering::Relaxed)) {
                         return None;
                     }
-                    near.fill(set, &self.cfg, &self.discs, li);
                     let mut local: Option<(f64, CandidateId)> = None;
                     for lj in 0..set.lat.params.len() {
                         if bound
@@ -413,8 +435,9 @@ impl Prepared {
                             continue;
                         }
                         let bnd = bound.then_some((wb, &best_bits, lon_cost));
-                        let o =
-                            evaluate(set, &self.cfg, &self.discs, &self.ego, li, lj, near, tensor, prune, bnd, None);
+                        let o = evaluate(
+                            set, &self.cfg, &self.discs, &self.ego, li, lj, near, tensor, prune, bnd, None,
+                        );
                         if !o.finished || (require_feasible && !o.feasible) {
                             continue;
                         }
@@ -680,25 +703,24 @@ fn step_costs(step: &Step, w: &BehaviourWorld, cfg: &PlannerConfig, discs: &Disc
 
 /// Steps between the states a screening pass looks at.
 const SCREEN_STRIDE: usize = 4;
+/// Steps between the states the ordering estimate looks at.
+const ESTIMATE_STRIDE: usize = 10;
 
-/// A cheap exact test before costing a candidate in full: the weighted stepped sub-costs of every
-/// `SCREEN_STRIDE`-th step (each with the two states before it, for the differences) are a subset
-/// of its non-negative terms, so if they and the longitudinal-only part already exceed the best
-/// total the candidate cannot win. Returns false for candidates that lose or break a hard limit.
-/// Costs that would be found late in a sequential pass (a collision at 8 s) are found early.
+/// The weighted stepped sub-costs of candidate `(li, lj)` at the given steps only (each with the
+/// two states before it, for the differences), or `None` if a state there breaks a hard limit
+/// (under `PruneMode::Skip`) or the running sum plus `stop.0` exceeds the best total in `stop.1`.
 #[allow(clippy::too_many_arguments)]
-fn screen(
+fn partial_cost(
     set: &BehaviourSet,
     cfg: &PlannerConfig,
     discs: &Discs,
     ego: &EgoState,
-    li: usize,
-    lj: usize,
+    (li, lj): (usize, usize),
     near: &Near,
     wb: &[f64],
-    lon_cost: f64,
-    best: &AtomicU64,
-) -> bool {
+    steps: impl Iterator<Item = usize>,
+    stop: Option<(f64, &AtomicU64)>,
+) -> Option<f64> {
     let w = &set.world;
     let lon = &set.lon;
     let lat = &set.lat.polys[lj];
@@ -727,23 +749,14 @@ fn screen(
         frenet_to_cartesian(&pts[i], &f).map(|c| (c, d))
     };
     let mut partial = 0.0;
-    let mut checked = 0;
-    // Every 4th step, then the steps halfway between them: half the horizon, spread evenly.
-    let order = (1..=n / SCREEN_STRIDE)
-        .map(|k| k * SCREEN_STRIDE)
-        .chain((0..n / SCREEN_STRIDE).map(|k| k * SCREEN_STRIDE + SCREEN_STRIDE / 2).filter(|&i| i >= 1 && i <= n));
-    for i in order {
-        let (Some((c, d)), Some((c1, _))) = (state(i), state(i - 1)) else { return false };
-        let kd_prev = if i >= 2 {
-            let Some((c2, _)) = state(i - 2) else { return false };
-            (c1.kappa - c2.kappa) * inv_dt
-        } else {
-            ego.kappa_dot
-        };
+    for (checked, i) in steps.enumerate() {
+        let (c, d) = state(i)?;
+        let (c1, _) = state(i - 1)?;
+        let kd_prev = if i >= 2 { (c1.kappa - state(i - 2)?.0.kappa) * inv_dt } else { ego.kappa_dot };
         let kdot = (c.kappa - c1.kappa) * inv_dt;
         let lat_acc = c.v * c.v * c.kappa;
         if cfg.prune == PruneMode::Skip && breaks_limits(&c, kdot, lat_acc, lim) {
-            return false;
+            return None;
         }
         let pp = pts[i];
         let step = Step {
@@ -775,12 +788,43 @@ fn screen(
         let t = lon.buckets[i] as usize;
         let wrow = &wb[tensor_index(0, t)..tensor_index(0, t) + NUM_SUB_COSTS];
         partial += wrow.iter().zip(row.row.iter()).map(|(a, b)| a * b).sum::<f64>() * dt;
-        checked += 1;
-        if checked % 4 == 0 && partial + lon_cost > unordered(best.load(Ordering::Relaxed)) {
-            return false;
+        if let Some((lon_cost, best)) = stop
+            && checked % 4 == 3
+            && partial + lon_cost > unordered(best.load(Ordering::Relaxed))
+        {
+            return None;
         }
     }
-    partial + lon_cost <= unordered(best.load(Ordering::Relaxed))
+    if let Some((lon_cost, best)) = stop
+        && partial + lon_cost > unordered(best.load(Ordering::Relaxed))
+    {
+        return None;
+    }
+    Some(partial)
+}
+
+/// A cheap exact test before costing a candidate in full: every 4th step, then the steps
+/// halfway between them (half the horizon, spread evenly), are a subset of its non-negative
+/// terms, so if they and the longitudinal-only part already exceed the best total the candidate
+/// cannot win. Costs that a sequential pass would find late (a collision at 8 s) are found early.
+#[allow(clippy::too_many_arguments)]
+fn screen(
+    set: &BehaviourSet,
+    cfg: &PlannerConfig,
+    discs: &Discs,
+    ego: &EgoState,
+    li: usize,
+    lj: usize,
+    near: &Near,
+    wb: &[f64],
+    lon_cost: f64,
+    best: &AtomicU64,
+) -> bool {
+    let n = set.lon.stride - 1;
+    let order = (1..=n / SCREEN_STRIDE)
+        .map(|k| k * SCREEN_STRIDE)
+        .chain((0..n / SCREEN_STRIDE).map(|k| k * SCREEN_STRIDE + SCREEN_STRIDE / 2).filter(|&i| i >= 1 && i <= n));
+    partial_cost(set, cfg, discs, ego, (li, lj), near, wb, order, Some((lon_cost, best))).is_some()
 }
 
 /// The longitudinal-only sub-costs of one step, in [`LON_ONLY`] order.
@@ -926,5 +970,11 @@ fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LatProfiles {
             max_slope = max_slope.max(dp.abs());
         }
     }
-    LatProfiles { params, polys, d_lo, d_hi, max_slope }
+    let straight = (0..params.len())
+        .min_by(|&a, &b| {
+            let key = |i: usize| (params[i].mid_offset.abs(), params[i].mid_arc);
+            key(a).partial_cmp(&key(b)).unwrap_or(std::cmp::Ordering::Equal)
+        })
+        .unwrap_or(0);
+    LatProfiles { params, polys, d_lo, d_hi, max_slope, straight }
 }

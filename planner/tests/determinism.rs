@@ -49,3 +49,24 @@ fn same_plan_for_any_thread_count_and_with_or_without_bounds() {
         }
     }
 }
+
+#[test]
+fn the_wire_plan_carries_behaviour_costs_and_trajectory() {
+    let ep = synthetic::family("overtake_slow", 0).unwrap();
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let plan = planner.plan(&ep.snapshot, &Weights::hand_set()).unwrap();
+    let wire = plan.to_wire(ep.snapshot.sequence, 7);
+    assert_eq!(wire.behaviour(), Ok(plan.id.behaviour));
+    assert_eq!(wire.status(), Ok(plan.status));
+    assert_eq!(wire.weights_version, 7);
+    assert_eq!(wire.total_cost, plan.total);
+    assert_eq!(wire.sub_costs, plan.sub_costs);
+    assert_eq!(wire.trajectory.as_slice(), &plan.trajectory[..]);
+    assert_eq!(wire.candidates_evaluated as usize, plan.candidates);
+    // The total is the weighted sum of the tensor, and the sub-costs are its sums over time.
+    let w = Weights::hand_set();
+    let total: f64 = w.behaviour(plan.id.behaviour.index()).iter().zip(plan.tensor.iter()).map(|(a, b)| a * b).sum();
+    assert!((total - plan.total).abs() <= 1e-9 * total.abs().max(1.0));
+    let summed: f64 = plan.sub_costs.iter().zip(0..).map(|(c, k)| c * w.get(plan.id.behaviour.index(), k, 0)).sum();
+    assert!((summed - plan.total).abs() <= 1e-9 * summed.abs().max(1.0), "global weights: Σ_k w_k c_k = f");
+}
