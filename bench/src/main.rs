@@ -39,6 +39,10 @@ enum Command {
         threads: Vec<usize>,
         #[arg(long, default_value_t = 300)]
         reps: usize,
+        /// For `paper`: `bounded` (the planning path: pruning and branch and bound), `full`
+        /// (every candidate fully costed), or both.
+        #[arg(long, value_delimiter = ',', default_value = "bounded,full")]
+        modes: Vec<String>,
         /// Write the results as a JSON list here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -68,7 +72,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 }
 
 fn main() -> ExitCode {
-    let Command::Behaviour { workload, threads, reps, json } = Cli::parse().command;
+    let Command::Behaviour { workload, threads, reps, modes: wanted, json } = Cli::parse().command;
     let Some((snap, base_cfg)) = workloads::by_name(&workload) else {
         eprintln!("error: unknown workload `{workload}` (peer, paper)");
         return ExitCode::FAILURE;
@@ -80,7 +84,7 @@ fn main() -> ExitCode {
         let mut full = base_cfg.clone();
         full.prune = PruneMode::CostAll;
         full.branch_and_bound = false;
-        vec![("bounded", base_cfg), ("full", full)]
+        vec![("bounded", base_cfg), ("full", full)].into_iter().filter(|(m, _)| wanted.iter().any(|w| w == m)).collect()
     };
     let weights = Weights::hand_set();
     let mut rows = Vec::new();

@@ -5,7 +5,7 @@
 //! Data flows one way: snapshot → [`Prepared`] (paths, per-behaviour worlds, longitudinal and
 //! lateral profiles as struct-of-arrays) → per-candidate cost tensors → argmin → trajectory.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use ipc_types::{
@@ -100,6 +100,7 @@ pub struct BehaviourSet {
     pub world: BehaviourWorld,
     pub lon: LonProfiles,
     pub lat: LatProfiles,
+    pub pools: Pools,
 }
 
 impl BehaviourSet {
@@ -227,13 +228,15 @@ impl Planner {
                 behaviours.push((b, t, path_of(t)?));
             }
         }
+        let discs = Discs::cover(snap.ego_length, snap.ego_width, cfg.costs.ego_circles);
         let sets: Vec<BehaviourSet> = behaviours
             .par_iter()
             .map(|&(b, t, path)| {
                 let w = world::prepare(snap, cfg, b, t, path, origin);
                 let lon = longitudinal_profiles(&w, cfg);
                 let lat = lateral_profiles(&w, cfg);
-                BehaviourSet { world: w, lon, lat }
+                let pools = Pools::build(&w, &lon, &lat, cfg, &discs);
+                BehaviourSet { world: w, lon, lat, pools }
             })
             .collect();
         if sets.iter().all(|s| s.candidates() == 0) {
@@ -243,7 +246,7 @@ impl Planner {
             sets,
             ego: snap.ego,
             sequence: snap.sequence,
-            discs: Discs::cover(snap.ego_length, snap.ego_width, cfg.costs.ego_circles),
+            discs,
             cfg: cfg.clone(),
             prepare_us: t0.elapsed().as_secs_f64() * 1e6,
         })
@@ -345,7 +348,7 @@ impl Prepared {
     ) -> bool {
         let Some(set) = self.set(id.behaviour) else { return false };
         let mut near = Near::default();
-        near.fill(set, &self.cfg, &self.discs, id.lon as usize);
+        near.fill(set, &self.cfg, id.lon as usize);
         let o = evaluate(
             set,
             &self.cfg,
@@ -397,7 +400,7 @@ impl Prepared {
                 let set = &self.sets[si];
                 let wb = weights.behaviour(set.world.behaviour.index());
                 let mut near = Near::default();
-                near.fill(set, &self.cfg, &self.discs, li);
+                near.fill(set, &self.cfg, li);
                 if !bound {
                     return (0.0, si, li, near); // no bound: the order does not matter
                 }
@@ -412,52 +415,58 @@ impl Prepared {
             .collect();
         tasks.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         let best_bits = AtomicU64::new(ordered(f64::INFINITY));
-        tasks
-            .par_iter()
+        // Workers take tasks strictly in order from a shared cursor (rather than splitting the
+        // list), so no thread spends its time on the worst profiles while the best total is
+        // still unknown. Which thread costs what varies; the minimum does not.
+        let cursor = AtomicUsize::new(0);
+        let workers = rayon::current_num_threads().max(1);
+        let run_task = |tensor: &mut [f64; TENSOR_LEN], (_, si, li, near): &(f64, usize, usize, Near)| {
+            let (si, li) = (*si, *li);
+            let set = &self.sets[si];
+            let b = set.world.behaviour;
+            let wb = weights.behaviour(b.index());
+            let lon_cost = lon_only_cost(set, li, wb);
+            // The longitudinal part alone already loses: no lateral profile can win.
+            if bound && lon_cost > unordered(best_bits.load(Ordering::Relaxed)) {
+                return None;
+            }
+            let mut local: Option<(f64, CandidateId)> = None;
+            for lj in 0..set.lat.params.len() {
+                if bound && !screen(set, &self.cfg, &self.discs, &self.ego, li, lj, near, wb, lon_cost, &best_bits) {
+                    continue;
+                }
+                let bnd = bound.then_some((wb, &best_bits, lon_cost));
+                let o = evaluate(set, &self.cfg, &self.discs, &self.ego, li, lj, near, tensor, prune, bnd, None);
+                if !o.finished || (require_feasible && !o.feasible) {
+                    continue;
+                }
+                let total: f64 = wb.iter().zip(tensor.iter()).map(|(w, c)| w * c).sum();
+                let id = CandidateId { behaviour: b, lon: li as u32, lat: lj as u32 };
+                if local.is_none_or(|(bt, bid)| total < bt || (total == bt && id < bid)) {
+                    local = Some((total, id));
+                }
+                best_bits.fetch_min(ordered(total), Ordering::Relaxed);
+            }
+            local
+        };
+        let better = |a: Option<(f64, CandidateId)>, b: Option<(f64, CandidateId)>| match (a, b) {
+            (None, x) | (x, None) => x,
+            (Some(x), Some(y)) => Some(if y.0 < x.0 || (y.0 == x.0 && y.1 < x.1) { y } else { x }),
+        };
+        (0..workers)
+            .into_par_iter()
             .with_max_len(1)
-            .map_init(
-                || Box::new([0.0; TENSOR_LEN]),
-                |tensor, (_, si, li, near)| {
-                    let (si, li) = (*si, *li);
-                    let set = &self.sets[si];
-                    let b = set.world.behaviour;
-                    let wb = weights.behaviour(b.index());
-                    let lon_cost = lon_only_cost(set, li, wb);
-                    // The longitudinal part alone already loses: no lateral profile can win.
-                    if bound && lon_cost > unordered(best_bits.load(Ordering::Relaxed)) {
-                        return None;
-                    }
-                    let mut local: Option<(f64, CandidateId)> = None;
-                    for lj in 0..set.lat.params.len() {
-                        if bound
-                            && !screen(set, &self.cfg, &self.discs, &self.ego, li, lj, near, wb, lon_cost, &best_bits)
-                        {
-                            continue;
-                        }
-                        let bnd = bound.then_some((wb, &best_bits, lon_cost));
-                        let o = evaluate(
-                            set, &self.cfg, &self.discs, &self.ego, li, lj, near, tensor, prune, bnd, None,
-                        );
-                        if !o.finished || (require_feasible && !o.feasible) {
-                            continue;
-                        }
-                        let total: f64 = wb.iter().zip(tensor.iter()).map(|(w, c)| w * c).sum();
-                        let id = CandidateId { behaviour: b, lon: li as u32, lat: lj as u32 };
-                        if local.is_none_or(|(bt, bid)| total < bt || (total == bt && id < bid)) {
-                            local = Some((total, id));
-                        }
-                        best_bits.fetch_min(ordered(total), Ordering::Relaxed);
-                    }
-                    local
-                },
-            )
-            .reduce(
-                || None,
-                |a, b| match (a, b) {
-                    (None, x) | (x, None) => x,
-                    (Some(x), Some(y)) => Some(if y.0 < x.0 || (y.0 == x.0 && y.1 < x.1) { y } else { x }),
-                },
-            )
+            .map(|_| {
+                let mut tensor = Box::new([0.0; TENSOR_LEN]);
+                let mut best: Option<(f64, CandidateId)> = None;
+                loop {
+                    let i = cursor.fetch_add(1, Ordering::Relaxed);
+                    let Some(task) = tasks.get(i) else { break };
+                    best = better(best, run_task(&mut tensor, task));
+                }
+                best
+            })
+            .reduce(|| None, better)
     }
 }
 
@@ -489,83 +498,104 @@ fn lon_estimate(set: &BehaviourSet, li: usize, wb: &[f64], cfg: &PlannerConfig) 
     base + extra
 }
 
-/// For one longitudinal profile, per step, the obstacle entries (indices into the world's
-/// entries, in `fs` order) that any lateral profile of the behaviour could be charged for:
-/// `prox` for overlap and safety distance, `lead` for headway. Built once and shared by all
-/// lateral profiles; the families still test each entry exactly.
+/// Per step of one behaviour, the obstacle entries (indices into the world's entries, in `fs`
+/// order) inside the lateral band that any of its candidates could be charged for: `prox` for
+/// overlap and safety distance, `lead` for headway. Built once per behaviour; each longitudinal
+/// profile then only cuts an `s` window out of them ([`Near`]).
 #[derive(Debug, Default, Clone)]
-pub struct Near {
-    /// The path point at the profile's `s` of each step, shared by all lateral profiles.
-    points: Vec<crate::path::PathPoint>,
+pub struct Pools {
     prox: Vec<u32>,
+    prox_fs: Vec<f64>,
     prox_off: Vec<u32>,
     lead: Vec<u32>,
+    lead_fs: Vec<f64>,
     lead_off: Vec<u32>,
+    /// How far behind or ahead in `s` an entry can still touch or crowd the SDV.
+    back: f64,
+}
+
+impl Pools {
+    fn build(w: &BehaviourWorld, lon: &LonProfiles, lat: &LatProfiles, cfg: &PlannerConfig, discs: &Discs) -> Self {
+        let p = &cfg.costs;
+        let (d_lo, d_hi) = (lat.d_lo, lat.d_hi);
+        // The SDV's circles reach at most this far across the path, at the steepest heading.
+        let slope_sin = lat.max_slope / (1.0 + lat.max_slope * lat.max_slope).sqrt();
+        let reach_e = discs.offsets[discs.count - 1].abs();
+        let ego_lat = reach_e * slope_sin.min(1.0) + discs.radius;
+        // Fastest the SDV's circles move in a step: a padded speed bound plus the rotation sweep
+        // of a feasible candidate (yaw rate vκ ≤ √(κ_max·a_lat,max)).
+        let v_max = lon.v.iter().fold(0.0f64, |a, b| a.max(*b)) * 1.2 + 1.0;
+        let max_turn = (cfg.limits.max_curvature * cfg.limits.max_lateral_acceleration).sqrt() * cfg.dt;
+        let ego_sweep = v_max * cfg.dt + reach_e * max_turn;
+        let back = reach_e + discs.radius + w.max_reach + w.max_safety.max(w.max_sweep + ego_sweep) + 4.0;
+        let mut pools = Pools { back, ..Pools::default() };
+        for k in 0..lon.stride {
+            pools.prox_off.push(pools.prox.len() as u32);
+            pools.lead_off.push(pools.lead.len() as u32);
+            let base = w.offsets.get(k).copied().unwrap_or(0);
+            for (j, x) in w.step_entries(k).iter().enumerate() {
+                let ix = (base + j) as u32;
+                // As the obstacle family's own prefilter, with the largest SDV sweep of a step.
+                let lat_prox = ego_lat + x.lat_extent + p.safety_distance[x.class].max(ego_sweep + x.sweep) + 0.2;
+                if x.fd >= d_lo - lat_prox && x.fd <= d_hi + lat_prox {
+                    pools.prox.push(ix);
+                    pools.prox_fs.push(x.fs);
+                }
+                let lat_hw = w.ego_half_width + x.half_width + p.headway_lateral_fade;
+                if x.class != 1 && x.fd > d_lo - lat_hw && x.fd < d_hi + lat_hw {
+                    pools.lead.push(ix);
+                    pools.lead_fs.push(x.fs);
+                }
+            }
+        }
+        pools.prox_off.push(pools.prox.len() as u32);
+        pools.lead_off.push(pools.lead.len() as u32);
+        pools
+    }
+}
+
+/// For one longitudinal profile: the path point of each step (shared by all its lateral
+/// profiles) and, per step, the `s` window of each pool that can matter at the profile's `s`.
+#[derive(Debug, Default, Clone)]
+pub struct Near {
+    points: Vec<crate::path::PathPoint>,
+    prox: Vec<(u32, u32)>,
+    lead: Vec<(u32, u32)>,
 }
 
 impl Near {
-    fn prox(&self, i: usize) -> &[u32] {
-        &self.prox[self.prox_off[i] as usize..self.prox_off[i + 1] as usize]
+    fn prox<'p>(&self, pools: &'p Pools, i: usize) -> &'p [u32] {
+        let (lo, hi) = self.prox[i];
+        &pools.prox[lo as usize..hi as usize]
     }
-    fn lead(&self, i: usize) -> &[u32] {
-        &self.lead[self.lead_off[i] as usize..self.lead_off[i + 1] as usize]
+    fn lead<'p>(&self, pools: &'p Pools, i: usize) -> &'p [u32] {
+        let (lo, hi) = self.lead[i];
+        &pools.lead[lo as usize..hi as usize]
     }
 
-    fn fill(&mut self, set: &BehaviourSet, cfg: &PlannerConfig, discs: &Discs, li: usize) {
+    fn fill(&mut self, set: &BehaviourSet, cfg: &PlannerConfig, li: usize) {
         let w = &set.world;
-        let p = &cfg.costs;
-        let (d_lo, d_hi) = (set.lat.d_lo, set.lat.d_hi);
-        // The SDV's circles reach at most this far across the path, at the steepest heading.
-        let slope_sin = set.lat.max_slope / (1.0 + set.lat.max_slope * set.lat.max_slope).sqrt();
-        let ego_lat = discs.offsets[discs.count - 1].abs() * slope_sin.min(1.0) + discs.radius;
+        let pools = &set.pools;
         let st = set.lon.stride;
-        // Fastest the SDV's circles can move in a step: speed bound plus a full rotation sweep.
-        let v_max = (0..st).map(|k| set.lon.v[li * st + k]).fold(0.0f64, f64::max) * 1.2 + 1.0;
-        // Heading change per step of a feasible candidate: yaw rate vκ ≤ √(κ_max·a_lat,max).
-        let max_turn = (cfg.limits.max_curvature * cfg.limits.max_lateral_acceleration).sqrt() * cfg.dt;
-        let ego_sweep = v_max * cfg.dt + discs.offsets[discs.count - 1].abs() * max_turn;
-        let max_sweep = w.max_sweep + ego_sweep;
-        let back =
-            discs.offsets[discs.count - 1].abs() + discs.radius + w.max_reach + w.max_safety.max(max_sweep) + 4.0;
         self.points.clear();
         self.prox.clear();
         self.lead.clear();
-        self.prox_off.clear();
-        self.lead_off.clear();
         for k in 0..st {
-            self.prox_off.push(self.prox.len() as u32);
-            self.lead_off.push(self.lead.len() as u32);
             let s = set.lon.s[li * st + k];
             self.points.push(w.path.eval(s));
             // Cartesian speed can exceed ṡ off the path on a curve: pad it for the headway reach.
             let v = set.lon.v[li * st + k].max(0.0) * 1.2 + 1.0;
-            let fwd = costs::headway::required_gap(v, 0.0, p) + w.ego_half_length + w.max_reach;
-            let e = w.step_entries(k);
-            let lo = e.partition_point(|x| x.fs < s - back);
-            let base = w.offsets.get(k).copied().unwrap_or(0);
-            for (j, x) in e.iter().enumerate().skip(lo) {
-                let ds = x.fs - s;
-                if ds > back.max(fwd) {
-                    break;
-                }
-                let ix = (base + j) as u32;
-                // As the obstacle family's own prefilter, with the largest SDV sweep of a step.
-                let lat = ego_lat + x.lat_extent + p.safety_distance[x.class].max(ego_sweep + x.sweep) + 0.2;
-                if ds <= back && x.fd >= d_lo - lat && x.fd <= d_hi + lat {
-                    self.prox.push(ix);
-                }
-                let lat_hw = w.ego_half_width + x.half_width + p.headway_lateral_fade;
-                // A leader whose gap exceeds what the (padded) speed needs behind it cannot count.
-                let vl = x.v_along.max(0.0);
-                let gap = ds - w.ego_half_length - x.half_length;
-                let need = costs::headway::required_gap(v, vl, p);
-                if ds > 0.0 && gap < need && x.class != 1 && x.fd > d_lo - lat_hw && x.fd < d_hi + lat_hw {
-                    self.lead.push(ix);
-                }
-            }
+            let fwd = costs::headway::required_gap(v, 0.0, &cfg.costs) + w.ego_half_length + w.max_reach;
+            let window = |fs: &[f64], off: &[u32], from: f64, to: f64| {
+                let (o0, o1) = (off[k] as usize, off[k + 1] as usize);
+                let step = &fs[o0..o1];
+                let lo = step.partition_point(|x| *x < from);
+                let hi = step.partition_point(|x| *x <= to).max(lo);
+                ((o0 + lo) as u32, (o0 + hi) as u32)
+            };
+            self.prox.push(window(&pools.prox_fs, &pools.prox_off, s - pools.back, s + pools.back));
+            self.lead.push(window(&pools.lead_fs, &pools.lead_off, s, s + fwd));
         }
-        self.prox_off.push(self.prox.len() as u32);
-        self.lead_off.push(self.lead.len() as u32);
     }
 }
 
@@ -668,7 +698,7 @@ fn evaluate(
             lat_acc,
             lat_jerk,
         };
-        step_costs(&step, w, cfg, discs, near, &mut row);
+        step_costs(&step, set, cfg, discs, near, &mut row);
         if let Some(o) = out.as_deref_mut() {
             o.push(EgoState { x: c.x, y: c.y, theta: c.theta(), kappa: c.kappa, v: c.v, a: c.a, kappa_dot: kdot });
         }
@@ -691,10 +721,11 @@ fn breaks_limits(c: &crate::path::CartesianState, kdot: f64, lat_acc: f64, lim: 
 
 /// Every stepped family's values for one step (the longitudinal-only ones are precomputed).
 #[inline(always)]
-fn step_costs(step: &Step, w: &BehaviourWorld, cfg: &PlannerConfig, discs: &Discs, near: &Near, row: &mut BucketRow) {
-    costs::obstacle::add(step, &w.entries, near.prox(step.i), w, &cfg.costs, discs, row);
+fn step_costs(step: &Step, set: &BehaviourSet, cfg: &PlannerConfig, discs: &Discs, near: &Near, row: &mut BucketRow) {
+    let w = &set.world;
+    costs::obstacle::add(step, &w.entries, near.prox(&set.pools, step.i), w, &cfg.costs, discs, row);
     costs::path::add(step, w, &cfg.costs, row);
-    costs::headway::add(step, &w.entries, near.lead(step.i), w, &cfg.costs, row);
+    costs::headway::add(step, &w.entries, near.lead(&set.pools, step.i), w, &cfg.costs, row);
     let lane = w.occupied(step.d);
     costs::route::add(step, lane, w, &cfg.costs, row);
     costs::speed::add(step, lane, w, &cfg.costs, row);
@@ -784,7 +815,7 @@ fn partial_cost(
             lat_jerk: (lat_acc - c1.v * c1.v * c1.kappa) * inv_dt,
         };
         let mut row = BucketRow { row: [0.0; NUM_SUB_COSTS] };
-        step_costs(&step, w, cfg, discs, near, &mut row);
+        step_costs(&step, set, cfg, discs, near, &mut row);
         let t = lon.buckets[i] as usize;
         let wrow = &wb[tensor_index(0, t)..tensor_index(0, t) + NUM_SUB_COSTS];
         partial += wrow.iter().zip(row.row.iter()).map(|(a, b)| a * b).sum::<f64>() * dt;
