@@ -70,6 +70,9 @@ pub struct LonProfiles {
     base: Vec<[[f64; NUM_TIME_BUCKETS]; LON_ONLY.len()]>,
     /// Time bucket of each step.
     buckets: Vec<u8>,
+    /// Steps the screening pass visits, coarse to fine: every 16th step, then every 8th, 4th
+    /// and the ones halfway between (half the horizon), so a violation anywhere shows early.
+    screen_order: Vec<usize>,
 }
 
 impl LonProfiles {
@@ -577,12 +580,13 @@ impl Near {
         let w = &set.world;
         let pools = &set.pools;
         let st = set.lon.stride;
-        self.points.clear();
-        self.prox.clear();
-        self.lead.clear();
+        let zero = crate::path::PathPoint { x: 0.0, y: 0.0, theta: 0.0, cos: 1.0, sin: 0.0, kappa: 0.0 };
+        self.points.resize(st, zero);
+        self.prox.resize(st, (0, 0));
+        self.lead.resize(st, (0, 0));
         for k in 0..st {
             let s = set.lon.s[li * st + k];
-            self.points.push(w.path.eval(s));
+            self.points[k] = w.path.eval(s);
             // Cartesian speed can exceed ṡ off the path on a curve: pad it for the headway reach.
             let v = set.lon.v[li * st + k].max(0.0) * 1.2 + 1.0;
             let fwd = costs::headway::required_gap(v, 0.0, &cfg.costs) + w.ego_half_length + w.max_reach;
@@ -593,8 +597,8 @@ impl Near {
                 let hi = step.partition_point(|x| *x <= to).max(lo);
                 ((o0 + lo) as u32, (o0 + hi) as u32)
             };
-            self.prox.push(window(&pools.prox_fs, &pools.prox_off, s - pools.back, s + pools.back));
-            self.lead.push(window(&pools.lead_fs, &pools.lead_off, s, s + fwd));
+            self.prox[k] = window(&pools.prox_fs, &pools.prox_off, s - pools.back, s + pools.back);
+            self.lead[k] = window(&pools.lead_fs, &pools.lead_off, s, s + fwd);
         }
     }
 }
@@ -732,8 +736,6 @@ fn step_costs(step: &Step, set: &BehaviourSet, cfg: &PlannerConfig, discs: &Disc
     costs::dynamics::add(step, &cfg.costs, row);
 }
 
-/// Steps between the states a screening pass looks at.
-const SCREEN_STRIDE: usize = 4;
 /// Steps between the states the ordering estimate looks at.
 const ESTIMATE_STRIDE: usize = 10;
 
@@ -820,7 +822,7 @@ fn partial_cost(
         let wrow = &wb[tensor_index(0, t)..tensor_index(0, t) + NUM_SUB_COSTS];
         partial += wrow.iter().zip(row.row.iter()).map(|(a, b)| a * b).sum::<f64>() * dt;
         if let Some((lon_cost, best)) = stop
-            && checked % 4 == 3
+            && checked % 2 == 1
             && partial + lon_cost > unordered(best.load(Ordering::Relaxed))
         {
             return None;
@@ -834,10 +836,11 @@ fn partial_cost(
     Some(partial)
 }
 
-/// A cheap exact test before costing a candidate in full: every 4th step, then the steps
-/// halfway between them (half the horizon, spread evenly), are a subset of its non-negative
-/// terms, so if they and the longitudinal-only part already exceed the best total the candidate
-/// cannot win. Costs that a sequential pass would find late (a collision at 8 s) are found early.
+/// A cheap exact test before costing a candidate in full: the steps of
+/// [`LonProfiles::screen_order`] (half the horizon, coarse to fine) are a subset of its
+/// non-negative terms, so if they and the longitudinal-only part already exceed the best total
+/// the candidate cannot win. Costs that a sequential pass would find late (a collision at 8 s)
+/// are found early.
 #[allow(clippy::too_many_arguments)]
 fn screen(
     set: &BehaviourSet,
@@ -851,11 +854,8 @@ fn screen(
     lon_cost: f64,
     best: &AtomicU64,
 ) -> bool {
-    let n = set.lon.stride - 1;
-    let order = (1..=n / SCREEN_STRIDE)
-        .map(|k| k * SCREEN_STRIDE)
-        .chain((0..n / SCREEN_STRIDE).map(|k| k * SCREEN_STRIDE + SCREEN_STRIDE / 2).filter(|&i| i >= 1 && i <= n));
-    partial_cost(set, cfg, discs, ego, (li, lj), near, wb, order, Some((lon_cost, best))).is_some()
+    partial_cost(set, cfg, discs, ego, (li, lj), near, wb, set.lon.screen_order.iter().copied(), Some((lon_cost, best)))
+        .is_some()
 }
 
 /// The longitudinal-only sub-costs of one step, in [`LON_ONLY`] order.
@@ -972,7 +972,15 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
             }
         }
     }
-    LonProfiles { stride, params, s, v, a, feasible, base, buckets }
+    let mut screen_order = Vec::with_capacity(n / 2 + 1);
+    for stride in [16, 8, 4, 2] {
+        for i in (stride..=n).step_by(stride) {
+            if !screen_order.contains(&i) {
+                screen_order.push(i);
+            }
+        }
+    }
+    LonProfiles { stride, params, s, v, a, feasible, base, buckets, screen_order }
 }
 
 fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LatProfiles {
