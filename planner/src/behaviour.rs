@@ -359,7 +359,7 @@ impl Prepared {
             &self.ego,
             id.lon as usize,
             id.lat as usize,
-            &near,
+            &mut near,
             tensor,
             PruneMode::CostAll,
             None,
@@ -397,25 +397,25 @@ impl Prepared {
                 keys.push((si, li));
             }
         }
-        let mut tasks: Vec<(f64, usize, usize, Near)> = keys
-            .par_iter()
-            .map(|&(si, li)| {
-                let set = &self.sets[si];
-                let wb = weights.behaviour(set.world.behaviour.index());
-                let mut near = Near::default();
-                near.fill(set, &self.cfg, li);
-                if !bound {
-                    return (0.0, si, li, near); // no bound: the order does not matter
-                }
-                let n = set.lon.stride - 1;
-                let lj = set.lat.straight;
-                let coarse = (ESTIMATE_STRIDE..=n).step_by(ESTIMATE_STRIDE);
-                let est = partial_cost(set, &self.cfg, &self.discs, &self.ego, (li, lj), &near, wb, coarse, None)
-                    .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
-                    + lon_estimate(set, li, wb, &self.cfg);
-                (est, si, li, near)
-            })
-            .collect();
+        let mut tasks: Vec<(f64, usize, usize)> = if bound {
+            keys.par_iter()
+                .map_init(Near::default, |near, &(si, li)| {
+                    let set = &self.sets[si];
+                    let wb = weights.behaviour(set.world.behaviour.index());
+                    near.reset(set, li);
+                    let n = set.lon.stride - 1;
+                    let lj = set.lat.straight;
+                    let coarse = (ESTIMATE_STRIDE..=n).step_by(ESTIMATE_STRIDE);
+                    let est = partial_cost(set, &self.cfg, &self.discs, &self.ego, (li, lj), near, wb, coarse, None)
+                        .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
+                        + lon_estimate(set, li, wb, &self.cfg);
+                    (est, si, li)
+                })
+                .collect()
+        } else {
+            // No bound: the order does not matter.
+            keys.iter().map(|&(si, li)| (0.0, si, li)).collect()
+        };
         tasks.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         let best_bits = AtomicU64::new(ordered(f64::INFINITY));
         // Workers take tasks strictly in order from a shared cursor (rather than splitting the
@@ -423,8 +423,7 @@ impl Prepared {
         // still unknown. Which thread costs what varies; the minimum does not.
         let cursor = AtomicUsize::new(0);
         let workers = rayon::current_num_threads().max(1);
-        let run_task = |tensor: &mut [f64; TENSOR_LEN], (_, si, li, near): &(f64, usize, usize, Near)| {
-            let (si, li) = (*si, *li);
+        let run_task = |tensor: &mut [f64; TENSOR_LEN], near: &mut Near, &(_, si, li): &(f64, usize, usize)| {
             let set = &self.sets[si];
             let b = set.world.behaviour;
             let wb = weights.behaviour(b.index());
@@ -433,6 +432,7 @@ impl Prepared {
             if bound && lon_cost > unordered(best_bits.load(Ordering::Relaxed)) {
                 return None;
             }
+            near.reset(set, li);
             let mut local: Option<(f64, CandidateId)> = None;
             for lj in 0..set.lat.params.len() {
                 if bound && !screen(set, &self.cfg, &self.discs, &self.ego, li, lj, near, wb, lon_cost, &best_bits) {
@@ -461,11 +461,12 @@ impl Prepared {
             .with_max_len(1)
             .map(|_| {
                 let mut tensor = Box::new([0.0; TENSOR_LEN]);
+                let mut near = Near::default();
                 let mut best: Option<(f64, CandidateId)> = None;
                 loop {
                     let i = cursor.fetch_add(1, Ordering::Relaxed);
                     let Some(task) = tasks.get(i) else { break };
-                    best = better(best, run_task(&mut tensor, task));
+                    best = better(best, run_task(&mut tensor, &mut near, task));
                 }
                 best
             })
@@ -559,8 +560,11 @@ impl Pools {
 
 /// For one longitudinal profile: the path point of each step (shared by all its lateral
 /// profiles) and, per step, the `s` window of each pool that can matter at the profile's `s`.
+/// Filled lazily, step by step, as candidates need them: a screened-out candidate touches few.
 #[derive(Debug, Default, Clone)]
 pub struct Near {
+    li: usize,
+    filled: Vec<bool>,
     points: Vec<crate::path::PathPoint>,
     prox: Vec<(u32, u32)>,
     lead: Vec<(u32, u32)>,
@@ -576,30 +580,49 @@ impl Near {
         &pools.lead[lo as usize..hi as usize]
     }
 
-    fn fill(&mut self, set: &BehaviourSet, cfg: &PlannerConfig, li: usize) {
-        let w = &set.world;
-        let pools = &set.pools;
+    /// Starts over for longitudinal profile `li`.
+    fn reset(&mut self, set: &BehaviourSet, li: usize) {
         let st = set.lon.stride;
         let zero = crate::path::PathPoint { x: 0.0, y: 0.0, theta: 0.0, cos: 1.0, sin: 0.0, kappa: 0.0 };
+        self.li = li;
+        self.filled.clear();
+        self.filled.resize(st, false);
         self.points.resize(st, zero);
         self.prox.resize(st, (0, 0));
         self.lead.resize(st, (0, 0));
-        for k in 0..st {
-            let s = set.lon.s[li * st + k];
-            self.points[k] = w.path.eval(s);
-            // Cartesian speed can exceed ṡ off the path on a curve: pad it for the headway reach.
-            let v = set.lon.v[li * st + k].max(0.0) * 1.2 + 1.0;
-            let fwd = costs::headway::required_gap(v, 0.0, &cfg.costs) + w.ego_half_length + w.max_reach;
-            let window = |fs: &[f64], off: &[u32], from: f64, to: f64| {
-                let (o0, o1) = (off[k] as usize, off[k + 1] as usize);
-                let step = &fs[o0..o1];
-                let lo = step.partition_point(|x| *x < from);
-                let hi = step.partition_point(|x| *x <= to).max(lo);
-                ((o0 + lo) as u32, (o0 + hi) as u32)
-            };
-            self.prox[k] = window(&pools.prox_fs, &pools.prox_off, s - pools.back, s + pools.back);
-            self.lead[k] = window(&pools.lead_fs, &pools.lead_off, s, s + fwd);
+    }
+
+    /// Every step, for a full pass.
+    fn fill(&mut self, set: &BehaviourSet, cfg: &PlannerConfig, li: usize) {
+        self.reset(set, li);
+        for k in 0..set.lon.stride {
+            self.ensure(set, cfg, k);
         }
+    }
+
+    #[inline]
+    fn ensure(&mut self, set: &BehaviourSet, cfg: &PlannerConfig, k: usize) {
+        if self.filled[k] {
+            return;
+        }
+        self.filled[k] = true;
+        let w = &set.world;
+        let pools = &set.pools;
+        let st = set.lon.stride;
+        let s = set.lon.s[self.li * st + k];
+        self.points[k] = w.path.eval(s);
+        // Cartesian speed can exceed ṡ off the path on a curve: pad it for the headway reach.
+        let v = set.lon.v[self.li * st + k].max(0.0) * 1.2 + 1.0;
+        let fwd = costs::headway::required_gap(v, 0.0, &cfg.costs) + w.ego_half_length + w.max_reach;
+        let window = |fs: &[f64], off: &[u32], from: f64, to: f64| {
+            let (o0, o1) = (off[k] as usize, off[k + 1] as usize);
+            let step = &fs[o0..o1];
+            let lo = step.partition_point(|x| *x < from);
+            let hi = step.partition_point(|x| *x <= to).max(lo);
+            ((o0 + lo) as u32, (o0 + hi) as u32)
+        };
+        self.prox[k] = window(&pools.prox_fs, &pools.prox_off, s - pools.back, s + pools.back);
+        self.lead[k] = window(&pools.lead_fs, &pools.lead_off, s, s + fwd);
     }
 }
 
@@ -613,7 +636,7 @@ fn evaluate(
     ego: &EgoState,
     li: usize,
     lj: usize,
-    near: &Near,
+    near: &mut Near,
     tensor: &mut [f64; TENSOR_LEN],
     prune: PruneMode,
     bound: Option<(&[f64], &AtomicU64, f64)>,
@@ -631,6 +654,10 @@ fn evaluate(
     if !feasible && prune == PruneMode::Skip {
         return Outcome { feasible, finished: false };
     }
+    for k in 0..lon.stride {
+        near.ensure(set, cfg, k);
+    }
+    let near = &*near;
     if let Some(o) = out.as_deref_mut() {
         o.clear();
         o.push(*ego);
@@ -749,7 +776,7 @@ fn partial_cost(
     discs: &Discs,
     ego: &EgoState,
     (li, lj): (usize, usize),
-    near: &Near,
+    near: &mut Near,
     wb: &[f64],
     steps: impl Iterator<Item = usize>,
     stop: Option<(f64, &AtomicU64)>,
@@ -762,7 +789,6 @@ fn partial_cost(
     let n = lon.stride - 1;
     let base = li * lon.stride;
     let (ls, lv, la) = (&lon.s[base..base + n + 1], &lon.v[base..base + n + 1], &lon.a[base..base + n + 1]);
-    let pts = &near.points[..n + 1];
     let s0 = w.start.s;
     let ego_c = crate::path::CartesianState {
         x: ego.x,
@@ -773,7 +799,7 @@ fn partial_cost(
         v: ego.v,
         a: ego.a,
     };
-    let state = |i: usize| -> Option<(crate::path::CartesianState, f64)> {
+    let state = |pts: &[crate::path::PathPoint], i: usize| -> Option<(crate::path::CartesianState, f64)> {
         if i == 0 {
             return Some((ego_c, 0.0));
         }
@@ -783,9 +809,14 @@ fn partial_cost(
     };
     let mut partial = 0.0;
     for (checked, i) in steps.enumerate() {
-        let (c, d) = state(i)?;
-        let (c1, _) = state(i - 1)?;
-        let kd_prev = if i >= 2 { (c1.kappa - state(i - 2)?.0.kappa) * inv_dt } else { ego.kappa_dot };
+        for k in i.saturating_sub(2)..=i {
+            near.ensure(set, cfg, k);
+        }
+        let near = &*near;
+        let pts = &near.points[..n + 1];
+        let (c, d) = state(pts, i)?;
+        let (c1, _) = state(pts, i - 1)?;
+        let kd_prev = if i >= 2 { (c1.kappa - state(pts, i - 2)?.0.kappa) * inv_dt } else { ego.kappa_dot };
         let kdot = (c.kappa - c1.kappa) * inv_dt;
         let lat_acc = c.v * c.v * c.kappa;
         if cfg.prune == PruneMode::Skip && breaks_limits(&c, kdot, lat_acc, lim) {
@@ -849,7 +880,7 @@ fn screen(
     ego: &EgoState,
     li: usize,
     lj: usize,
-    near: &Near,
+    near: &mut Near,
     wb: &[f64],
     lon_cost: f64,
     best: &AtomicU64,
