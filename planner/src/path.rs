@@ -218,8 +218,8 @@ impl ReferencePath {
             }
         };
         // Newton on f(s) = (p − r(s))·t(s) = 0; f'(s) = −(1 − κ d). Once a step is below
-        // 1e-7 m, the next would be below 1e-13 m: stop there, taking that last step (the
-        // offset `d` changes only to second order in it).
+        // 1e-3 m, the error after it is of order κ·step² < 1e-7 m: stop there, taking that last
+        // step (the offset `d`, evaluated before it, is off by the same second-order amount).
         let mut p = self.eval(s);
         for _ in 0..30 {
             let (ex, ey) = (x - p.x, y - p.y);
@@ -229,7 +229,7 @@ impl ReferencePath {
             let step = if fp.abs() > 1e-9 { -f / fp } else { f };
             let step = step.clamp(-8.0, 8.0);
             s += step;
-            if step.abs() < 1e-7 {
+            if step.abs() < 1e-3 {
                 return (s, d, p);
             }
             p = self.eval(s);
