@@ -406,7 +406,7 @@ impl Prepared {
                     let n = set.lon.stride - 1;
                     let lj = set.lat.straight;
                     let coarse = (ESTIMATE_STRIDE..=n).step_by(ESTIMATE_STRIDE);
-                    let est = partial_cost(set, &self.cfg, &self.discs, &self.ego, (li, lj), near, wb, coarse, None)
+                    let est = partial_cost(set, &self.cfg, &self.discs, (li, lj), near, wb, coarse, None)
                         .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
                         + lon_estimate(set, li, wb, &self.cfg);
                     (est, si, li)
@@ -766,15 +766,17 @@ fn step_costs(step: &Step, set: &BehaviourSet, cfg: &PlannerConfig, discs: &Disc
 /// Steps between the states the ordering estimate looks at.
 const ESTIMATE_STRIDE: usize = 10;
 
-/// The weighted stepped sub-costs of candidate `(li, lj)` at the given steps only (each with the
-/// two states before it, for the differences), or `None` if a state there breaks a hard limit
-/// (under `PruneMode::Skip`) or the running sum plus `stop.0` exceeds the best total in `stop.1`.
+/// A lower bound on the weighted stepped sub-costs of candidate `(li, lj)`: the sub-costs that
+/// need only the state at each given step — obstacle overlap (at the step; the between-steps
+/// check needs the previous one) and distance, path, headway, route and speed — summed over
+/// those steps. Every omitted term is ≥ 0, so it never exceeds the full sum. `None` if a state
+/// there breaks a hard limit (under `PruneMode::Skip`) or the running sum plus `stop.0` exceeds
+/// the best total in `stop.1`.
 #[allow(clippy::too_many_arguments)]
 fn partial_cost(
     set: &BehaviourSet,
     cfg: &PlannerConfig,
     discs: &Discs,
-    ego: &EgoState,
     (li, lj): (usize, usize),
     near: &mut Near,
     wb: &[f64],
@@ -785,48 +787,30 @@ fn partial_cost(
     let lon = &set.lon;
     let lat = &set.lat.polys[lj];
     let lim = &cfg.limits;
-    let (dt, inv_dt) = (cfg.dt, 1.0 / cfg.dt);
-    let n = lon.stride - 1;
     let base = li * lon.stride;
-    let (ls, lv, la) = (&lon.s[base..base + n + 1], &lon.v[base..base + n + 1], &lon.a[base..base + n + 1]);
     let s0 = w.start.s;
-    let ego_c = crate::path::CartesianState {
-        x: ego.x,
-        y: ego.y,
-        cos: ego.theta.cos(),
-        sin: ego.theta.sin(),
-        kappa: ego.kappa,
-        v: ego.v,
-        a: ego.a,
-    };
-    let state = |pts: &[crate::path::PathPoint], i: usize| -> Option<(crate::path::CartesianState, f64)> {
-        if i == 0 {
-            return Some((ego_c, 0.0));
-        }
-        let [d, dp, dpp] = lat.eval3(ls[i] - s0);
-        let f = FrenetState { s: ls[i], s_dot: lv[i], s_ddot: la[i], d, dp, dpp };
-        frenet_to_cartesian(&pts[i], &f).map(|c| (c, d))
-    };
     let mut partial = 0.0;
     for (checked, i) in steps.enumerate() {
-        for k in i.saturating_sub(2)..=i {
-            near.ensure(set, cfg, k);
-        }
-        let near = &*near;
-        let pts = &near.points[..n + 1];
-        let (c, d) = state(pts, i)?;
-        let (c1, _) = state(pts, i - 1)?;
-        let kd_prev = if i >= 2 { (c1.kappa - state(pts, i - 2)?.0.kappa) * inv_dt } else { ego.kappa_dot };
-        let kdot = (c.kappa - c1.kappa) * inv_dt;
+        near.ensure(set, cfg, i);
+        let s = lon.s[base + i];
+        let [d, dp, dpp] = lat.eval3(s - s0);
+        let pp = near.points[i];
+        let f = FrenetState { s, s_dot: lon.v[base + i], s_ddot: lon.a[base + i], d, dp, dpp };
+        let c = frenet_to_cartesian(&pp, &f)?;
         let lat_acc = c.v * c.v * c.kappa;
-        if cfg.prune == PruneMode::Skip && breaks_limits(&c, kdot, lat_acc, lim) {
+        if cfg.prune == PruneMode::Skip
+            && (c.a > lim.max_acceleration
+                || c.a < -lim.max_deceleration
+                || c.kappa.abs() > lim.max_curvature
+                || lat_acc.abs() > lim.max_lateral_acceleration)
+        {
             return None;
         }
-        let pp = pts[i];
+        // The previous pose is this one: no sweep, so only overlap at the step itself counts.
         let step = Step {
             i,
-            s: ls[i],
-            s_prev: ls[i - 1],
+            s,
+            s_prev: lon.s[base + i - 1],
             d,
             path_cos: pp.cos,
             path_sin: pp.sin,
@@ -834,24 +818,26 @@ fn partial_cost(
             y: c.y,
             cos: c.cos,
             sin: c.sin,
-            prev_x: c1.x,
-            prev_y: c1.y,
-            prev_cos: c1.cos,
-            prev_sin: c1.sin,
+            prev_x: c.x,
+            prev_y: c.y,
+            prev_cos: c.cos,
+            prev_sin: c.sin,
             kappa: c.kappa,
             v: c.v,
             a: c.a,
-            jerk: (c.a - c1.a) * inv_dt,
-            kappa_dot: kdot,
-            wrench: (kdot - kd_prev) * inv_dt,
-            lat_acc,
-            lat_jerk: (lat_acc - c1.v * c1.v * c1.kappa) * inv_dt,
+            ..Step::default()
         };
         let mut row = BucketRow { row: [0.0; NUM_SUB_COSTS] };
-        step_costs(&step, set, cfg, discs, near, &mut row);
+        let near_ref = &*near;
+        costs::obstacle::add(&step, &w.entries, near_ref.prox(&set.pools, i), w, &cfg.costs, discs, &mut row);
+        costs::path::add(&step, w, &cfg.costs, &mut row);
+        costs::headway::add(&step, &w.entries, near_ref.lead(&set.pools, i), w, &cfg.costs, &mut row);
+        let lane = w.occupied(d);
+        costs::route::add(&step, lane, w, &cfg.costs, &mut row);
+        costs::speed::add(&step, lane, w, &cfg.costs, &mut row);
         let t = lon.buckets[i] as usize;
         let wrow = &wb[tensor_index(0, t)..tensor_index(0, t) + NUM_SUB_COSTS];
-        partial += wrow.iter().zip(row.row.iter()).map(|(a, b)| a * b).sum::<f64>() * dt;
+        partial += wrow.iter().zip(row.row.iter()).map(|(a, b)| a * b).sum::<f64>() * cfg.dt;
         if let Some((lon_cost, best)) = stop
             && checked % 2 == 1
             && partial + lon_cost > unordered(best.load(Ordering::Relaxed))
@@ -885,7 +871,8 @@ fn screen(
     lon_cost: f64,
     best: &AtomicU64,
 ) -> bool {
-    partial_cost(set, cfg, discs, ego, (li, lj), near, wb, set.lon.screen_order.iter().copied(), Some((lon_cost, best)))
+    let _ = ego;
+    partial_cost(set, cfg, discs, (li, lj), near, wb, set.lon.screen_order.iter().copied(), Some((lon_cost, best)))
         .is_some()
 }
 
