@@ -960,36 +960,43 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
     let mut base = vec![[[0.0; NUM_TIME_BUCKETS]; LON_ONLY.len()]; params.len()];
     let lim = &cfg.limits;
     let buckets: Vec<u8> = (0..stride).map(|k| if k == 0 { 0 } else { bucket_of(k, n) as u8 }).collect();
-    for (i, p) in params.iter().enumerate() {
-        let Some(poly) =
-            Stitched::longitudinal(st.s, st.s_dot, st.s_ddot, p.mid_speed, p.mid_time, p.end_speed, p.end_time)
-        else {
-            feasible[i] = false;
-            continue;
-        };
-        for k in 0..stride {
-            let [x, xd, xdd, _] = poly.eval(k as f64 * cfg.dt);
-            s[i * stride + k] = x;
-            v[i * stride + k] = xd;
-            a[i * stride + k] = xdd;
-            if k > 0 && (xd < -0.05 || xdd > lim.max_acceleration || xdd < -lim.max_deceleration) {
-                feasible[i] = false;
+    // Each profile is independent: fill them in parallel, each into its own slices.
+    s.par_chunks_mut(stride)
+        .zip(v.par_chunks_mut(stride))
+        .zip(a.par_chunks_mut(stride))
+        .zip(feasible.par_iter_mut())
+        .zip(base.par_iter_mut())
+        .zip(params.par_iter())
+        .for_each(|(((((s, v), a), feasible), base), p)| {
+            let Some(poly) =
+                Stitched::longitudinal(st.s, st.s_dot, st.s_ddot, p.mid_speed, p.mid_time, p.end_speed, p.end_time)
+            else {
+                *feasible = false;
+                return;
+            };
+            for k in 0..stride {
+                let [x, xd, xdd, _] = poly.eval(k as f64 * cfg.dt);
+                s[k] = x;
+                v[k] = xd;
+                a[k] = xdd;
+                if k > 0 && (xd < -0.05 || xdd > lim.max_acceleration || xdd < -lim.max_deceleration) {
+                    *feasible = false;
+                }
             }
-        }
-        // Longitudinal-only rows: progress and the yield stopping points.
-        let mut row = LonRow { row: [0.0; LON_ONLY.len()] };
-        for k in 1..=n {
-            let b = buckets[k] as usize;
-            row.row = [0.0; LON_ONLY.len()];
-            row.add(SubCost::Progress, costs::speed::progress(s[i * stride + k], s[i * stride + k - 1], cfg.dt));
-            if !w.yields.is_empty() {
-                costs::yielding::add(k, s[i * stride + k], w, &mut row);
+            // Longitudinal-only rows: progress and the yield stopping points.
+            let mut row = LonRow { row: [0.0; LON_ONLY.len()] };
+            for k in 1..=n {
+                let b = buckets[k] as usize;
+                row.row = [0.0; LON_ONLY.len()];
+                row.add(SubCost::Progress, costs::speed::progress(s[k], s[k - 1], cfg.dt));
+                if !w.yields.is_empty() {
+                    costs::yielding::add(k, s[k], w, &mut row);
+                }
+                for (r, v) in row.row.iter().enumerate() {
+                    base[r][b] += v * cfg.dt;
+                }
             }
-            for (r, v) in row.row.iter().enumerate() {
-                base[i][r][b] += v * cfg.dt;
-            }
-        }
-    }
+        });
     let mut screen_order = Vec::with_capacity(n / 2 + 1);
     for stride in [16, 8, 4, 2] {
         for i in (stride..=n).step_by(stride) {

@@ -297,10 +297,13 @@ fn project_obstacle(
         let mut prev: Option<(f64, f64, f64, f64)> = None;
         for (i, st) in states.iter().enumerate().take(n + 1) {
             let (fs, fd, pp) = path.project_point(st.x, st.y, hint);
-            // Next guess: this projection moved on by the obstacle's own motion along the path.
-            let (vs, vc) = st.theta.sin_cos();
-            let q = (1.0 - pp.kappa * fd).max(0.1);
-            hint = Some(fs + st.v * crate::PREDICTION_STEP * (vc * pp.cos + vs * pp.sin) / q);
+            // Next guess: one Newton step from this projection towards the next state's position
+            // (exact to first order, so the projection usually needs a single correction).
+            hint = states.get(i + 1).map(|nx| {
+                let (ex, ey) = (nx.x - pp.x, nx.y - pp.y);
+                let along = ex * pp.cos + ey * pp.sin;
+                fs + along / (1.0 - pp.kappa * fd).max(0.1)
+            });
             let (sn, cs) = st.theta.sin_cos();
             // Heading relative to the path, as cosine and sine.
             let (rc, rs) = (cs * pp.cos + sn * pp.sin, sn * pp.cos - cs * pp.sin);
