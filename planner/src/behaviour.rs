@@ -790,7 +790,7 @@ fn partial_cost(
     let base = li * lon.stride;
     let s0 = w.start.s;
     let mut partial = 0.0;
-    for (checked, i) in steps.enumerate() {
+    for i in steps {
         near.ensure(set, cfg, i);
         let s = lon.s[base + i];
         let [d, dp, dpp] = lat.eval3(s - s0);
@@ -839,7 +839,6 @@ fn partial_cost(
         let wrow = &wb[tensor_index(0, t)..tensor_index(0, t) + NUM_SUB_COSTS];
         partial += wrow.iter().zip(row.row.iter()).map(|(a, b)| a * b).sum::<f64>() * cfg.dt;
         if let Some((lon_cost, best)) = stop
-            && checked % 2 == 1
             && partial + lon_cost > unordered(best.load(Ordering::Relaxed))
         {
             return None;
