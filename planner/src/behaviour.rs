@@ -15,7 +15,8 @@ use ipc_types::{
 use rayon::prelude::*;
 
 use crate::config::{ConfigError, LongitudinalMid, PlannerConfig, PruneMode};
-use crate::costs::{self, BucketRow, Sink, Step, bucket_of, obstacle::Discs};
+use crate::costs::obstacle::{Discs, Swept};
+use crate::costs::{self, BucketRow, Sink, Step, bucket_of};
 use crate::path::{FrenetState, PathError, frenet_to_cartesian};
 use crate::poly::Stitched;
 use crate::weights::{TENSOR_LEN, Weights, tensor_index};
@@ -754,7 +755,7 @@ fn breaks_limits(c: &crate::path::CartesianState, kdot: f64, lat_acc: f64, lim: 
 #[inline(always)]
 fn step_costs(step: &Step, set: &BehaviourSet, cfg: &PlannerConfig, discs: &Discs, near: &Near, row: &mut BucketRow) {
     let w = &set.world;
-    costs::obstacle::add(step, &w.entries, near.prox(&set.pools, step.i), w, &cfg.costs, discs, row);
+    costs::obstacle::add(step, &w.entries, near.prox(&set.pools, step.i), w, &cfg.costs, discs, Swept::Yes, row);
     costs::path::add(step, w, &cfg.costs, row);
     costs::headway::add(step, &w.entries, near.lead(&set.pools, step.i), w, &cfg.costs, row);
     let lane = w.occupied(step.d);
@@ -829,7 +830,8 @@ fn partial_cost(
         };
         let mut row = BucketRow { row: [0.0; NUM_SUB_COSTS] };
         let near_ref = &*near;
-        costs::obstacle::add(&step, &w.entries, near_ref.prox(&set.pools, i), w, &cfg.costs, discs, &mut row);
+        let prox = near_ref.prox(&set.pools, i);
+        costs::obstacle::add(&step, &w.entries, prox, w, &cfg.costs, discs, Swept::No, &mut row);
         costs::path::add(&step, w, &cfg.costs, &mut row);
         costs::headway::add(&step, &w.entries, near_ref.lead(&set.pools, i), w, &cfg.costs, &mut row);
         let lane = w.occupied(d);

@@ -4,7 +4,7 @@ use ipc_types::{
     Behaviour, Crosswalk, EgoState, Lane, NO_LANE, NO_SIGNAL, ObstacleClass, Point2, SignalState, Snapshot, SpeedZone,
     StopLine, SubCost, TrafficSignal,
 };
-use planner::costs::obstacle::{Discs, clearance};
+use planner::costs::obstacle::{Discs, Swept, clearance};
 use planner::costs::{self, Acc, Sink, Step};
 use planner::world::{self, BehaviourWorld, ObstacleEntry, YieldPoint};
 use planner::{PlannerConfig, TENSOR_LEN};
@@ -103,7 +103,7 @@ fn overlap_is_the_mode_probability_per_step() {
     let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
     for (class, k) in [(0, SubCost::OverlapVehicle), (1, SubCost::OverlapPedestrian), (2, SubCost::OverlapCyclist)] {
         let e = entry(13.0, 0.5, 2.0, 0.9, class, 0.4);
-        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &[0], &w, &cfg.costs, &discs, acc));
+        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &[0], &w, &cfg.costs, &discs, Swept::Yes, acc));
         close(val(&t, k), 0.4 * DT);
     }
 }
@@ -128,7 +128,7 @@ fn overlap_catches_a_fast_crossing_obstacle_between_two_steps() {
         let now = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, y, 0.0, 1.0), 0.5, 0.5);
         let before = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, -y, 0.0, 1.0), 0.5, 0.5);
         assert!(now > 0.5 && before > 0.5, "clear at both evaluation steps");
-        let t = run(|acc| costs::obstacle::add(&st, &[e], &[0], &w, &cfg.costs, &discs, acc));
+        let t = run(|acc| costs::obstacle::add(&st, &[e], &[0], &w, &cfg.costs, &discs, Swept::Yes, acc));
         close(val(&t, SubCost::OverlapVehicle), DT);
     }
 }
@@ -142,7 +142,7 @@ fn safety_distance_is_the_squared_violation_times_speed() {
         // Aligned box beside the SDV: clearance = y − 0.9 (box half width) − circle radius = 0.3.
         let y = 0.9 + discs.radius + 0.3;
         let e = entry(10.0, y, 2.0, 0.9, class, 0.5);
-        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &[0], &w, &cfg.costs, &discs, acc));
+        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &[0], &w, &cfg.costs, &discs, Swept::Yes, acc));
         let viol: f64 = cfg.costs.safety_distance[class] - 0.3;
         close(val(&t, k), 0.5 * 10.0 * viol * viol * DT);
         assert_eq!(val(&t, SubCost::OverlapVehicle), 0.0);

@@ -107,7 +107,18 @@ pub fn collides_between(step: &Step, e: &ObstacleEntry, discs: &Discs, clear_now
     false
 }
 
+/// Whether overlap is also checked between the previous step and this one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Swept {
+    /// The full cost: `step.prev_*` is the previous state.
+    Yes,
+    /// Only at the step itself (`step.prev_*` is ignored): a lower bound of the full cost, for
+    /// screening candidates from one state per step.
+    No,
+}
+
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 pub fn add(
     step: &Step,
     entries: &[ObstacleEntry],
@@ -115,6 +126,7 @@ pub fn add(
     w: &BehaviourWorld,
     p: &CostParams,
     discs: &Discs,
+    swept: Swept,
     acc: &mut impl Sink,
 ) {
     // Half extent of the SDV's circles across the path at this step, and how far any point of
@@ -123,9 +135,16 @@ pub fn add(
     let reach_e = discs.offsets[discs.count - 1].abs();
     let ego_lat = reach_e * rel_sin + discs.radius;
     let disc_reach = reach_e + discs.radius;
-    let (mx, my) = (step.x - step.prev_x, step.y - step.prev_y);
-    let ego_sweep = (mx * mx + my * my).sqrt() + reach_e * (step.sin * step.prev_cos - step.cos * step.prev_sin).abs();
-    let far = disc_reach + w.max_reach + w.max_safety + 4.0 + ego_sweep;
+    let swept = swept == Swept::Yes;
+    let ego_sweep = if swept {
+        let (mx, my) = (step.x - step.prev_x, step.y - step.prev_y);
+        (mx * mx + my * my).sqrt() + reach_e * (step.sin * step.prev_cos - step.cos * step.prev_sin).abs()
+    } else {
+        0.0
+    };
+    // Past this Frenet distance ahead nothing can matter; the 4 m covers the stretch of `s`
+    // against Euclidean distance off the path on curves.
+    let far = disc_reach + w.max_reach + w.max_safety.max(if swept { ego_sweep + w.max_sweep } else { 0.0 }) + 4.0;
     for &ix in near {
         let e = &entries[ix as usize];
         // Entries are sorted by `fs`: past this one, every later one is farther ahead.
@@ -137,7 +156,8 @@ pub fn add(
         // the relative sweep. The signed distance to the path is 1-Lipschitz, so the lateral
         // Frenet gap is a lower bound of the Euclidean one (0.2 m covers the circle centres'
         // offset on curves).
-        let margin = p.safety_distance[e.class].max(ego_sweep + e.sweep);
+        let margin =
+            if swept { p.safety_distance[e.class].max(ego_sweep + e.sweep) } else { p.safety_distance[e.class] };
         if (e.fd - step.d).abs() > ego_lat + e.lat_extent + margin + 0.2 {
             continue;
         }
@@ -153,7 +173,7 @@ pub fn add(
             e.half_length,
             e.half_width,
         );
-        if clear < 0.0 || collides_between(step, e, discs, clear) {
+        if clear < 0.0 || (swept && collides_between(step, e, discs, clear)) {
             acc.add(OVERLAP[e.class], e.probability);
         }
         let v = step.v.max(0.0);
