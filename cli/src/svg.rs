@@ -77,19 +77,8 @@ impl Picture<'_> {
                         r##"fill="none" stroke="#d9822b" stroke-opacity="{op:.2}" stroke-width="1.5" stroke-dasharray="3 3""##
                     ),
                 );
-                for (k, st) in mode.states.as_slice().iter().enumerate() {
-                    if k % 10 == 0 {
-                        rect(
-                            &mut o,
-                            &tf,
-                            (st.x, st.y, st.theta),
-                            ob.length,
-                            ob.width,
-                            "#d9822b",
-                            if k == 0 { 0.9 } else { 0.15 },
-                        );
-                    }
-                }
+                let poses = mode.states.as_slice().iter().map(|st| (st.x, st.y, st.theta));
+                footprints(&mut o, &tf, poses, (ob.length, ob.width), "#d9822b", 0.15);
             }
         }
         if let Some(hm) = self.human {
@@ -98,19 +87,8 @@ impl Picture<'_> {
         }
         let pts: Vec<(f64, f64)> = self.chosen.iter().map(|p| (p.x, p.y)).collect();
         poly(&mut o, &pts, r##"fill="none" stroke="#1f4e9e" stroke-width="3""##);
-        for (k, st) in self.chosen.iter().enumerate() {
-            if k % 10 == 0 {
-                rect(
-                    &mut o,
-                    &tf,
-                    (st.x, st.y, st.theta),
-                    s.ego_length,
-                    s.ego_width,
-                    "#1f4e9e",
-                    if k == 0 { 0.9 } else { 0.2 },
-                );
-            }
-        }
+        let poses = self.chosen.iter().map(|st| (st.x, st.y, st.theta));
+        footprints(&mut o, &tf, poses, (s.ego_length, s.ego_width), "#1f4e9e", 0.2);
         let _ = writeln!(o, r##"<text x="10" y="20" font-size="14" fill="#222">{}</text>"##, esc(&self.title));
         let _ = writeln!(
             o,
@@ -119,6 +97,20 @@ impl Picture<'_> {
         );
         o.push_str("</svg>\n");
         o
+    }
+}
+
+/// A footprint every second along a trajectory; the first (now) drawn solid.
+fn footprints(
+    o: &mut String,
+    tf: &dyn Fn(f64, f64) -> (f64, f64),
+    poses: impl Iterator<Item = (f64, f64, f64)>,
+    (l, w): (f64, f64),
+    col: &str,
+    later: f64,
+) {
+    for (k, pose) in poses.enumerate().step_by(10) {
+        rect(o, tf, pose, l, w, col, if k == 0 { 0.9 } else { later });
     }
 }
 

@@ -436,7 +436,7 @@ impl Prepared {
             near.reset(set, li);
             let mut local: Option<(f64, CandidateId)> = None;
             for lj in 0..set.lat.params.len() {
-                if bound && !screen(set, &self.cfg, &self.discs, &self.ego, li, lj, near, wb, lon_cost, &best_bits) {
+                if bound && !screen(set, &self.cfg, &self.discs, li, lj, near, wb, lon_cost, &best_bits) {
                     continue;
                 }
                 let bnd = bound.then_some((wb, &best_bits, lon_cost));
@@ -864,7 +864,6 @@ fn screen(
     set: &BehaviourSet,
     cfg: &PlannerConfig,
     discs: &Discs,
-    ego: &EgoState,
     li: usize,
     lj: usize,
     near: &mut Near,
@@ -872,7 +871,6 @@ fn screen(
     lon_cost: f64,
     best: &AtomicU64,
 ) -> bool {
-    let _ = ego;
     partial_cost(set, cfg, discs, (li, lj), near, wb, set.lon.screen_order.iter().copied(), Some((lon_cost, best)))
         .is_some()
 }
