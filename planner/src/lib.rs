@@ -12,6 +12,7 @@ pub mod costs;
 pub mod docs;
 pub mod path;
 pub mod poly;
+pub mod trajectory;
 pub mod weights;
 pub mod world;
 
