@@ -730,7 +730,7 @@ fn evaluate(
             lat_acc,
             lat_jerk,
         };
-        step_costs(&step, set, cfg, discs, near, &mut row);
+        step_costs(&step, set, cfg, discs, near, StepKind::Full, &mut row);
         if let Some(o) = out.as_deref_mut() {
             o.push(EgoState { x: c.x, y: c.y, theta: c.theta(), kappa: c.kappa, v: c.v, a: c.a, kappa_dot: kdot });
         }
@@ -751,17 +751,38 @@ fn breaks_limits(c: &crate::path::CartesianState, kdot: f64, lat_acc: f64, lim: 
         || lat_acc.abs() > lim.max_lateral_acceleration
 }
 
-/// Every stepped family's values for one step (the longitudinal-only ones are precomputed).
+/// What a step's costing can use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StepKind {
+    /// The previous states too: every stepped family, overlap also between the steps.
+    Full,
+    /// This state alone: no dynamics (they are differences) and overlap only at the step. Every
+    /// term left out is ≥ 0, so the sum is a lower bound of the full one.
+    SingleState,
+}
+
+/// The stepped families' values for one step (the longitudinal-only ones are precomputed).
 #[inline(always)]
-fn step_costs(step: &Step, set: &BehaviourSet, cfg: &PlannerConfig, discs: &Discs, near: &Near, row: &mut BucketRow) {
+fn step_costs(
+    step: &Step,
+    set: &BehaviourSet,
+    cfg: &PlannerConfig,
+    discs: &Discs,
+    near: &Near,
+    kind: StepKind,
+    row: &mut BucketRow,
+) {
     let w = &set.world;
-    costs::obstacle::add(step, &w.entries, near.prox(&set.pools, step.i), w, &cfg.costs, discs, Swept::Yes, row);
+    let swept = if kind == StepKind::Full { Swept::Yes } else { Swept::No };
+    costs::obstacle::add(step, &w.entries, near.prox(&set.pools, step.i), w, &cfg.costs, discs, swept, row);
     costs::path::add(step, w, &cfg.costs, row);
     costs::headway::add(step, &w.entries, near.lead(&set.pools, step.i), w, &cfg.costs, row);
     let lane = w.occupied(step.d);
     costs::route::add(step, lane, w, &cfg.costs, row);
     costs::speed::add(step, lane, w, &cfg.costs, row);
-    costs::dynamics::add(step, &cfg.costs, row);
+    if kind == StepKind::Full {
+        costs::dynamics::add(step, &cfg.costs, row);
+    }
 }
 
 /// Steps between the states the ordering estimate looks at.
@@ -798,13 +819,8 @@ fn partial_cost(
         let pp = near.points[i];
         let f = FrenetState { s, s_dot: lon.v[base + i], s_ddot: lon.a[base + i], d, dp, dpp };
         let c = frenet_to_cartesian(&pp, &f)?;
-        let lat_acc = c.v * c.v * c.kappa;
-        if cfg.prune == PruneMode::Skip
-            && (c.a > lim.max_acceleration
-                || c.a < -lim.max_deceleration
-                || c.kappa.abs() > lim.max_curvature
-                || lat_acc.abs() > lim.max_lateral_acceleration)
-        {
+        // κ̇ needs the previous state: every other limit is checked here.
+        if cfg.prune == PruneMode::Skip && breaks_limits(&c, 0.0, c.v * c.v * c.kappa, lim) {
             return None;
         }
         // The previous pose is this one: no sweep, so only overlap at the step itself counts.
@@ -829,14 +845,7 @@ fn partial_cost(
             ..Step::default()
         };
         let mut row = BucketRow { row: [0.0; NUM_SUB_COSTS] };
-        let near_ref = &*near;
-        let prox = near_ref.prox(&set.pools, i);
-        costs::obstacle::add(&step, &w.entries, prox, w, &cfg.costs, discs, Swept::No, &mut row);
-        costs::path::add(&step, w, &cfg.costs, &mut row);
-        costs::headway::add(&step, &w.entries, near_ref.lead(&set.pools, i), w, &cfg.costs, &mut row);
-        let lane = w.occupied(d);
-        costs::route::add(&step, lane, w, &cfg.costs, &mut row);
-        costs::speed::add(&step, lane, w, &cfg.costs, &mut row);
+        step_costs(&step, set, cfg, discs, near, StepKind::SingleState, &mut row);
         let t = lon.buckets[i] as usize;
         let wrow = &wb[tensor_index(0, t)..tensor_index(0, t) + NUM_SUB_COSTS];
         partial += wrow.iter().zip(row.row.iter()).map(|(a, b)| a * b).sum::<f64>() * cfg.dt;
