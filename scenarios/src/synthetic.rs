@@ -3,8 +3,7 @@
 //! seed 0 is the canonical layout.
 
 use ipc_types::{
-    Behaviour, Bounded, Crosswalk, EgoState, NO_SIGNAL, ObstacleClass, Point2, SignalState, Snapshot, SpeedZone,
-    StopLine, TrafficSignal,
+    Behaviour, Crosswalk, EgoState, ObstacleClass, Point2, SignalState, Snapshot, SpeedZone, StopLine, TrafficSignal,
 };
 
 use crate::road::{Road, Shape, follower, straight_mover};
@@ -196,8 +195,6 @@ fn base(road: &Road, lane: usize, v: f64, limit: f64) -> Box<Snapshot> {
     s.ego_length = EGO.0;
     s.ego_width = EGO.1;
     s.ego_lane = lane as u8;
-    s.stop_lines = Bounded::default();
-    let _ = NO_SIGNAL;
     s
 }
 
