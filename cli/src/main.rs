@@ -43,6 +43,9 @@ enum Command {
         /// Write a picture of the cycle here.
         #[arg(long)]
         svg: Option<PathBuf>,
+        /// A JSON weight file (see `planner weights`); the hand-set weights otherwise.
+        #[arg(long)]
+        weights: Option<PathBuf>,
     },
     /// Plan every built-in scenario and a sample of NGSIM episodes; one table row each, and pictures.
     Demo {
@@ -53,7 +56,12 @@ enum Command {
         /// NGSIM files to sample (two episodes each).
         #[arg(long, default_value_t = 4)]
         ngsim_files: usize,
+        /// A JSON weight file (see `planner weights`); the hand-set weights otherwise.
+        #[arg(long)]
+        weights: Option<PathBuf>,
     },
+    /// Print the hand-set weights as a JSON weight file, keyed by sub-cost name.
+    Weights,
     /// List the built-in scenario families.
     List,
     /// Print the table of the 30 sub-costs (the one in planner/README.md).
@@ -63,8 +71,16 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Plan { scenario, seed, episode, svg } => plan(&scenario, seed, episode, svg.as_deref()),
-        Command::Demo { out, seed, ngsim_files } => demo(&out, seed, ngsim_files),
+        Command::Plan { scenario, seed, episode, svg, weights } => {
+            load_weights(weights.as_deref()).and_then(|w| plan(&scenario, seed, episode, svg.as_deref(), &w))
+        }
+        Command::Demo { out, seed, ngsim_files, weights } => {
+            load_weights(weights.as_deref()).and_then(|w| demo(&out, seed, ngsim_files, &w))
+        }
+        Command::Weights => {
+            say!("{}", Weights::hand_set().to_json());
+            Ok(())
+        }
         Command::SubCosts => {
             say!("{}", planner::docs::sub_cost_table().trim_end());
             Ok(())
@@ -83,6 +99,12 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn load_weights(path: Option<&Path>) -> Result<Weights, String> {
+    let Some(path) = path else { return Ok(Weights::hand_set()) };
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Weights::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn load(scenario: &str, seed: u64, episode: usize) -> Result<Episode, String> {
@@ -143,11 +165,10 @@ fn picture(ep: &Episode, o: &Outcome, path: &Path) -> Result<(), String> {
     std::fs::write(path, pic.render()).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>) -> Result<(), String> {
+fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>, weights: &Weights) -> Result<(), String> {
     let ep = load(scenario, seed, episode)?;
     let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
-    let weights = Weights::hand_set();
-    let o = run(&planner, &weights, &ep)?;
+    let o = run(&planner, weights, &ep)?;
     let p = &o.plan;
     say!("scenario   {}", ep.name);
     say!("behaviour  {}  (status {:?})", p.id.behaviour.name(), p.status);
@@ -203,9 +224,8 @@ fn l2_at(plan: &[EgoState], human: &[EgoState], t: f64) -> Option<f64> {
     Some((a.x - b.x).hypot(a.y - b.y))
 }
 
-fn demo(out: &Path, seed: u64, ngsim_files: usize) -> Result<(), String> {
+fn demo(out: &Path, seed: u64, ngsim_files: usize, weights: &Weights) -> Result<(), String> {
     let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
-    let weights = Weights::hand_set();
     let mut episodes = synthetic::suite(seed);
     for f in scenarios::ngsim_files().iter().take(ngsim_files) {
         match commonroad::load(f) {
@@ -229,7 +249,7 @@ fn demo(out: &Path, seed: u64, ngsim_files: usize) -> Result<(), String> {
         "plan ms"
     );
     for ep in &episodes {
-        let o = match run(&planner, &weights, ep) {
+        let o = match run(&planner, weights, ep) {
             Ok(o) => o,
             Err(e) => {
                 say!("{:<34} error: {e}", ep.name);

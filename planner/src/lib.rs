@@ -14,6 +14,7 @@ pub mod path;
 pub mod poly;
 pub mod trajectory;
 pub mod weights;
+pub mod weights_file;
 pub mod world;
 
 /// Step of predictions and of evaluated states, seconds.
