@@ -71,8 +71,9 @@ pub struct LonProfiles {
     base: Vec<[[f64; NUM_TIME_BUCKETS]; LON_ONLY.len()]>,
     /// Time bucket of each step.
     buckets: Vec<u8>,
-    /// Steps the screening pass visits, coarse to fine: every 16th step, then every 8th, 4th
-    /// and the ones halfway between (half the horizon), so a violation anywhere shows early.
+    /// Steps the screening pass visits: every step, coarse to fine (every 16th, then every 8th,
+    /// 4th, 2nd, the rest) and late to early within each level, so a violation anywhere in the
+    /// horizon shows within a few steps (costs tend to pile up late: braking leaders, stop points).
     screen_order: Vec<usize>,
 }
 
@@ -863,11 +864,10 @@ fn partial_cost(
     Some(partial)
 }
 
-/// A cheap exact test before costing a candidate in full: the steps of
-/// [`LonProfiles::screen_order`] (half the horizon, coarse to fine) are a subset of its
-/// non-negative terms, so if they and the longitudinal-only part already exceed the best total
-/// the candidate cannot win. Costs that a sequential pass would find late (a collision at 8 s)
-/// are found early.
+/// A cheap exact test before costing a candidate in full: the single-state sub-costs over the
+/// steps of [`LonProfiles::screen_order`] are a subset of its non-negative terms, so once they
+/// and the longitudinal-only part exceed the best total the candidate cannot win. Costs that a
+/// sequential pass would find late (a collision at 8 s) are found within a few steps.
 #[allow(clippy::too_many_arguments)]
 fn screen(
     set: &BehaviourSet,
@@ -1005,9 +1005,9 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
                 }
             }
         });
-    let mut screen_order = Vec::with_capacity(n / 2 + 1);
-    for stride in [16, 8, 4, 2] {
-        for i in (stride..=n).step_by(stride) {
+    let mut screen_order = Vec::with_capacity(n);
+    for stride in [16, 8, 4, 2, 1] {
+        for i in (stride..n + 1).step_by(stride).rev() {
             if !screen_order.contains(&i) {
                 screen_order.push(i);
             }
