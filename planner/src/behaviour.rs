@@ -892,10 +892,16 @@ struct LonRow {
 impl Sink for LonRow {
     #[inline(always)]
     fn add(&mut self, k: SubCost, value: f64) {
-        // Only progress and the yields are ever added here.
-        if let Some(r) = LON_ONLY.iter().position(|x| *x == k) {
-            self.row[r] += value;
-        }
+        // Only progress and the yields are ever added here, in `LON_ONLY` order.
+        let r = match k {
+            SubCost::Progress => 0,
+            SubCost::YieldPedestrian => 1,
+            SubCost::YieldCrossingVehicle => 2,
+            SubCost::YieldStopLine => 3,
+            SubCost::YieldRedSignal => 4,
+            _ => return,
+        };
+        self.row[r] += value;
     }
 }
 
@@ -1049,4 +1055,22 @@ fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LatProfiles {
         })
         .unwrap_or(0);
     LatProfiles { params, polys, d_lo, d_hi, max_slope, straight }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lon_row_slots_follow_lon_only() {
+        for (r, k) in LON_ONLY.iter().enumerate() {
+            let mut row = LonRow { row: [0.0; LON_ONLY.len()] };
+            row.add(*k, 1.0);
+            assert_eq!(row.row[r], 1.0, "{k:?}");
+            assert_eq!(row.row.iter().sum::<f64>(), 1.0);
+        }
+        let mut row = LonRow { row: [0.0; LON_ONLY.len()] };
+        row.add(SubCost::Headway, 1.0);
+        assert_eq!(row.row, [0.0; LON_ONLY.len()], "stepped sub-costs are not longitudinal-only");
+    }
 }
