@@ -538,9 +538,8 @@ impl Pools {
         for k in 0..lon.stride {
             pools.prox_off.push(pools.prox.len() as u32);
             pools.lead_off.push(pools.lead.len() as u32);
-            let base = w.offsets.get(k).copied().unwrap_or(0);
-            for (j, x) in w.step_entries(k).iter().enumerate() {
-                let ix = (base + j) as u32;
+            for &ix in w.step_order(k) {
+                let x = &w.entries[ix as usize];
                 // As the obstacle family's own prefilter, with the largest SDV sweep of a step.
                 let lat_prox = ego_lat + x.lat_extent + p.safety_distance[x.class].max(ego_sweep + x.sweep) + 0.2;
                 if x.fd >= d_lo - lat_prox && x.fd <= d_hi + lat_prox {

@@ -93,6 +93,8 @@ pub struct ObstacleEntry {
     pub class: usize,
     pub obstacle: u16,
     pub mode: u8,
+    /// Prediction step (index of the state).
+    pub step: u16,
 }
 
 /// A point the SDV's front must not pass while `active` (per step).
@@ -115,9 +117,11 @@ pub struct BehaviourWorld {
     pub corridor_right: f64,
     pub target: LaneView,
     pub origin: LaneView,
-    /// Obstacle entries of all steps, each step's sorted by `fs`; step `i` is
-    /// `entries[offsets[i]..offsets[i + 1]]`.
+    /// Obstacle entries of all steps, in obstacle, mode and step order.
     pub entries: Vec<ObstacleEntry>,
+    /// Indices into `entries`, each step's sorted by `fs`: step `i` is
+    /// `order[offsets[i]..offsets[i + 1]]`.
+    pub order: Vec<u32>,
     pub offsets: Vec<usize>,
     pub max_reach: f64,
     pub yields: Vec<YieldPoint>,
@@ -133,8 +137,9 @@ pub struct BehaviourWorld {
 
 impl BehaviourWorld {
     #[inline(always)]
-    pub fn step_entries(&self, i: usize) -> &[ObstacleEntry] {
-        if i + 1 < self.offsets.len() { &self.entries[self.offsets[i]..self.offsets[i + 1]] } else { &[] }
+    /// Step `i`'s entry indices, sorted by `fs`.
+    pub fn step_order(&self, i: usize) -> &[u32] {
+        if i + 1 < self.offsets.len() { &self.order[self.offsets[i]..self.offsets[i + 1]] } else { &[] }
     }
 
     /// The lane the SDV occupies at lateral offset `d`: the target once within its half width.
@@ -209,36 +214,33 @@ pub fn prepare(
             project_obstacle(oi, ob, &path, cfg, n, lateral_reach, corridor_left, corridor_right, ego_front0)
         })
         .collect();
-    for (ob, (_, ys)) in snapshot.obstacles.as_slice().iter().zip(&per_obstacle) {
+    let mut entries = Vec::with_capacity(per_obstacle.iter().map(|p| p.0.len()).sum());
+    for (ob, (list, ys)) in snapshot.obstacles.as_slice().iter().zip(per_obstacle) {
         max_reach = max_reach.max((ob.length / 2.0).hypot(ob.width / 2.0));
-        yields.extend(ys.iter().cloned());
+        entries.extend(list);
+        yields.extend(ys);
     }
-    // Bucket by step (counting sort), sort each step's few small keys (fs, obstacle, position),
-    // then gather once: entries are large, and the order must not depend on the thread count.
+    // Bucket entry indices by step (counting sort), then sort each step's by `fs`. The input
+    // order is fixed (obstacle, mode, step) and the unstable sort is deterministic for a given
+    // input, so ties need no further keys, whatever the thread count.
     let mut offsets = vec![0usize; n + 2];
-    for (list, _) in &per_obstacle {
-        for (i, _) in list {
-            offsets[i + 1] += 1;
-        }
+    for e in &entries {
+        offsets[e.step as usize + 1] += 1;
     }
     for i in 0..=n {
         offsets[i + 1] += offsets[i];
     }
-    let total = offsets[n + 1];
-    let mut keys: Vec<(f64, u32, u32)> = vec![(0.0, 0, 0); total];
+    let mut keyed: Vec<(f64, u32)> = vec![(0.0, 0); entries.len()];
     let mut fill = offsets.clone();
-    for (o, (list, _)) in per_obstacle.iter().enumerate() {
-        for (j, (i, e)) in list.iter().enumerate() {
-            keys[fill[*i]] = (e.fs, o as u32, j as u32);
-            fill[*i] += 1;
-        }
+    for (j, e) in entries.iter().enumerate() {
+        let k = e.step as usize;
+        keyed[fill[k]] = (e.fs, j as u32);
+        fill[k] += 1;
     }
     for i in 0..=n {
-        // The input order is fixed (obstacle, then mode and step), and the unstable sort is
-        // deterministic for a given input, so ties need no further keys.
-        keys[offsets[i]..offsets[i + 1]].sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        keyed[offsets[i]..offsets[i + 1]].sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     }
-    let entries: Vec<ObstacleEntry> = keys.iter().map(|k| per_obstacle[k.1 as usize].0[k.2 as usize].1).collect();
+    let order: Vec<u32> = keyed.iter().map(|k| k.1).collect();
     let max_sweep = entries.iter().map(|e| e.sweep).fold(0.0, f64::max);
 
     crosswalk_yields(snapshot, cfg, &path, corridor_left, corridor_right, ego_front0, n, &mut yields);
@@ -253,6 +255,7 @@ pub fn prepare(
         target,
         origin,
         entries,
+        order,
         offsets,
         max_reach,
         yields,
@@ -265,7 +268,7 @@ pub fn prepare(
 }
 
 /// One obstacle's entries `(step, entry)` in a path's frame, and the yield points it makes.
-type Projected = (Vec<(usize, ObstacleEntry)>, Vec<YieldPoint>);
+type Projected = (Vec<ObstacleEntry>, Vec<YieldPoint>);
 
 /// Projects one obstacle's predictions into a path's frame.
 #[allow(clippy::too_many_arguments)]
@@ -310,8 +313,7 @@ fn project_obstacle(
             let (px, py, pc, ps) = prev.unwrap_or((st.x, st.y, cs, sn));
             prev = Some((st.x, st.y, cs, sn));
             if fd.abs() <= lateral_reach {
-                out.push((
-                    i,
+                out.push(
                     ObstacleEntry {
                         x: st.x,
                         y: st.y,
@@ -333,8 +335,9 @@ fn project_obstacle(
                         class: class_slot(class),
                         obstacle: oi as u16,
                         mode: mi as u8,
+                        step: i as u16,
                     },
-                ));
+                );
             }
             // A vehicle crossing the corridor ahead: yield to it while it is in the way.
             if matches!(class, ObstacleClass::Vehicle | ObstacleClass::Unknown)

@@ -93,6 +93,7 @@ fn entry(x: f64, y: f64, hl: f64, hw: f64, class: usize, p: f64) -> ObstacleEntr
         class,
         obstacle: 0,
         mode: 0,
+        step: 1,
     }
 }
 
