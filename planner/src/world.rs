@@ -313,31 +313,29 @@ fn project_obstacle(
             let (px, py, pc, ps) = prev.unwrap_or((st.x, st.y, cs, sn));
             prev = Some((st.x, st.y, cs, sn));
             if fd.abs() <= lateral_reach {
-                out.push(
-                    ObstacleEntry {
-                        x: st.x,
-                        y: st.y,
-                        cos: cs,
-                        sin: sn,
-                        prev_x: px,
-                        prev_y: py,
-                        prev_cos: pc,
-                        prev_sin: ps,
-                        half_length: hl,
-                        half_width: hw,
-                        reach,
-                        lat_extent: hl * rs.abs() + hw * rc.abs(),
-                        sweep: ((st.x - px).powi(2) + (st.y - py).powi(2)).sqrt() + reach * (sn * pc - cs * ps).abs(),
-                        fs,
-                        fd,
-                        v_along: st.v * rc,
-                        probability: mode.probability,
-                        class: class_slot(class),
-                        obstacle: oi as u16,
-                        mode: mi as u8,
-                        step: i as u16,
-                    },
-                );
+                out.push(ObstacleEntry {
+                    x: st.x,
+                    y: st.y,
+                    cos: cs,
+                    sin: sn,
+                    prev_x: px,
+                    prev_y: py,
+                    prev_cos: pc,
+                    prev_sin: ps,
+                    half_length: hl,
+                    half_width: hw,
+                    reach,
+                    lat_extent: hl * rs.abs() + hw * rc.abs(),
+                    sweep: ((st.x - px).powi(2) + (st.y - py).powi(2)).sqrt() + reach * (sn * pc - cs * ps).abs(),
+                    fs,
+                    fd,
+                    v_along: st.v * rc,
+                    probability: mode.probability,
+                    class: class_slot(class),
+                    obstacle: oi as u16,
+                    mode: mi as u8,
+                    step: i as u16,
+                });
             }
             // A vehicle crossing the corridor ahead: yield to it while it is in the way.
             if matches!(class, ObstacleClass::Vehicle | ObstacleClass::Unknown)
