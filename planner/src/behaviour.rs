@@ -353,7 +353,7 @@ impl Prepared {
     ) -> bool {
         let Some(set) = self.set(id.behaviour) else { return false };
         let mut near = Near::default();
-        near.fill(set, &self.cfg, id.lon as usize);
+        near.reset(set, id.lon as usize);
         let o = evaluate(
             set,
             &self.cfg,
@@ -593,14 +593,6 @@ impl Near {
         self.lead.resize(st, (0, 0));
     }
 
-    /// Every step, for a full pass.
-    fn fill(&mut self, set: &BehaviourSet, cfg: &PlannerConfig, li: usize) {
-        self.reset(set, li);
-        for k in 0..set.lon.stride {
-            self.ensure(set, cfg, k);
-        }
-    }
-
     #[inline]
     fn ensure(&mut self, set: &BehaviourSet, cfg: &PlannerConfig, k: usize) {
         if self.filled[k] {
@@ -707,28 +699,16 @@ fn evaluate(
             bucket = b;
         }
         let step = Step {
-            i,
-            s,
-            s_prev: ls[i - 1],
-            d,
-            path_cos: pp.cos,
-            path_sin: pp.sin,
-            x: c.x,
-            y: c.y,
-            cos: c.cos,
-            sin: c.sin,
             prev_x: px,
             prev_y: py,
             prev_cos: pc,
             prev_sin: ps,
-            kappa: c.kappa,
-            v: c.v,
-            a: c.a,
             jerk,
             kappa_dot: kdot,
             wrench,
             lat_acc,
             lat_jerk,
+            ..Step::single_state(i, (s, ls[i - 1], d), &pp, &c)
         };
         step_costs(&step, set, cfg, discs, near, StepKind::Full, &mut row);
         if let Some(o) = out.as_deref_mut() {
@@ -823,27 +803,7 @@ fn partial_cost(
         if cfg.prune == PruneMode::Skip && breaks_limits(&c, 0.0, c.v * c.v * c.kappa, lim) {
             return None;
         }
-        // The previous pose is this one: no sweep, so only overlap at the step itself counts.
-        let step = Step {
-            i,
-            s,
-            s_prev: lon.s[base + i - 1],
-            d,
-            path_cos: pp.cos,
-            path_sin: pp.sin,
-            x: c.x,
-            y: c.y,
-            cos: c.cos,
-            sin: c.sin,
-            prev_x: c.x,
-            prev_y: c.y,
-            prev_cos: c.cos,
-            prev_sin: c.sin,
-            kappa: c.kappa,
-            v: c.v,
-            a: c.a,
-            ..Step::default()
-        };
+        let step = Step::single_state(i, (s, lon.s[base + i - 1], d), &pp, &c);
         let mut row = BucketRow { row: [0.0; NUM_SUB_COSTS] };
         step_costs(&step, set, cfg, discs, near, StepKind::SingleState, &mut row);
         let t = lon.buckets[i] as usize;

@@ -17,9 +17,6 @@ pub mod weights;
 pub mod weights_file;
 pub mod world;
 
-/// Step of predictions and of evaluated states, seconds.
-pub const PREDICTION_STEP: f64 = ipc_types::PREDICTION_DT;
-
 pub use behaviour::{BehaviourPlan, CandidateCosts, CandidateId, PlanError, Planner, Prepared};
 pub use config::{PlannerConfig, PruneMode};
 pub use weights::{TENSOR_LEN, WeightLayout, Weights, WeightsError};

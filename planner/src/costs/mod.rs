@@ -14,6 +14,7 @@ pub mod yielding;
 
 use ipc_types::{NUM_SUB_COSTS, NUM_TIME_BUCKETS, SubCost};
 
+use crate::path::{CartesianState, PathPoint};
 use crate::weights::{TENSOR_LEN, tensor_index};
 
 /// One evaluated state of a candidate and what the dynamics need from the one before.
@@ -44,6 +45,35 @@ pub struct Step {
     pub wrench: f64,
     pub lat_acc: f64,
     pub lat_jerk: f64,
+}
+
+impl Step {
+    /// Step `i` at `(s, s_prev, d)` on path point `pp` with Cartesian state `c`, with no previous
+    /// state: its previous pose is its own (no sweep) and the differences are zero. The costing
+    /// loop overrides those; screening uses it as is, with single-state sub-costs only.
+    #[inline(always)]
+    pub fn single_state(i: usize, (s, s_prev, d): (f64, f64, f64), pp: &PathPoint, c: &CartesianState) -> Step {
+        Step {
+            i,
+            s,
+            s_prev,
+            d,
+            path_cos: pp.cos,
+            path_sin: pp.sin,
+            x: c.x,
+            y: c.y,
+            cos: c.cos,
+            sin: c.sin,
+            prev_x: c.x,
+            prev_y: c.y,
+            prev_cos: c.cos,
+            prev_sin: c.sin,
+            kappa: c.kappa,
+            v: c.v,
+            a: c.a,
+            ..Step::default()
+        }
+    }
 }
 
 /// Time bucket of step `i` of `n` (1 ≤ i ≤ n): buckets split (0, T] into 21 equal spans.
