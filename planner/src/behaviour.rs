@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use crate::config::{ConfigError, LongitudinalMid, PlannerConfig, PruneMode};
 use crate::costs::obstacle::{Discs, Swept};
 use crate::costs::{self, BucketRow, Sink, Step, bucket_of};
-use crate::path::{FrenetState, PathError, frenet_to_cartesian};
+use crate::path::{CartesianState, FrenetState, PathError, frenet_to_cartesian};
 use crate::poly::Stitched;
 use crate::weights::{TENSOR_LEN, Weights, tensor_index};
 use crate::world::{self, BehaviourWorld};
@@ -368,6 +368,68 @@ impl Prepared {
             out,
         );
         o.feasible
+    }
+
+    /// The behaviour stage's cost tensor of any trajectory in behaviour `b`'s world — a refined
+    /// one, the human's — with the very families that cost the candidates, on the states as
+    /// given (their own κ̇; jerk and wrench as backward differences, as for candidates). Also
+    /// whether every state is within the vehicle's limits. `None` if `b` is not allowed here.
+    pub fn cost_states(&self, b: Behaviour, states: &[EgoState]) -> Option<(Box<[f64; TENSOR_LEN]>, bool)> {
+        let set = self.set(b)?;
+        let w = &set.world;
+        let (cfg, dt) = (&self.cfg, self.cfg.dt);
+        let n = cfg.steps();
+        let mut tensor = Box::new([0.0; TENSOR_LEN]);
+        let mut feasible = true;
+        let Some(first) = states.first() else { return Some((tensor, feasible)) };
+        let mut prev = *first;
+        let mut s_prev = w.start.s;
+        for (i, st) in states.iter().enumerate().skip(1).take(n) {
+            let (s, _) = w.path.project(st.x, st.y, Some(s_prev + st.v.max(0.0) * dt));
+            let pp = w.path.eval(s);
+            let d = -(st.x - pp.x) * pp.sin + (st.y - pp.y) * pp.cos;
+            let (sin, cos) = st.theta.sin_cos();
+            let c = CartesianState { x: st.x, y: st.y, cos, sin, kappa: st.kappa, v: st.v, a: st.a };
+            let lat_acc = st.v * st.v * st.kappa;
+            feasible &= !breaks_limits(&c, st.kappa_dot, lat_acc, &cfg.limits);
+            let (pc, ps) = (prev.theta.cos(), prev.theta.sin());
+            let step = Step {
+                prev_x: prev.x,
+                prev_y: prev.y,
+                prev_cos: pc,
+                prev_sin: ps,
+                jerk: (st.a - prev.a) / dt,
+                kappa_dot: st.kappa_dot,
+                wrench: (st.kappa_dot - prev.kappa_dot) / dt,
+                lat_acc,
+                lat_jerk: (lat_acc - prev.v * prev.v * prev.kappa) / dt,
+                ..Step::single_state(i, (s, s_prev, d), &pp, &c)
+            };
+            let mut acc = costs::Acc { tensor: &mut tensor, bucket: bucket_of(i, n), dt };
+            let near = w.step_order(i);
+            costs::obstacle::add(&step, &w.entries, near, w, &cfg.costs, &self.discs, Swept::Yes, &mut acc);
+            costs::path::add(&step, w, &cfg.costs, &mut acc);
+            costs::headway::add(&step, &w.entries, near, w, &cfg.costs, &mut acc);
+            let lane = w.occupied(d);
+            costs::route::add(&step, lane, w, &cfg.costs, &mut acc);
+            costs::speed::add(&step, lane, w, &cfg.costs, &mut acc);
+            costs::dynamics::add(&step, &cfg.costs, &mut acc);
+            acc.add(SubCost::Progress, costs::speed::progress(s, s_prev, dt));
+            costs::yielding::add(i, s, w, &mut acc);
+            prev = *st;
+            s_prev = s;
+        }
+        Some((tensor, feasible))
+    }
+
+    /// The SDV's footprint circles.
+    pub fn discs(&self) -> &Discs {
+        &self.discs
+    }
+
+    /// The configuration it was prepared with.
+    pub fn config(&self) -> &PlannerConfig {
+        &self.cfg
     }
 
     /// The trajectory of any candidate (for drawing them all).

@@ -295,3 +295,20 @@ fn buckets_split_the_horizon_evenly() {
     assert_eq!(costs::bucket_of(1, 30), 0);
     assert_eq!(costs::bucket_of(30, 30), 20);
 }
+
+/// `Prepared::cost_states` on the chosen candidate's own states gives back its tensor: any
+/// trajectory (refined, human) is costed by the same families as the candidates.
+#[test]
+fn cost_states_reproduces_the_candidates_tensor() {
+    let planner = planner::Planner::new(planner::PlannerConfig::default()).unwrap();
+    let weights = planner::Weights::hand_set();
+    for ep in scenarios::synthetic::suite(0) {
+        let prepared = planner.prepare(&ep.snapshot).unwrap();
+        let plan = prepared.argmin(&weights).unwrap();
+        let (tensor, feasible) = prepared.cost_states(plan.id.behaviour, &plan.trajectory).unwrap();
+        assert!(feasible, "{}", ep.name);
+        for (i, (a, b)) in tensor.iter().zip(plan.tensor.iter()).enumerate() {
+            assert!((a - b).abs() <= 1e-6 * (1.0 + b.abs()), "{} entry {i}: {a} vs {b}", ep.name);
+        }
+    }
+}

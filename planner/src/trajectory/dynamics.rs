@@ -9,6 +9,8 @@
 
 use ipc_types::EgoState;
 
+use super::real::{Real, c};
+
 /// `[x, y, θ, κ, v, a, κ̇]`.
 pub type State = [f64; 7];
 /// `[jerk, wrench]`: the time derivatives of acceleration and of curvature rate.
@@ -33,40 +35,116 @@ const GL_WEIGHTS: [f64; 5] = [
     0.118_463_442_528_094_5,
 ];
 
-/// Speed, curvature and heading at time `t` into the step.
-#[inline]
-fn profile(s: &State, u: &Control, t: f64) -> (f64, f64, f64) {
-    let [_, _, th, k, v, a, kd] = *s;
-    let [j, w] = *u;
-    let (t2, t3) = (t * t, t * t * t);
-    let vt = v + a * t + j * t2 / 2.0;
-    let kt = k + kd * t + w * t2 / 2.0;
-    // θ(t) = θ₀ + ∫₀ᵗ v(τ) κ(τ) dτ, with both factors polynomials: expand the product.
-    let (c0, c1, c2) = (v, a, j / 2.0);
-    let (d0, d1, d2) = (k, kd, w / 2.0);
-    let t4 = t2 * t2;
-    let t5 = t4 * t;
-    let th_t = th
-        + c0 * d0 * t
-        + (c0 * d1 + c1 * d0) * t2 / 2.0
-        + (c0 * d2 + c1 * d1 + c2 * d0) * t3 / 3.0
-        + (c1 * d2 + c2 * d1) * t4 / 4.0
-        + c2 * d2 * t5 / 5.0;
-    (vt, kt, th_t)
+/// Indices of the state components.
+pub const X: usize = 0;
+pub const Y: usize = 1;
+pub const TH: usize = 2;
+pub const K: usize = 3;
+pub const V: usize = 4;
+pub const A: usize = 5;
+pub const KD: usize = 6;
+/// Columns of a step's Jacobian: the previous state's 7 components, then jerk and wrench.
+pub const NQ: usize = 9;
+/// `∂τ_t / ∂(τ_{t−1}, u_t)`, rows by state component.
+pub type StepJacobian<T> = [[T; NQ]; 7];
+
+/// The powers `tᵏ/k`, k = 1..=5, that the heading polynomial is built from.
+#[inline(always)]
+fn moments(t: f64) -> [f64; 5] {
+    let t2 = t * t;
+    [t, t2 / 2.0, t2 * t / 3.0, t2 * t2 / 4.0, t2 * t2 * t / 5.0]
+}
+
+/// Heading at time `t` into the step, and its gradient over the 9 Jacobian columns.
+///
+/// `θ(t) = θ₀ + ∫₀ᵗ v(τ) κ(τ) dτ` with `v = c₀ + c₁τ + c₂τ²`, `κ = d₀ + d₁τ + d₂τ²`
+/// (`c = (v, a, j/2)`, `d = (κ, κ̇, w/2)`), so `θ = θ₀ + Σᵢⱼ cᵢ dⱼ t^{i+j+1}/(i+j+1)`.
+#[inline(always)]
+fn heading<T: Real>(s: &[T; 7], u: &[T; 2], m: &[f64; 5], grad: bool) -> (T, [T; NQ]) {
+    let cs = [s[V], s[A], u[0] * 0.5];
+    let ds = [s[K], s[KD], u[1] * 0.5];
+    let mut th = s[TH];
+    let mut g = [c::<T>(0.0); NQ];
+    for (i, &ci) in cs.iter().enumerate() {
+        for (j, &dj) in ds.iter().enumerate() {
+            th += ci * dj * m[i + j];
+        }
+    }
+    if grad {
+        let dc = |i: usize| ds[0] * m[i] + ds[1] * m[i + 1] + ds[2] * m[i + 2];
+        let dd = |j: usize| cs[0] * m[j] + cs[1] * m[j + 1] + cs[2] * m[j + 2];
+        g[TH] = c(1.0);
+        g[V] = dc(0);
+        g[A] = dc(1);
+        g[7] = dc(2) * 0.5;
+        g[K] = dd(0);
+        g[KD] = dd(1);
+        g[8] = dd(2) * 0.5;
+    }
+    (th, g)
 }
 
 /// One step of the dynamics.
-pub fn step(s: &State, u: &Control, dt: f64) -> State {
-    let [x, y, _, _, _, a, kd] = *s;
+pub fn step<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64) -> [T; 7] {
+    step_impl(s, u, dt, None)
+}
+
+/// One step of the dynamics and its Jacobian (exact: it differentiates the quadrature too).
+pub fn step_jac<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64, jac: &mut StepJacobian<T>) -> [T; 7] {
+    step_impl(s, u, dt, Some(jac))
+}
+
+#[inline(always)]
+fn step_impl<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64, jac: Option<&mut StepJacobian<T>>) -> [T; 7] {
+    let zero = c::<T>(0.0);
+    let [x, y, _, k, v, a, kd] = *s;
     let [j, w] = *u;
-    let (mut dx, mut dy) = (0.0, 0.0);
+    let grad = jac.is_some();
+    let (mut dx, mut dy) = (zero, zero);
+    let (mut jx, mut jy) = ([zero; NQ], [zero; NQ]);
     for (n, wt) in GL_NODES.iter().zip(GL_WEIGHTS) {
-        let (v, _, th) = profile(s, u, n * dt);
-        dx += wt * v * th.cos();
-        dy += wt * v * th.sin();
+        let t = n * dt;
+        let wt = wt * dt;
+        let m = moments(t);
+        let vt = v + a * t + j * (t * t / 2.0);
+        let (th, gth) = heading(s, u, &m, grad);
+        let (sn, cs) = th.sin_cos();
+        dx += vt * cs * wt;
+        dy += vt * sn * wt;
+        if grad {
+            let (vc, vs) = (vt * cs * wt, vt * sn * wt);
+            for q in 0..NQ {
+                jx[q] -= vs * gth[q];
+                jy[q] += vc * gth[q];
+            }
+            // ∂v(t)/∂(v, a, j) = (1, t, t²/2).
+            for (q, dv) in [(V, 1.0), (A, t), (7, t * t / 2.0)] {
+                jx[q] += cs * (wt * dv);
+                jy[q] += sn * (wt * dv);
+            }
+        }
     }
-    let (v1, k1, th1) = profile(s, u, dt);
-    [x + dx * dt, y + dy * dt, th1, k1, v1, a + j * dt, kd + w * dt]
+    let m = moments(dt);
+    let (th1, gth1) = heading(s, u, &m, grad);
+    if let Some(jac) = jac {
+        *jac = [[zero; NQ]; 7];
+        jac[X] = jx;
+        jac[X][X] += 1.0;
+        jac[Y] = jy;
+        jac[Y][Y] += 1.0;
+        jac[TH] = gth1;
+        jac[K][K] = c(1.0);
+        jac[K][KD] = c(dt);
+        jac[K][8] = c(dt * dt / 2.0);
+        jac[V][V] = c(1.0);
+        jac[V][A] = c(dt);
+        jac[V][7] = c(dt * dt / 2.0);
+        jac[A][A] = c(1.0);
+        jac[A][7] = c(dt);
+        jac[KD][KD] = c(1.0);
+        jac[KD][8] = c(dt);
+    }
+    [x + dx, y + dy, th1, k + kd * dt + w * (dt * dt / 2.0), v + a * dt + j * (dt * dt / 2.0), a + j * dt, kd + w * dt]
 }
 
 /// The states from `s0` under `controls`, `s0` first.
@@ -163,6 +241,32 @@ mod tests {
         let r = reference(&s0, &u, 2.5);
         for i in 0..7 {
             assert!((states[25][i] - r[i]).abs() < 1e-7, "component {i}: {} vs {}", states[25][i], r[i]);
+        }
+    }
+
+    #[test]
+    fn step_jacobian_matches_central_differences() {
+        let s0 = [3.0, 1.0, -0.4, 0.01, 8.0, -0.5, -0.01];
+        let u = [0.3, 0.004];
+        let mut jac = [[0.0; NQ]; 7];
+        let out = step_jac(&s0, &u, DT, &mut jac);
+        assert_eq!(out, step(&s0, &u, DT));
+        for q in 0..NQ {
+            let h = if q == K || q == KD || q == 8 { 1e-6 } else { 1e-5 };
+            let shifted = |e: f64| {
+                let (mut s, mut uu) = (s0, u);
+                if q < 7 {
+                    s[q] += e
+                } else {
+                    uu[q - 7] += e
+                }
+                step(&s, &uu, DT)
+            };
+            let (p, m) = (shifted(h), shifted(-h));
+            for r in 0..7 {
+                let fd = (p[r] - m[r]) / (2.0 * h);
+                assert!((fd - jac[r][q]).abs() <= 1e-7 * (1.0 + fd.abs()), "∂{r}/∂{q}: {} vs {fd}", jac[r][q]);
+            }
         }
     }
 

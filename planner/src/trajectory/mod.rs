@@ -1,5 +1,5 @@
-//! The trajectory stage (paper Section IV-B–D). So far: the control-driven bicycle model that
-//! the fitter and the refinement will optimise over. Fitting, refinement and the learning
-//! derivatives are the next issue's work.
+//! The trajectory stage (paper Section IV-B–D): fit controls of the bicycle model to the
+//! behaviour stage's choice, then refine them on the same cost.
 
 pub mod dynamics;
+pub mod real;
