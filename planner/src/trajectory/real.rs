@@ -5,7 +5,7 @@
 //! directional derivative, which is an exact Hessian–vector product. Branches (which disc is
 //! nearest, whether a limit is violated) are decided on the real part, so both agree.
 
-use num_dual::{DualNum, DualStruct};
+use num_dual::DualNum;
 
 pub use num_dual::Dual64;
 

@@ -1,0 +1,227 @@
+//! Derivatives of `f(τ(u))` over the controls: reverse mode (the adjoint of the dynamics) by
+//! hand, exact.
+//!
+//! Forward, each step's Jacobian `∂τ_t/∂(τ_{t−1}, u_t)` is kept; each step's cost reports its
+//! gradient over the previous and the current state; backward, `λ_t = ∂f/∂τ_t` accumulates
+//! through the Jacobians and `∇_{u_t} f = (∂τ_t/∂u_t)ᵀ λ_t`.
+//!
+//! - [`Gradient::value_grad`] on `f64` is the optimiser's gradient.
+//! - On [`Dual64`] the same code differentiates itself along a direction: [`hvp`] gives
+//!   `∇²f · v` exactly (forward over reverse), at about three gradients' cost.
+//! - [`weight_jacobian`] runs the backward pass per sub-cost and bucket: the columns
+//!   `∂(∇_u f)/∂w`, since `∇_u f = Σ_{k,t} w_{k,t} ∇_u c_{k,t}`.
+
+use ipc_types::{NUM_SUB_COSTS, NUM_TIME_BUCKETS};
+
+use super::dynamics::{NQ, StepJacobian, step, step_jac};
+use super::frenet::Projection;
+use super::objective::{PerSubCost, Problem, Weighted, feat};
+use super::real::{Dual64, Real, c, lift};
+use crate::weights::{TENSOR_LEN, WeightLayout};
+
+pub type Controls<T> = [T; 2];
+
+/// Buffers for one gradient evaluation, reused across evaluations (nothing is allocated per
+/// call once they have grown to the horizon).
+#[derive(Debug, Clone, Default)]
+pub struct Gradient<T> {
+    pub states: Vec<[T; 7]>,
+    jacs: Vec<StepJacobian<T>>,
+    proj: Vec<Projection<T>>,
+    g_cur: Vec<[T; 7]>,
+    g_prev: Vec<[T; 7]>,
+}
+
+impl<T: Real> Gradient<T> {
+    pub fn new() -> Self {
+        Gradient { states: Vec::new(), jacs: Vec::new(), proj: Vec::new(), g_cur: Vec::new(), g_prev: Vec::new() }
+    }
+
+    /// Rolls the controls out from the problem's start; with `jacobians`, keeps each step's.
+    pub fn rollout(&mut self, pb: &Problem, u: &[Controls<T>], jacobians: bool) {
+        let n = pb.n.min(u.len());
+        self.states.clear();
+        self.states.push(lift(&pb.x0));
+        self.jacs.resize(n, [[c(0.0); NQ]; 7]);
+        for i in 0..n {
+            let prev = self.states[i];
+            let next =
+                if jacobians { step_jac(&prev, &u[i], pb.dt, &mut self.jacs[i]) } else { step(&prev, &u[i], pb.dt) };
+            self.states.push(next);
+        }
+    }
+
+    fn project_all(&mut self, pb: &Problem) {
+        self.proj.clear();
+        for (i, x) in self.states.iter().enumerate() {
+            self.proj.push(pb.project(i, x));
+        }
+    }
+
+    /// `f(u)`.
+    pub fn value(&mut self, pb: &Problem, u: &[Controls<T>]) -> T {
+        self.rollout(pb, u, false);
+        self.project_all(pb);
+        let mut total = c::<T>(0.0);
+        for i in 1..self.states.len() {
+            let mut sink = Weighted { w: pb.step_weights(i), value: c(0.0), feat: [c(0.0); feat::COUNT] };
+            pb.step(i, (&self.states[i - 1], &self.proj[i - 1]), (&self.states[i], &self.proj[i]), &mut sink);
+            total += sink.value;
+        }
+        total
+    }
+
+    /// `f(u)`, and `∇_u f` into `grad`.
+    pub fn value_grad(&mut self, pb: &Problem, u: &[Controls<T>], grad: &mut [Controls<T>]) -> T {
+        self.rollout(pb, u, true);
+        self.project_all(pb);
+        let n = self.states.len() - 1;
+        let zero = c::<T>(0.0);
+        self.g_cur.resize(n + 1, [zero; 7]);
+        self.g_prev.resize(n + 1, [zero; 7]);
+        let mut total = zero;
+        for i in 1..=n {
+            let mut sink = Weighted { w: pb.step_weights(i), value: zero, feat: [zero; feat::COUNT] };
+            let chain =
+                pb.step(i, (&self.states[i - 1], &self.proj[i - 1]), (&self.states[i], &self.proj[i]), &mut sink);
+            total += sink.value;
+            (self.g_prev[i], self.g_cur[i]) = chain.apply(&sink.feat);
+        }
+        for g in grad.iter_mut() {
+            *g = [zero; 2];
+        }
+        let mut lam = [zero; 7];
+        for i in (1..=n).rev() {
+            for (l, g) in lam.iter_mut().zip(&self.g_cur[i]) {
+                *l += *g;
+            }
+            let (gu, prev) = back(&self.jacs[i - 1], &lam);
+            grad[i - 1] = gu;
+            lam = prev;
+            for (l, g) in lam.iter_mut().zip(&self.g_prev[i]) {
+                *l += *g;
+            }
+        }
+        total
+    }
+}
+
+/// `λᵀ ∂τ_t/∂u_t` and `λᵀ ∂τ_t/∂τ_{t−1}`.
+#[inline(always)]
+fn back<T: Real>(jac: &StepJacobian<T>, lam: &[T; 7]) -> ([T; 2], [T; 7]) {
+    let zero = c::<T>(0.0);
+    let mut q = [zero; NQ];
+    for (row, &l) in jac.iter().zip(lam) {
+        for (qq, &j) in q.iter_mut().zip(row) {
+            *qq += l * j;
+        }
+    }
+    ([q[7], q[8]], [q[0], q[1], q[2], q[3], q[4], q[5], q[6]])
+}
+
+/// `∇f(u)` and the Hessian–vector product `∇²f(u)·v`, both exact.
+pub fn hvp(pb: &Problem, u: &[Controls<f64>], v: &[Controls<f64>]) -> (Vec<Controls<f64>>, Vec<Controls<f64>>) {
+    let ud: Vec<Controls<Dual64>> =
+        u.iter().zip(v).map(|(a, b)| [Dual64::new(a[0], b[0]), Dual64::new(a[1], b[1])]).collect();
+    let mut g = vec![[Dual64::from(0.0); 2]; ud.len()];
+    Gradient::new().value_grad(pb, &ud, &mut g);
+    (g.iter().map(|x| [x[0].re, x[1].re]).collect(), g.iter().map(|x| [x[0].eps, x[1].eps]).collect())
+}
+
+/// `∂(∇_u f)/∂w`: for each sub-cost `k` and bucket `t` of the chosen behaviour, the gradient
+/// over the controls of `c_{k,t}` (the sub-cost summed over the bucket, × dt).
+#[derive(Debug, Clone)]
+pub struct WeightJacobian {
+    /// Control entries (2 per step).
+    pub len: usize,
+    /// `[k][t][len]`.
+    cols: Vec<f64>,
+}
+
+impl WeightJacobian {
+    pub fn column(&self, k: usize, t: usize) -> &[f64] {
+        let at = (k * NUM_TIME_BUCKETS + t) * self.len;
+        &self.cols[at..at + self.len]
+    }
+
+    /// `λᵀ ∂(∇_u f)/∂w` for every parameter of `layout` (the others' behaviours get 0): what
+    /// back-propagation through a gradient step needs.
+    pub fn vjp(&self, layout: WeightLayout, behaviour: usize, lam: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; layout.parameter_count()];
+        for k in 0..NUM_SUB_COSTS {
+            for t in 0..NUM_TIME_BUCKETS {
+                let dot: f64 = self.column(k, t).iter().zip(lam).map(|(a, b)| a * b).sum();
+                out[layout.parameter_index(behaviour, k, t)] += dot;
+            }
+        }
+        out
+    }
+
+    /// The columns for every parameter of `layout`, tied entries summed.
+    pub fn columns(&self, layout: WeightLayout, behaviour: usize) -> Vec<Vec<f64>> {
+        let mut out = vec![vec![0.0; self.len]; layout.parameter_count()];
+        for k in 0..NUM_SUB_COSTS {
+            for t in 0..NUM_TIME_BUCKETS {
+                let o = &mut out[layout.parameter_index(behaviour, k, t)];
+                for (a, b) in o.iter_mut().zip(self.column(k, t)) {
+                    *a += b;
+                }
+            }
+        }
+        out
+    }
+}
+
+/// The per-sub-cost, per-bucket gradients at `u` ([`WeightJacobian`]).
+pub fn weight_jacobian(pb: &Problem, u: &[Controls<f64>]) -> WeightJacobian {
+    let mut ws = Gradient::<f64>::new();
+    ws.rollout(pb, u, true);
+    ws.project_all(pb);
+    let n = ws.states.len() - 1;
+    // Per step and sub-cost: gradients over the previous and the current state (× dt).
+    let mut g_prev = vec![[[0.0; 7]; NUM_SUB_COSTS]; n + 1];
+    let mut g_cur = vec![[[0.0; 7]; NUM_SUB_COSTS]; n + 1];
+    let mut used = [false; NUM_SUB_COSTS];
+    for i in 1..=n {
+        let mut sink = PerSubCost { value: [0.0; NUM_SUB_COSTS], feat: [[0.0; feat::COUNT]; NUM_SUB_COSTS] };
+        let chain = pb.step(i, (&ws.states[i - 1], &ws.proj[i - 1]), (&ws.states[i], &ws.proj[i]), &mut sink);
+        for k in 0..NUM_SUB_COSTS {
+            let (gp, g) = chain.apply(&sink.feat[k]);
+            g_prev[i][k] = gp.map(|x| x * pb.dt);
+            g_cur[i][k] = g.map(|x| x * pb.dt);
+            used[k] |= gp.iter().chain(&g).any(|x| *x != 0.0);
+        }
+    }
+    let len = 2 * u.len();
+    let mut cols = vec![0.0; NUM_SUB_COSTS * NUM_TIME_BUCKETS * len];
+    for k in (0..NUM_SUB_COSTS).filter(|&k| used[k]) {
+        // One adjoint per bucket, all run together backwards.
+        let mut lam = [[0.0; 7]; NUM_TIME_BUCKETS];
+        let mut live = [false; NUM_TIME_BUCKETS];
+        for i in (1..=n).rev() {
+            let t = pb.bucket(i);
+            live[t] = true;
+            for (l, g) in lam[t].iter_mut().zip(&g_cur[i][k]) {
+                *l += g;
+            }
+            for tb in (0..NUM_TIME_BUCKETS).filter(|&tb| live[tb]) {
+                let (gu, prev) = back(&ws.jacs[i - 1], &lam[tb]);
+                let at = (k * NUM_TIME_BUCKETS + tb) * len + 2 * (i - 1);
+                cols[at] = gu[0];
+                cols[at + 1] = gu[1];
+                lam[tb] = prev;
+            }
+            for (l, g) in lam[t].iter_mut().zip(&g_prev[i][k]) {
+                *l += g;
+            }
+        }
+    }
+    WeightJacobian { len, cols }
+}
+
+/// The continuous cost tensor of the trajectory that `u` drives, and its states.
+pub fn tensor(pb: &Problem, u: &[Controls<f64>]) -> (Box<[f64; TENSOR_LEN]>, Vec<[f64; 7]>) {
+    let mut ws = Gradient::<f64>::new();
+    ws.rollout(pb, u, false);
+    (pb.tensor(&ws.states), ws.states)
+}
