@@ -1,5 +1,8 @@
-//! `bench behaviour --workload peer|paper`: planning-cycle latency of the behaviour stage,
-//! median and p99 over many cycles, on 1 and 2 threads, with optional JSON output.
+//! Stage latencies, median and p99 (p99.9 for budgets) over many cycles, with optional JSON output:
+//!
+//! - `bench behaviour --workload peer|paper`: the behaviour stage on 1 and 2 threads;
+//! - `bench trajectory --workload paper`: the trajectory stage (fitter, refinement, and
+//!   refinement under time budgets) on one thread, after one behaviour-stage plan.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -47,6 +50,22 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// The trajectory stage: fit, refinement to convergence, and refinement under budgets.
+    Trajectory {
+        #[arg(long, default_value = "paper")]
+        workload: String,
+        /// Unconstrained runs (to convergence).
+        #[arg(long, default_value_t = 300)]
+        reps: usize,
+        /// Budgets to run under, ms, comma separated.
+        #[arg(long, value_delimiter = ',', num_args = 0.., default_value = "0.5,1,2")]
+        budgets: Vec<f64>,
+        /// Runs per budget (p99.9 needs thousands).
+        #[arg(long, default_value_t = 3000)]
+        budget_reps: usize,
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
 }
 
 #[derive(Serialize)]
@@ -72,7 +91,208 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 }
 
 fn main() -> ExitCode {
-    let Command::Behaviour { workload, threads, reps, modes: wanted, json } = Cli::parse().command;
+    match Cli::parse().command {
+        Command::Behaviour { workload, threads, reps, modes, json } => behaviour(workload, threads, reps, modes, json),
+        Command::Trajectory { workload, reps, budgets, budget_reps, json } => {
+            trajectory(workload, reps, budgets, budget_reps, json)
+        }
+    }
+}
+
+fn write_json<T: Serialize>(path: Option<PathBuf>, rows: &[T]) -> ExitCode {
+    if let Some(path) = path {
+        let text = match serde_json::to_string_pretty(rows) {
+            Ok(t) => t,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        if let Err(e) = std::fs::write(&path, text) {
+            eprintln!("error: {}: {e}", path.display());
+            return ExitCode::FAILURE;
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+/// One row of `bench trajectory`.
+#[derive(Serialize)]
+struct TrajRow {
+    /// `fitter`, `refine` or `budget`.
+    stage: &'static str,
+    workload: String,
+    threads: usize,
+    /// The trajectory stage refines the one chosen candidate.
+    candidates: usize,
+    /// Control variables optimised (2 per step).
+    controls: usize,
+    reps: usize,
+    median_ms: f64,
+    p99_ms: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    p999_ms: Option<f64>,
+    max_ms: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    budget_ms: Option<f64>,
+    iterations_median: f64,
+    evaluations_median: f64,
+    /// `f(τ*) − f(refined)`, median.
+    cost_drop_median: f64,
+    /// How the runs ended, by refinement status name.
+    statuses: std::collections::BTreeMap<&'static str, usize>,
+}
+
+fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usize, json: Option<PathBuf>) -> ExitCode {
+    use planner::trajectory::{RefineConfig, refine};
+    let Some((snap, cfg)) = workloads::by_name(&workload) else {
+        eprintln!("error: unknown workload `{workload}` (peer, paper)");
+        return ExitCode::FAILURE;
+    };
+    let weights = Weights::hand_set();
+    let planned = Planner::new(cfg).map_err(|e| e.to_string()).and_then(|p| {
+        let prepared = p.prepare(&snap).map_err(|e| e.to_string())?;
+        let plan = prepared.argmin(&weights).map_err(|e| e.to_string())?;
+        Ok((prepared, plan))
+    });
+    let (prepared, plan) = match planned {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    // One thread: the stage is sequential; keep rayon from spinning up anywhere else.
+    let pool = match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: thread pool: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let controls = 2 * (plan.trajectory.len() - 1);
+    let mut rows = Vec::new();
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        percentile(v, 0.5)
+    };
+    let run = |budget: Option<f64>, n: usize| {
+        let mut rc = RefineConfig {
+            budget: budget.map(|b| std::time::Duration::from_secs_f64(b / 1e3)),
+            ..RefineConfig::default()
+        };
+        if let Ok(v) = std::env::var("TMP_REL") {
+            rc.relinearize = v.parse().unwrap_or(10);
+        }
+        if let Ok(v) = std::env::var("TMP_WG") {
+            rc.window_gain = v.parse().unwrap_or(1e-3);
+        }
+        if let Ok(v) = std::env::var("TMP_FIT") {
+            rc.fit_iterations = v.parse().unwrap_or(10);
+        }
+        if let Ok(v) = std::env::var("TMP_MEM") {
+            rc.memory = v.parse().unwrap_or(8);
+        }
+        let (mut wall, mut fit, mut refine_ms, mut its, mut evs, mut drop) =
+            (vec![], vec![], vec![], vec![], vec![], vec![]);
+        let mut statuses = std::collections::BTreeMap::new();
+        pool.install(|| {
+            for r in 0..n + 5 {
+                let t0 = Instant::now();
+                let t = refine(&prepared, &plan, &weights, &rc);
+                let ms = t0.elapsed().as_secs_f64() * 1e3;
+                if r < 5 {
+                    continue;
+                }
+                wall.push(ms);
+                fit.push(t.fit_us / 1e3);
+                refine_ms.push(t.refine_us / 1e3);
+                its.push(t.iterations as f64);
+                evs.push(t.evaluations as f64);
+                drop.push(t.coarse.cost - t.refined.cost);
+                *statuses.entry(t.status.name()).or_insert(0) += 1;
+            }
+        });
+        (wall, fit, refine_ms, its, evs, drop, statuses)
+    };
+    let (_, mut fit, mut refine_ms, mut its, mut evs, mut drop, statuses) = run(None, reps);
+    let (it_m, ev_m, drop_m) = (median(&mut its), median(&mut evs), median(&mut drop));
+    for (stage, v) in [("fitter", &mut fit), ("refine", &mut refine_ms)] {
+        v.sort_by(f64::total_cmp);
+        let row = TrajRow {
+            stage,
+            workload: workload.clone(),
+            threads: 1,
+            candidates: 1,
+            controls,
+            reps,
+            median_ms: percentile(v, 0.5),
+            p99_ms: percentile(v, 0.99),
+            p999_ms: None,
+            max_ms: v[v.len() - 1],
+            budget_ms: None,
+            iterations_median: it_m,
+            evaluations_median: ev_m,
+            cost_drop_median: drop_m,
+            statuses: statuses.clone(),
+        };
+        say!(
+            "trajectory {:<6} {:<7} threads=1 median={:7.3} ms p99={:7.3} ms iterations={} evaluations={} cost drop={:.3} {:?}",
+            row.workload,
+            stage,
+            row.median_ms,
+            row.p99_ms,
+            it_m,
+            ev_m,
+            drop_m,
+            row.statuses
+        );
+        rows.push(row);
+    }
+    for b in budgets {
+        let (mut wall, _, _, mut its, mut evs, mut drop, statuses) = run(Some(b), budget_reps);
+        wall.sort_by(f64::total_cmp);
+        let row = TrajRow {
+            stage: "budget",
+            workload: workload.clone(),
+            threads: 1,
+            candidates: 1,
+            controls,
+            reps: budget_reps,
+            median_ms: percentile(&wall, 0.5),
+            p99_ms: percentile(&wall, 0.99),
+            p999_ms: Some(percentile(&wall, 0.999)),
+            max_ms: wall[wall.len() - 1],
+            budget_ms: Some(b),
+            iterations_median: median(&mut its),
+            evaluations_median: median(&mut evs),
+            cost_drop_median: median(&mut drop),
+            statuses,
+        };
+        say!(
+            "trajectory {:<6} budget={:.2} ms median={:7.3} ms p99={:7.3} ms p99.9={:7.3} ms max={:7.3} ms iterations={} cost drop={:.3} {:?}",
+            row.workload,
+            b,
+            row.median_ms,
+            row.p99_ms,
+            percentile(&wall, 0.999),
+            row.max_ms,
+            row.iterations_median,
+            row.cost_drop_median,
+            row.statuses
+        );
+        rows.push(row);
+    }
+    write_json(json, &rows)
+}
+
+fn behaviour(
+    workload: String,
+    threads: Vec<usize>,
+    reps: usize,
+    wanted: Vec<String>,
+    json: Option<PathBuf>,
+) -> ExitCode {
     let Some((snap, base_cfg)) = workloads::by_name(&workload) else {
         eprintln!("error: unknown workload `{workload}` (peer, paper)");
         return ExitCode::FAILURE;
@@ -158,18 +378,5 @@ fn main() -> ExitCode {
             rows.push(row);
         }
     }
-    if let Some(path) = json {
-        let text = match serde_json::to_string_pretty(&rows) {
-            Ok(t) => t,
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::FAILURE;
-            }
-        };
-        if let Err(e) = std::fs::write(&path, text) {
-            eprintln!("error: {}: {e}", path.display());
-            return ExitCode::FAILURE;
-        }
-    }
-    ExitCode::SUCCESS
+    write_json(json, &rows)
 }

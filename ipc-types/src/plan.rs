@@ -35,6 +35,64 @@ impl PlanStatus {
     }
 }
 
+/// What the trajectory stage did with the behaviour stage's trajectory `τ*`.
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum RefinementStatus {
+    /// Only the behaviour stage ran; the trajectory is `τ*`.
+    NotRun = 0,
+    /// Refined until the optimiser converged.
+    Converged = 1,
+    /// Refined until the time budget ran out; the best iterate is returned.
+    Budget = 2,
+    /// Refined for the configured number of iterations.
+    MaxIterations = 3,
+    /// Refined until the line search could not decrease the cost further.
+    Stalled = 4,
+    /// The refined trajectory cost more than `τ*` (by either stage's cost): `τ*` is returned.
+    RejectedCost = 5,
+    /// The refined trajectory broke a vehicle limit: `τ*` is returned.
+    RejectedLimits = 6,
+    /// The refined trajectory overlapped an obstacle that `τ*` did not, or left its side by more
+    /// than the tolerance: `τ*` is returned.
+    RejectedObstacle = 7,
+}
+
+impl RefinementStatus {
+    pub const ALL: [RefinementStatus; 8] = [
+        RefinementStatus::NotRun,
+        RefinementStatus::Converged,
+        RefinementStatus::Budget,
+        RefinementStatus::MaxIterations,
+        RefinementStatus::Stalled,
+        RefinementStatus::RejectedCost,
+        RefinementStatus::RejectedLimits,
+        RefinementStatus::RejectedObstacle,
+    ];
+
+    pub fn from_code(value: u8) -> Result<Self, UnknownCode> {
+        Self::ALL.get(value as usize).copied().ok_or(UnknownCode { what: "refinement status", value })
+    }
+
+    /// Whether the returned trajectory is the refined one (not `τ*`).
+    pub fn refined(self) -> bool {
+        matches!(self, Self::Converged | Self::Budget | Self::MaxIterations | Self::Stalled)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::NotRun => "not_run",
+            Self::Converged => "converged",
+            Self::Budget => "budget",
+            Self::MaxIterations => "max_iterations",
+            Self::Stalled => "stalled",
+            Self::RejectedCost => "rejected_cost",
+            Self::RejectedLimits => "rejected_limits",
+            Self::RejectedObstacle => "rejected_obstacle",
+        }
+    }
+}
+
 /// Wall time of each pipeline stage, microseconds.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
@@ -59,13 +117,18 @@ pub struct Plan {
     pub behaviour: u8,
     /// [`PlanStatus`] code.
     pub status: u8,
-    pub _pad: [u8; 6],
+    /// [`RefinementStatus`] code.
+    pub refinement: u8,
+    pub _pad: [u8; 5],
     /// Candidates sampled over all allowed behaviours.
     pub candidates_evaluated: u32,
     /// Of those, candidates whose longitudinal profile is within the limits (the rest are never
     /// costed). Counted before costing, so it does not depend on pruning or thread count.
     pub candidates_feasible: u32,
+    /// `wᵀc` of the returned trajectory, as the behaviour stage costs it.
     pub total_cost: f64,
+    /// `wᵀc` of the behaviour stage's choice `τ*` (equal to `total_cost` unless refined).
+    pub coarse_cost: f64,
     /// Weighted-sum inputs: each sub-cost summed over the horizon (unweighted), indexed by `SubCost`.
     pub sub_costs: [f64; NUM_SUB_COSTS],
     pub trajectory: Bounded<EgoState, MAX_PLAN_STEPS>,
@@ -78,5 +141,8 @@ impl Plan {
     }
     pub fn status(&self) -> Result<PlanStatus, UnknownCode> {
         PlanStatus::from_code(self.status)
+    }
+    pub fn refinement(&self) -> Result<RefinementStatus, UnknownCode> {
+        RefinementStatus::from_code(self.refinement)
     }
 }

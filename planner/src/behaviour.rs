@@ -159,6 +159,7 @@ impl BehaviourPlan {
         p.candidates_evaluated = self.candidates as u32;
         p.candidates_feasible = self.lon_feasible as u32;
         p.total_cost = self.total;
+        p.coarse_cost = self.total;
         p.sub_costs = self.sub_costs;
         for s in self.trajectory.iter().take(ipc_types::MAX_PLAN_STEPS) {
             // Capacity is checked by `take`.

@@ -21,6 +21,55 @@ use crate::weights::{TENSOR_LEN, WeightLayout};
 
 pub type Controls<T> = [T; 2];
 
+/// A cost that is a sum over steps of terms in the previous and the current state: what the
+/// adjoint differentiates. [`Problem`] (the refinement's `f`) and the fitter's tracking cost are
+/// the two.
+pub trait StageCost {
+    fn start(&self) -> [f64; 7];
+    fn dt(&self) -> f64;
+    fn steps(&self) -> usize;
+    /// What step costs need of state `i` besides the state (its projection onto the path).
+    /// `hint` is where the last projection of state `i` landed (updated).
+    fn point<T: Real>(&self, i: usize, x: &[T; 7], hint: &mut Option<f64>) -> Projection<T>;
+    /// Step `i`'s value and its gradients over the previous and the current state.
+    fn cost_grad<T: Real>(
+        &self,
+        i: usize,
+        prev: (&[T; 7], &Projection<T>),
+        cur: (&[T; 7], &Projection<T>),
+    ) -> (T, [T; 7], [T; 7]);
+}
+
+impl StageCost for Problem<'_> {
+    fn start(&self) -> [f64; 7] {
+        self.x0
+    }
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+    fn steps(&self) -> usize {
+        self.n
+    }
+    fn point<T: Real>(&self, i: usize, x: &[T; 7], hint: &mut Option<f64>) -> Projection<T> {
+        let p = self.project_from(i, x, *hint);
+        *hint = Some(p.s.val());
+        p
+    }
+    #[inline]
+    fn cost_grad<T: Real>(
+        &self,
+        i: usize,
+        prev: (&[T; 7], &Projection<T>),
+        cur: (&[T; 7], &Projection<T>),
+    ) -> (T, [T; 7], [T; 7]) {
+        let zero = c::<T>(0.0);
+        let mut sink = Weighted { w: self.step_weights(i), value: zero, feat: [zero; feat::COUNT] };
+        let chain = self.step(i, prev, cur, &mut sink);
+        let (gp, g) = chain.apply(&sink.feat);
+        (sink.value, gp, g)
+    }
+}
+
 /// Buffers for one gradient evaluation, reused across evaluations (nothing is allocated per
 /// call once they have grown to the horizon).
 #[derive(Debug, Clone, Default)]
@@ -28,51 +77,67 @@ pub struct Gradient<T> {
     pub states: Vec<[T; 7]>,
     jacs: Vec<StepJacobian<T>>,
     proj: Vec<Projection<T>>,
+    /// Where each state's last projection landed: the next one starts there.
+    hints: Vec<Option<f64>>,
     g_cur: Vec<[T; 7]>,
     g_prev: Vec<[T; 7]>,
 }
 
 impl<T: Real> Gradient<T> {
     pub fn new() -> Self {
-        Gradient { states: Vec::new(), jacs: Vec::new(), proj: Vec::new(), g_cur: Vec::new(), g_prev: Vec::new() }
+        Gradient {
+            states: Vec::new(),
+            jacs: Vec::new(),
+            proj: Vec::new(),
+            hints: Vec::new(),
+            g_cur: Vec::new(),
+            g_prev: Vec::new(),
+        }
     }
 
-    /// Rolls the controls out from the problem's start; with `jacobians`, keeps each step's.
-    pub fn rollout(&mut self, pb: &Problem, u: &[Controls<T>], jacobians: bool) {
-        let n = pb.n.min(u.len());
+    /// Rolls the controls out from the cost's start; with `jacobians`, keeps each step's.
+    pub fn rollout(&mut self, pb: &impl StageCost, u: &[Controls<T>], jacobians: bool) {
+        let n = pb.steps().min(u.len());
         self.states.clear();
-        self.states.push(lift(&pb.x0));
+        self.states.push(lift(&pb.start()));
         self.jacs.resize(n, [[c(0.0); NQ]; 7]);
         for i in 0..n {
             let prev = self.states[i];
-            let next =
-                if jacobians { step_jac(&prev, &u[i], pb.dt, &mut self.jacs[i]) } else { step(&prev, &u[i], pb.dt) };
+            let next = if jacobians {
+                step_jac(&prev, &u[i], pb.dt(), &mut self.jacs[i])
+            } else {
+                step(&prev, &u[i], pb.dt())
+            };
             self.states.push(next);
         }
     }
 
-    fn project_all(&mut self, pb: &Problem) {
+    /// The step Jacobians of the last rollout made with them.
+    pub fn jacobians(&self) -> &[StepJacobian<T>] {
+        &self.jacs[..self.states.len().saturating_sub(1).min(self.jacs.len())]
+    }
+
+    fn project_all(&mut self, pb: &impl StageCost) {
         self.proj.clear();
+        self.hints.resize(self.states.len(), None);
         for (i, x) in self.states.iter().enumerate() {
-            self.proj.push(pb.project(i, x));
+            self.proj.push(pb.point(i, x, &mut self.hints[i]));
         }
     }
 
     /// `f(u)`.
-    pub fn value(&mut self, pb: &Problem, u: &[Controls<T>]) -> T {
+    pub fn value(&mut self, pb: &impl StageCost, u: &[Controls<T>]) -> T {
         self.rollout(pb, u, false);
         self.project_all(pb);
         let mut total = c::<T>(0.0);
         for i in 1..self.states.len() {
-            let mut sink = Weighted { w: pb.step_weights(i), value: c(0.0), feat: [c(0.0); feat::COUNT] };
-            pb.step(i, (&self.states[i - 1], &self.proj[i - 1]), (&self.states[i], &self.proj[i]), &mut sink);
-            total += sink.value;
+            total += pb.cost_grad(i, (&self.states[i - 1], &self.proj[i - 1]), (&self.states[i], &self.proj[i])).0;
         }
         total
     }
 
     /// `f(u)`, and `∇_u f` into `grad`.
-    pub fn value_grad(&mut self, pb: &Problem, u: &[Controls<T>], grad: &mut [Controls<T>]) -> T {
+    pub fn value_grad(&mut self, pb: &impl StageCost, u: &[Controls<T>], grad: &mut [Controls<T>]) -> T {
         self.rollout(pb, u, true);
         self.project_all(pb);
         let n = self.states.len() - 1;
@@ -81,11 +146,10 @@ impl<T: Real> Gradient<T> {
         self.g_prev.resize(n + 1, [zero; 7]);
         let mut total = zero;
         for i in 1..=n {
-            let mut sink = Weighted { w: pb.step_weights(i), value: zero, feat: [zero; feat::COUNT] };
-            let chain =
-                pb.step(i, (&self.states[i - 1], &self.proj[i - 1]), (&self.states[i], &self.proj[i]), &mut sink);
-            total += sink.value;
-            (self.g_prev[i], self.g_cur[i]) = chain.apply(&sink.feat);
+            let (v, gp, g) =
+                pb.cost_grad(i, (&self.states[i - 1], &self.proj[i - 1]), (&self.states[i], &self.proj[i]));
+            total += v;
+            (self.g_prev[i], self.g_cur[i]) = (gp, g);
         }
         for g in grad.iter_mut() {
             *g = [zero; 2];
@@ -120,7 +184,7 @@ fn back<T: Real>(jac: &StepJacobian<T>, lam: &[T; 7]) -> ([T; 2], [T; 7]) {
 }
 
 /// `∇f(u)` and the Hessian–vector product `∇²f(u)·v`, both exact.
-pub fn hvp(pb: &Problem, u: &[Controls<f64>], v: &[Controls<f64>]) -> (Vec<Controls<f64>>, Vec<Controls<f64>>) {
+pub fn hvp(pb: &impl StageCost, u: &[Controls<f64>], v: &[Controls<f64>]) -> (Vec<Controls<f64>>, Vec<Controls<f64>>) {
     let ud: Vec<Controls<Dual64>> =
         u.iter().zip(v).map(|(a, b)| [Dual64::new(a[0], b[0]), Dual64::new(a[1], b[1])]).collect();
     let mut g = vec![[Dual64::from(0.0); 2]; ud.len()];

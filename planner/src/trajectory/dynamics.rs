@@ -4,12 +4,12 @@
 //! Within a step of length `dt` the controls are constant, so acceleration, speed, curvature
 //! rate and curvature are exact polynomials of time (`a = a₀ + j·t`, `κ̇ = κ̇₀ + w·t`, ...), and so is
 //! the heading `θ = θ₀ + ∫ v κ` (degree 5, integrated exactly). Only the position
-//! `∫ v (cos θ, sin θ)` has no closed form; it uses 5-point Gauss–Legendre quadrature, whose error
+//! `∫ v (cos θ, sin θ)` has no closed form; it uses 3-point Gauss–Legendre quadrature, whose error
 //! over a 0.1 s step is far below a micrometre for any drivable motion.
 
 use ipc_types::EgoState;
 
-use super::real::{Real, c};
+use super::real::{Real, c, small_sin_cos};
 
 /// `[x, y, θ, κ, v, a, κ̇]`.
 pub type State = [f64; 7];
@@ -24,16 +24,10 @@ pub fn ego_of(s: &State) -> EgoState {
     EgoState { x: s[0], y: s[1], theta: s[2], kappa: s[3], v: s[4], a: s[5], kappa_dot: s[6] }
 }
 
-/// Nodes and weights of 5-point Gauss–Legendre quadrature on [0, 1].
-const GL_NODES: [f64; 5] =
-    [0.046_910_077_030_668, 0.230_765_344_947_158_5, 0.5, 0.769_234_655_052_841_5, 0.953_089_922_969_332];
-const GL_WEIGHTS: [f64; 5] = [
-    0.118_463_442_528_094_5,
-    0.239_314_335_249_683_2,
-    0.284_444_444_444_444_4,
-    0.239_314_335_249_683_2,
-    0.118_463_442_528_094_5,
-];
+/// Nodes and weights of 3-point Gauss–Legendre quadrature on [0, 1]: exact for degree 5, so
+/// over a 0.1 s step its error in `∫ v cos θ` is ~dt⁷·v·θ̇⁶/2·10⁶, far below a micrometre.
+const GL_NODES: [f64; 3] = [0.112_701_665_379_258_3, 0.5, 0.887_298_334_620_741_7];
+const GL_WEIGHTS: [f64; 3] = [5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0];
 
 /// Indices of the state components.
 pub const X: usize = 0;
@@ -51,8 +45,10 @@ pub type StepJacobian<T> = [[T; NQ]; 7];
 /// The powers `tᵏ/k`, k = 1..=5, that the heading polynomial is built from.
 #[inline(always)]
 fn moments(t: f64) -> [f64; 5] {
+    // Reciprocals as constants: divisions here would dominate a step.
+    const THIRD: f64 = 1.0 / 3.0;
     let t2 = t * t;
-    [t, t2 / 2.0, t2 * t / 3.0, t2 * t2 / 4.0, t2 * t2 * t / 5.0]
+    [t, t2 * 0.5, t2 * t * THIRD, t2 * t2 * 0.25, t2 * t2 * t * 0.2]
 }
 
 /// Heading at time `t` into the step, and its gradient over the 9 Jacobian columns.
@@ -97,30 +93,39 @@ pub fn step_jac<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64, jac: &mut StepJacobian
 #[inline(always)]
 fn step_impl<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64, jac: Option<&mut StepJacobian<T>>) -> [T; 7] {
     let zero = c::<T>(0.0);
-    let [x, y, _, k, v, a, kd] = *s;
+    let [x, y, th0, k, v, a, kd] = *s;
     let [j, w] = *u;
     let grad = jac.is_some();
+    let (s0, c0) = th0.sin_cos();
+    let cs = [v, a, j * 0.5];
+    let ds = [k, kd, w * 0.5];
     let (mut dx, mut dy) = (zero, zero);
-    let (mut jx, mut jy) = ([zero; NQ], [zero; NQ]);
+    // For the Jacobian: Σₙ wₙ vₙ (sin, cos)θₙ · t_nᵏ/k (k = 1..5), and Σₙ wₙ (cos, sin)θₙ · ∂vₙ/∂(v, a, j).
+    let (mut sm, mut cm) = ([zero; 5], [zero; 5]);
+    let (mut cv, mut sv) = ([zero; 3], [zero; 3]);
     for (n, wt) in GL_NODES.iter().zip(GL_WEIGHTS) {
         let t = n * dt;
         let wt = wt * dt;
         let m = moments(t);
-        let vt = v + a * t + j * (t * t / 2.0);
-        let (th, gth) = heading(s, u, &m, grad);
-        let (sn, cs) = th.sin_cos();
-        dx += vt * cs * wt;
-        dy += vt * sn * wt;
+        let vt = v + a * t + j * (t * t * 0.5);
+        let mut dth = zero;
+        for (i, &ci) in cs.iter().enumerate() {
+            dth += ci * (ds[0] * m[i] + ds[1] * m[i + 1] + ds[2] * m[i + 2]);
+        }
+        // cos/sin of θ₀ + Δ from those of θ₀: Δ is small over a step.
+        let (sd, cd) = small_sin_cos(dth);
+        let (sn, cn) = (s0 * cd + c0 * sd, c0 * cd - s0 * sd);
+        let (vc, vs) = (vt * cn * wt, vt * sn * wt);
+        dx += vc;
+        dy += vs;
         if grad {
-            let (vc, vs) = (vt * cs * wt, vt * sn * wt);
-            for q in 0..NQ {
-                jx[q] -= vs * gth[q];
-                jy[q] += vc * gth[q];
+            for q in 0..5 {
+                sm[q] += vs * m[q];
+                cm[q] += vc * m[q];
             }
-            // ∂v(t)/∂(v, a, j) = (1, t, t²/2).
-            for (q, dv) in [(V, 1.0), (A, t), (7, t * t / 2.0)] {
-                jx[q] += cs * (wt * dv);
-                jy[q] += sn * (wt * dv);
+            for (q, dv) in [1.0, t, t * t * 0.5].into_iter().enumerate() {
+                cv[q] += cn * (wt * dv);
+                sv[q] += sn * (wt * dv);
             }
         }
     }
@@ -128,23 +133,40 @@ fn step_impl<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64, jac: Option<&mut StepJaco
     let (th1, gth1) = heading(s, u, &m, grad);
     if let Some(jac) = jac {
         *jac = [[zero; NQ]; 7];
-        jac[X] = jx;
-        jac[X][X] += 1.0;
-        jac[Y] = jy;
-        jac[Y][Y] += 1.0;
+        // ∂θₙ/∂cᵢ = Σⱼ dⱼ Mᵢ₊ⱼ and ∂θₙ/∂dⱼ = Σᵢ cᵢ Mᵢ₊ⱼ, so each x/y entry is a combination of the
+        // moment sums; c₂ = j/2 and d₂ = w/2 bring the halves.
+        let by_c = |acc: &[T; 5], i: usize| ds[0] * acc[i] + ds[1] * acc[i + 1] + ds[2] * acc[i + 2];
+        let by_d = |acc: &[T; 5], jj: usize| cs[0] * acc[jj] + cs[1] * acc[jj + 1] + cs[2] * acc[jj + 2];
+        jac[X][X] = c(1.0);
+        jac[X][TH] = -dy;
+        jac[X][V] = cv[0] - by_c(&sm, 0);
+        jac[X][A] = cv[1] - by_c(&sm, 1);
+        jac[X][7] = cv[2] - by_c(&sm, 2) * 0.5;
+        jac[X][K] = -by_d(&sm, 0);
+        jac[X][KD] = -by_d(&sm, 1);
+        jac[X][8] = -by_d(&sm, 2) * 0.5;
+        jac[Y][Y] = c(1.0);
+        jac[Y][TH] = dx;
+        jac[Y][V] = sv[0] + by_c(&cm, 0);
+        jac[Y][A] = sv[1] + by_c(&cm, 1);
+        jac[Y][7] = sv[2] + by_c(&cm, 2) * 0.5;
+        jac[Y][K] = by_d(&cm, 0);
+        jac[Y][KD] = by_d(&cm, 1);
+        jac[Y][8] = by_d(&cm, 2) * 0.5;
         jac[TH] = gth1;
         jac[K][K] = c(1.0);
         jac[K][KD] = c(dt);
-        jac[K][8] = c(dt * dt / 2.0);
+        jac[K][8] = c(dt * dt * 0.5);
         jac[V][V] = c(1.0);
         jac[V][A] = c(dt);
-        jac[V][7] = c(dt * dt / 2.0);
+        jac[V][7] = c(dt * dt * 0.5);
         jac[A][A] = c(1.0);
         jac[A][7] = c(dt);
         jac[KD][KD] = c(1.0);
         jac[KD][8] = c(dt);
     }
-    [x + dx, y + dy, th1, k + kd * dt + w * (dt * dt / 2.0), v + a * dt + j * (dt * dt / 2.0), a + j * dt, kd + w * dt]
+    let _ = th0;
+    [x + dx, y + dy, th1, k + kd * dt + w * (dt * dt * 0.5), v + a * dt + j * (dt * dt * 0.5), a + j * dt, kd + w * dt]
 }
 
 /// The states from `s0` under `controls`, `s0` first.

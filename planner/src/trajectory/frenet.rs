@@ -5,7 +5,7 @@
 //! the closed form around it then carries every derivative exactly, to any order, whatever the
 //! scalar type.
 
-use super::real::{Real, c};
+use super::real::{Real, c, small_sin_cos};
 use crate::path::ReferencePath;
 
 /// A point's Frenet coordinates and what the costs need with them.
@@ -24,6 +24,14 @@ pub struct Projection<T> {
     pub d_y: T,
 }
 
+impl<T: Real> Projection<T> {
+    /// A placeholder for costs that do not use the path.
+    pub fn zero() -> Self {
+        let z = c::<T>(0.0);
+        Projection { s: z, d: z, path_theta: z, kappa: 0.0, s_x: z, s_y: z, d_x: z, d_y: z }
+    }
+}
+
 /// `atan(z)/z`, smooth through 0.
 #[inline(always)]
 fn atanc<T: Real>(z: T) -> T {
@@ -35,24 +43,58 @@ fn atanc<T: Real>(z: T) -> T {
     }
 }
 
-/// Projects `(x, y)` onto `path`, starting Newton's method at `hint`.
-pub fn project<T: Real>(path: &ReferencePath, x: T, y: T, hint: f64) -> Projection<T> {
-    let (s0, _) = path.project(x.val(), y.val(), Some(hint));
-    let p = path.eval(s0);
-    let k = p.kappa;
-    // Local frame at the foot point: ξ along the path, η across it.
+/// Arc-length offset of `(x, y)`'s foot point on the circle through `p` (real numbers).
+#[inline(always)]
+fn local_offset(p: &crate::path::PathPoint, x: f64, y: f64) -> f64 {
     let (ex, ey) = (x - p.x, y - p.y);
     let xi = ex * p.cos + ey * p.sin;
     let eta = ey * p.cos - ex * p.sin;
-    // On the circle through the foot point with curvature κ (a line when κ = 0):
+    let q = 1.0 - eta * p.kappa;
+    let z = xi * p.kappa / q;
+    xi / q * atanc(z)
+}
+
+/// Projects `(x, y)` onto `path`, starting from arc length `hint` (the previous answer there,
+/// say: then one path lookup usually suffices).
+pub fn project<T: Real>(path: &ReferencePath, x: T, y: T, hint: f64) -> Projection<T> {
+    let (xr, yr) = (x.val(), y.val());
+    // Step along circles until the foot point lies on the arc the base point is on; the closed
+    // form below is then exact.
+    let h = path.spacing();
+    let last = (path.length() / h).round();
+    let segment = |s: f64| if s < 0.0 { -1.0 } else { (s / h).floor().min(last) };
+    let mut s0 = hint;
+    let mut p = path.eval(s0);
+    let mut settled = false;
+    for _ in 0..8 {
+        let u = local_offset(&p, xr, yr).clamp(-8.0, 8.0);
+        if segment(s0 + u) == segment(s0) {
+            settled = true;
+            break;
+        }
+        s0 += u;
+        p = path.eval(s0);
+    }
+    if !settled {
+        s0 = path.project(xr, yr, Some(s0)).0;
+        p = path.eval(s0);
+    }
+    let k = p.kappa;
+    // Local frame at the base point: ξ along the path, η across it.
+    let (ex, ey) = (x - p.x, y - p.y);
+    let xi = ex * p.cos + ey * p.sin;
+    let eta = ey * p.cos - ex * p.sin;
+    // On the circle through the base point with curvature κ (a line when κ = 0):
     // u = atan2(κξ, 1 − κη)/κ and d = (1 − √((κξ)² + (1 − κη)²))/κ, in forms stable at κ → 0.
     let q = c::<T>(1.0) - eta * k;
     let z = xi * k / q;
     let u = xi / q * atanc(z);
     let m = q * (c::<T>(1.0) + z * z).sqrt();
     let d = (eta * 2.0 - (eta * eta + xi * xi) * k) / (m + 1.0);
-    let path_theta = u * k + p.theta;
-    let (sn, cs) = path_theta.sin_cos();
+    let turn = u * k;
+    let path_theta = turn + p.theta;
+    let (st, ct) = small_sin_cos(turn);
+    let (sn, cs) = (st * p.cos + ct * p.sin, ct * p.cos - st * p.sin);
     let inv = (c::<T>(1.0) - d * k).recip();
     Projection { s: u + s0, d, path_theta, kappa: k, s_x: cs * inv, s_y: sn * inv, d_x: -sn, d_y: cs }
 }

@@ -18,7 +18,7 @@ use ipc_types::{EgoState, NUM_SUB_COSTS};
 
 use super::dynamics::{self, A, K, KD, State, TH, V, X, Y};
 use super::frenet::{Projection, project};
-use super::real::{Real, abs, c, viol2};
+use super::real::{Real, abs, c, small_sin_cos, viol2};
 use crate::config::{CostParams, PlannerConfig};
 use crate::costs::bucket_of;
 use crate::costs::headway::required_gap;
@@ -79,7 +79,7 @@ const DISTANCE: [SubCost; 3] = [DistanceVehicle, DistancePedestrian, DistanceCyc
 /// derivatives in `rel`.
 #[inline(always)]
 fn extents<T: Real>(rel: T, hl: f64, hw: f64) -> (T, T, T, T) {
-    let (sn, cs) = rel.sin_cos();
+    let (sn, cs) = small_sin_cos(rel);
     let (asn, ssn) = abs(sn);
     let (acs, scs) = abs(cs);
     let lon = acs * hl + asn * hw;
@@ -122,6 +122,12 @@ pub struct Chain<T> {
 }
 
 impl<T: Real> Chain<T> {
+    /// For costs of the states alone (no path features): the fitter's.
+    pub fn states_only(prev: &[T; 7]) -> Self {
+        let p = Projection::zero();
+        Chain { cur: p, prev: p, v_prev: prev[V], k_prev: prev[K] }
+    }
+
     #[inline(always)]
     pub fn apply(&self, p: &[T; NF]) -> ([T; 7], [T; 7]) {
         let zero = c::<T>(0.0);
@@ -183,12 +189,38 @@ impl<T: Real> Sink<T> for PerSubCost<T> {
     }
 }
 
+/// A Gauss–Newton model of one step's weighted cost in feature space: a term of the form
+/// `w·ρ·r²` (every square and squared violation here) reports partials `p = 2wρr∇r`, so its
+/// Gauss–Newton Hessian `2wρ∇r∇rᵀ` is `p pᵀ / (2·value)`. Terms that are differences over the
+/// step (jerk, wrench, lateral jerk) are modelled on the controls instead, and progress is linear.
+pub struct GaussNewton<'w> {
+    pub w: &'w [f64],
+    pub h: [[f64; NF]; NF],
+}
+
+impl Sink<f64> for GaussNewton<'_> {
+    fn add(&mut self, k: SubCost, value: f64, partials: &[(usize, f64)]) {
+        if matches!(k, Jerk | JerkViolation | Wrench | LateralJerk | LateralJerkViolation | Progress) || value <= 1e-12
+        {
+            return;
+        }
+        let scale = self.w[k.index()] / (2.0 * value);
+        for &(a, pa) in partials {
+            for &(b, pb) in partials {
+                self.h[a][b] += scale * pa * pb;
+            }
+        }
+    }
+}
+
 /// The continuous problem around one behaviour-stage choice.
 #[derive(Debug, Clone)]
 pub struct Problem<'p> {
     pub world: &'p BehaviourWorld,
     pub costs: &'p CostParams,
     pub discs: Discs,
+    /// Farthest any point of the SDV's circles is from its centre.
+    ego_reach: f64,
     pub dt: f64,
     /// Steps after the current state.
     pub n: usize,
@@ -236,10 +268,20 @@ impl<'p> Problem<'p> {
             let rel = wrap_angle(st.theta - world.path.eval(s).theta);
             let (lon, _, lat, _) = extents(rel, world.ego_half_length, world.ego_half_width);
             let lead_reach = required_gap(st.v.max(0.0) + 3.0, 0.0, p) + world.ego_half_length + world.max_reach + 10.0;
-            for &ix in world.step_order(i) {
+            // Entries are sorted by `fs`; none farther along the path than the Euclidean radius
+            // (plus slack for curvature) can be near.
+            let order = world.step_order(i);
+            let back = reach_e + world.max_reach + world.max_safety.max(2.0) + NEAR_MARGIN + 4.0;
+            let ahead = back.max(lead_reach);
+            let first = order.partition_point(|&ix| world.entries[ix as usize].fs < s - back);
+            for &ix in &order[first..] {
                 let e = &world.entries[ix as usize];
+                if e.fs > s + ahead {
+                    break;
+                }
                 let near = reach_e + e.reach + p.safety_distance[e.class].max(2.0) + NEAR_MARGIN;
-                if (e.x - st.x).hypot(e.y - st.y) < near {
+                let (dx, dy) = (e.x - st.x, e.y - st.y);
+                if dx * dx + dy * dy < near * near {
                     let erel = e.sin.atan2(e.cos) - world.path.eval(e.fs).theta;
                     let lon_extent = e.half_length * erel.cos().abs() + e.half_width * erel.sin().abs();
                     let (g_lon, lon_side) = if e.fs >= s {
@@ -267,6 +309,7 @@ impl<'p> Problem<'p> {
             world,
             costs: &cfg.costs,
             discs,
+            ego_reach: reach_e,
             dt,
             n,
             x0,
@@ -301,6 +344,12 @@ impl<'p> Problem<'p> {
     /// Projection of state `i` (state 0 is the SDV's current one, fixed).
     #[inline]
     pub fn project<T: Real>(&self, i: usize, x: &[T; 7]) -> Projection<T> {
+        self.project_from(i, x, None)
+    }
+
+    /// [`Self::project`] starting from `hint` rather than `τ*`'s arc length.
+    #[inline]
+    pub fn project_from<T: Real>(&self, i: usize, x: &[T; 7], hint: Option<f64>) -> Projection<T> {
         if i == 0 {
             let zero = c::<T>(0.0);
             let s = self.world.start.s;
@@ -316,7 +365,7 @@ impl<'p> Problem<'p> {
                 d_y: zero,
             };
         }
-        project(&self.world.path, x[X], x[Y], self.hints[i])
+        project(&self.world.path, x[X], x[Y], hint.unwrap_or(self.hints[i]))
     }
 
     /// Step `i`'s sub-costs from the previous state `xp` and this one `x` with their
@@ -333,13 +382,15 @@ impl<'p> Problem<'p> {
         let (s, d) = (pc.s, pc.d);
         let rel = x[TH] - pc.path_theta;
         // The angle difference is wrapped on its real part; the derivatives are unaffected.
-        let rel = rel - c::<T>(rel.val() - wrap_angle(rel.val()));
+        let rel =
+            if rel.val().abs() > std::f64::consts::PI { rel - c::<T>(rel.val() - wrap_angle(rel.val())) } else { rel };
         let (hlon, dhlon, hlat, dhlat) = extents(rel, w.ego_half_length, w.ego_half_width);
         let zero = c::<T>(0.0);
         let v = x[V];
         let (vpos, dvpos) = if v.val() > 0.0 { (v, 1.0) } else { (zero, 0.0) };
 
         // Obstacles: side violations (overlap slots) and safety distance.
+        let (sin_th, cos_th) = x[TH].sin_cos();
         for a in self.sides(i) {
             let e = &w.entries[a.entry as usize];
             let (viol, parts): (T, [(usize, T); 2]) = match a.side {
@@ -357,8 +408,14 @@ impl<'p> Problem<'p> {
                     &[(parts[0].0, parts[0].1 * g), (parts[1].0, parts[1].1 * g)],
                 );
             }
-            // Clearance of the nearest circle.
-            let (sn, cs) = x[TH].sin_cos();
+            // Clearance of the nearest circle; none can be within the safety distance when the
+            // centres are farther apart than both reaches and that distance.
+            let (cx, cy) = (x[X].val() - e.x, x[Y].val() - e.y);
+            let r = self.ego_reach + e.reach + p.safety_distance[e.class];
+            if cx * cx + cy * cy > r * r {
+                continue;
+            }
+            let (sn, cs) = (sin_th, cos_th);
             let mut best: Option<(T, T, T, f64)> = None;
             for &o in &self.discs.offsets[..self.discs.count] {
                 let (dist, gx, gy) = box_distance(x[X] + cs * o, x[Y] + sn * o, e);
@@ -459,45 +516,52 @@ impl<'p> Problem<'p> {
             }
         }
 
-        // Dynamics.
-        let inv = 1.0 / dt;
-        let jerk = (x[A] - xp[A]) * inv;
-        sink.add(Jerk, jerk * jerk, &[(feat::A, jerk * (2.0 * inv)), (feat::AP, jerk * (-2.0 * inv))]);
-        let (aj, sj) = abs(jerk);
-        let (v2, dv) = viol2(aj - p.comfort_jerk);
-        sink.add(JerkViolation, v2, &[(feat::A, dv * (sj * inv)), (feat::AP, dv * (-sj * inv))]);
-        let a = x[A];
-        sink.add(Acceleration, a * a, &[(feat::A, a * 2.0)]);
-        let (v2, dv) = if a.val() >= 0.0 {
-            viol2(a - p.comfort_acceleration)
-        } else {
-            let (v2, dv) = viol2(-a - p.comfort_deceleration);
-            (v2, -dv)
-        };
-        sink.add(AccelerationViolation, v2, &[(feat::A, dv)]);
-        let lat = v * v * x[K];
-        let (lat_v, lat_k) = (v * x[K] * 2.0, v * v);
-        sink.add(LateralAcceleration, lat * lat, &[(feat::V, lat * lat_v * 2.0), (feat::K, lat * lat_k * 2.0)]);
-        let (al, sl) = abs(lat);
-        let (v2, dv) = viol2(al - p.comfort_lateral_acceleration);
-        sink.add(LateralAccelerationViolation, v2, &[(feat::V, dv * lat_v * sl), (feat::K, dv * lat_k * sl)]);
-        let lat_prev = xp[V] * xp[V] * xp[K];
-        let lj = (lat - lat_prev) * inv;
-        let g = lj * (2.0 * inv);
-        sink.add(LateralJerk, lj * lj, &[(feat::V, g * lat_v), (feat::K, g * lat_k), (feat::LP, -g)]);
-        let (alj, slj) = abs(lj);
-        let (v2, dv) = viol2(alj - p.comfort_lateral_jerk);
-        let g = dv * (slj * inv);
-        sink.add(LateralJerkViolation, v2, &[(feat::V, g * lat_v), (feat::K, g * lat_k), (feat::LP, -g)]);
-        let k = x[K];
-        sink.add(Curvature, k * k, &[(feat::K, k * 2.0)]);
-        let kd = x[KD];
-        sink.add(Twist, kd * kd, &[(feat::KD, kd * 2.0)]);
-        let wr = (kd - xp[KD]) * inv;
-        sink.add(Wrench, wr * wr, &[(feat::KD, wr * (2.0 * inv)), (feat::KDP, wr * (-2.0 * inv))]);
+        dynamics_terms(p, dt, xp, x, sink);
 
         Chain { cur: *pc, prev: *pp, v_prev: xp[V], k_prev: xp[K] }
     }
+}
+
+/// The dynamics family (jerk, acceleration, lateral acceleration and jerk, curvature, twist,
+/// wrench) of a step, as in the behaviour stage: differences over the step, κ̇ the state's.
+#[inline(always)]
+pub fn dynamics_terms<T: Real>(p: &CostParams, dt: f64, xp: &[T; 7], x: &[T; 7], sink: &mut impl Sink<T>) {
+    let v = x[V];
+    let inv = 1.0 / dt;
+    let jerk = (x[A] - xp[A]) * inv;
+    sink.add(Jerk, jerk * jerk, &[(feat::A, jerk * (2.0 * inv)), (feat::AP, jerk * (-2.0 * inv))]);
+    let (aj, sj) = abs(jerk);
+    let (v2, dv) = viol2(aj - p.comfort_jerk);
+    sink.add(JerkViolation, v2, &[(feat::A, dv * (sj * inv)), (feat::AP, dv * (-sj * inv))]);
+    let a = x[A];
+    sink.add(Acceleration, a * a, &[(feat::A, a * 2.0)]);
+    let (v2, dv) = if a.val() >= 0.0 {
+        viol2(a - p.comfort_acceleration)
+    } else {
+        let (v2, dv) = viol2(-a - p.comfort_deceleration);
+        (v2, -dv)
+    };
+    sink.add(AccelerationViolation, v2, &[(feat::A, dv)]);
+    let lat = v * v * x[K];
+    let (lat_v, lat_k) = (v * x[K] * 2.0, v * v);
+    sink.add(LateralAcceleration, lat * lat, &[(feat::V, lat * lat_v * 2.0), (feat::K, lat * lat_k * 2.0)]);
+    let (al, sl) = abs(lat);
+    let (v2, dv) = viol2(al - p.comfort_lateral_acceleration);
+    sink.add(LateralAccelerationViolation, v2, &[(feat::V, dv * lat_v * sl), (feat::K, dv * lat_k * sl)]);
+    let lat_prev = xp[V] * xp[V] * xp[K];
+    let lj = (lat - lat_prev) * inv;
+    let g = lj * (2.0 * inv);
+    sink.add(LateralJerk, lj * lj, &[(feat::V, g * lat_v), (feat::K, g * lat_k), (feat::LP, -g)]);
+    let (alj, slj) = abs(lj);
+    let (v2, dv) = viol2(alj - p.comfort_lateral_jerk);
+    let g = dv * (slj * inv);
+    sink.add(LateralJerkViolation, v2, &[(feat::V, g * lat_v), (feat::K, g * lat_k), (feat::LP, -g)]);
+    let k = x[K];
+    sink.add(Curvature, k * k, &[(feat::K, k * 2.0)]);
+    let kd = x[KD];
+    sink.add(Twist, kd * kd, &[(feat::KD, kd * 2.0)]);
+    let wr = (kd - xp[KD]) * inv;
+    sink.add(Wrench, wr * wr, &[(feat::KD, wr * (2.0 * inv)), (feat::KDP, wr * (-2.0 * inv))]);
 }
 
 /// [`crate::costs::headway::lateral_weight`] and its derivative.
@@ -540,6 +604,34 @@ impl Problem<'_> {
             pp = pc;
         }
         t
+    }
+
+    /// The Gauss–Newton Hessian of each step's cost over its own state (7 × 7, steps 1..=n at
+    /// indices 0..n), along `states`: the state part of the refinement's preconditioner.
+    pub fn gauss_newton(&self, states: &[State]) -> Vec<[[f64; 7]; 7]> {
+        let m = self.n.min(states.len() - 1);
+        let mut out = vec![[[0.0; 7]; 7]; m];
+        let mut pp = self.project(0, &states[0]);
+        for i in 1..=m {
+            let pc = self.project(i, &states[i]);
+            let mut sink = GaussNewton { w: self.step_weights(i), h: [[0.0; NF]; NF] };
+            let chain = self.step(i, (&states[i - 1], &pp), (&states[i], &pc), &mut sink);
+            // Cᵀ H C, keeping the current state's block.
+            let mut g = [[0.0; NF]; 7];
+            for j in 0..NF {
+                let col: [f64; NF] = std::array::from_fn(|r| sink.h[r][j]);
+                let (_, gc) = chain.apply(&col);
+                for r in 0..7 {
+                    g[r][j] = gc[r];
+                }
+            }
+            for r in 0..7 {
+                let (_, q) = chain.apply(&g[r]);
+                out[i - 1][r] = q;
+            }
+            pp = pc;
+        }
+        out
     }
 
     /// Largest side-assignment violation of a state sequence, m.

@@ -55,3 +55,43 @@ pub fn vals<T: Real, const N: usize>(x: &[T; N]) -> [f64; N] {
 pub fn lift<T: Real, const N: usize>(x: &[f64; N]) -> [T; N] {
     std::array::from_fn(|i| T::from(x[i]))
 }
+
+/// `(sin x, cos x)`, by their series for the small angles a heading turns through in a step.
+#[inline(always)]
+pub fn small_sin_cos<T: Real>(x: T) -> (T, T) {
+    let ax = x.val().abs();
+    if ax < 0.1 {
+        // Truncation below 0.1⁹/9! ≈ 3e-15.
+        let x2 = x * x;
+        let s = x
+            * (c::<T>(1.0) - x2 * (1.0 / 6.0) * (c::<T>(1.0) - x2 * (1.0 / 20.0) * (c::<T>(1.0) - x2 * (1.0 / 42.0))));
+        let cs = c::<T>(1.0)
+            - x2 * 0.5
+                * (c::<T>(1.0)
+                    - x2 * (1.0 / 12.0) * (c::<T>(1.0) - x2 * (1.0 / 30.0) * (c::<T>(1.0) - x2 * (1.0 / 56.0))));
+        (s, cs)
+    } else if ax < 0.3 {
+        // Truncation below 0.3¹³/13! ≈ 3e-17.
+        let x2 = x * x;
+        let s = x
+            * (c::<T>(1.0)
+                - x2 * (1.0 / 6.0)
+                    * (c::<T>(1.0)
+                        - x2 * (1.0 / 20.0)
+                            * (c::<T>(1.0)
+                                - x2 * (1.0 / 42.0)
+                                    * (c::<T>(1.0) - x2 * (1.0 / 72.0) * (c::<T>(1.0) - x2 * (1.0 / 110.0))))));
+        let cs = c::<T>(1.0)
+            - x2 * 0.5
+                * (c::<T>(1.0)
+                    - x2 * (1.0 / 12.0)
+                        * (c::<T>(1.0)
+                            - x2 * (1.0 / 30.0)
+                                * (c::<T>(1.0)
+                                    - x2 * (1.0 / 56.0)
+                                        * (c::<T>(1.0) - x2 * (1.0 / 90.0) * (c::<T>(1.0) - x2 * (1.0 / 132.0))))));
+        (s, cs)
+    } else {
+        x.sin_cos()
+    }
+}

@@ -1,0 +1,285 @@
+//! Limited-memory BFGS with a backtracking Armijo line search, anytime.
+//!
+//! L-BFGS rather than dense BFGS: with 2 controls per step over 100 steps there are 200
+//! variables, and the inverse-Hessian update of dense BFGS (40 000 entries touched per
+//! iteration, 320 KB of state) costs as much as a gradient here while adding little over a
+//! memory of 8–10 pairs on this problem; L-BFGS needs no allocation per iteration either.
+//!
+//! The initial inverse Hessian `H₀` is the caller's preconditioner (for the trajectory stage, a
+//! Riccati solve of a linear-quadratic model: [`super::precond`]), scaled by `sᵀy / yᵀH₀y`.
+//! Every iterate is no worse than the one before (sufficient decrease), so stopping anywhere —
+//! at the deadline, say — returns the best point seen.
+
+use std::time::{Duration, Instant};
+
+/// When to stop.
+#[derive(Debug, Clone, Copy)]
+pub struct Options {
+    pub memory: usize,
+    pub max_iterations: usize,
+    /// Stop once `√(∇fᵀ H ∇f) ≤ gtol` (H the current inverse-Hessian estimate).
+    pub gtol: f64,
+    /// Stop once an iteration lowers `f` by less than `ftol · max(1, |f|)`.
+    pub ftol: f64,
+    /// Armijo constant of sufficient decrease.
+    pub c1: f64,
+    /// No evaluation starts that is expected to end past this.
+    pub deadline: Option<Instant>,
+    /// What an evaluation is expected to take before any has been timed.
+    pub expected_evaluation: Duration,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            memory: 8,
+            max_iterations: 200,
+            gtol: 1e-6,
+            ftol: 1e-9,
+            c1: 1e-4,
+            deadline: None,
+            expected_evaluation: Duration::ZERO,
+        }
+    }
+}
+
+/// Why the optimiser stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stop {
+    /// The gradient or the decrease fell below tolerance.
+    Converged,
+    MaxIterations,
+    /// The next evaluation would have ended past the deadline.
+    Deadline,
+    /// No step along the search direction gave sufficient decrease.
+    LineSearch,
+}
+
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub x: Vec<f64>,
+    pub f: f64,
+    /// `∇f(x)`.
+    pub g: Vec<f64>,
+    /// `f(x0)`.
+    pub f_start: f64,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub stop: Stop,
+}
+
+/// The curvature pairs `(s, y)` L-BFGS keeps, reusable across calls (when the preconditioner is
+/// rebuilt, say: the pairs stay valid information about the same function).
+#[derive(Debug, Clone, Default)]
+pub struct Memory {
+    s: Vec<Vec<f64>>,
+    y: Vec<Vec<f64>>,
+    rho: Vec<f64>,
+    stored: usize,
+    head: usize,
+}
+
+impl Memory {
+    fn fit(&mut self, m: usize, n: usize) {
+        if self.s.len() != m || self.s.first().is_some_and(|v| v.len() != n) {
+            *self =
+                Memory { s: vec![vec![0.0; n]; m], y: vec![vec![0.0; n]; m], rho: vec![0.0; m], stored: 0, head: 0 };
+        }
+    }
+}
+
+/// Tracks evaluation time so that none starts that would overrun the deadline.
+struct Clock {
+    deadline: Option<Instant>,
+    longest: Duration,
+}
+
+impl Clock {
+    fn allows(&self) -> bool {
+        self.deadline.is_none_or(|d| Instant::now() + self.longest + self.longest / 4 <= d)
+    }
+    fn time<R>(&mut self, f: impl FnOnce() -> R) -> R {
+        let t = Instant::now();
+        let r = f();
+        self.longest = self.longest.max(t.elapsed());
+        r
+    }
+}
+
+/// Minimises `eval` (which returns `f(x)` and writes `∇f(x)`) from `x0`, whose value and
+/// gradient may be `known`. `precond(q, out)` writes `H₀·q` for a symmetric positive definite
+/// `H₀` (an approximate inverse Hessian). `mem` carries curvature pairs in and out.
+pub fn minimize(
+    x0: Vec<f64>,
+    known: Option<(f64, Vec<f64>)>,
+    mut precond: impl FnMut(&[f64], &mut [f64]),
+    mut eval: impl FnMut(&[f64], &mut [f64]) -> f64,
+    opts: &Options,
+    mem: &mut Memory,
+) -> Outcome {
+    let n = x0.len();
+    let mut clock = Clock { deadline: opts.deadline, longest: opts.expected_evaluation };
+    let mut x = x0;
+    let (mut f, mut g, mut evaluations) = match known {
+        Some((f, g)) if g.len() == n => (f, g, 0),
+        _ => {
+            let mut g = vec![0.0; n];
+            let f = clock.time(|| eval(&x, &mut g));
+            (f, g, 1)
+        }
+    };
+    let f_start = f;
+    let m = opts.memory.max(1);
+    mem.fit(m, n);
+    let Memory { s: s_hist, y: y_hist, rho, stored, head } = mem;
+    let (s_hist, y_hist, rho) = (s_hist.as_mut_slice(), y_hist.as_mut_slice(), rho.as_mut_slice());
+    let mut hq = vec![0.0; n];
+    // Scale H₀ by the latest pair under this preconditioner.
+    let mut gamma = 1.0;
+    if *stored > 0 {
+        let j = (*head + m - 1) % m;
+        precond(&y_hist[j], &mut hq);
+        let yhy = dot(&y_hist[j], &hq);
+        if yhy > 0.0 {
+            gamma = 1.0 / (rho[j] * yhy);
+        }
+    }
+    let (mut d, mut q, mut alpha_hist) = (vec![0.0; n], vec![0.0; n], vec![0.0; m]);
+    let (mut xt, mut gt) = (vec![0.0; n], vec![0.0; n]);
+    for iter in 0..opts.max_iterations {
+        if !f.is_finite() {
+            return Outcome { x, f, g, f_start, iterations: iter, evaluations, stop: Stop::Converged };
+        }
+        // Two-loop recursion: d = −H·g.
+        q.copy_from_slice(&g);
+        for k in 0..*stored {
+            let j = (*head + m - 1 - k) % m;
+            let a = rho[j] * dot(&s_hist[j], &q);
+            alpha_hist[j] = a;
+            axpy(-a, &y_hist[j], &mut q);
+        }
+        precond(&q, &mut d);
+        for di in d.iter_mut() {
+            *di *= gamma;
+        }
+        for k in (0..*stored).rev() {
+            let j = (*head + m - 1 - k) % m;
+            let b = rho[j] * dot(&y_hist[j], &d);
+            axpy(alpha_hist[j] - b, &s_hist[j], &mut d);
+        }
+        for di in d.iter_mut() {
+            *di = -*di;
+        }
+        let mut slope = dot(&g, &d);
+        if slope >= 0.0 {
+            // Not a descent direction (numerical trouble): restart from the preconditioner.
+            *stored = 0;
+            gamma = 1.0;
+            precond(&g, &mut d);
+            for di in d.iter_mut() {
+                *di = -*di;
+            }
+            slope = dot(&g, &d);
+        }
+        // The quasi-Newton decrement √(gᵀHg): scale-free.
+        if (-slope).max(0.0).sqrt() <= opts.gtol {
+            return Outcome { x, f, g, f_start, iterations: iter, evaluations, stop: Stop::Converged };
+        }
+        let mut step = 1.0;
+        let mut accepted = None;
+        for _ in 0..30 {
+            if !clock.allows() {
+                return Outcome { x, f, g, f_start, iterations: iter, evaluations, stop: Stop::Deadline };
+            }
+            for ((t, xi), di) in xt.iter_mut().zip(&x).zip(&d) {
+                *t = xi + step * di;
+            }
+            let ft = clock.time(|| eval(&xt, &mut gt));
+            evaluations += 1;
+            if ft.is_finite() && ft <= f + opts.c1 * step * slope {
+                accepted = Some(ft);
+                break;
+            }
+            // Minimiser of the quadratic through f, the slope and ft, kept within [0.1, 0.5]·step.
+            let quad = if ft.is_finite() { -slope * step * step / (2.0 * (ft - f - slope * step)) } else { 0.0 };
+            step = quad.clamp(0.1 * step, 0.5 * step);
+        }
+        let Some(ft) = accepted else {
+            return Outcome { x, f, g, f_start, iterations: iter, evaluations, stop: Stop::LineSearch };
+        };
+        // s = xt − x, y = gt − g.
+        let j = *head;
+        for i in 0..n {
+            s_hist[j][i] = xt[i] - x[i];
+            y_hist[j][i] = gt[i] - g[i];
+        }
+        let sy = dot(&s_hist[j], &y_hist[j]);
+        precond(&y_hist[j], &mut hq);
+        let yhy = dot(&y_hist[j], &hq);
+        if sy > 1e-12 * yhy.max(1e-300) && sy > 0.0 {
+            rho[j] = 1.0 / sy;
+            gamma = sy / yhy;
+            *head = (*head + 1) % m;
+            *stored = (*stored + 1).min(m);
+        }
+        let decrease = f - ft;
+        if std::env::var("LBFGS_TRACE").is_ok() {
+            eprintln!("  it {iter} f {ft:.6} step {step:.3e} dec {decrease:.3e}");
+        }
+        std::mem::swap(&mut x, &mut xt);
+        std::mem::swap(&mut g, &mut gt);
+        f = ft;
+        if decrease <= opts.ftol * f.abs().max(1.0) {
+            return Outcome { x, f, g, f_start, iterations: iter + 1, evaluations, stop: Stop::Converged };
+        }
+    }
+    Outcome { x, f, g, f_start, iterations: opts.max_iterations, evaluations, stop: Stop::MaxIterations }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += a * xi;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn minimises_a_badly_scaled_rosenbrock() {
+        // f(x, y) = (1 − x)² + 100 (y − x²)², with y given in units 1000× smaller.
+        let eval = |v: &[f64], g: &mut [f64]| {
+            let (x, y) = (v[0], v[1] * 1000.0);
+            let r = y - x * x;
+            g[0] = -2.0 * (1.0 - x) - 400.0 * x * r;
+            g[1] = 200.0 * r * 1000.0;
+            (1.0 - x).powi(2) + 100.0 * r * r
+        };
+        let diag = |q: &[f64], o: &mut [f64]| {
+            o[0] = q[0];
+            o[1] = q[1] * 1e-6;
+        };
+        let opts = Options { gtol: 1e-10, ftol: 0.0, ..Options::default() };
+        let o = minimize(vec![-1.2, 1e-3], None, diag, eval, &opts, &mut Memory::default());
+        assert_eq!(o.stop, Stop::Converged);
+        assert!((o.x[0] - 1.0).abs() < 1e-6 && (o.x[1] - 1e-3).abs() < 1e-9, "{:?}", o);
+    }
+
+    #[test]
+    fn never_increases_and_respects_a_past_deadline() {
+        let eval = |v: &[f64], g: &mut [f64]| {
+            g[0] = 2.0 * v[0];
+            v[0] * v[0]
+        };
+        let id = |q: &[f64], o: &mut [f64]| o.copy_from_slice(q);
+        let opts = Options { deadline: Some(Instant::now()), ..Options::default() };
+        let o = minimize(vec![3.0], None, id, eval, &opts, &mut Memory::default());
+        assert_eq!(o.stop, Stop::Deadline);
+        assert_eq!(o.x, vec![3.0]);
+    }
+}

@@ -1,0 +1,383 @@
+//! The trajectory stage end to end: fit, refine with L-BFGS on `f`, and check the result.
+//!
+//! Anytime and safe: the caller's budget bounds the whole stage (problem set-up, fit,
+//! refinement and checks); the optimiser never starts an evaluation it expects to overrun, and
+//! returns its best iterate. The result replaces `τ*` only if it is within every vehicle limit,
+//! no more costly than `τ*` by the continuous `f` *and* by the behaviour stage's own cost, does
+//! not overlap an obstacle that `τ*` cleared, and keeps every obstacle on its side within
+//! [`RefineConfig::side_tolerance`]. Otherwise `τ*` is returned and the status says why.
+
+use std::time::{Duration, Instant};
+
+use ipc_types::{EgoState, RefinementStatus, SubCost};
+use serde::{Deserialize, Serialize};
+
+use super::adjoint::{Controls, Gradient};
+use super::dynamics::{self, State};
+use super::fit::Fit;
+use super::lbfgs::{self, Stop};
+use super::objective::Problem;
+use super::precond::{Riccati, StepModel};
+use crate::behaviour::{BehaviourPlan, Prepared};
+use crate::config::VehicleLimits;
+use crate::weights::{TENSOR_LEN, Weights};
+
+/// Settings of the trajectory stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RefineConfig {
+    /// Wall-time budget of the whole stage; `None` runs to convergence.
+    pub budget: Option<Duration>,
+    pub fit_iterations: usize,
+    pub max_iterations: usize,
+    /// L-BFGS memory (pairs).
+    pub memory: usize,
+    /// Iterations between rebuilding the preconditioner at the current iterate.
+    pub relinearize: usize,
+    /// Convergence: the last `relinearize` iterations gained less than this fraction of the
+    /// decrease since the start of refinement.
+    pub window_gain: f64,
+    /// Convergence: an iteration lowered `f` by less than this × max(1, |f|).
+    pub ftol: f64,
+    /// Convergence: preconditioned gradient norm (∞).
+    pub gtol: f64,
+    /// Weight of the fitter's orientation term, m² per unit of (Δcos² + Δsin²).
+    pub lambda_theta: f64,
+    /// Weight of the dynamics sub-costs in the fitter, relative to the behaviour's weights.
+    pub lambda_dynamics: f64,
+    /// Largest violation of a side assignment accepted beyond `τ*`'s own, m.
+    pub side_tolerance: f64,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        RefineConfig {
+            budget: None,
+            fit_iterations: 10,
+            max_iterations: 150,
+            memory: 8,
+            relinearize: 10,
+            window_gain: 1e-2,
+            ftol: 1e-7,
+            gtol: 1e-6,
+            lambda_theta: 10.0,
+            lambda_dynamics: 0.01,
+            side_tolerance: 0.05,
+        }
+    }
+}
+
+/// What one trajectory looks like to the checks and the report.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TrajectoryMetrics {
+    /// `f` of the trajectory stage (continuous overlap: side violations).
+    pub cost: f64,
+    /// `wᵀc` as the behaviour stage costs it (indicator overlap).
+    pub behaviour_cost: f64,
+    /// The behaviour stage's overlap sub-costs, summed.
+    pub overlap: f64,
+    /// Largest side-assignment violation, m (≤ 0: every obstacle clear of its side).
+    pub side_violation: f64,
+    pub mean_abs_jerk: f64,
+    pub mean_abs_lateral_acceleration: f64,
+    pub within_limits: bool,
+}
+
+/// The trajectory stage's answer.
+#[derive(Debug, Clone)]
+pub struct TrajectoryPlan {
+    /// States at 0.1 s, state 0 the SDV's current one: the refined trajectory or `τ*`.
+    pub trajectory: Vec<EgoState>,
+    /// The controls that drive it (for `τ*`, its finite differences).
+    pub controls: Vec<Controls<f64>>,
+    pub status: RefinementStatus,
+    /// The behaviour stage's cost tensor of the returned trajectory.
+    pub tensor: Box<[f64; TENSOR_LEN]>,
+    pub coarse: TrajectoryMetrics,
+    /// Of the optimised trajectory, whether or not it was returned.
+    pub refined: TrajectoryMetrics,
+    pub fit_iterations: usize,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub setup_us: f64,
+    pub fit_us: f64,
+    pub refine_us: f64,
+    pub total_us: f64,
+}
+
+/// Everything but the continuous cost: the behaviour stage's tensor and the summaries.
+fn measure(
+    prepared: &Prepared,
+    plan: &BehaviourPlan,
+    weights: &Weights,
+    pb: &Problem,
+    states: &[State],
+    known: Option<&[f64; TENSOR_LEN]>,
+    lim: &VehicleLimits,
+) -> (TrajectoryMetrics, Box<[f64; TENSOR_LEN]>) {
+    let b = plan.id.behaviour;
+    let tensor = match known {
+        Some(t) => Box::new(*t),
+        None => {
+            let egos: Vec<EgoState> = states.iter().map(dynamics::ego_of).collect();
+            prepared.cost_states(b, &egos).map_or_else(|| Box::new([0.0; TENSOR_LEN]), |x| x.0)
+        }
+    };
+    let cont = pb.tensor(states);
+    let overlap = [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist]
+        .iter()
+        .map(|k| {
+            (0..ipc_types::NUM_TIME_BUCKETS).map(|t| tensor[crate::weights::tensor_index(k.index(), t)]).sum::<f64>()
+        })
+        .sum();
+    let n = (states.len() - 1).max(1) as f64;
+    let dt = pb.dt;
+    let jerk = states.windows(2).map(|w| ((w[1][5] - w[0][5]) / dt).abs()).sum::<f64>() / n;
+    let lat = states[1..].iter().map(|s| (s[4] * s[4] * s[3]).abs()).sum::<f64>() / n;
+    let within = states[1..].iter().all(|s| {
+        s[5] <= lim.max_acceleration + 1e-9
+            && s[5] >= -lim.max_deceleration - 1e-9
+            && s[3].abs() <= lim.max_curvature + 1e-12
+            && s[6].abs() <= lim.max_curvature_rate + 1e-12
+            && (s[4] * s[4] * s[3]).abs() <= lim.max_lateral_acceleration + 1e-9
+            // No reversing: the stages plan forward motion only.
+            && s[4] >= -1e-3
+    });
+    let m = TrajectoryMetrics {
+        cost: weights.dot(b.index(), &cont),
+        behaviour_cost: weights.dot(b.index(), &tensor),
+        overlap,
+        side_violation: pb.side_violation(states),
+        mean_abs_jerk: jerk,
+        mean_abs_lateral_acceleration: lat,
+        within_limits: within,
+    };
+    (m, tensor)
+}
+
+/// The linear-quadratic model of `f` at step `i` that preconditions refinement: the
+/// Gauss–Newton Hessian `gn` of the step's state terms along the start of refinement, plus the
+/// difference terms on what they mostly act on — jerk and wrench (the controls) and lateral
+/// jerk (`≈ v²κ̇`) — from the behaviour's weights (× dt) at `τ*`'s speed.
+fn refine_model(pb: &Problem, reference: &[State], gn: &[[[f64; 7]; 7]], i: usize) -> StepModel {
+    use SubCost::*;
+    let w = pb.step_weights(i);
+    let wk = |k: SubCost| w[k.index()];
+    let x = &reference[i.min(reference.len() - 1)];
+    let v4 = x[4].powi(4);
+    let mut q = gn.get(i.wrapping_sub(1)).copied().unwrap_or([[0.0; 7]; 7]);
+    for (r, row) in q.iter_mut().enumerate() {
+        row[r] += 1e-6;
+    }
+    q[6][6] += 2.0 * wk(LateralJerk) * v4;
+    StepModel { q, r: [2.0 * wk(Jerk) + 1e-6, 2.0 * wk(Wrench) + 1e-6] }
+}
+
+/// The fitter's model: its position and heading terms exactly, plus its share of the dynamics.
+fn fit_model(pb: &Problem, reference: &[State], i: usize, cfg: &RefineConfig) -> StepModel {
+    let mut m = refine_model(pb, reference, &[], i);
+    let l = cfg.lambda_dynamics;
+    for r in 0..7 {
+        for c in 0..7 {
+            m.q[r][c] *= l;
+        }
+    }
+    m.q[0][0] = 2.0;
+    m.q[1][1] = 2.0;
+    m.q[0][1] = 0.0;
+    m.q[1][0] = 0.0;
+    m.q[2][2] = 2.0 * cfg.lambda_theta;
+    m.r = [m.r[0] * l + 1e-9, m.r[1] * l + 1e-9];
+    m
+}
+
+fn flatten(u: &[Controls<f64>]) -> Vec<f64> {
+    u.iter().flatten().copied().collect()
+}
+
+fn unflatten(x: &[f64]) -> Vec<Controls<f64>> {
+    x.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
+}
+
+/// Runs the trajectory stage on the behaviour stage's `plan` (made from `prepared` with `weights`).
+pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg: &RefineConfig) -> TrajectoryPlan {
+    let t0 = Instant::now();
+    let deadline = cfg.budget.map(|b| t0 + b);
+    let pcfg = prepared.config();
+    let b = plan.id.behaviour;
+    let coarse_states: Vec<State> = plan.trajectory.iter().map(dynamics::state_of).collect();
+    let coarse_controls = dynamics::controls_from(&plan.trajectory, pcfg.dt);
+    let Some(set) = prepared.set(b) else {
+        // Not reachable for a plan made from `prepared`; answer with τ* all the same.
+        return TrajectoryPlan {
+            trajectory: plan.trajectory.clone(),
+            controls: coarse_controls,
+            status: RefinementStatus::NotRun,
+            tensor: plan.tensor.clone(),
+            coarse: TrajectoryMetrics::default(),
+            refined: TrajectoryMetrics::default(),
+            fit_iterations: 0,
+            iterations: 0,
+            evaluations: 0,
+            setup_us: 0.0,
+            fit_us: 0.0,
+            refine_us: 0.0,
+            total_us: 0.0,
+        };
+    };
+    let pb = Problem::new(&set.world, pcfg, *prepared.discs(), &plan.trajectory, weights.behaviour(b.index()));
+    let (coarse, coarse_tensor) =
+        measure(prepared, plan, weights, &pb, &coarse_states, Some(&plan.tensor), &pcfg.limits);
+    let setup = t0.elapsed();
+    // The final checks cost about as much as the set-up: keep that much back from the optimiser.
+    let opt_deadline = deadline.map(|d| d.checked_sub(setup + setup / 2).unwrap_or(t0));
+    let mut ws = Gradient::<f64>::new();
+    // Linearise the dynamics once, along the finite-difference controls' rollout.
+    ws.rollout(&pb, &coarse_controls, true);
+    let mut fit_pre = Riccati::new(ws.jacobians(), |i| fit_model(&pb, &coarse_states, i, cfg));
+
+    // Fit.
+    let t_fit = Instant::now();
+    let fit = Fit {
+        problem: &pb,
+        target: &coarse_states,
+        lambda_theta: cfg.lambda_theta,
+        lambda_dynamics: cfg.lambda_dynamics,
+    };
+    let fit_opts = lbfgs::Options {
+        memory: cfg.memory,
+        max_iterations: cfg.fit_iterations,
+        gtol: cfg.gtol,
+        ftol: cfg.ftol,
+        deadline: opt_deadline,
+        ..lbfgs::Options::default()
+    };
+    let fitted = if opt_deadline.is_none_or(|d| Instant::now() < d) {
+        lbfgs::minimize(
+            flatten(&coarse_controls),
+            None,
+            |q, o| fit_pre.apply(q, o),
+            |x, g| ws.value_grad(&fit, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0),
+            &fit_opts,
+            &mut lbfgs::Memory::default(),
+        )
+    } else {
+        let x = flatten(&coarse_controls);
+        let g = vec![0.0; x.len()];
+        lbfgs::Outcome { x, g, f: 0.0, f_start: 0.0, iterations: 0, evaluations: 0, stop: Stop::Deadline }
+    };
+    let fit_us = t_fit.elapsed().as_secs_f64() * 1e6;
+
+    // Refine on f. The preconditioner is a model linearised at the current iterate, rebuilt
+    // every `relinearize` iterations; the curvature pairs carry over. Close to Gauss–Newton
+    // where the model is good, quasi-Newton where it is not.
+    let t_ref = Instant::now();
+    let mut out = fitted.clone();
+    out.iterations = 0;
+    out.evaluations = 0;
+    if fitted.stop != Stop::Deadline || fitted.iterations > 0 {
+        let mut x = fitted.x.clone();
+        let mut known = None;
+        let mut mem = lbfgs::Memory::default();
+        let mut f_prev = f64::INFINITY;
+        let mut f_start = None;
+        let mut rebuild = Duration::ZERO;
+        let mut eval_time = Duration::ZERO;
+        loop {
+            if opt_deadline.is_some_and(|d| Instant::now() + rebuild + eval_time > d) {
+                out.stop = Stop::Deadline;
+                break;
+            }
+            let t_pre = Instant::now();
+            ws.rollout(&pb, x.as_chunks::<2>().0, true);
+            let gn = pb.gauss_newton(&ws.states);
+            let mut pre = Riccati::new(ws.jacobians(), |i| refine_model(&pb, &coarse_states, &gn, i));
+            rebuild = rebuild.max(t_pre.elapsed());
+            let left = cfg.max_iterations - out.iterations;
+            let opts = lbfgs::Options {
+                max_iterations: cfg.relinearize.min(left),
+                expected_evaluation: eval_time,
+                ..fit_opts
+            };
+            let t_win = Instant::now();
+            let o = lbfgs::minimize(
+                x,
+                known.take(),
+                |q, o| pre.apply(q, o),
+                |x, g| ws.value_grad(&pb, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0),
+                &opts,
+                &mut mem,
+            );
+            if o.evaluations > 0 {
+                eval_time = eval_time.max(t_win.elapsed() / o.evaluations as u32);
+            }
+            let f0 = *f_start.get_or_insert(o.f_start);
+            out.iterations += o.iterations;
+            out.evaluations += o.evaluations;
+            x = o.x;
+            out.f = o.f;
+            known = Some((o.f, o.g));
+            let done = match o.stop {
+                Stop::MaxIterations => {
+                    if out.iterations >= cfg.max_iterations {
+                        Some(Stop::MaxIterations)
+                    } else if f_prev - o.f <= cfg.ftol * o.f.abs().max(1.0) * cfg.relinearize as f64
+                        || f_prev - o.f <= cfg.window_gain * (f0 - o.f)
+                    {
+                        Some(Stop::Converged)
+                    } else {
+                        None
+                    }
+                }
+                other => Some(other),
+            };
+            f_prev = o.f;
+            if let Some(stop) = done {
+                out.stop = stop;
+                break;
+            }
+        }
+        out.x = x;
+    }
+    let refine_us = t_ref.elapsed().as_secs_f64() * 1e6;
+
+    let controls = unflatten(&out.x);
+    ws.rollout(&pb, &controls, false);
+    let states = ws.states.clone();
+    let (refined, tensor) = measure(prepared, plan, weights, &pb, &states, None, &pcfg.limits);
+    let status = if !refined.within_limits {
+        RefinementStatus::RejectedLimits
+    } else if refined.overlap > coarse.overlap
+        || refined.side_violation > coarse.side_violation.max(0.0) + cfg.side_tolerance
+    {
+        RefinementStatus::RejectedObstacle
+    } else if refined.cost > coarse.cost || refined.behaviour_cost > coarse.behaviour_cost {
+        RefinementStatus::RejectedCost
+    } else {
+        match out.stop {
+            Stop::Converged => RefinementStatus::Converged,
+            Stop::Deadline => RefinementStatus::Budget,
+            Stop::MaxIterations => RefinementStatus::MaxIterations,
+            Stop::LineSearch => RefinementStatus::Stalled,
+        }
+    };
+    let (trajectory, controls, tensor) = if status.refined() {
+        (states.iter().map(dynamics::ego_of).collect(), controls, tensor)
+    } else {
+        (plan.trajectory.clone(), coarse_controls, coarse_tensor)
+    };
+    TrajectoryPlan {
+        trajectory,
+        controls,
+        status,
+        tensor,
+        coarse,
+        refined,
+        fit_iterations: fitted.iterations,
+        iterations: out.iterations,
+        evaluations: fitted.evaluations + out.evaluations,
+        setup_us: setup.as_secs_f64() * 1e6,
+        fit_us,
+        refine_us,
+        total_us: t0.elapsed().as_secs_f64() * 1e6,
+    }
+}
