@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use ipc_types::{EgoState, SubCost};
-use planner::{BehaviourPlan, Planner, PlannerConfig, Prepared, Weights};
+use planner::{JointPlan, Planner, PlannerConfig, Prepared, RefineConfig, Weights};
 use scenarios::{Episode, commonroad, synthetic};
 
 /// Writes a line to stdout; a closed pipe (`| head`) ends the command quietly instead of panicking.
@@ -127,13 +127,13 @@ fn load(scenario: &str, seed: u64, episode: usize) -> Result<Episode, String> {
 
 struct Outcome {
     prepared: Prepared,
-    plan: BehaviourPlan,
+    joint: JointPlan,
 }
 
 fn run(planner: &Planner, weights: &Weights, ep: &Episode) -> Result<Outcome, String> {
     let prepared = planner.prepare(&ep.snapshot).map_err(|e| format!("{}: {e}", ep.name))?;
-    let plan = prepared.argmin(weights).map_err(|e| format!("{}: {e}", ep.name))?;
-    Ok(Outcome { prepared, plan })
+    let joint = prepared.plan_joint(weights, &RefineConfig::default()).map_err(|e| format!("{}: {e}", ep.name))?;
+    Ok(Outcome { prepared, joint })
 }
 
 fn picture(ep: &Episode, o: &Outcome, path: &Path) -> Result<(), String> {
@@ -152,12 +152,21 @@ fn picture(ep: &Episode, o: &Outcome, path: &Path) -> Result<(), String> {
             o.prepared.trajectory(planner::CandidateId { behaviour, lon: li as u32, lat: lj as u32 })
         })
         .collect();
+    let (b, t) = (&o.joint.behaviour, &o.joint.trajectory);
     let pic = svg::Picture {
         snapshot: &ep.snapshot,
         candidates: cands,
-        chosen: &o.plan.trajectory,
+        chosen: &b.trajectory,
+        refined: t.status.refined().then_some(t.trajectory.as_slice()),
         human: ep.human.as_deref(),
-        title: format!("{} — {} — cost {:.1}", ep.name, o.plan.id.behaviour.name(), o.plan.total),
+        title: format!(
+            "{} — {} — cost {:.1} → {:.1} ({})",
+            ep.name,
+            b.id.behaviour.name(),
+            t.coarse.cost,
+            if t.status.refined() { t.refined.cost } else { t.coarse.cost },
+            t.status.name()
+        ),
     };
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
@@ -169,19 +178,48 @@ fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>, weigh
     let ep = load(scenario, seed, episode)?;
     let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
     let o = run(&planner, weights, &ep)?;
-    let p = &o.plan;
+    let p = &o.joint.behaviour;
+    let t = &o.joint.trajectory;
     say!("scenario   {}", ep.name);
     say!("behaviour  {}  (status {:?})", p.id.behaviour.name(), p.status);
     say!("candidates {} ({} longitudinally feasible)", p.candidates, p.lon_feasible);
-    say!("total      {:.3}", p.total);
-    say!("time       prepare {:.2} ms, behaviour {:.2} ms", p.timings.prepare_us / 1e3, p.timings.behaviour_us / 1e3);
-    say!("{:<32} {:>12} {:>10} {:>12}", "sub-cost", "value", "weight", "weighted");
+    say!(
+        "trajectory {}: fit {} iterations, refinement {} ({} evaluations)",
+        t.status.name(),
+        t.fit_iterations,
+        t.iterations,
+        t.evaluations
+    );
+    say!("{:<28} {:>12} {:>12}", "", "coarse (τ*)", "refined");
+    type Metric = fn(&planner::trajectory::TrajectoryMetrics) -> f64;
+    let rows: [(&str, Metric); 6] = [
+        ("cost f (continuous)", |m| m.cost),
+        ("cost (behaviour stage)", |m| m.behaviour_cost),
+        ("mean |jerk|, m/s³", |m| m.mean_abs_jerk),
+        ("mean |lat. acc.|, m/s²", |m| m.mean_abs_lateral_acceleration),
+        ("side violation, m", |m| m.side_violation),
+        ("overlap", |m| m.overlap),
+    ];
+    for (name, f) in rows {
+        say!("{:<28} {:>12.3} {:>12.3}", name, f(&t.coarse), f(&t.refined));
+    }
+    say!(
+        "time       prepare {:.2} ms, behaviour {:.2} ms, trajectory {:.2} ms (fit {:.2}, refine {:.2})",
+        p.timings.prepare_us / 1e3,
+        p.timings.behaviour_us / 1e3,
+        t.total_us / 1e3,
+        t.fit_us / 1e3,
+        t.refine_us / 1e3
+    );
+    say!("sub-costs of the returned trajectory (behaviour-stage form):");
+    say!("{:<32} {:>12} {:>10} {:>12} {:>12}", "sub-cost", "value", "weight", "weighted", "τ* weighted");
     let b = p.id.behaviour.index();
+    let returned = planner::costs::sum_over_time(&t.tensor);
     for k in SubCost::ALL {
         let w = weights.get(b, k.index(), 0);
-        let v = p.sub_costs[k.index()];
-        if v != 0.0 {
-            say!("{:<32} {:>12.4} {:>10.3} {:>12.4}", k.name(), v, w, v * w);
+        let (v, c) = (returned[k.index()], p.sub_costs[k.index()]);
+        if v != 0.0 || c != 0.0 {
+            say!("{:<32} {:>12.4} {:>10.3} {:>12.4} {:>12.4}", k.name(), v, w, v * w, c * w);
         }
     }
     // The best of each behaviour, to see what the choice was made against.
@@ -237,16 +275,20 @@ fn demo(out: &Path, seed: u64, ngsim_files: usize, weights: &Weights) -> Result<
         }
     }
     say!(
-        "{:<34} {:<13} {:<13} {:>9} {:>8} {:>6} {:>6} {:>6} {:>8}",
+        "{:<34} {:<12} {:<12} {:>17} {:>7} {:>13} {:>13} {:>5} {:>5} {:>5} {:<17} {:>6} {:>6}",
         "scenario",
         "behaviour",
         "expected",
-        "cost",
+        "cost τ* → refined",
         "overlap",
+        "|jerk| τ*→ref",
+        "|lat a| τ*→ref",
         "L2@1s",
         "L2@2s",
         "L2@3s",
-        "plan ms"
+        "refinement",
+        "beh ms",
+        "trj ms"
     );
     for ep in &episodes {
         let o = match run(&planner, weights, ep) {
@@ -256,25 +298,30 @@ fn demo(out: &Path, seed: u64, ngsim_files: usize, weights: &Weights) -> Result<
                 continue;
             }
         };
-        let p = &o.plan;
-        let overlap = p.sub_costs[SubCost::OverlapVehicle.index()]
-            + p.sub_costs[SubCost::OverlapPedestrian.index()]
-            + p.sub_costs[SubCost::OverlapCyclist.index()];
-        let l2 = |t| {
-            ep.human.as_deref().and_then(|h| l2_at(&p.trajectory, h, t)).map_or("-".to_string(), |v| format!("{v:.2}"))
+        let (p, t) = (&o.joint.behaviour, &o.joint.trajectory);
+        let fin = if t.status.refined() { &t.refined } else { &t.coarse };
+        let l2 = |tt| {
+            ep.human.as_deref().and_then(|h| l2_at(&t.trajectory, h, tt)).map_or("-".to_string(), |v| format!("{v:.2}"))
         };
         let expected = ep.expected_behaviour.or(ep.human_behaviour).map_or("-", |b| b.name());
         say!(
-            "{:<34} {:<13} {:<13} {:>9.1} {:>8.3} {:>6} {:>6} {:>6} {:>8.2}",
+            "{:<34} {:<12} {:<12} {:>8.1} → {:>6.1} {:>7.3} {:>5.2} → {:>5.2} {:>5.2} → {:>5.2} {:>5} {:>5} {:>5} {:<17} {:>6.2} {:>6.2}",
             ep.name,
             p.id.behaviour.name(),
             expected,
-            p.total,
-            overlap,
+            t.coarse.cost,
+            fin.cost,
+            fin.overlap,
+            t.coarse.mean_abs_jerk,
+            fin.mean_abs_jerk,
+            t.coarse.mean_abs_lateral_acceleration,
+            fin.mean_abs_lateral_acceleration,
             l2(1.0),
             l2(2.0),
             l2(3.0),
-            p.timings.total_us / 1e3
+            t.status.name(),
+            (p.timings.prepare_us + p.timings.behaviour_us) / 1e3,
+            t.total_us / 1e3
         );
         let file = out.join(format!("{}.svg", ep.name.replace('/', "_")));
         picture(ep, &o, &file)?;

@@ -1,5 +1,5 @@
 //! SVG pictures of a planning cycle: road, obstacles with predictions, all candidates faintly,
-//! the chosen trajectory and the human's.
+//! the behaviour stage's choice, the refined trajectory and the human's.
 
 use std::fmt::Write;
 
@@ -9,6 +9,8 @@ pub struct Picture<'a> {
     pub snapshot: &'a Snapshot,
     pub candidates: Vec<Vec<EgoState>>,
     pub chosen: &'a [EgoState],
+    /// The trajectory stage's answer, when it ran.
+    pub refined: Option<&'a [EgoState]>,
     pub human: Option<&'a [EgoState]>,
     pub title: String,
 }
@@ -86,13 +88,19 @@ impl Picture<'_> {
             poly(&mut o, &pts, r##"fill="none" stroke="#2a9d3a" stroke-width="2.5" stroke-dasharray="8 4""##);
         }
         let pts: Vec<(f64, f64)> = self.chosen.iter().map(|p| (p.x, p.y)).collect();
-        poly(&mut o, &pts, r##"fill="none" stroke="#1f4e9e" stroke-width="3""##);
-        let poses = self.chosen.iter().map(|st| (st.x, st.y, st.theta));
+        let final_traj = self.refined.unwrap_or(self.chosen);
+        if self.refined.is_some() {
+            // τ* under the refined trajectory, lighter and dashed.
+            poly(&mut o, &pts, r##"fill="none" stroke="#7fa7e0" stroke-width="3" stroke-dasharray="10 5""##);
+        }
+        let pts: Vec<(f64, f64)> = final_traj.iter().map(|p| (p.x, p.y)).collect();
+        poly(&mut o, &pts, r##"fill="none" stroke="#1f4e9e" stroke-width="2.5""##);
+        let poses = final_traj.iter().map(|st| (st.x, st.y, st.theta));
         footprints(&mut o, &tf, poses, (s.ego_length, s.ego_width), "#1f4e9e", 0.2);
         let _ = writeln!(o, r##"<text x="10" y="20" font-size="14" fill="#222">{}</text>"##, esc(&self.title));
         let _ = writeln!(
             o,
-            r##"<text x="10" y="{}" font-size="11" fill="#555">blue: chosen · faint: all candidates · orange: obstacles and predictions · green dashed: human · grid 6 px/m</text>"##,
+            r##"<text x="10" y="{}" font-size="11" fill="#555">blue: planned (refined) · light blue dashed: behaviour stage's choice · faint: all candidates · orange: obstacles and predictions · green dashed: human · grid 6 px/m</text>"##,
             h - 10.0
         );
         o.push_str("</svg>\n");

@@ -2,14 +2,17 @@
 //! the algorithm only — no IPC, no files.
 //!
 //! ```text
-//! Snapshot ─▶ Planner::prepare ─▶ Prepared (paths, worlds, profiles) ─▶ argmin(&Weights) ─▶ BehaviourPlan
+//! Snapshot ─▶ Planner::prepare ─▶ Prepared (paths, worlds, profiles) ─▶ argmin(&Weights) ─▶ BehaviourPlan (τ*)
 //!                                                    └──────────────▶ all_costs() (for learning)
+//! BehaviourPlan ─▶ trajectory::refine (fit, L-BFGS on the same f, checks) ─▶ TrajectoryPlan
+//! Planner::plan_joint = both ─▶ JointPlan ─▶ to_wire ─▶ ipc_types::Plan
 //! ```
 
 pub mod behaviour;
 pub mod config;
 pub mod costs;
 pub mod docs;
+pub mod joint;
 pub mod path;
 pub mod poly;
 pub mod trajectory;
@@ -19,4 +22,6 @@ pub mod world;
 
 pub use behaviour::{BehaviourPlan, CandidateCosts, CandidateId, PlanError, Planner, Prepared};
 pub use config::{PlannerConfig, PruneMode};
+pub use joint::JointPlan;
+pub use trajectory::{RefineConfig, TrajectoryPlan};
 pub use weights::{TENSOR_LEN, WeightLayout, Weights, WeightsError};

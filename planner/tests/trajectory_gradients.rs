@@ -54,7 +54,7 @@ fn for_each_case(mut check: impl FnMut(&str, &Problem, &[[f64; 2]])) {
 
 /// The step for each control: jerk is O(1) m/s³, wrench O(1e-3) 1/(m·s²).
 fn step_for(j: usize) -> f64 {
-    if j % 2 == 0 { 1e-4 } else { 1e-7 }
+    if j.is_multiple_of(2) { 1e-4 } else { 1e-7 }
 }
 
 #[test]

@@ -101,13 +101,10 @@ impl<T: Real> Gradient<T> {
         self.states.clear();
         self.states.push(lift(&pb.start()));
         self.jacs.resize(n, [[c(0.0); NQ]; 7]);
-        for i in 0..n {
+        for (i, ui) in u.iter().enumerate().take(n) {
             let prev = self.states[i];
-            let next = if jacobians {
-                step_jac(&prev, &u[i], pb.dt(), &mut self.jacs[i])
-            } else {
-                step(&prev, &u[i], pb.dt())
-            };
+            let next =
+                if jacobians { step_jac(&prev, ui, pb.dt(), &mut self.jacs[i]) } else { step(&prev, ui, pb.dt()) };
             self.states.push(next);
         }
     }

@@ -621,13 +621,12 @@ impl Problem<'_> {
             for j in 0..NF {
                 let col: [f64; NF] = std::array::from_fn(|r| sink.h[r][j]);
                 let (_, gc) = chain.apply(&col);
-                for r in 0..7 {
-                    g[r][j] = gc[r];
+                for (row, v) in g.iter_mut().zip(gc) {
+                    row[j] = v;
                 }
             }
-            for r in 0..7 {
-                let (_, q) = chain.apply(&g[r]);
-                out[i - 1][r] = q;
+            for (o, row) in out[i - 1].iter_mut().zip(&g) {
+                *o = chain.apply(row).1;
             }
             pp = pc;
         }
@@ -637,9 +636,8 @@ impl Problem<'_> {
     /// Largest side-assignment violation of a state sequence, m.
     pub fn side_violation(&self, states: &[State]) -> f64 {
         let mut worst: f64 = 0.0;
-        for i in 1..=self.n.min(states.len() - 1) {
-            let pc = self.project(i, &states[i]);
-            let x = &states[i];
+        for (i, x) in states.iter().enumerate().take(self.n + 1).skip(1) {
+            let pc = self.project(i, x);
             let rel = wrap_angle(x[TH] - pc.path_theta);
             let (hlon, _, hlat, _) = extents(rel, self.world.ego_half_length, self.world.ego_half_width);
             for a in self.sides(i) {

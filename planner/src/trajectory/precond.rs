@@ -9,6 +9,9 @@
 //! pass — O(steps) instead of a dense 200 × 200 solve. L-BFGS then corrects the model with the
 //! curvature it observes, so the model only has to be roughly right (and positive definite).
 
+// Small dense kernels over fixed 7 × 7 blocks read best with explicit indices.
+#![allow(clippy::needless_range_loop)]
+
 use super::dynamics::{NQ, StepJacobian};
 
 type M7 = [[f64; 7]; 7];

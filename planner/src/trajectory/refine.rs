@@ -104,6 +104,19 @@ pub struct TrajectoryPlan {
     pub total_us: f64,
 }
 
+/// Whether every state after the first is within the vehicle's limits, moving forwards.
+pub fn within_limits(states: &[State], lim: &VehicleLimits) -> bool {
+    states[1..].iter().all(|s| {
+        s[5] <= lim.max_acceleration + 1e-9
+            && s[5] >= -lim.max_deceleration - 1e-9
+            && s[3].abs() <= lim.max_curvature + 1e-12
+            && s[6].abs() <= lim.max_curvature_rate + 1e-12
+            && (s[4] * s[4] * s[3]).abs() <= lim.max_lateral_acceleration + 1e-9
+            // No reversing: the stages plan forward motion only.
+            && s[4] >= -1e-3
+    })
+}
+
 /// Everything but the continuous cost: the behaviour stage's tensor and the summaries.
 fn measure(
     prepared: &Prepared,
@@ -133,15 +146,7 @@ fn measure(
     let dt = pb.dt;
     let jerk = states.windows(2).map(|w| ((w[1][5] - w[0][5]) / dt).abs()).sum::<f64>() / n;
     let lat = states[1..].iter().map(|s| (s[4] * s[4] * s[3]).abs()).sum::<f64>() / n;
-    let within = states[1..].iter().all(|s| {
-        s[5] <= lim.max_acceleration + 1e-9
-            && s[5] >= -lim.max_deceleration - 1e-9
-            && s[3].abs() <= lim.max_curvature + 1e-12
-            && s[6].abs() <= lim.max_curvature_rate + 1e-12
-            && (s[4] * s[4] * s[3]).abs() <= lim.max_lateral_acceleration + 1e-9
-            // No reversing: the stages plan forward motion only.
-            && s[4] >= -1e-3
-    });
+    let within = within_limits(states, lim);
     let m = TrajectoryMetrics {
         cost: weights.dot(b.index(), &cont),
         behaviour_cost: weights.dot(b.index(), &tensor),
@@ -251,12 +256,17 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         deadline: opt_deadline,
         ..lbfgs::Options::default()
     };
+    ws.rollout(&pb, &coarse_controls, false);
+    let fit_barrier = within_limits(&ws.states, &pcfg.limits);
     let fitted = if opt_deadline.is_none_or(|d| Instant::now() < d) {
         lbfgs::minimize(
             flatten(&coarse_controls),
             None,
             |q, o| fit_pre.apply(q, o),
-            |x, g| ws.value_grad(&fit, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0),
+            |x, g| {
+                let f = ws.value_grad(&fit, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0);
+                if fit_barrier && !within_limits(&ws.states, &pcfg.limits) { f64::INFINITY } else { f }
+            },
             &fit_opts,
             &mut lbfgs::Memory::default(),
         )
@@ -277,6 +287,9 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     if fitted.stop != Stop::Deadline || fitted.iterations > 0 {
         let mut x = fitted.x.clone();
         let mut known = None;
+        ws.rollout(&pb, x.as_chunks::<2>().0, false);
+        // The barrier needs a drivable start; without one the final check decides.
+        let barrier = within_limits(&ws.states, &pcfg.limits);
         let mut mem = lbfgs::Memory::default();
         let mut f_prev = f64::INFINITY;
         let mut f_start = None;
@@ -303,7 +316,12 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
                 x,
                 known.take(),
                 |q, o| pre.apply(q, o),
-                |x, g| ws.value_grad(&pb, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0),
+                |x, g| {
+                    let f = ws.value_grad(&pb, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0);
+                    // Outside the limits f is +∞ (an extreme barrier): the line search backs off,
+                    // so every accepted iterate is drivable.
+                    if barrier && !within_limits(&ws.states, &pcfg.limits) { f64::INFINITY } else { f }
+                },
                 &opts,
                 &mut mem,
             );
