@@ -97,7 +97,7 @@ sub_costs! {
     CostToGo = 16, "cost_to_go", Speed, "(m/s^2)^2", "III-F Cost-to-go",
         "Squared violation of a comfortable deceleration by the deceleration needed for upcoming speed limits.", "max(0, max_zones (v² − v_z²)/2(s_z − s_front) − a_ctg)²";
     SpeedLimit = 17, "speed_limit", Speed, "(m/s)^2", "III-G Speed limit",
-        "Squared excess of speed over the limit of the lane the SDV occupies.", "max(0, v − v_lim(lane(d), s))²";
+        "Squared excess of speed over the limit of the lane the SDV occupies, or below zero (the SDV does not reverse).", "max(0, v − v_lim(lane(d), s))² + 10⁴·max(0, −v)²";
     Progress = 18, "progress", Speed, "m (negative: a reward)", "III-H Progress",
         "Distance travelled along the driving path, negated so that lower cost is more progress.", "−(s_t − s_{t−1})/Δt";
     Jerk = 19, "jerk", Dynamics, "(m/s^3)^2", "III-I Dynamics",

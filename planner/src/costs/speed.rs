@@ -6,6 +6,10 @@ use super::{Sink, Step, viol2};
 use crate::config::CostParams;
 use crate::world::{BehaviourWorld, LaneView};
 
+/// How much more a m/s of reversing costs than a m/s over the limit: the stages plan forward
+/// motion, and the trajectory stage must not creep backwards at a stop.
+pub const REVERSING: f64 = 1e4;
+
 /// Speed limit and cost-to-go in `lane`, the lane the SDV occupies at this step.
 #[inline(always)]
 pub fn add(step: &Step, lane: &LaneView, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
@@ -22,7 +26,7 @@ pub fn add(step: &Step, lane: &LaneView, w: &BehaviourWorld, p: &CostParams, acc
             worst = worst.max(needed - p.cost_to_go_deceleration);
         }
     }
-    acc.add(SpeedLimit, viol2(step.v - limit_here));
+    acc.add(SpeedLimit, viol2(step.v - limit_here) + REVERSING * viol2(-step.v));
     acc.add(CostToGo, viol2(worst));
 }
 

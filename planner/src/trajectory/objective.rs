@@ -496,10 +496,11 @@ impl<'p> Problem<'p> {
                 }
             }
         }
-        if limit_here.is_finite() {
-            let (v2, dv) = viol2(v - limit_here);
-            sink.add(SpeedLimit, v2, &[(feat::V, dv)]);
-        }
+        // Bounded to [0, limit]: reversing is a violation too.
+        let (v2, dv) = if limit_here.is_finite() { viol2(v - limit_here) } else { (zero, zero) };
+        let (r2, dr) = viol2(-v);
+        let rev = crate::costs::speed::REVERSING;
+        sink.add(SpeedLimit, v2 + r2 * rev, &[(feat::V, dv - dr * rev)]);
         if let Some((excess, dv_, ds_)) = worst {
             let (v2, dv) = viol2(excess);
             sink.add(CostToGo, v2, &[(feat::V, dv * dv_), (feat::S, dv * ds_)]);

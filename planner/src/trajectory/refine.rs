@@ -44,6 +44,8 @@ pub struct RefineConfig {
     pub lambda_theta: f64,
     /// Weight of the dynamics sub-costs in the fitter, relative to the behaviour's weights.
     pub lambda_dynamics: f64,
+    /// Treat states beyond the vehicle's limits as infinitely costly during refinement.
+    pub barrier: bool,
     /// Largest violation of a side assignment accepted beyond `τ*`'s own, m.
     pub side_tolerance: f64,
 }
@@ -62,6 +64,7 @@ impl Default for RefineConfig {
             lambda_theta: 10.0,
             lambda_dynamics: 0.01,
             side_tolerance: 0.05,
+            barrier: true,
         }
     }
 }
@@ -106,6 +109,22 @@ pub struct TrajectoryPlan {
 
 /// Whether every state after the first is within the vehicle's limits, moving forwards.
 pub fn within_limits(states: &[State], lim: &VehicleLimits) -> bool {
+    if std::env::var("TMP_LIM").is_ok() {
+        for (i, s) in states.iter().enumerate().skip(1) {
+            let bad = [
+                s[5] > lim.max_acceleration + 1e-9,
+                s[5] < -lim.max_deceleration - 1e-9,
+                s[3].abs() > lim.max_curvature + 1e-12,
+                s[6].abs() > lim.max_curvature_rate + 1e-12,
+                (s[4] * s[4] * s[3]).abs() > lim.max_lateral_acceleration + 1e-9,
+                s[4] < -1e-3,
+            ];
+            if bad.iter().any(|b| *b) {
+                eprintln!("limit at step {i}: {bad:?} {s:?}");
+                break;
+            }
+        }
+    }
     states[1..].iter().all(|s| {
         s[5] <= lim.max_acceleration + 1e-9
             && s[5] >= -lim.max_deceleration - 1e-9
@@ -257,16 +276,13 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         ..lbfgs::Options::default()
     };
     ws.rollout(&pb, &coarse_controls, false);
-    let fit_barrier = within_limits(&ws.states, &pcfg.limits);
+    let coarse_drivable = within_limits(&ws.states, &pcfg.limits);
     let fitted = if opt_deadline.is_none_or(|d| Instant::now() < d) {
         lbfgs::minimize(
             flatten(&coarse_controls),
             None,
             |q, o| fit_pre.apply(q, o),
-            |x, g| {
-                let f = ws.value_grad(&fit, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0);
-                if fit_barrier && !within_limits(&ws.states, &pcfg.limits) { f64::INFINITY } else { f }
-            },
+            |x, g| ws.value_grad(&fit, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0),
             &fit_opts,
             &mut lbfgs::Memory::default(),
         )
@@ -288,8 +304,13 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         let mut x = fitted.x.clone();
         let mut known = None;
         ws.rollout(&pb, x.as_chunks::<2>().0, false);
-        // The barrier needs a drivable start; without one the final check decides.
-        let barrier = within_limits(&ws.states, &pcfg.limits);
+        // The barrier needs a drivable start: the fit if it is, else τ*'s own controls if they
+        // are; without one the final check decides.
+        let mut barrier = cfg.barrier && within_limits(&ws.states, &pcfg.limits);
+        if cfg.barrier && !barrier && coarse_drivable {
+            x = flatten(&coarse_controls);
+            barrier = true;
+        }
         let mut mem = lbfgs::Memory::default();
         let mut f_prev = f64::INFINITY;
         let mut f_start = None;
