@@ -177,22 +177,10 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
         percentile(v, 0.5)
     };
     let run = |budget: Option<f64>, n: usize| {
-        let mut rc = RefineConfig {
+        let rc = RefineConfig {
             budget: budget.map(|b| std::time::Duration::from_secs_f64(b / 1e3)),
             ..RefineConfig::default()
         };
-        if let Ok(v) = std::env::var("TMP_REL") {
-            rc.relinearize = v.parse().unwrap_or(10);
-        }
-        if let Ok(v) = std::env::var("TMP_WG") {
-            rc.window_gain = v.parse().unwrap_or(1e-3);
-        }
-        if let Ok(v) = std::env::var("TMP_FIT") {
-            rc.fit_iterations = v.parse().unwrap_or(10);
-        }
-        if let Ok(v) = std::env::var("TMP_MEM") {
-            rc.memory = v.parse().unwrap_or(8);
-        }
         let (mut wall, mut fit, mut refine_ms, mut its, mut evs, mut drop) =
             (vec![], vec![], vec![], vec![], vec![], vec![]);
         let mut statuses = std::collections::BTreeMap::new();

@@ -56,10 +56,13 @@ pub enum RefinementStatus {
     /// The refined trajectory overlapped an obstacle that `τ*` did not, or left its side by more
     /// than the tolerance: `τ*` is returned.
     RejectedObstacle = 7,
+    /// The last iterate failed a check, an earlier iterate of the refinement passed them all and
+    /// is returned.
+    EarlierIterate = 8,
 }
 
 impl RefinementStatus {
-    pub const ALL: [RefinementStatus; 8] = [
+    pub const ALL: [RefinementStatus; 9] = [
         RefinementStatus::NotRun,
         RefinementStatus::Converged,
         RefinementStatus::Budget,
@@ -68,6 +71,7 @@ impl RefinementStatus {
         RefinementStatus::RejectedCost,
         RefinementStatus::RejectedLimits,
         RefinementStatus::RejectedObstacle,
+        RefinementStatus::EarlierIterate,
     ];
 
     pub fn from_code(value: u8) -> Result<Self, UnknownCode> {
@@ -76,7 +80,7 @@ impl RefinementStatus {
 
     /// Whether the returned trajectory is the refined one (not `τ*`).
     pub fn refined(self) -> bool {
-        matches!(self, Self::Converged | Self::Budget | Self::MaxIterations | Self::Stalled)
+        matches!(self, Self::Converged | Self::Budget | Self::MaxIterations | Self::Stalled | Self::EarlierIterate)
     }
 
     pub fn name(self) -> &'static str {
@@ -89,6 +93,7 @@ impl RefinementStatus {
             Self::RejectedCost => "rejected_cost",
             Self::RejectedLimits => "rejected_limits",
             Self::RejectedObstacle => "rejected_obstacle",
+            Self::EarlierIterate => "earlier_iterate",
         }
     }
 }

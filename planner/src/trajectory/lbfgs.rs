@@ -223,9 +223,6 @@ pub fn minimize(
             *stored = (*stored + 1).min(m);
         }
         let decrease = f - ft;
-        if std::env::var("LBFGS_TRACE").is_ok() {
-            eprintln!("  it {iter} f {ft:.6} step {step:.3e} dec {decrease:.3e}");
-        }
         std::mem::swap(&mut x, &mut xt);
         std::mem::swap(&mut g, &mut gt);
         f = ft;

@@ -109,22 +109,6 @@ pub struct TrajectoryPlan {
 
 /// Whether every state after the first is within the vehicle's limits, moving forwards.
 pub fn within_limits(states: &[State], lim: &VehicleLimits) -> bool {
-    if std::env::var("TMP_LIM").is_ok() {
-        for (i, s) in states.iter().enumerate().skip(1) {
-            let bad = [
-                s[5] > lim.max_acceleration + 1e-9,
-                s[5] < -lim.max_deceleration - 1e-9,
-                s[3].abs() > lim.max_curvature + 1e-12,
-                s[6].abs() > lim.max_curvature_rate + 1e-12,
-                (s[4] * s[4] * s[3]).abs() > lim.max_lateral_acceleration + 1e-9,
-                s[4] < -1e-3,
-            ];
-            if bad.iter().any(|b| *b) {
-                eprintln!("limit at step {i}: {bad:?} {s:?}");
-                break;
-            }
-        }
-    }
     states[1..].iter().all(|s| {
         s[5] <= lim.max_acceleration + 1e-9
             && s[5] >= -lim.max_deceleration - 1e-9
@@ -135,6 +119,9 @@ pub fn within_limits(states: &[State], lim: &VehicleLimits) -> bool {
             && s[4] >= -1e-3
     })
 }
+
+/// Most iterates the final checks try before falling back to `τ*`.
+const MAX_CHECKS: usize = 3;
 
 /// Everything but the continuous cost: the behaviour stage's tensor and the summaries.
 fn measure(
@@ -252,8 +239,9 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     let (coarse, coarse_tensor) =
         measure(prepared, plan, weights, &pb, &coarse_states, Some(&plan.tensor), &pcfg.limits);
     let setup = t0.elapsed();
-    // The final checks cost about as much as the set-up: keep that much back from the optimiser.
-    let opt_deadline = deadline.map(|d| d.checked_sub(setup + setup / 2).unwrap_or(t0));
+    // A check of an iterate costs about as much as the set-up: keep back enough for the final
+    // iterate's and one fallback's.
+    let opt_deadline = deadline.map(|d| d.checked_sub(setup * 5 / 2).unwrap_or(t0));
     let mut ws = Gradient::<f64>::new();
     // Linearise the dynamics once, along the finite-difference controls' rollout.
     ws.rollout(&pb, &coarse_controls, true);
@@ -297,6 +285,8 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     // every `relinearize` iterations; the curvature pairs carry over. Close to Gauss–Newton
     // where the model is good, quasi-Newton where it is not.
     let t_ref = Instant::now();
+    // Iterates the checks may fall back to, oldest first; the fit's result is the first.
+    let mut checkpoints: Vec<Vec<f64>> = vec![fitted.x.clone()];
     let mut out = fitted.clone();
     out.iterations = 0;
     out.evaluations = 0;
@@ -353,6 +343,9 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             out.iterations += o.iterations;
             out.evaluations += o.evaluations;
             x = o.x;
+            if o.iterations > 0 {
+                checkpoints.push(x.clone());
+            }
             out.f = o.f;
             known = Some((o.f, o.g));
             let done = match o.stop {
@@ -379,30 +372,54 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     }
     let refine_us = t_ref.elapsed().as_secs_f64() * 1e6;
 
-    let controls = unflatten(&out.x);
-    ws.rollout(&pb, &controls, false);
-    let states = ws.states.clone();
-    let (refined, tensor) = measure(prepared, plan, weights, &pb, &states, None, &pcfg.limits);
-    let status = if !refined.within_limits {
-        RefinementStatus::RejectedLimits
-    } else if refined.overlap > coarse.overlap
-        || refined.side_violation > coarse.side_violation.max(0.0) + cfg.side_tolerance
-    {
-        RefinementStatus::RejectedObstacle
-    } else if refined.cost > coarse.cost || refined.behaviour_cost > coarse.behaviour_cost {
-        RefinementStatus::RejectedCost
-    } else {
-        match out.stop {
-            Stop::Converged => RefinementStatus::Converged,
-            Stop::Deadline => RefinementStatus::Budget,
-            Stop::MaxIterations => RefinementStatus::MaxIterations,
-            Stop::LineSearch => RefinementStatus::Stalled,
-        }
+    // The checks, on the final iterate first and then on earlier window ends (each no worse
+    // than the one before it), so that a late iterate that fails still leaves a refinement.
+    let reached = match out.stop {
+        Stop::Converged => RefinementStatus::Converged,
+        Stop::Deadline => RefinementStatus::Budget,
+        Stop::MaxIterations => RefinementStatus::MaxIterations,
+        Stop::LineSearch => RefinementStatus::Stalled,
     };
-    let (trajectory, controls, tensor) = if status.refined() {
-        (states.iter().map(dynamics::ego_of).collect(), controls, tensor)
-    } else {
-        (plan.trajectory.clone(), coarse_controls, coarse_tensor)
+    if checkpoints.last().is_none_or(|c| *c != out.x) {
+        checkpoints.push(out.x.clone());
+    }
+    let mut verdict: Option<(RefinementStatus, TrajectoryMetrics)> = None;
+    let mut chosen = None;
+    let mut check_time = Duration::ZERO;
+    for (n, x) in checkpoints.iter().rev().take(MAX_CHECKS).enumerate() {
+        if verdict.is_some() && deadline.is_some_and(|d| Instant::now() + check_time > d) {
+            break;
+        }
+        let t_check = Instant::now();
+        let controls = unflatten(x);
+        ws.rollout(&pb, &controls, false);
+        let states = ws.states.clone();
+        let (m, tensor) = measure(prepared, plan, weights, &pb, &states, None, &pcfg.limits);
+        check_time = check_time.max(t_check.elapsed());
+        let status = if !m.within_limits {
+            RefinementStatus::RejectedLimits
+        } else if m.overlap > coarse.overlap || m.side_violation > coarse.side_violation.max(0.0) + cfg.side_tolerance {
+            RefinementStatus::RejectedObstacle
+        } else if m.cost > coarse.cost || m.behaviour_cost > coarse.behaviour_cost {
+            RefinementStatus::RejectedCost
+        } else if n == 0 {
+            reached
+        } else {
+            RefinementStatus::EarlierIterate
+        };
+        if verdict.is_none() {
+            verdict = Some((status, m));
+        }
+        if status.refined() {
+            verdict = Some((status, m));
+            chosen = Some((states, controls, tensor));
+            break;
+        }
+    }
+    let (status, refined) = verdict.unwrap_or((RefinementStatus::NotRun, TrajectoryMetrics::default()));
+    let (trajectory, controls, tensor) = match chosen {
+        Some((states, controls, tensor)) => (states.iter().map(dynamics::ego_of).collect(), controls, tensor),
+        None => (plan.trajectory.clone(), coarse_controls, coarse_tensor),
     };
     TrajectoryPlan {
         trajectory,
