@@ -169,18 +169,25 @@ fn measure(
 /// Gauss–Newton Hessian `gn` of the step's state terms along the start of refinement, plus the
 /// difference terms on what they mostly act on — jerk and wrench (the controls) and lateral
 /// jerk (`≈ v²κ̇`) — from the behaviour's weights (× dt) at `τ*`'s speed.
-fn refine_model(pb: &Problem, reference: &[State], gn: &[[[f64; 7]; 7]], i: usize) -> StepModel {
+fn refine_model(pb: &Problem, at: &[State], gn: &[[[f64; 7]; 7]], i: usize) -> StepModel {
     use SubCost::*;
     let w = pb.step_weights(i);
     let wk = |k: SubCost| w[k.index()];
-    let x = &reference[i.min(reference.len() - 1)];
+    let x = &at[i.min(at.len() - 1)];
+    let xp = &at[i.saturating_sub(1).min(at.len() - 1)];
     let v4 = x[4].powi(4);
     let mut q = gn.get(i.wrapping_sub(1)).copied().unwrap_or([[0.0; 7]; 7]);
     for (r, row) in q.iter_mut().enumerate() {
         row[r] += 1e-6;
     }
-    q[6][6] += 2.0 * wk(LateralJerk) * v4;
-    StepModel { q, r: [2.0 * wk(Jerk) + 1e-6, 2.0 * wk(Wrench) + 1e-6] }
+    let p = pb.costs;
+    // Comfort-limit violations active at the linearisation point add their curvature too.
+    let jerk = (x[5] - xp[5]) / pb.dt;
+    let lat_jerk = (x[4] * x[4] * x[3] - xp[4] * xp[4] * xp[3]) / pb.dt;
+    let jv = if jerk.abs() > p.comfort_jerk { wk(JerkViolation) } else { 0.0 };
+    let ljv = if lat_jerk.abs() > p.comfort_lateral_jerk { wk(LateralJerkViolation) } else { 0.0 };
+    q[6][6] += 2.0 * (wk(LateralJerk) + ljv) * v4;
+    StepModel { q, r: [2.0 * (wk(Jerk) + jv) + 1e-6, 2.0 * wk(Wrench) + 1e-6] }
 }
 
 /// The fitter's model: its position and heading terms exactly, plus its share of the dynamics.
@@ -314,7 +321,8 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             let t_pre = Instant::now();
             ws.rollout(&pb, x.as_chunks::<2>().0, true);
             let gn = pb.gauss_newton(&ws.states);
-            let mut pre = Riccati::new(ws.jacobians(), |i| refine_model(&pb, &coarse_states, &gn, i));
+            let at = ws.states.clone();
+            let mut pre = Riccati::new(ws.jacobians(), |i| refine_model(&pb, &at, &gn, i));
             rebuild = rebuild.max(t_pre.elapsed());
             let left = cfg.max_iterations - out.iterations;
             let opts = lbfgs::Options {
