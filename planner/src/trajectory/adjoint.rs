@@ -13,7 +13,7 @@
 
 use ipc_types::{NUM_SUB_COSTS, NUM_TIME_BUCKETS};
 
-use super::dynamics::{NQ, StepJacobian, step, step_jac};
+use super::dynamics::{NQ, StepJacobian, TH, step_trig};
 use super::frenet::Projection;
 use super::objective::{PerSubCost, Problem, Weighted, feat};
 use super::real::{Dual64, Real, c, lift};
@@ -101,10 +101,12 @@ impl<T: Real> Gradient<T> {
         self.states.clear();
         self.states.push(lift(&pb.start()));
         self.jacs.resize(n, [[c(0.0); NQ]; 7]);
+        let mut trig = self.states[0][TH].sin_cos();
         for (i, ui) in u.iter().enumerate().take(n) {
             let prev = self.states[i];
-            let next =
-                if jacobians { step_jac(&prev, ui, pb.dt(), &mut self.jacs[i]) } else { step(&prev, ui, pb.dt()) };
+            let jac = if jacobians { Some(&mut self.jacs[i]) } else { None };
+            let next;
+            (next, trig) = step_trig(&prev, ui, pb.dt(), jac, trig);
             self.states.push(next);
         }
     }

@@ -82,21 +82,39 @@ fn heading<T: Real>(s: &[T; 7], u: &[T; 2], m: &[f64; 5], grad: bool) -> (T, [T;
 
 /// One step of the dynamics.
 pub fn step<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64) -> [T; 7] {
-    step_impl(s, u, dt, None)
+    step_impl(s, u, dt, None, s[TH].sin_cos()).0
 }
 
 /// One step of the dynamics and its Jacobian (exact: it differentiates the quadrature too).
 pub fn step_jac<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64, jac: &mut StepJacobian<T>) -> [T; 7] {
-    step_impl(s, u, dt, Some(jac))
+    step_impl(s, u, dt, Some(jac), s[TH].sin_cos()).0
+}
+
+/// [`step`] or [`step_jac`] given `(sin θ, cos θ)` of `s`; also returns those of the result
+/// (rotated by the step's small turn, so a rollout needs no trigonometric call per step).
+#[inline]
+pub fn step_trig<T: Real>(
+    s: &[T; 7],
+    u: &[T; 2],
+    dt: f64,
+    jac: Option<&mut StepJacobian<T>>,
+    trig: (T, T),
+) -> ([T; 7], (T, T)) {
+    step_impl(s, u, dt, jac, trig)
 }
 
 #[inline(always)]
-fn step_impl<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64, jac: Option<&mut StepJacobian<T>>) -> [T; 7] {
+fn step_impl<T: Real>(
+    s: &[T; 7],
+    u: &[T; 2],
+    dt: f64,
+    jac: Option<&mut StepJacobian<T>>,
+    (s0, c0): (T, T),
+) -> ([T; 7], (T, T)) {
     let zero = c::<T>(0.0);
     let [x, y, th0, k, v, a, kd] = *s;
     let [j, w] = *u;
     let grad = jac.is_some();
-    let (s0, c0) = th0.sin_cos();
     let cs = [v, a, j * 0.5];
     let ds = [k, kd, w * 0.5];
     let (mut dx, mut dy) = (zero, zero);
@@ -165,8 +183,18 @@ fn step_impl<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64, jac: Option<&mut StepJaco
         jac[KD][KD] = c(1.0);
         jac[KD][8] = c(dt);
     }
-    let _ = th0;
-    [x + dx, y + dy, th1, k + kd * dt + w * (dt * dt * 0.5), v + a * dt + j * (dt * dt * 0.5), a + j * dt, kd + w * dt]
+    let (st, ct) = small_sin_cos(th1 - th0);
+    let trig = (s0 * ct + c0 * st, c0 * ct - s0 * st);
+    let next = [
+        x + dx,
+        y + dy,
+        th1,
+        k + kd * dt + w * (dt * dt * 0.5),
+        v + a * dt + j * (dt * dt * 0.5),
+        a + j * dt,
+        kd + w * dt,
+    ];
+    (next, trig)
 }
 
 /// The states from `s0` under `controls`, `s0` first.

@@ -60,9 +60,10 @@ pub fn project<T: Real>(path: &ReferencePath, x: T, y: T, hint: f64) -> Projecti
     let (xr, yr) = (x.val(), y.val());
     // Step along circles until the foot point lies on the arc the base point is on; the closed
     // form below is then exact.
-    let h = path.spacing();
-    let last = (path.length() / h).round();
-    let segment = |s: f64| if s < 0.0 { -1.0 } else { (s / h).floor().min(last) };
+    let inv_h = 1.0 / path.spacing();
+    let last = (path.length() * inv_h).round() as i64;
+    // Truncation is the floor for s ≥ 0; before the path it extends straight (one segment).
+    let segment = |s: f64| if s < 0.0 { -1 } else { ((s * inv_h) as i64).min(last) };
     let mut s0 = hint;
     let mut p = path.eval(s0);
     let mut settled = false;

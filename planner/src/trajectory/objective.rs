@@ -158,6 +158,8 @@ pub struct Weighted<'w, T> {
     pub feat: [T; NF],
 }
 
+/// Callers skip terms that are exactly zero with zero partials (inactive violations): adding them
+/// changes nothing in any sink.
 impl<T: Real> Sink<T> for Weighted<'_, T> {
     #[inline(always)]
     fn add(&mut self, k: SubCost, value: T, partials: &[(usize, T)]) {
@@ -390,7 +392,7 @@ impl<'p> Problem<'p> {
         let (vpos, dvpos) = if v.val() > 0.0 { (v, 1.0) } else { (zero, 0.0) };
 
         // Obstacles: side violations (overlap slots) and safety distance.
-        let (sin_th, cos_th) = x[TH].sin_cos();
+        let mut trig = None;
         for a in self.sides(i) {
             let e = &w.entries[a.entry as usize];
             let (viol, parts): (T, [(usize, T); 2]) = match a.side {
@@ -415,7 +417,7 @@ impl<'p> Problem<'p> {
             if cx * cx + cy * cy > r * r {
                 continue;
             }
-            let (sn, cs) = (sin_th, cos_th);
+            let (sn, cs) = *trig.get_or_insert_with(|| x[TH].sin_cos());
             let mut best: Option<(T, T, T, f64)> = None;
             for &o in &self.discs.offsets[..self.discs.count] {
                 let (dist, gx, gy) = box_distance(x[X] + cs * o, x[Y] + sn * o, e);
@@ -440,9 +442,13 @@ impl<'p> Problem<'p> {
         // Path: distance to it and the corridor boundaries.
         sink.add(DrivingPath, d * d, &[(feat::D, d * 2.0)]);
         let (v2, dv) = viol2(d + hlat - (w.corridor_left - p.lane_boundary_margin));
-        sink.add(LaneBoundaryLeft, v2, &[(feat::D, dv), (feat::REL, dv * dhlat)]);
+        if v2.val() > 0.0 {
+            sink.add(LaneBoundaryLeft, v2, &[(feat::D, dv), (feat::REL, dv * dhlat)]);
+        }
         let (v2, dv) = viol2(c::<T>(w.corridor_right + p.lane_boundary_margin) - (d - hlat));
-        sink.add(LaneBoundaryRight, v2, &[(feat::D, -dv), (feat::REL, dv * dhlat)]);
+        if v2.val() > 0.0 {
+            sink.add(LaneBoundaryRight, v2, &[(feat::D, -dv), (feat::REL, dv * dhlat)]);
+        }
 
         // Headway.
         let own = vpos * vpos / (2.0 * p.headway_ego_brake) + vpos * p.headway_reaction_time + p.headway_min_gap;
@@ -468,14 +474,18 @@ impl<'p> Problem<'p> {
             hv += lw * pv * (down * dvpos * 2.0);
             hd += pv * viol * dlw * (-sd);
         }
-        sink.add(Headway, hw, &[(feat::S, hs), (feat::V, hv), (feat::D, hd)]);
+        if hw.val() > 0.0 {
+            sink.add(Headway, hw, &[(feat::S, hs), (feat::V, hv), (feat::D, hd)]);
+        }
 
         // Route.
         let lane = w.occupied(d.val());
         sink.add(RouteLaneChanges, c(lane.route_changes), &[]);
         if let Some(end) = lane.end_s {
             let (v2, dv) = viol2(c::<T>(p.lane_end_threshold - end + w.ego_half_length) + s);
-            sink.add(RouteLaneEnd, v2, &[(feat::S, dv)]);
+            if v2.val() > 0.0 {
+                sink.add(RouteLaneEnd, v2, &[(feat::S, dv)]);
+            }
         }
 
         // Speed limit and cost-to-go.
@@ -500,7 +510,9 @@ impl<'p> Problem<'p> {
         let (v2, dv) = if limit_here.is_finite() { viol2(v - limit_here) } else { (zero, zero) };
         let (r2, dr) = viol2(-v);
         let rev = crate::costs::speed::REVERSING;
-        sink.add(SpeedLimit, v2 + r2 * rev, &[(feat::V, dv - dr * rev)]);
+        if v2.val() > 0.0 || r2.val() > 0.0 {
+            sink.add(SpeedLimit, v2 + r2 * rev, &[(feat::V, dv - dr * rev)]);
+        }
         if let Some((excess, dv_, ds_)) = worst {
             let (v2, dv) = viol2(excess);
             sink.add(CostToGo, v2, &[(feat::V, dv * dv_), (feat::S, dv * ds_)]);
@@ -513,7 +525,9 @@ impl<'p> Problem<'p> {
         for y in &w.yields {
             if mask_get(&y.active, i) {
                 let (v2, dv) = viol2(front - y.s_stop);
-                sink.add(y.kind, v2 * y.probability, &[(feat::S, dv * y.probability)]);
+                if v2.val() > 0.0 {
+                    sink.add(y.kind, v2 * y.probability, &[(feat::S, dv * y.probability)]);
+                }
             }
         }
 
@@ -533,7 +547,9 @@ pub fn dynamics_terms<T: Real>(p: &CostParams, dt: f64, xp: &[T; 7], x: &[T; 7],
     sink.add(Jerk, jerk * jerk, &[(feat::A, jerk * (2.0 * inv)), (feat::AP, jerk * (-2.0 * inv))]);
     let (aj, sj) = abs(jerk);
     let (v2, dv) = viol2(aj - p.comfort_jerk);
-    sink.add(JerkViolation, v2, &[(feat::A, dv * (sj * inv)), (feat::AP, dv * (-sj * inv))]);
+    if v2.val() > 0.0 {
+        sink.add(JerkViolation, v2, &[(feat::A, dv * (sj * inv)), (feat::AP, dv * (-sj * inv))]);
+    }
     let a = x[A];
     sink.add(Acceleration, a * a, &[(feat::A, a * 2.0)]);
     let (v2, dv) = if a.val() >= 0.0 {
@@ -542,13 +558,17 @@ pub fn dynamics_terms<T: Real>(p: &CostParams, dt: f64, xp: &[T; 7], x: &[T; 7],
         let (v2, dv) = viol2(-a - p.comfort_deceleration);
         (v2, -dv)
     };
-    sink.add(AccelerationViolation, v2, &[(feat::A, dv)]);
+    if v2.val() > 0.0 {
+        sink.add(AccelerationViolation, v2, &[(feat::A, dv)]);
+    }
     let lat = v * v * x[K];
     let (lat_v, lat_k) = (v * x[K] * 2.0, v * v);
     sink.add(LateralAcceleration, lat * lat, &[(feat::V, lat * lat_v * 2.0), (feat::K, lat * lat_k * 2.0)]);
     let (al, sl) = abs(lat);
     let (v2, dv) = viol2(al - p.comfort_lateral_acceleration);
-    sink.add(LateralAccelerationViolation, v2, &[(feat::V, dv * lat_v * sl), (feat::K, dv * lat_k * sl)]);
+    if v2.val() > 0.0 {
+        sink.add(LateralAccelerationViolation, v2, &[(feat::V, dv * lat_v * sl), (feat::K, dv * lat_k * sl)]);
+    }
     let lat_prev = xp[V] * xp[V] * xp[K];
     let lj = (lat - lat_prev) * inv;
     let g = lj * (2.0 * inv);
@@ -556,7 +576,9 @@ pub fn dynamics_terms<T: Real>(p: &CostParams, dt: f64, xp: &[T; 7], x: &[T; 7],
     let (alj, slj) = abs(lj);
     let (v2, dv) = viol2(alj - p.comfort_lateral_jerk);
     let g = dv * (slj * inv);
-    sink.add(LateralJerkViolation, v2, &[(feat::V, g * lat_v), (feat::K, g * lat_k), (feat::LP, -g)]);
+    if v2.val() > 0.0 {
+        sink.add(LateralJerkViolation, v2, &[(feat::V, g * lat_v), (feat::K, g * lat_k), (feat::LP, -g)]);
+    }
     let k = x[K];
     sink.add(Curvature, k * k, &[(feat::K, k * 2.0)]);
     let kd = x[KD];

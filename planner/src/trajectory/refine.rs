@@ -54,7 +54,7 @@ impl Default for RefineConfig {
     fn default() -> Self {
         RefineConfig {
             budget: None,
-            fit_iterations: 10,
+            fit_iterations: 3,
             max_iterations: 150,
             memory: 8,
             relinearize: 10,
@@ -233,7 +233,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             tensor: plan.tensor.clone(),
             coarse: TrajectoryMetrics::default(),
             refined: TrajectoryMetrics::default(),
-            fit_iterations: 0,
+            fit_iterations: 3,
             iterations: 0,
             evaluations: 0,
             setup_us: 0.0,
