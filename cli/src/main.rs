@@ -53,6 +53,9 @@ enum Command {
         out: PathBuf,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Synthetic seeds to run, from `--seed` on.
+        #[arg(long, default_value_t = 1)]
+        seeds: u64,
         /// NGSIM files to sample (two episodes each).
         #[arg(long, default_value_t = 4)]
         ngsim_files: usize,
@@ -74,8 +77,8 @@ fn main() -> ExitCode {
         Command::Plan { scenario, seed, episode, svg, weights } => {
             load_weights(weights.as_deref()).and_then(|w| plan(&scenario, seed, episode, svg.as_deref(), &w))
         }
-        Command::Demo { out, seed, ngsim_files, weights } => {
-            load_weights(weights.as_deref()).and_then(|w| demo(&out, seed, ngsim_files, &w))
+        Command::Demo { out, seed, seeds, ngsim_files, weights } => {
+            load_weights(weights.as_deref()).and_then(|w| demo(&out, seed..seed + seeds.max(1), ngsim_files, &w))
         }
         Command::Weights => {
             say!("{}", Weights::hand_set().to_json());
@@ -262,9 +265,22 @@ fn l2_at(plan: &[EgoState], human: &[EgoState], t: f64) -> Option<f64> {
     Some((a.x - b.x).hypot(a.y - b.y))
 }
 
-fn demo(out: &Path, seed: u64, ngsim_files: usize, weights: &Weights) -> Result<(), String> {
+/// Per scenario family: what the trajectory stage did, summed for the closing table.
+#[derive(Default)]
+struct FamilyStats {
+    episodes: usize,
+    refined: usize,
+    cost: [f64; 2],
+    jerk: [f64; 2],
+    lat: [f64; 2],
+    worst_side: f64,
+    new_overlaps: usize,
+    trajectory_ms: Vec<f64>,
+}
+
+fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &Weights) -> Result<(), String> {
     let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
-    let mut episodes = synthetic::suite(seed);
+    let mut episodes: Vec<Episode> = seeds.flat_map(synthetic::suite).collect();
     for f in scenarios::ngsim_files().iter().take(ngsim_files) {
         match commonroad::load(f) {
             Ok(eps) => {
@@ -290,6 +306,7 @@ fn demo(out: &Path, seed: u64, ngsim_files: usize, weights: &Weights) -> Result<
         "beh ms",
         "trj ms"
     );
+    let mut stats: Vec<(String, FamilyStats)> = Vec::new();
     for ep in &episodes {
         let o = match run(&planner, weights, ep) {
             Ok(o) => o,
@@ -300,6 +317,26 @@ fn demo(out: &Path, seed: u64, ngsim_files: usize, weights: &Weights) -> Result<
         };
         let (p, t) = (&o.joint.behaviour, &o.joint.trajectory);
         let fin = if t.status.refined() { &t.refined } else { &t.coarse };
+        let family = if ep.human.is_some() { "ngsim" } else { ep.name.split('/').next().unwrap_or(&ep.name) };
+        let st = match stats.iter_mut().find(|(f, _)| f == family) {
+            Some((_, st)) => st,
+            None => {
+                stats.push((family.to_string(), FamilyStats::default()));
+                let last = stats.len() - 1;
+                &mut stats[last].1
+            }
+        };
+        st.episodes += 1;
+        st.refined += usize::from(t.status.refined());
+        st.cost[0] += t.coarse.cost;
+        st.cost[1] += fin.cost;
+        st.jerk[0] += t.coarse.mean_abs_jerk;
+        st.jerk[1] += fin.mean_abs_jerk;
+        st.lat[0] += t.coarse.mean_abs_lateral_acceleration;
+        st.lat[1] += fin.mean_abs_lateral_acceleration;
+        st.worst_side = st.worst_side.max(fin.side_violation);
+        st.new_overlaps += usize::from(t.coarse.overlap == 0.0 && fin.overlap > 0.0);
+        st.trajectory_ms.push(t.total_us / 1e3);
         let l2 = |tt| {
             ep.human.as_deref().and_then(|h| l2_at(&t.trajectory, h, tt)).map_or("-".to_string(), |v| format!("{v:.2}"))
         };
@@ -325,6 +362,39 @@ fn demo(out: &Path, seed: u64, ngsim_files: usize, weights: &Weights) -> Result<
         );
         let file = out.join(format!("{}.svg", ep.name.replace('/', "_")));
         picture(ep, &o, &file)?;
+    }
+    say!("");
+    say!("per family (means over its episodes; the returned trajectory, τ* where refinement was rejected):");
+    say!(
+        "{:<22} {:>4} {:>7} {:>19} {:>15} {:>15} {:>10} {:>8} {:>10}",
+        "family",
+        "n",
+        "refined",
+        "cost τ* → returned",
+        "|jerk|",
+        "|lat acc|",
+        "max side m",
+        "new ovl",
+        "med ms"
+    );
+    for (family, st) in &mut stats {
+        let n = st.episodes as f64;
+        st.trajectory_ms.sort_by(f64::total_cmp);
+        say!(
+            "{:<22} {:>4} {:>7} {:>8.1} → {:>8.1} {:>6.3} → {:>6.3} {:>6.3} → {:>6.3} {:>10.3} {:>8} {:>10.2}",
+            family,
+            st.episodes,
+            st.refined,
+            st.cost[0] / n,
+            st.cost[1] / n,
+            st.jerk[0] / n,
+            st.jerk[1] / n,
+            st.lat[0] / n,
+            st.lat[1] / n,
+            st.worst_side,
+            st.new_overlaps,
+            st.trajectory_ms[st.trajectory_ms.len() / 2]
+        );
     }
     say!("pictures in {}", out.display());
     Ok(())
