@@ -119,7 +119,7 @@ fn write_json<T: Serialize>(path: Option<PathBuf>, rows: &[T]) -> ExitCode {
 /// One row of `bench trajectory`.
 #[derive(Serialize)]
 struct TrajRow {
-    /// `fitter`, `refine` or `budget`.
+    /// `fitter`, `refine`, `trajectory` (the whole stage, unconstrained) or `budget`.
     stage: &'static str,
     workload: String,
     threads: usize,
@@ -137,7 +137,7 @@ struct TrajRow {
     budget_ms: Option<f64>,
     iterations_median: f64,
     evaluations_median: f64,
-    /// `f(τ*) − f(refined)`, median.
+    /// `f(τ*) − f(returned)`, median (0 for runs that returned `τ*`).
     cost_drop_median: f64,
     /// How the runs ended, by refinement status name.
     statuses: std::collections::BTreeMap<&'static str, usize>,
@@ -197,15 +197,18 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
                 refine_ms.push(t.refine_us / 1e3);
                 its.push(t.iterations as f64);
                 evs.push(t.evaluations as f64);
-                drop.push(t.coarse.cost - t.refined.cost);
+                // What the caller got: 0 when τ* came back.
+                let returned = if t.status.refined() { t.refined.cost } else { t.coarse.cost };
+                drop.push(t.coarse.cost - returned);
                 *statuses.entry(t.status.name()).or_insert(0) += 1;
             }
         });
         (wall, fit, refine_ms, its, evs, drop, statuses)
     };
-    let (_, mut fit, mut refine_ms, mut its, mut evs, mut drop, statuses) = run(None, reps);
+    let (mut wall, mut fit, mut refine_ms, mut its, mut evs, mut drop, statuses) = run(None, reps);
     let (it_m, ev_m, drop_m) = (median(&mut its), median(&mut evs), median(&mut drop));
-    for (stage, v) in [("fitter", &mut fit), ("refine", &mut refine_ms)] {
+    // `trajectory`: the whole stage (set-up, fit, refinement, checks), as a caller sees it.
+    for (stage, v) in [("fitter", &mut fit), ("refine", &mut refine_ms), ("trajectory", &mut wall)] {
         v.sort_by(f64::total_cmp);
         let row = TrajRow {
             stage,
@@ -225,7 +228,7 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
             statuses: statuses.clone(),
         };
         say!(
-            "trajectory {:<6} {:<7} threads=1 median={:7.3} ms p99={:7.3} ms iterations={} evaluations={} cost drop={:.3} {:?}",
+            "trajectory {:<6} {:<10} threads=1 median={:7.3} ms p99={:7.3} ms iterations={} evaluations={} cost drop={:.3} {:?}",
             row.workload,
             stage,
             row.median_ms,

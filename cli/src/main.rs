@@ -334,7 +334,7 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
         st.jerk[1] += fin.mean_abs_jerk;
         st.lat[0] += t.coarse.mean_abs_lateral_acceleration;
         st.lat[1] += fin.mean_abs_lateral_acceleration;
-        st.worst_side = st.worst_side.max(fin.side_violation);
+        st.worst_side = st.worst_side.max(fin.side_violation - t.coarse.side_violation.max(0.0));
         st.new_overlaps += usize::from(t.coarse.overlap == 0.0 && fin.overlap > 0.0);
         st.trajectory_ms.push(t.total_us / 1e3);
         let l2 = |tt| {
@@ -364,7 +364,8 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
         picture(ep, &o, &file)?;
     }
     say!("");
-    say!("per family (means over its episodes; the returned trajectory, τ* where refinement was rejected):");
+    say!("per family (means over its episodes; the returned trajectory, τ* where refinement was rejected;");
+    say!("side +m: worst side-assignment violation beyond τ*'s own; new ovl: overlaps τ* did not have):");
     say!(
         "{:<22} {:>4} {:>7} {:>19} {:>15} {:>15} {:>10} {:>8} {:>10}",
         "family",
@@ -373,7 +374,7 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
         "cost τ* → returned",
         "|jerk|",
         "|lat acc|",
-        "max side m",
+        "side +m",
         "new ovl",
         "med ms"
     );
