@@ -214,3 +214,78 @@ fn every_sub_costs_gradient_matches_differences() {
         assert!(checked[k.index()] > 0, "{} never had a gradient", k.name());
     }
 }
+
+/// Back-propagation of an imitation loss through M truncated gradient steps of the trajectory
+/// planner gives `dL/dw` equal to differences of the unrolled loss, in every layout.
+#[test]
+fn imitation_loss_backpropagates_through_unrolled_gradient_steps() {
+    use planner::trajectory::adjoint::{StageCost, backprop_unrolled, unroll};
+    use planner::trajectory::fit::Fit;
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let weights = Weights::hand_set();
+    for name in ["cyclist_nudge", "cut_in"] {
+        let ep = synthetic::family(name, 0).unwrap();
+        let prepared = planner.prepare(&ep.snapshot).unwrap();
+        let plan = prepared.argmin(&weights).unwrap();
+        let b = plan.id.behaviour;
+        let set = prepared.set(b).unwrap();
+        let pb = Problem::new(
+            &set.world,
+            prepared.config(),
+            *prepared.discs(),
+            &plan.trajectory,
+            weights.behaviour(b.index()),
+        );
+        let u0 = controls_from(&plan.trajectory, 0.1);
+        // A stand-in "human": τ* shifted 0.4 m to the left.
+        let human: Vec<[f64; 7]> = plan
+            .trajectory
+            .iter()
+            .map(|s| [s.x - 0.4 * s.theta.sin(), s.y + 0.4 * s.theta.cos(), s.theta, s.kappa, s.v, s.a, s.kappa_dot])
+            .collect();
+        let loss = Fit { problem: &pb, target: &human, lambda_theta: 0.0, lambda_dynamics: 0.0 };
+        let (eta, m) = ([1e-4, 1e-10], 4);
+        let loss_of = |q: &Problem| -> f64 {
+            let it = unroll(q, &u0, eta, m);
+            Gradient::<f64>::new().value(&loss, it.last().unwrap())
+        };
+        let it = unroll(&pb, &u0, eta, m);
+        // The steps descend f (so the unrolled planner is a sensible one).
+        let fs: Vec<f64> = it.iter().map(|u| Gradient::<f64>::new().value(&pb, u)).collect();
+        assert!(fs.windows(2).all(|w| w[1] < w[0]), "{name}: {fs:?}");
+        let mut dl = vec![[0.0; 2]; u0.len()];
+        Gradient::<f64>::new().value_grad(&loss, it.last().unwrap(), &mut dl);
+        assert!(loss.steps() > 0);
+        for layout in [WeightLayout::Global, WeightLayout::PerBehaviour, WeightLayout::PerBehaviourTime] {
+            let g = backprop_unrolled(&pb, &it, eta, &dl, layout, b.index());
+            for (k, t) in [
+                (SubCost::DrivingPath, 4),
+                (SubCost::DistanceCyclist, 2),
+                (SubCost::Headway, 10),
+                (SubCost::Progress, 15),
+            ] {
+                let pi = layout.parameter_index(b.index(), k.index(), t);
+                let shifted = |delta: f64| {
+                    let mut q = pb.clone();
+                    for kk in 0..30 {
+                        for tt in 0..21 {
+                            if layout.parameter_index(b.index(), kk, tt) == pi {
+                                q.weights[planner::weights::tensor_index(kk, tt)] += delta * q.dt;
+                            }
+                        }
+                    }
+                    loss_of(&q)
+                };
+                let h = 1e-3;
+                let fd = (shifted(h) - shifted(-h)) / (2.0 * h);
+                let e = (g[pi] - fd).abs() / fd.abs().max(1e-9);
+                assert!(
+                    e <= 1e-5 || (g[pi] - fd).abs() < 1e-12,
+                    "{name} {layout:?} {}: {} vs {fd} ({e:e})",
+                    k.name(),
+                    g[pi]
+                );
+            }
+        }
+    }
+}

@@ -288,3 +288,50 @@ pub fn tensor(pb: &Problem, u: &[Controls<f64>]) -> (Box<[f64; TENSOR_LEN]>, Vec
     ws.rollout(pb, u, false);
     (pb.tensor(&ws.states), ws.states)
 }
+
+/// The iterates `u_0 … u_M` of `M` gradient steps `u_m = u_{m−1} − η ⊙ ∇_u f(u_{m−1})`: the
+/// truncated trajectory planner the imitation loss is back-propagated through. `η` is
+/// `[jerk, wrench]`: the two differ by orders of magnitude in effect, and one step size for
+/// both is either unstable in wrench or frozen in jerk.
+pub fn unroll(pb: &Problem, u0: &[Controls<f64>], eta: [f64; 2], steps: usize) -> Vec<Vec<Controls<f64>>> {
+    let mut ws = Gradient::<f64>::new();
+    let mut g = vec![[0.0; 2]; u0.len()];
+    let mut out = vec![u0.to_vec()];
+    for _ in 0..steps {
+        let Some(u) = out.last() else { break };
+        ws.value_grad(pb, u, &mut g);
+        let next: Vec<Controls<f64>> =
+            u.iter().zip(&g).map(|(a, b)| [a[0] - eta[0] * b[0], a[1] - eta[1] * b[1]]).collect();
+        out.push(next);
+    }
+    out
+}
+
+/// `dL/dw` for a loss `L(u_M)` of the last of [`unroll`]'s iterates, given `∂L/∂u_M`: reverse
+/// through the steps with `λ_M = ∂L/∂u_M`, `dL/dw −= (∂∇f/∂w at u_{m−1})ᵀ (η ⊙ λ_m)` and
+/// `λ_{m−1} = λ_m − ∇²f(u_{m−1}) (η ⊙ λ_m)` (Hessian–vector products), for every parameter of
+/// `layout` (behaviour `behaviour`'s; the others get 0).
+pub fn backprop_unrolled(
+    pb: &Problem,
+    iterates: &[Vec<Controls<f64>>],
+    eta: [f64; 2],
+    dl_du: &[Controls<f64>],
+    layout: WeightLayout,
+    behaviour: usize,
+) -> Vec<f64> {
+    let mut grad = vec![0.0; layout.parameter_count()];
+    let mut lam: Vec<Controls<f64>> = dl_du.to_vec();
+    for u in iterates[..iterates.len().saturating_sub(1)].iter().rev() {
+        let scaled: Vec<Controls<f64>> = lam.iter().map(|l| [eta[0] * l[0], eta[1] * l[1]]).collect();
+        let flat: Vec<f64> = scaled.iter().flatten().copied().collect();
+        for (g, v) in grad.iter_mut().zip(weight_jacobian(pb, u).vjp(layout, behaviour, &flat)) {
+            *g -= v;
+        }
+        let (_, hv) = hvp(pb, u, &scaled);
+        for (l, h) in lam.iter_mut().zip(&hv) {
+            l[0] -= h[0];
+            l[1] -= h[1];
+        }
+    }
+    grad
+}
