@@ -177,6 +177,23 @@ impl ReferencePath {
         PathPoint { x, y, theta: k.theta + xk, cos: k.cos * cx - k.sin * sx, sin: k.sin * cx + k.cos * sx, kappa }
     }
 
+    /// The arc that arc length `s` lies on: its index (−1 before the path, where it goes on
+    /// straight from the first knot), the arc length where it starts, and its start point with
+    /// the arc's curvature (0 on the straight extensions). [`Self::eval`] reads the same arcs.
+    #[inline]
+    pub fn arc_at(&self, s: f64) -> (i64, f64, PathPoint) {
+        let last = self.knots.len() - 1;
+        let (i, idx) = if s < 0.0 {
+            (0, -1)
+        } else {
+            let i = ((s * self.inv_h) as usize).min(last);
+            (i, i as i64)
+        };
+        let k = &self.knots[i];
+        let kappa = if s < 0.0 || i == last { 0.0 } else { k.kappa };
+        (idx, i as f64 * self.h, PathPoint { x: k.x, y: k.y, theta: k.theta, cos: k.cos, sin: k.sin, kappa })
+    }
+
     /// Γ⁻¹ for a position: Frenet `(s, d)` to Cartesian `(x, y)`.
     pub fn to_cartesian(&self, s: f64, d: f64) -> (f64, f64) {
         let p = self.eval(s);

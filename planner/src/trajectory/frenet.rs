@@ -58,27 +58,22 @@ fn local_offset(p: &crate::path::PathPoint, x: f64, y: f64) -> f64 {
 /// say: then one path lookup usually suffices).
 pub fn project<T: Real>(path: &ReferencePath, x: T, y: T, hint: f64) -> Projection<T> {
     let (xr, yr) = (x.val(), y.val());
-    // Step along circles until the foot point lies on the arc the base point is on; the closed
-    // form below is then exact.
-    let inv_h = 1.0 / path.spacing();
-    let last = (path.length() * inv_h).round() as i64;
-    // Truncation is the floor for s ≥ 0; before the path it extends straight (one segment).
-    let segment = |s: f64| if s < 0.0 { -1 } else { ((s * inv_h) as i64).min(last) };
-    let mut s0 = hint;
-    let mut p = path.eval(s0);
+    // From the arc `hint` is on, hop to the arc the foot point lies on (usually none to go);
+    // the closed form below is exact on it. The base point is the arc's start.
+    let (mut seg, mut s0, mut p) = path.arc_at(hint);
     let mut settled = false;
     for _ in 0..8 {
-        let u = local_offset(&p, xr, yr).clamp(-8.0, 8.0);
-        if segment(s0 + u) == segment(s0) {
+        let foot = s0 + local_offset(&p, xr, yr).clamp(-8.0, 8.0 + path.spacing());
+        let (next, start, point) = path.arc_at(foot);
+        if next == seg {
             settled = true;
             break;
         }
-        s0 += u;
-        p = path.eval(s0);
+        (seg, s0, p) = (next, start, point);
     }
     if !settled {
-        s0 = path.project(xr, yr, Some(s0)).0;
-        p = path.eval(s0);
+        let s = path.project(xr, yr, Some(s0)).0;
+        (_, s0, p) = path.arc_at(s);
     }
     let k = p.kappa;
     // Local frame at the base point: ξ along the path, η across it.
