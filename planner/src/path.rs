@@ -194,6 +194,37 @@ impl ReferencePath {
         (idx, i as f64 * self.h, PathPoint { x: k.x, y: k.y, theta: k.theta, cos: k.cos, sin: k.sin, kappa })
     }
 
+    /// Γ for a position from a nearby arc length `hint`: hops from the arc `hint` lies on to the
+    /// arc the foot point lies on, projecting onto each circle in closed form (exact, usually
+    /// one arc). Returns `(s, d)` and the path point at `s`; `None` past a centre of curvature or
+    /// if the hops do not settle (the caller then falls back to [`Self::project_point`]).
+    #[inline]
+    pub fn project_from(&self, x: f64, y: f64, hint: f64) -> Option<(f64, f64, PathPoint)> {
+        let (mut seg, mut s0, mut p) = self.arc_at(hint);
+        for _ in 0..8 {
+            let (ex, ey) = (x - p.x, y - p.y);
+            let xi = ex * p.cos + ey * p.sin;
+            let eta = ey * p.cos - ex * p.sin;
+            let q = 1.0 - eta * p.kappa;
+            if q <= 1e-9 {
+                return None;
+            }
+            // u = atan2(κξ, 1 − κη)/κ, stable at κ → 0.
+            let z = xi * p.kappa / q;
+            let u = if z.abs() < 1e-3 { xi / q * (1.0 - z * z / 3.0) } else { z.atan() / p.kappa };
+            let u = u.clamp(-8.0, 8.0 + self.h);
+            let (next, start, point) = self.arc_at(s0 + u);
+            if next == seg {
+                let m = q * (1.0 + z * z).sqrt();
+                let d = (2.0 * eta - (eta * eta + xi * xi) * p.kappa) / (1.0 + m);
+                let s = s0 + u;
+                return Some((s, d, self.eval(s)));
+            }
+            (seg, s0, p) = (next, start, point);
+        }
+        None
+    }
+
     /// Γ⁻¹ for a position: Frenet `(s, d)` to Cartesian `(x, y)`.
     pub fn to_cartesian(&self, s: f64, d: f64) -> (f64, f64) {
         let p = self.eval(s);

@@ -299,7 +299,9 @@ fn project_obstacle(
         let mut crossing_s = f64::INFINITY;
         let mut prev: Option<(f64, f64, f64, f64)> = None;
         for (i, st) in states.iter().enumerate().take(n + 1) {
-            let (fs, fd, pp) = path.project_point(st.x, st.y, hint);
+            let (fs, fd, pp) = hint
+                .and_then(|h| path.project_from(st.x, st.y, h))
+                .unwrap_or_else(|| path.project_point(st.x, st.y, hint));
             // Next guess: one Newton step from this projection towards the next state's position
             // (exact to first order, so the projection usually needs a single correction).
             hint = states.get(i + 1).map(|nx| {
