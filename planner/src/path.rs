@@ -211,7 +211,15 @@ impl ReferencePath {
             }
             // u = atan2(κξ, 1 − κη)/κ, stable at κ → 0.
             let z = xi * p.kappa / q;
-            let u = if z.abs() < 1e-3 { xi / q * (1.0 - z * z / 3.0) } else { z.atan() / p.kappa };
+            let u = if z.abs() < 0.05 {
+                // atan(z)/z by its series (error below z⁸/9 ≈ 4e-12).
+                let z2 = z * z;
+                const C3: f64 = 1.0 / 3.0;
+                const C7: f64 = 1.0 / 7.0;
+                xi / q * (1.0 - z2 * (C3 - z2 * (0.2 - z2 * C7)))
+            } else {
+                z.atan() / p.kappa
+            };
             let u = u.clamp(-8.0, 8.0 + self.h);
             let (next, start, point) = self.arc_at(s0 + u);
             if next == seg {
