@@ -91,6 +91,7 @@ fn gradient_matches_central_differences() {
             *o = (ws.value(pb, &up) - ws.value(pb, &dn)) / (2.0 * h);
         }
         let e = relative_error(&flat, &fd);
+        eprintln!("gradient {name}: relative error {e:.1e}");
         assert!(e <= 1e-5, "{name}: relative error {e:e}");
     });
     assert!(near_obstacles >= 3, "only {near_obstacles} cases had obstacle costs");
@@ -118,6 +119,7 @@ fn hessian_vector_product_matches_differences_of_gradients() {
         let fd: Vec<f64> = gp.iter().zip(&gm).map(|(a, b)| (a - b) / (2.0 * eps)).collect();
         let flat: Vec<f64> = hv.iter().flatten().copied().collect();
         let e = relative_error(&flat, &fd);
+        eprintln!("hvp {name}: relative error {e:.1e}");
         assert!(e <= 1e-5, "{name}: relative error {e:e}");
     });
 }
@@ -167,6 +169,7 @@ fn weight_jacobian_matches_differences_in_every_layout() {
                 let (gp, gm) = (grad_with(eps), grad_with(-eps));
                 let fd: Vec<f64> = gp.iter().zip(&gm).map(|(a, b)| (a - b) / (2.0 * eps)).collect();
                 let e = relative_error(&cols[pi], &fd);
+                eprintln!("dgrad/dw {name} {layout:?} {param:?}: relative error {e:.1e}");
                 assert!(e <= 1e-5, "{name} {layout:?} {param:?}: relative error {e:e}");
             }
         }
@@ -199,6 +202,7 @@ fn every_sub_costs_gradient_matches_differences() {
                 })
                 .collect();
             let e = relative_error(col, &fd);
+            eprintln!("sub-cost {name} {}: relative error {e:.1e}", SubCost::ALL[k].name());
             assert!(e <= 1e-5, "{name} {}: relative error {e:e}", SubCost::ALL[k].name());
             checked[k] += 1;
         }
@@ -279,6 +283,7 @@ fn imitation_loss_backpropagates_through_unrolled_gradient_steps() {
                 let h = 1e-3;
                 let fd = (shifted(h) - shifted(-h)) / (2.0 * h);
                 let e = (g[pi] - fd).abs() / fd.abs().max(1e-9);
+                eprintln!("unrolled {name} {layout:?} {}: relative error {e:.1e}", k.name());
                 assert!(
                     e <= 1e-5 || (g[pi] - fd).abs() < 1e-12,
                     "{name} {layout:?} {}: {} vs {fd} ({e:e})",
