@@ -151,3 +151,19 @@ impl Plan {
         RefinementStatus::from_code(self.refinement)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn refinement_codes_round_trip_and_unknown_ones_are_errors() {
+        for s in RefinementStatus::ALL {
+            assert_eq!(RefinementStatus::from_code(s as u8), Ok(s));
+        }
+        assert!(RefinementStatus::from_code(RefinementStatus::ALL.len() as u8).is_err());
+        assert!(RefinementStatus::from_code(255).is_err());
+        let refined: Vec<_> = RefinementStatus::ALL.iter().filter(|s| s.refined()).map(|s| s.name()).collect();
+        assert_eq!(refined, ["converged", "budget", "max_iterations", "stalled", "earlier_iterate"]);
+    }
+}
