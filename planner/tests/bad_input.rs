@@ -64,5 +64,31 @@ proptest! {
             prop_assert_eq!(plan.trajectory.len(), 101);
             prop_assert!(plan.total.is_finite());
         }
+        // Both stages: whatever the start state, the trajectory stage answers, and never with
+        // anything costlier than the behaviour stage's choice.
+        let cfg = planner::RefineConfig { max_iterations: 20, ..Default::default() };
+        if let Ok(j) = planner.plan_joint(&ep.snapshot, &Weights::hand_set(), &cfg) {
+            let t = &j.trajectory;
+            prop_assert_eq!(t.trajectory.len(), 101);
+            prop_assert!(t.trajectory.iter().all(|s| s.x.is_finite() && s.v.is_finite()));
+            if t.status.refined() {
+                prop_assert!(t.refined.cost <= t.coarse.cost && t.refined.behaviour_cost <= t.coarse.behaviour_cost);
+            } else {
+                prop_assert_eq!(&t.trajectory, &j.behaviour.trajectory);
+            }
+        }
+    }
+
+    /// Short horizons and coarse steps reach the trajectory stage too.
+    #[test]
+    fn other_horizons_refine_safely(horizon in 1.0f64..10.0, family in 0usize..synthetic::FAMILIES.len()) {
+        let cfg = PlannerConfig { horizon: (horizon * 10.0).round() / 10.0, ..PlannerConfig::default() };
+        let planner = Planner::new(cfg).unwrap();
+        let ep = synthetic::family(synthetic::FAMILIES[family], 1).unwrap();
+        let j = planner.plan_joint(&ep.snapshot, &Weights::hand_set(), &planner::RefineConfig::default()).unwrap();
+        let t = &j.trajectory;
+        prop_assert_eq!(t.trajectory.len(), j.behaviour.trajectory.len());
+        let fin = if t.status.refined() { &t.refined } else { &t.coarse };
+        prop_assert!(fin.cost <= t.coarse.cost);
     }
 }

@@ -619,8 +619,9 @@ impl Problem<'_> {
     /// The continuous cost tensor of a state sequence (state 0 first), `[bucket][sub-cost]`.
     pub fn tensor(&self, states: &[State]) -> Box<[f64; TENSOR_LEN]> {
         let mut t = Box::new([0.0; TENSOR_LEN]);
-        let mut pp = self.project(0, &states[0]);
-        for i in 1..=self.n.min(states.len() - 1) {
+        let Some(first) = states.first() else { return t };
+        let mut pp = self.project(0, first);
+        for i in 1..=self.n.min(states.len().saturating_sub(1)) {
             let pc = self.project(i, &states[i]);
             let mut sink = Values { tensor: &mut t, bucket: self.bucket(i), dt: self.dt };
             self.step(i, (&states[i - 1], &pp), (&states[i], &pc), &mut sink);
@@ -632,9 +633,10 @@ impl Problem<'_> {
     /// The Gauss–Newton Hessian of each step's cost over its own state (7 × 7, steps 1..=n at
     /// indices 0..n), along `states`: the state part of the refinement's preconditioner.
     pub fn gauss_newton(&self, states: &[State]) -> Vec<[[f64; 7]; 7]> {
-        let m = self.n.min(states.len() - 1);
+        let m = self.n.min(states.len().saturating_sub(1));
         let mut out = vec![[[0.0; 7]; 7]; m];
-        let mut pp = self.project(0, &states[0]);
+        let Some(first) = states.first() else { return out };
+        let mut pp = self.project(0, first);
         for i in 1..=m {
             let pc = self.project(i, &states[i]);
             let mut sink = GaussNewton { w: self.step_weights(i), h: [[0.0; NF]; NF] };

@@ -109,7 +109,7 @@ pub struct TrajectoryPlan {
 
 /// Whether every state after the first is within the vehicle's limits, moving forwards.
 pub fn within_limits(states: &[State], lim: &VehicleLimits) -> bool {
-    states[1..].iter().all(|s| {
+    states.iter().skip(1).all(|s| {
         s[5] <= lim.max_acceleration + 1e-9
             && s[5] >= -lim.max_deceleration - 1e-9
             && s[3].abs() <= lim.max_curvature + 1e-12
@@ -148,10 +148,10 @@ fn measure(
             (0..ipc_types::NUM_TIME_BUCKETS).map(|t| tensor[crate::weights::tensor_index(k.index(), t)]).sum::<f64>()
         })
         .sum();
-    let n = (states.len() - 1).max(1) as f64;
+    let n = states.len().saturating_sub(1).max(1) as f64;
     let dt = pb.dt;
     let jerk = states.windows(2).map(|w| ((w[1][5] - w[0][5]) / dt).abs()).sum::<f64>() / n;
-    let lat = states[1..].iter().map(|s| (s[4] * s[4] * s[3]).abs()).sum::<f64>() / n;
+    let lat = states.iter().skip(1).map(|s| (s[4] * s[4] * s[3]).abs()).sum::<f64>() / n;
     let within = within_limits(states, lim);
     let m = TrajectoryMetrics {
         cost: weights.dot(b.index(), &cont),
@@ -173,8 +173,8 @@ fn refine_model(pb: &Problem, at: &[State], gn: &[[[f64; 7]; 7]], i: usize) -> S
     use SubCost::*;
     let w = pb.step_weights(i);
     let wk = |k: SubCost| w[k.index()];
-    let x = &at[i.min(at.len() - 1)];
-    let xp = &at[i.saturating_sub(1).min(at.len() - 1)];
+    let last = at.len().saturating_sub(1);
+    let (x, xp) = (&at[i.min(last)], &at[i.saturating_sub(1).min(last)]);
     let v4 = x[4].powi(4);
     let mut q = gn.get(i.wrapping_sub(1)).copied().unwrap_or([[0.0; 7]; 7]);
     for (r, row) in q.iter_mut().enumerate() {
@@ -224,8 +224,10 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     let b = plan.id.behaviour;
     let coarse_states: Vec<State> = plan.trajectory.iter().map(dynamics::state_of).collect();
     let coarse_controls = dynamics::controls_from(&plan.trajectory, pcfg.dt);
-    let Some(set) = prepared.set(b) else {
-        // Not reachable for a plan made from `prepared`; answer with τ* all the same.
+    let set = prepared.set(b).filter(|_| plan.trajectory.len() >= 2);
+    let Some(set) = set else {
+        // Not reachable for a plan made from `prepared` (a behaviour it has, at least one step):
+        // answer with τ* all the same.
         return TrajectoryPlan {
             trajectory: plan.trajectory.clone(),
             controls: coarse_controls,
