@@ -138,6 +138,26 @@ impl<T: Real> Gradient<T> {
     /// `f(u)`, and `∇_u f` into `grad`.
     pub fn value_grad(&mut self, pb: &impl StageCost, u: &[Controls<T>], grad: &mut [Controls<T>]) -> T {
         self.rollout(pb, u, true);
+        self.finish_grad(pb, grad)
+    }
+
+    /// [`Self::value_grad`] if the trajectory `u` drives passes `admit`; `None` (and nothing
+    /// costed) otherwise, so that a line search probing past a limit pays for a rollout only.
+    pub fn value_grad_admitted(
+        &mut self,
+        pb: &impl StageCost,
+        u: &[Controls<T>],
+        grad: &mut [Controls<T>],
+        admit: impl Fn(&[[T; 7]]) -> bool,
+    ) -> Option<T> {
+        self.rollout(pb, u, true);
+        if !admit(&self.states) {
+            return None;
+        }
+        Some(self.finish_grad(pb, grad))
+    }
+
+    fn finish_grad(&mut self, pb: &impl StageCost, grad: &mut [Controls<T>]) -> T {
         self.project_all(pb);
         let n = self.states.len() - 1;
         let zero = c::<T>(0.0);

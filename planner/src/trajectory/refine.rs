@@ -109,6 +109,12 @@ pub struct TrajectoryPlan {
 
 /// Whether every state after the first is within the vehicle's limits, moving forwards.
 pub fn within_limits(states: &[State], lim: &VehicleLimits) -> bool {
+    if std::env::var("TR").is_ok() {
+        for (i, s) in states.iter().enumerate().skip(1) {
+            let bad = [s[5] > lim.max_acceleration + 1e-9, s[5] < -lim.max_deceleration - 1e-9, s[3].abs() > lim.max_curvature + 1e-12, s[6].abs() > lim.max_curvature_rate + 1e-12, (s[4] * s[4] * s[3]).abs() > lim.max_lateral_acceleration + 1e-9, s[4] < -1e-3];
+            if bad.iter().any(|b| *b) { eprintln!("  limit at step {i}: {bad:?} v {:.4} a {:.3}", s[4], s[5]); break; }
+        }
+    }
     states.iter().skip(1).all(|s| {
         s[5] <= lim.max_acceleration + 1e-9
             && s[5] >= -lim.max_deceleration - 1e-9
@@ -338,10 +344,11 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
                 known.take(),
                 |q, o| pre.apply(q, o),
                 |x, g| {
-                    let f = ws.value_grad(&pb, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0);
                     // Outside the limits f is +∞ (an extreme barrier): the line search backs off,
-                    // so every accepted iterate is drivable.
-                    if barrier && !within_limits(&ws.states, &pcfg.limits) { f64::INFINITY } else { f }
+                    // so every accepted iterate is drivable. Such a probe costs a rollout only.
+                    let (u, g) = (x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0);
+                    ws.value_grad_admitted(&pb, u, g, |st| !barrier || within_limits(st, &pcfg.limits))
+                        .unwrap_or(f64::INFINITY)
                 },
                 &opts,
                 &mut mem,
