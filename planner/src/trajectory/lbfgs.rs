@@ -196,7 +196,6 @@ pub fn minimize(
             }
             let ft = clock.time(|| eval(&xt, &mut gt));
             evaluations += 1;
-            if std::env::var("TR").is_ok() { eprintln!("it {iter} step {step:.3e} f {f:.4} ft {ft:.4} pred {:.4}", f + step * slope); }
             if ft.is_finite() && ft <= f + opts.c1 * step * slope {
                 accepted = Some(ft);
                 break;

@@ -109,12 +109,6 @@ pub struct TrajectoryPlan {
 
 /// Whether every state after the first is within the vehicle's limits, moving forwards.
 pub fn within_limits(states: &[State], lim: &VehicleLimits) -> bool {
-    if std::env::var("TR").is_ok() {
-        for (i, s) in states.iter().enumerate().skip(1) {
-            let bad = [s[5] > lim.max_acceleration + 1e-9, s[5] < -lim.max_deceleration - 1e-9, s[3].abs() > lim.max_curvature + 1e-12, s[6].abs() > lim.max_curvature_rate + 1e-12, (s[4] * s[4] * s[3]).abs() > lim.max_lateral_acceleration + 1e-9, s[4] < -1e-3];
-            if bad.iter().any(|b| *b) { eprintln!("  limit at step {i}: {bad:?} v {:.4} a {:.3}", s[4], s[5]); break; }
-        }
-    }
     states.iter().skip(1).all(|s| {
         s[5] <= lim.max_acceleration + 1e-9
             && s[5] >= -lim.max_deceleration - 1e-9
@@ -193,6 +187,11 @@ fn refine_model(pb: &Problem, at: &[State], gn: &[[[f64; 7]; 7]], i: usize) -> S
     let jv = if jerk.abs() > p.comfort_jerk { wk(JerkViolation) } else { 0.0 };
     let ljv = if lat_jerk.abs() > p.comfort_lateral_jerk { wk(LateralJerkViolation) } else { 0.0 };
     q[6][6] += 2.0 * (wk(LateralJerk) + ljv) * v4;
+    // Near standstill the reversing penalty is about to act: model its curvature already, or
+    // the steps run into the no-reversing limit.
+    if x[4] < 0.5 {
+        q[4][4] += 2.0 * wk(SpeedLimit) * crate::costs::speed::REVERSING;
+    }
     StepModel { q, r: [2.0 * (wk(Jerk) + jv) + 1e-6, 2.0 * wk(Wrench) + 1e-6] }
 }
 
