@@ -265,7 +265,11 @@ impl<'p> Problem<'p> {
         let reach_e = discs.offsets[discs.count - 1].abs() + discs.radius;
         for (i, st) in reference.iter().enumerate().skip(1).take(n) {
             let prev = hints[i - 1];
-            let (s, d) = world.path.project(st.x, st.y, Some(prev + st.v.max(0.0) * dt));
+            let hint = prev + st.v.max(0.0) * dt;
+            let (s, d) = match world.path.project_from(st.x, st.y, hint) {
+                Some((s, d, _)) => (s, d),
+                None => world.path.project(st.x, st.y, Some(hint)),
+            };
             hints.push(s);
             let rel = wrap_angle(st.theta - world.path.eval(s).theta);
             let (lon, _, lat, _) = extents(rel, world.ego_half_length, world.ego_half_width);
@@ -618,16 +622,23 @@ impl<T: Real> Sink<T> for Values<'_> {
 impl Problem<'_> {
     /// The continuous cost tensor of a state sequence (state 0 first), `[bucket][sub-cost]`.
     pub fn tensor(&self, states: &[State]) -> Box<[f64; TENSOR_LEN]> {
+        self.tensor_and_sides(states).0
+    }
+
+    /// [`Self::tensor`] and [`Self::side_violation`] in one pass (one projection per state).
+    pub fn tensor_and_sides(&self, states: &[State]) -> (Box<[f64; TENSOR_LEN]>, f64) {
         let mut t = Box::new([0.0; TENSOR_LEN]);
-        let Some(first) = states.first() else { return t };
+        let mut worst: f64 = 0.0;
+        let Some(first) = states.first() else { return (t, worst) };
         let mut pp = self.project(0, first);
         for i in 1..=self.n.min(states.len().saturating_sub(1)) {
             let pc = self.project(i, &states[i]);
             let mut sink = Values { tensor: &mut t, bucket: self.bucket(i), dt: self.dt };
             self.step(i, (&states[i - 1], &pp), (&states[i], &pc), &mut sink);
+            worst = worst.max(self.step_side_violation(i, &states[i], &pc));
             pp = pc;
         }
-        t
+        (t, worst)
     }
 
     /// The Gauss–Newton Hessian of each step's cost over its own state (7 × 7, steps 1..=n at
@@ -660,21 +671,23 @@ impl Problem<'_> {
 
     /// Largest side-assignment violation of a state sequence, m.
     pub fn side_violation(&self, states: &[State]) -> f64 {
-        let mut worst: f64 = 0.0;
-        for (i, x) in states.iter().enumerate().take(self.n + 1).skip(1) {
-            let pc = self.project(i, x);
-            let rel = wrap_angle(x[TH] - pc.path_theta);
-            let (hlon, _, hlat, _) = extents(rel, self.world.ego_half_length, self.world.ego_half_width);
-            for a in self.sides(i) {
-                let e = &self.world.entries[a.entry as usize];
-                let v = match a.side {
-                    Side::Front => (pc.s + hlon) - (e.fs - a.lon_extent),
-                    Side::Behind => (e.fs + a.lon_extent) - (pc.s - hlon),
-                    Side::Left => (pc.d + hlat) - (e.fd - e.lat_extent),
-                    Side::Right => (e.fd + e.lat_extent) - (pc.d - hlat),
-                };
-                worst = worst.max(v);
-            }
+        self.tensor_and_sides(states).1
+    }
+
+    /// Largest side-assignment violation at step `i`, m.
+    fn step_side_violation(&self, i: usize, x: &State, pc: &Projection<f64>) -> f64 {
+        let rel = wrap_angle(x[TH] - pc.path_theta);
+        let (hlon, _, hlat, _) = extents(rel, self.world.ego_half_length, self.world.ego_half_width);
+        let mut worst = f64::NEG_INFINITY;
+        for a in self.sides(i) {
+            let e = &self.world.entries[a.entry as usize];
+            let v = match a.side {
+                Side::Front => (pc.s + hlon) - (e.fs - a.lon_extent),
+                Side::Behind => (e.fs + a.lon_extent) - (pc.s - hlon),
+                Side::Left => (pc.d + hlat) - (e.fd - e.lat_extent),
+                Side::Right => (e.fd + e.lat_extent) - (pc.d - hlat),
+            };
+            worst = worst.max(v);
         }
         worst
     }

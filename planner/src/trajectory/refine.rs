@@ -54,7 +54,7 @@ impl Default for RefineConfig {
     fn default() -> Self {
         RefineConfig {
             budget: None,
-            fit_iterations: 3,
+            fit_iterations: 4,
             max_iterations: 150,
             memory: 8,
             relinearize: 10,
@@ -141,7 +141,7 @@ fn measure(
             prepared.cost_states(b, &egos).map_or_else(|| Box::new([0.0; TENSOR_LEN]), |x| x.0)
         }
     };
-    let cont = pb.tensor(states);
+    let (cont, side_violation) = pb.tensor_and_sides(states);
     let overlap = [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist]
         .iter()
         .map(|k| {
@@ -157,7 +157,7 @@ fn measure(
         cost: weights.dot(b.index(), &cont),
         behaviour_cost: weights.dot(b.index(), &tensor),
         overlap,
-        side_violation: pb.side_violation(states),
+        side_violation,
         mean_abs_jerk: jerk,
         mean_abs_lateral_acceleration: lat,
         within_limits: within,
@@ -240,7 +240,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             tensor: plan.tensor.clone(),
             coarse: TrajectoryMetrics::default(),
             refined: TrajectoryMetrics::default(),
-            fit_iterations: 3,
+            fit_iterations: 4,
             iterations: 0,
             evaluations: 0,
             setup_us: 0.0,
