@@ -87,11 +87,14 @@ pub fn step<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64) -> [T; 7] {
 
 /// One step of the dynamics and its Jacobian (exact: it differentiates the quadrature too).
 pub fn step_jac<T: Real>(s: &[T; 7], u: &[T; 2], dt: f64, jac: &mut StepJacobian<T>) -> [T; 7] {
+    *jac = [[c(0.0); NQ]; 7];
     step_impl(s, u, dt, Some(jac), s[TH].sin_cos()).0
 }
 
 /// [`step`] or [`step_jac`] given `(sin θ, cos θ)` of `s`; also returns those of the result
 /// (rotated by the step's small turn, so a rollout needs no trigonometric call per step).
+/// `jac` is written only where a step's Jacobian can be non-zero: pass a zeroed buffer, or one
+/// that only this function has filled (a rollout's, reused).
 #[inline]
 pub fn step_trig<T: Real>(
     s: &[T; 7],
@@ -150,7 +153,7 @@ fn step_impl<T: Real>(
     let m = moments(dt);
     let (th1, gth1) = heading(s, u, &m, grad);
     if let Some(jac) = jac {
-        *jac = [[zero; NQ]; 7];
+        // Only the entries that can be non-zero are written (see `step_trig`).
         // ∂θₙ/∂cᵢ = Σⱼ dⱼ Mᵢ₊ⱼ and ∂θₙ/∂dⱼ = Σᵢ cᵢ Mᵢ₊ⱼ, so each x/y entry is a combination of the
         // moment sums; c₂ = j/2 and d₂ = w/2 bring the halves.
         let by_c = |acc: &[T; 5], i: usize| ds[0] * acc[i] + ds[1] * acc[i + 1] + ds[2] * acc[i + 2];
