@@ -25,6 +25,58 @@ pub struct StepModel {
     pub r: [f64; 2],
 }
 
+/// Where the bicycle model's `A_t = ∂τ_t/∂τ_{t−1}` can be non-zero, per row (22 of 49).
+const PATTERN: [[bool; 7]; 7] = {
+    let mut p = [[false; 7]; 7];
+    let rows: [&[usize]; 7] =
+        [&[0, 2, 3, 4, 5, 6], &[1, 2, 3, 4, 5, 6], &[2, 3, 4, 5, 6], &[3, 6], &[4, 5], &[5], &[6]];
+    let mut r = 0;
+    while r < 7 {
+        let mut k = 0;
+        while k < rows[r].len() {
+            p[r][rows[r][k]] = true;
+            k += 1;
+        }
+        r += 1;
+    }
+    p
+};
+
+/// `A·v` and `Aᵀ·v`, written out for [`PATTERN`] when `sparse`, dense otherwise.
+#[inline(always)]
+fn a_mul(a: &M7, v: &[f64; 7], sparse: bool) -> [f64; 7] {
+    if !sparse {
+        return std::array::from_fn(|r| (0..7).map(|c| a[r][c] * v[c]).sum());
+    }
+    let tail = |r: usize| a[r][2] * v[2] + a[r][3] * v[3] + a[r][4] * v[4] + a[r][5] * v[5] + a[r][6] * v[6];
+    [
+        a[0][0] * v[0] + tail(0),
+        a[1][1] * v[1] + tail(1),
+        tail(2),
+        a[3][3] * v[3] + a[3][6] * v[6],
+        a[4][4] * v[4] + a[4][5] * v[5],
+        a[5][5] * v[5],
+        a[6][6] * v[6],
+    ]
+}
+
+#[inline(always)]
+fn at_mul(a: &M7, v: &[f64; 7], sparse: bool) -> [f64; 7] {
+    if !sparse {
+        return std::array::from_fn(|c| (0..7).map(|r| a[r][c] * v[r]).sum());
+    }
+    let head = |c: usize| a[0][c] * v[0] + a[1][c] * v[1] + a[2][c] * v[2];
+    [
+        a[0][0] * v[0],
+        a[1][1] * v[1],
+        head(2),
+        head(3) + a[3][3] * v[3],
+        head(4) + a[4][4] * v[4],
+        head(5) + a[4][5] * v[4] + a[5][5] * v[5],
+        head(6) + a[3][6] * v[3] + a[6][6] * v[6],
+    ]
+}
+
 #[derive(Debug, Clone)]
 pub struct Riccati {
     a: Vec<M7>,
@@ -35,6 +87,8 @@ pub struct Riccati {
     gain: Vec<[[f64; 7]; 2]>,
     lin: Vec<[f64; 2]>,
     dx: [f64; 7],
+    /// Every `A_t` is zero outside [`PATTERN`].
+    sparse: bool,
 }
 
 impl Riccati {
@@ -49,6 +103,7 @@ impl Riccati {
                 b[t][r] = [j[r][NQ - 2], j[r][NQ - 1]];
             }
         }
+        let sparse = a.iter().all(|m| (0..7).all(|r| (0..7).all(|c| PATTERN[r][c] || m[r][c] == 0.0)));
         let mut huu_inv = vec![[[0.0; 2]; 2]; n];
         let mut hux = vec![[[0.0; 7]; 2]; n];
         let mut gain = vec![[[0.0; 7]; 2]; n];
@@ -64,18 +119,14 @@ impl Riccati {
             }
             let (at, bt) = (&a[t], &b[t]);
             // SA = S·A, SB = S·B.
+            // SA = S·A row by row (row r of SA is Aᵀ times row r of S, S symmetric), SB = S·B.
             let mut sa = [[0.0; 7]; 7];
             let mut sb = [[0.0; 2]; 7];
             for r in 0..7 {
+                sa[r] = at_mul(at, &s[r], sparse);
                 for k in 0..7 {
-                    let srk = s[r][k];
-                    if srk != 0.0 {
-                        for c in 0..7 {
-                            sa[r][c] += srk * at[k][c];
-                        }
-                        sb[r][0] += srk * bt[k][0];
-                        sb[r][1] += srk * bt[k][1];
-                    }
+                    sb[r][0] += s[r][k] * bt[k][0];
+                    sb[r][1] += s[r][k] * bt[k][1];
                 }
             }
             let mut huu = [[m.r[0], 0.0], [0.0, m.r[1]]];
@@ -99,13 +150,11 @@ impl Riccati {
             }
             // V ← AᵀSA + H_uxᵀ K, symmetrised.
             let mut nv = [[0.0; 7]; 7];
-            for r in 0..7 {
-                for c in 0..7 {
-                    let mut acc = 0.0;
-                    for k in 0..7 {
-                        acc += at[k][r] * sa[k][c];
-                    }
-                    nv[r][c] = acc + hx[0][r] * kk[0][c] + hx[1][r] * kk[1][c];
+            for c in 0..7 {
+                let col: [f64; 7] = std::array::from_fn(|k| sa[k][c]);
+                let atsa = at_mul(at, &col, sparse);
+                for r in 0..7 {
+                    nv[r][c] = atsa[r] + hx[0][r] * kk[0][c] + hx[1][r] * kk[1][c];
                 }
             }
             for r in 0..7 {
@@ -120,7 +169,7 @@ impl Riccati {
             hux[t] = hx;
             gain[t] = kk;
         }
-        Riccati { a, b, huu_inv, hux, gain, lin: vec![[0.0; 2]; n], dx: [0.0; 7] }
+        Riccati { a, b, huu_inv, hux, gain, lin: vec![[0.0; 2]; n], dx: [0.0; 7], sparse }
     }
 
     /// `out = (JᵀQJ + R)⁻¹ q`, both flattened `[jerk, wrench]` per step.
@@ -140,13 +189,9 @@ impl Riccati {
             self.lin[t] = kf;
             let at = &self.a[t];
             let hx = &self.hux[t];
-            let mut ns = [0.0; 7];
+            let mut ns = at_mul(at, &s, self.sparse);
             for (c, o) in ns.iter_mut().enumerate() {
-                let mut acc = hx[0][c] * kf[0] + hx[1][c] * kf[1];
-                for k in 0..7 {
-                    acc += at[k][c] * s[k];
-                }
-                *o = acc;
+                *o += hx[0][c] * kf[0] + hx[1][c] * kf[1];
             }
             s = ns;
         }
@@ -162,13 +207,9 @@ impl Riccati {
             out[2 * t] = du[0];
             out[2 * t + 1] = du[1];
             let (at, bt) = (&self.a[t], &self.b[t]);
-            let mut nx = [0.0; 7];
+            let mut nx = a_mul(at, &self.dx, self.sparse);
             for (r, o) in nx.iter_mut().enumerate() {
-                let mut acc = bt[r][0] * du[0] + bt[r][1] * du[1];
-                for c in 0..7 {
-                    acc += at[r][c] * self.dx[c];
-                }
-                *o = acc;
+                *o += bt[r][0] * du[0] + bt[r][1] * du[1];
             }
             self.dx = nx;
         }
@@ -182,12 +223,23 @@ mod tests {
 
     #[test]
     fn inverts_the_model_hessian() {
+        // The bicycle model's sparsity, and a dense A (the general kernels).
+        for dense in [false, true] {
+            inverts(dense);
+        }
+    }
+
+    fn inverts(dense: bool) {
         // Jacobians along a curving, accelerating rollout.
         let mut s = [0.0, 0.0, 0.1, 0.01, 10.0, 0.5, 0.001];
         let mut jacs = Vec::new();
         for i in 0..30 {
             let mut j = [[0.0; NQ]; 7];
             s = step_jac(&s, &[0.1 * (i as f64).sin(), 1e-4], 0.1, &mut j);
+            if dense {
+                j[5][0] = 1e-3;
+                j[6][2] = -2e-3;
+            }
             jacs.push(j);
         }
         let model = |t: usize| {
@@ -200,6 +252,7 @@ mod tests {
             StepModel { q, r: [1.0, 1e-3] }
         };
         let mut ric = Riccati::new(&jacs, model);
+        assert_eq!(ric.sparse, !dense);
         // Dense H = JᵀQJ + R by sensitivities, then check H · (H⁻¹ q) = q.
         let n = jacs.len();
         let mut sens = vec![vec![[0.0; 7]; n + 1]; 2 * n];
