@@ -79,6 +79,8 @@ pub struct Gradient<T> {
     proj: Vec<Projection<T>>,
     /// Where each state's last projection landed: the next one starts there.
     hints: Vec<Option<f64>>,
+    /// `∂f/∂τ_t` (total, through the later states) of the last gradient evaluation.
+    adjoints: Vec<[T; 7]>,
     g_cur: Vec<[T; 7]>,
     g_prev: Vec<[T; 7]>,
 }
@@ -90,6 +92,7 @@ impl<T: Real> Gradient<T> {
             jacs: Vec::new(),
             proj: Vec::new(),
             hints: Vec::new(),
+            adjoints: Vec::new(),
             g_cur: Vec::new(),
             g_prev: Vec::new(),
         }
@@ -109,6 +112,11 @@ impl<T: Real> Gradient<T> {
             (next, trig) = step_trig(&prev, ui, pb.dt(), jac, trig);
             self.states.push(next);
         }
+    }
+
+    /// `∂f/∂τ_t` for each state of the last gradient evaluation (0 for state 0).
+    pub fn state_adjoints(&self) -> &[[T; 7]] {
+        &self.adjoints
     }
 
     /// The step Jacobians of the last rollout made with them.
@@ -174,10 +182,12 @@ impl<T: Real> Gradient<T> {
             *g = [zero; 2];
         }
         let mut lam = [zero; 7];
+        self.adjoints.resize(n + 1, [zero; 7]);
         for i in (1..=n).rev() {
             for (l, g) in lam.iter_mut().zip(&self.g_cur[i]) {
                 *l += *g;
             }
+            self.adjoints[i] = lam;
             let (gu, prev) = back(&self.jacs[i - 1], &lam);
             grad[i - 1] = gu;
             lam = prev;

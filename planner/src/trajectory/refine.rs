@@ -120,6 +120,9 @@ pub fn within_limits(states: &[State], lim: &VehicleLimits) -> bool {
     })
 }
 
+/// Iterations before the first rebuild of the preconditioner.
+const FIRST_WINDOW: usize = 3;
+
 /// Most iterates the final checks try before falling back to `τ*`.
 const MAX_CHECKS: usize = 3;
 
@@ -169,7 +172,7 @@ fn measure(
 /// Gauss–Newton Hessian `gn` of the step's state terms along the start of refinement, plus the
 /// difference terms on what they mostly act on — jerk and wrench (the controls) and lateral
 /// jerk (`≈ v²κ̇`) — from the behaviour's weights (× dt) at `τ*`'s speed.
-fn refine_model(pb: &Problem, at: &[State], gn: &[[[f64; 7]; 7]], i: usize) -> StepModel {
+fn refine_model(pb: &Problem, at: &[State], gn: &[[[f64; 7]; 7]], reversed: &[bool], i: usize) -> StepModel {
     use SubCost::*;
     let w = pb.step_weights(i);
     let wk = |k: SubCost| w[k.index()];
@@ -189,7 +192,11 @@ fn refine_model(pb: &Problem, at: &[State], gn: &[[[f64; 7]; 7]], i: usize) -> S
     q[6][6] += 2.0 * (wk(LateralJerk) + ljv) * v4;
     // Near standstill the reversing penalty is about to act: model its curvature already, or
     // the steps run into the no-reversing limit.
-    if x[4] < 0.5 {
+    // Near standstill at steps where line-search probes have reversed, the reversing penalty is
+    // about to act: model its curvature, or the steps keep running into the no-reversing limit.
+    // Elsewhere it would only hold the SDV back, so it is left out until a probe shows it is
+    // needed.
+    if x[4] < 0.5 && reversed.get(i).copied().unwrap_or(false) {
         q[4][4] += 2.0 * wk(SpeedLimit) * crate::costs::speed::REVERSING;
     }
     StepModel { q, r: [2.0 * (wk(Jerk) + jv) + 1e-6, 2.0 * wk(Wrench) + 1e-6] }
@@ -197,7 +204,7 @@ fn refine_model(pb: &Problem, at: &[State], gn: &[[[f64; 7]; 7]], i: usize) -> S
 
 /// The fitter's model: its position and heading terms exactly, plus its share of the dynamics.
 fn fit_model(pb: &Problem, reference: &[State], i: usize, cfg: &RefineConfig) -> StepModel {
-    let mut m = refine_model(pb, reference, &[], i);
+    let mut m = refine_model(pb, reference, &[], &[], i);
     let l = cfg.lambda_dynamics;
     for r in 0..7 {
         for c in 0..7 {
@@ -319,6 +326,8 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         let mut f_prev = f64::INFINITY;
         let mut f_start = None;
         let mut rebuild = Duration::ZERO;
+        let n_states = coarse_states.len();
+        let mut reversed = vec![false; n_states];
         let mut eval_time = Duration::ZERO;
         loop {
             if opt_deadline.is_some_and(|d| Instant::now() + rebuild + eval_time > d) {
@@ -326,14 +335,27 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
                 break;
             }
             let t_pre = Instant::now();
-            ws.rollout(&pb, x.as_chunks::<2>().0, true);
+            if out.iterations == 0 {
+                // At the start, the gradient says where the cost pulls the speed down near
+                // standstill: seed the reversing curvature there (and start L-BFGS with it).
+                let mut g0 = vec![[0.0; 2]; x.len() / 2];
+                let f0 = ws.value_grad(&pb, x.as_chunks::<2>().0, &mut g0);
+                known = Some((f0, g0.iter().flatten().copied().collect()));
+                for ((r, l), st) in reversed.iter_mut().zip(ws.state_adjoints()).zip(&ws.states) {
+                    *r |= st[4] < 0.5 && l[4] > 0.0;
+                }
+            } else {
+                ws.rollout(&pb, x.as_chunks::<2>().0, true);
+            }
             let gn = pb.gauss_newton(&ws.states);
             let at = ws.states.clone();
-            let mut pre = Riccati::new(ws.jacobians(), |i| refine_model(&pb, &at, &gn, i));
+            let mut pre = Riccati::new(ws.jacobians(), |i| refine_model(&pb, &at, &gn, &reversed, i));
             rebuild = rebuild.max(t_pre.elapsed());
             let left = cfg.max_iterations - out.iterations;
             let opts = lbfgs::Options {
-                max_iterations: cfg.relinearize.min(left),
+                // A short first window: a model rebuilt early knows where probes ran into limits.
+                max_iterations: if out.iterations == 0 { FIRST_WINDOW.min(cfg.relinearize) } else { cfg.relinearize }
+                    .min(left),
                 expected_evaluation: eval_time,
                 ..fit_opts
             };
@@ -346,8 +368,18 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
                     // Outside the limits f is +∞ (an extreme barrier): the line search backs off,
                     // so every accepted iterate is drivable. Such a probe costs a rollout only.
                     let (u, g) = (x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0);
-                    ws.value_grad_admitted(&pb, u, g, |st| !barrier || within_limits(st, &pcfg.limits))
-                        .unwrap_or(f64::INFINITY)
+                    let admitted = ws.value_grad_admitted(&pb, u, g, |st| !barrier || within_limits(st, &pcfg.limits));
+                    if admitted.is_none() {
+                        // Remember where the probe reversed (and the steps around it).
+                        for (i, st) in ws.states.iter().enumerate() {
+                            if st[4] < -1e-3 {
+                                for r in &mut reversed[i.saturating_sub(2)..(i + 3).min(n_states)] {
+                                    *r = true;
+                                }
+                            }
+                        }
+                    }
+                    admitted.unwrap_or(f64::INFINITY)
                 },
                 &opts,
                 &mut mem,
