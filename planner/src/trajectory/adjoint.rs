@@ -114,6 +114,11 @@ impl<T: Real> Gradient<T> {
         }
     }
 
+    /// The states' projections of the last evaluation (value or gradient).
+    pub fn projections(&self) -> &[Projection<T>] {
+        &self.proj
+    }
+
     /// `∂f/∂τ_t` for each state of the last gradient evaluation (0 for state 0).
     pub fn state_adjoints(&self) -> &[[T; 7]] {
         &self.adjoints

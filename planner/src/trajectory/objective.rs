@@ -288,8 +288,10 @@ impl<'p> Problem<'p> {
                 let near = reach_e + e.reach + p.safety_distance[e.class].max(2.0) + NEAR_MARGIN;
                 let (dx, dy) = (e.x - st.x, e.y - st.y);
                 if dx * dx + dy * dy < near * near {
-                    let erel = e.sin.atan2(e.cos) - world.path.eval(e.fs).theta;
-                    let lon_extent = e.half_length * erel.cos().abs() + e.half_width * erel.sin().abs();
+                    // The obstacle's heading relative to the path at its `s`, as cosine and sine.
+                    let pe = world.path.eval(e.fs);
+                    let (rc, rs) = (e.cos * pe.cos + e.sin * pe.sin, e.sin * pe.cos - e.cos * pe.sin);
+                    let lon_extent = e.half_length * rc.abs() + e.half_width * rs.abs();
                     let (g_lon, lon_side) = if e.fs >= s {
                         ((e.fs - lon_extent) - (s + lon), Side::Front)
                     } else {
@@ -643,13 +645,17 @@ impl Problem<'_> {
 
     /// The Gauss–Newton Hessian of each step's cost over its own state (7 × 7, steps 1..=n at
     /// indices 0..n), along `states`: the state part of the refinement's preconditioner.
-    pub fn gauss_newton(&self, states: &[State]) -> Vec<[[f64; 7]; 7]> {
+    /// `proj`, when given, holds the states' projections (from the gradient evaluation there).
+    pub fn gauss_newton(&self, states: &[State], proj: Option<&[Projection<f64>]>) -> Vec<[[f64; 7]; 7]> {
         let m = self.n.min(states.len().saturating_sub(1));
         let mut out = vec![[[0.0; 7]; 7]; m];
         let Some(first) = states.first() else { return out };
-        let mut pp = self.project(0, first);
+        let proj = proj.filter(|p| p.len() == states.len());
+        let project = |i: usize| proj.map_or_else(|| self.project(i, &states[i]), |p| p[i]);
+        let mut pp = project(0);
+        let _ = first;
         for i in 1..=m {
-            let pc = self.project(i, &states[i]);
+            let pc = project(i);
             let mut sink = GaussNewton { w: self.step_weights(i), h: [[0.0; NF]; NF] };
             let chain = self.step(i, (&states[i - 1], &pp), (&states[i], &pc), &mut sink);
             // Cᵀ H C, keeping the current state's block.

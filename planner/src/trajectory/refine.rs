@@ -327,6 +327,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         let mut f_start = None;
         let mut rebuild = Duration::ZERO;
         let n_states = coarse_states.len();
+        let mut at_x = false;
         let mut reversed = vec![false; n_states];
         let mut eval_time = Duration::ZERO;
         loop {
@@ -344,10 +345,12 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
                 for ((r, l), st) in reversed.iter_mut().zip(ws.state_adjoints()).zip(&ws.states) {
                     *r |= st[4] < 0.5 && l[4] > 0.0;
                 }
-            } else {
+            } else if !at_x {
                 ws.rollout(&pb, x.as_chunks::<2>().0, true);
             }
-            let gn = pb.gauss_newton(&ws.states);
+            // After a gradient evaluation at x its projections are x's; after a bare rollout not.
+            let fresh = out.iterations == 0 || at_x;
+            let gn = pb.gauss_newton(&ws.states, fresh.then(|| ws.projections()));
             let at = ws.states.clone();
             let mut pre = Riccati::new(ws.jacobians(), |i| refine_model(&pb, &at, &gn, &reversed, i));
             rebuild = rebuild.max(t_pre.elapsed());
@@ -396,6 +399,9 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             }
             out.f = o.f;
             known = Some((o.f, o.g));
+            // A window that ran out of iterations ended on an accepted evaluation: the workspace
+            // holds x's rollout and Jacobians, which the next rebuild can use as they are.
+            at_x = o.stop == Stop::MaxIterations && o.evaluations > 0;
             let done = match o.stop {
                 Stop::MaxIterations => {
                     if out.iterations >= cfg.max_iterations {
