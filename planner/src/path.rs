@@ -46,6 +46,17 @@ pub struct ReferencePath {
     knots: Vec<Knot>,
 }
 
+/// `(x, y)` in the frame of an arc's start point `p`: along `ξ`, across `η`, `q = 1 − κη` and
+/// `z = κξ/q` (the tangent of the angle the foot point is round the arc).
+#[inline(always)]
+fn arc_frame(p: &PathPoint, x: f64, y: f64) -> (f64, f64, f64, f64) {
+    let (ex, ey) = (x - p.x, y - p.y);
+    let xi = ex * p.cos + ey * p.sin;
+    let eta = ey * p.cos - ex * p.sin;
+    let q = 1.0 - eta * p.kappa;
+    (xi, eta, q, xi * p.kappa / q)
+}
+
 /// `sin(x)/x` and `(1 − cos x)/x`, accurate to ~1e-16 for |x| ≤ 0.25 by their series.
 #[inline(always)]
 fn arc_factors(x: f64) -> (f64, f64) {
@@ -194,23 +205,19 @@ impl ReferencePath {
         (idx, i as f64 * self.h, PathPoint { x: k.x, y: k.y, theta: k.theta, cos: k.cos, sin: k.sin, kappa })
     }
 
-    /// Γ for a position from a nearby arc length `hint`: hops from the arc `hint` lies on to the
-    /// arc the foot point lies on, projecting onto each circle in closed form (exact, usually
-    /// one arc). Returns `(s, d)` and the path point at `s`; `None` past a centre of curvature or
-    /// if the hops do not settle (the caller then falls back to [`Self::project_point`]).
-    #[inline]
-    pub fn project_from(&self, x: f64, y: f64, hint: f64) -> Option<(f64, f64, PathPoint)> {
+    /// The arc the foot point of `(x, y)` lies on, found from the arc `hint` lies on by hopping,
+    /// arc to arc, to where the closed-form projection onto each circle lands (usually no hop):
+    /// the arc's start `s₀` and start point, and the foot's offset `u` along it. `None` past a
+    /// centre of curvature or if the hops do not settle.
+    #[inline(always)]
+    pub fn foot_arc(&self, x: f64, y: f64, hint: f64) -> Option<(f64, PathPoint, f64)> {
         let (mut seg, mut s0, mut p) = self.arc_at(hint);
         for _ in 0..8 {
-            let (ex, ey) = (x - p.x, y - p.y);
-            let xi = ex * p.cos + ey * p.sin;
-            let eta = ey * p.cos - ex * p.sin;
-            let q = 1.0 - eta * p.kappa;
+            let (xi, _, q, z) = arc_frame(&p, x, y);
             if q <= 1e-9 {
                 return None;
             }
             // u = atan2(κξ, 1 − κη)/κ, stable at κ → 0.
-            let z = xi * p.kappa / q;
             let u = if z.abs() < 0.05 {
                 // atan(z)/z by its series (error below z⁸/9 ≈ 4e-12).
                 let z2 = z * z;
@@ -223,14 +230,24 @@ impl ReferencePath {
             let u = u.clamp(-8.0, 8.0 + self.h);
             let (next, start, point) = self.arc_at(s0 + u);
             if next == seg {
-                let m = q * (1.0 + z * z).sqrt();
-                let d = (2.0 * eta - (eta * eta + xi * xi) * p.kappa) / (1.0 + m);
-                let s = s0 + u;
-                return Some((s, d, self.eval(s)));
+                return Some((s0, p, u));
             }
             (seg, s0, p) = (next, start, point);
         }
         None
+    }
+
+    /// Γ for a position from a nearby arc length `hint` ([`Self::foot_arc`], exact): `(s, d)`
+    /// and the path point at `s`. `None` where `foot_arc` gives up (the caller then falls back
+    /// to [`Self::project_point`]).
+    #[inline]
+    pub fn project_from(&self, x: f64, y: f64, hint: f64) -> Option<(f64, f64, PathPoint)> {
+        let (s0, p, u) = self.foot_arc(x, y, hint)?;
+        // d = (1 − √((κξ)² + (1 − κη)²))/κ, stable at κ → 0.
+        let (xi, eta, q, z) = arc_frame(&p, x, y);
+        let m = q * (1.0 + z * z).sqrt();
+        let d = (2.0 * eta - (eta * eta + xi * xi) * p.kappa) / (1.0 + m);
+        Some((s0 + u, d, self.eval(s0 + u)))
     }
 
     /// Γ⁻¹ for a position: Frenet `(s, d)` to Cartesian `(x, y)`.

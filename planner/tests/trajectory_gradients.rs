@@ -35,15 +35,7 @@ fn for_each_case(mut check: impl FnMut(&str, &Problem, &[[f64; 2]])) {
         let ep = synthetic::family(name, 0).unwrap();
         let prepared = planner.prepare(&ep.snapshot).unwrap();
         let plan = prepared.argmin(&weights).unwrap();
-        let b = plan.id.behaviour;
-        let set = prepared.set(b).unwrap();
-        let pb = Problem::new(
-            &set.world,
-            prepared.config(),
-            *prepared.discs(),
-            &plan.trajectory,
-            weights.behaviour(b.index()),
-        );
+        let pb = Problem::around(&prepared, &plan, &weights).unwrap();
         let u0 = controls_from(&plan.trajectory, 0.1);
         for _ in 0..3 {
             let u: Vec<[f64; 2]> = u0.iter().map(|c| [c[0] + 0.3 * rng.next(), c[1] + 2e-4 * rng.next()]).collect();
@@ -232,14 +224,7 @@ fn imitation_loss_backpropagates_through_unrolled_gradient_steps() {
         let prepared = planner.prepare(&ep.snapshot).unwrap();
         let plan = prepared.argmin(&weights).unwrap();
         let b = plan.id.behaviour;
-        let set = prepared.set(b).unwrap();
-        let pb = Problem::new(
-            &set.world,
-            prepared.config(),
-            *prepared.discs(),
-            &plan.trajectory,
-            weights.behaviour(b.index()),
-        );
+        let pb = Problem::around(&prepared, &plan, &weights).unwrap();
         let u0 = controls_from(&plan.trajectory, 0.1);
         // A stand-in "human": τ* shifted 0.4 m to the left.
         let human: Vec<[f64; 7]> = plan

@@ -43,38 +43,19 @@ fn atanc<T: Real>(z: T) -> T {
     }
 }
 
-/// Arc-length offset of `(x, y)`'s foot point on the circle through `p` (real numbers).
-#[inline(always)]
-fn local_offset(p: &crate::path::PathPoint, x: f64, y: f64) -> f64 {
-    let (ex, ey) = (x - p.x, y - p.y);
-    let xi = ex * p.cos + ey * p.sin;
-    let eta = ey * p.cos - ex * p.sin;
-    let q = 1.0 - eta * p.kappa;
-    let z = xi * p.kappa / q;
-    xi / q * atanc(z)
-}
-
 /// Projects `(x, y)` onto `path`, starting from arc length `hint` (the previous answer there,
 /// say: then one path lookup usually suffices).
 pub fn project<T: Real>(path: &ReferencePath, x: T, y: T, hint: f64) -> Projection<T> {
     let (xr, yr) = (x.val(), y.val());
-    // From the arc `hint` is on, hop to the arc the foot point lies on (usually none to go);
-    // the closed form below is exact on it. The base point is the arc's start.
-    let (mut seg, mut s0, mut p) = path.arc_at(hint);
-    let mut settled = false;
-    for _ in 0..8 {
-        let foot = s0 + local_offset(&p, xr, yr).clamp(-8.0, 8.0 + path.spacing());
-        let (next, start, point) = path.arc_at(foot);
-        if next == seg {
-            settled = true;
-            break;
+    // The arc the foot point lies on, found on real parts; the closed form below is exact on
+    // it, whatever the scalar. The base point is the arc's start.
+    let (s0, p) = match path.foot_arc(xr, yr, hint) {
+        Some((s0, p, _)) => (s0, p),
+        None => {
+            let (_, s0, p) = path.arc_at(path.project(xr, yr, Some(hint)).0);
+            (s0, p)
         }
-        (seg, s0, p) = (next, start, point);
-    }
-    if !settled {
-        let s = path.project(xr, yr, Some(s0)).0;
-        (_, s0, p) = path.arc_at(s);
-    }
+    };
     let k = p.kappa;
     // Local frame at the base point: ξ along the path, η across it.
     let (ex, ey) = (x - p.x, y - p.y);

@@ -19,12 +19,13 @@ use ipc_types::{EgoState, NUM_SUB_COSTS};
 use super::dynamics::{self, A, K, KD, State, TH, V, X, Y};
 use super::frenet::{Projection, project};
 use super::real::{Real, abs, c, small_sin_cos, viol2};
+use crate::behaviour::{BehaviourPlan, Prepared};
 use crate::config::{CostParams, PlannerConfig};
 use crate::costs::bucket_of;
 use crate::costs::headway::required_gap;
 use crate::costs::obstacle::Discs;
 use crate::path::wrap_angle;
-use crate::weights::{TENSOR_LEN, tensor_index};
+use crate::weights::{TENSOR_LEN, Weights, tensor_index};
 use crate::world::{BehaviourWorld, ObstacleEntry, mask_get};
 
 /// The features one step's sub-costs are functions of.
@@ -330,6 +331,20 @@ impl<'p> Problem<'p> {
         }
     }
 
+    /// The problem around the behaviour stage's `plan` (made from `prepared` with `weights`), in
+    /// its behaviour's world. `None` if that behaviour is not in `prepared`.
+    pub fn around(prepared: &'p Prepared, plan: &BehaviourPlan, weights: &Weights) -> Option<Self> {
+        let b = plan.id.behaviour;
+        let set = prepared.set(b)?;
+        Some(Problem::new(
+            &set.world,
+            prepared.config(),
+            *prepared.discs(),
+            &plan.trajectory,
+            weights.behaviour(b.index()),
+        ))
+    }
+
     /// The side assignments of step `i` (1..=n).
     pub fn sides(&self, i: usize) -> &[Assigned] {
         &self.sides[self.side_offsets[i - 1]..self.side_offsets[i]]
@@ -627,7 +642,7 @@ impl Problem<'_> {
         self.tensor_and_sides(states).0
     }
 
-    /// [`Self::tensor`] and [`Self::side_violation`] in one pass (one projection per state).
+    /// [`Self::tensor`] and the largest side-assignment violation (m) in one pass.
     pub fn tensor_and_sides(&self, states: &[State]) -> (Box<[f64; TENSOR_LEN]>, f64) {
         let mut t = Box::new([0.0; TENSOR_LEN]);
         let mut worst: f64 = 0.0;
@@ -649,11 +664,12 @@ impl Problem<'_> {
     pub fn gauss_newton(&self, states: &[State], proj: Option<&[Projection<f64>]>) -> Vec<[[f64; 7]; 7]> {
         let m = self.n.min(states.len().saturating_sub(1));
         let mut out = vec![[[0.0; 7]; 7]; m];
-        let Some(first) = states.first() else { return out };
+        if states.is_empty() {
+            return out;
+        }
         let proj = proj.filter(|p| p.len() == states.len());
         let project = |i: usize| proj.map_or_else(|| self.project(i, &states[i]), |p| p[i]);
         let mut pp = project(0);
-        let _ = first;
         for i in 1..=m {
             let pc = project(i);
             let mut sink = GaussNewton { w: self.step_weights(i), h: [[0.0; NF]; NF] };
@@ -673,11 +689,6 @@ impl Problem<'_> {
             pp = pc;
         }
         out
-    }
-
-    /// Largest side-assignment violation of a state sequence, m.
-    pub fn side_violation(&self, states: &[State]) -> f64 {
-        self.tensor_and_sides(states).1
     }
 
     /// Largest side-assignment violation at step `i`, m.

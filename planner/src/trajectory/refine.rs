@@ -233,11 +233,10 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     let t0 = Instant::now();
     let deadline = cfg.budget.map(|b| t0 + b);
     let pcfg = prepared.config();
-    let b = plan.id.behaviour;
     let coarse_states: Vec<State> = plan.trajectory.iter().map(dynamics::state_of).collect();
     let coarse_controls = dynamics::controls_from(&plan.trajectory, pcfg.dt);
-    let set = prepared.set(b).filter(|_| plan.trajectory.len() >= 2);
-    let Some(set) = set else {
+    let pb = Problem::around(prepared, plan, weights).filter(|_| plan.trajectory.len() >= 2);
+    let Some(pb) = pb else {
         // Not reachable for a plan made from `prepared` (a behaviour it has, at least one step):
         // answer with τ* all the same.
         return TrajectoryPlan {
@@ -247,7 +246,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             tensor: plan.tensor.clone(),
             coarse: TrajectoryMetrics::default(),
             refined: TrajectoryMetrics::default(),
-            fit_iterations: 4,
+            fit_iterations: 0,
             iterations: 0,
             evaluations: 0,
             setup_us: 0.0,
@@ -256,7 +255,6 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             total_us: 0.0,
         };
     };
-    let pb = Problem::new(&set.world, pcfg, *prepared.discs(), &plan.trajectory, weights.behaviour(b.index()));
     let (coarse, coarse_tensor) =
         measure(prepared, plan, weights, &pb, &coarse_states, Some(&plan.tensor), &pcfg.limits);
     let setup = t0.elapsed();
