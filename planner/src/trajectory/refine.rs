@@ -264,6 +264,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     let mut ws = Gradient::<f64>::new();
     // Linearise the dynamics once, along the finite-difference controls' rollout.
     ws.rollout(&pb, &coarse_controls, true);
+    let coarse_drivable = within_limits(&ws.states, &pcfg.limits);
     let mut fit_pre = Riccati::new(ws.jacobians(), |i| fit_model(&pb, &coarse_states, i, cfg));
 
     // Fit.
@@ -282,8 +283,6 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         deadline: opt_deadline,
         ..lbfgs::Options::default()
     };
-    ws.rollout(&pb, &coarse_controls, false);
-    let coarse_drivable = within_limits(&ws.states, &pcfg.limits);
     let fitted = if opt_deadline.is_none_or(|d| Instant::now() < d) {
         lbfgs::minimize(
             flatten(&coarse_controls),
