@@ -21,6 +21,9 @@ pub struct Options {
     pub gtol: f64,
     /// Stop once an iteration lowers `f` by less than `ftol · max(1, |f|)`.
     pub ftol: f64,
+    /// Stop once the last `k` iterations together lowered `f` by at most `gain`, for
+    /// `Some((k, gain))`: convergence judged over a span, where one iteration says little.
+    pub stall: Option<(usize, f64)>,
     /// Armijo constant of sufficient decrease.
     pub c1: f64,
     /// No evaluation starts that is expected to end past this.
@@ -36,6 +39,7 @@ impl Default for Options {
             max_iterations: 200,
             gtol: 1e-6,
             ftol: 1e-9,
+            stall: None,
             c1: 1e-4,
             deadline: None,
             expected_evaluation: Duration::ZERO,
@@ -146,6 +150,9 @@ pub fn minimize(
     }
     let (mut d, mut q, mut alpha_hist) = (vec![0.0; n], vec![0.0; n], vec![0.0; m]);
     let (mut xt, mut gt) = (vec![0.0; n], vec![0.0; n]);
+    // f after each iteration of the current stall span (a ring, f before the span first).
+    let span = opts.stall.map_or(0, |(k, _)| k);
+    let mut recent = vec![f; span + 1];
     for iter in 0..opts.max_iterations {
         if !f.is_finite() {
             return Outcome { x, f, g, f_start, iterations: iter, evaluations, stop: Stop::Converged };
@@ -229,6 +236,14 @@ pub fn minimize(
         if decrease <= opts.ftol * f.abs().max(1.0) {
             return Outcome { x, f, g, f_start, iterations: iter + 1, evaluations, stop: Stop::Converged };
         }
+        if let Some((k, gain)) = opts.stall.filter(|(k, _)| *k > 0) {
+            // f after iteration m (m = 0: before any) sits in slot m mod (k + 1), so f from k
+            // iterations ago is in slot (iter + 1 − k) mod (k + 1) = (iter + 2) mod (k + 1).
+            if iter + 1 >= k && recent[(iter + 2) % (k + 1)] - f <= gain {
+                return Outcome { x, f, g, f_start, iterations: iter + 1, evaluations, stop: Stop::Converged };
+            }
+            recent[(iter + 1) % (k + 1)] = f;
+        }
     }
     Outcome { x, f, g, f_start, iterations: opts.max_iterations, evaluations, stop: Stop::MaxIterations }
 }
@@ -278,5 +293,47 @@ mod tests {
         let o = minimize(vec![3.0], None, id, eval, &opts, &mut Memory::default());
         assert_eq!(o.stop, Stop::Deadline);
         assert_eq!(o.x, vec![3.0]);
+    }
+
+    #[test]
+    fn stall_stops_once_a_span_gains_too_little() {
+        // Rosenbrock from its usual start: the span test must fire exactly when the last k
+        // iterations together gained at most `gain`, and not before.
+        let eval = |v: &[f64], g: &mut [f64]| {
+            let (x, y) = (v[0], v[1]);
+            let r = y - x * x;
+            g[0] = -2.0 * (1.0 - x) - 400.0 * x * r;
+            g[1] = 200.0 * r;
+            (1.0 - x).powi(2) + 100.0 * r * r
+        };
+        let id = |q: &[f64], o: &mut [f64]| o.copy_from_slice(q);
+        let base = Options { gtol: 0.0, ftol: 0.0, max_iterations: 60, ..Options::default() };
+        // The f after every iteration, from a run without the test.
+        let mut fs = vec![eval(&[-1.2, 1.0], &mut [0.0; 2])];
+        for its in 1..=60 {
+            let o = minimize(
+                vec![-1.2, 1.0],
+                None,
+                id,
+                eval,
+                &Options { max_iterations: its, ..base },
+                &mut Memory::default(),
+            );
+            fs.push(o.f);
+        }
+        let (k, gain) = (3, 0.05);
+        let expect = (k..=60).find(|&i| fs[i - k] - fs[i] <= gain).unwrap();
+        let o = minimize(
+            vec![-1.2, 1.0],
+            None,
+            id,
+            eval,
+            &Options { stall: Some((k, gain)), ..base },
+            &mut Memory::default(),
+        );
+        assert_eq!(o.stop, Stop::Converged);
+        assert!(expect > k, "the test should not fire at once: {fs:?}");
+        assert_eq!(o.iterations, expect, "{fs:?}");
+        assert_eq!(o.f, fs[expect]);
     }
 }

@@ -36,6 +36,10 @@ pub struct RefineConfig {
     /// Convergence: the last `relinearize` iterations gained less than this fraction of the
     /// decrease since the start of refinement.
     pub window_gain: f64,
+    /// Convergence, checked inside windows (after the first) too: the last `gain_span`
+    /// iterations gained less than `window_gain × gain_span / relinearize` of the decrease
+    /// up to the window's start — the same rate, seen without waiting for the window's end.
+    pub gain_span: usize,
     /// Convergence: an iteration lowered `f` by less than this × max(1, |f|).
     pub ftol: f64,
     /// Convergence: preconditioned gradient norm (∞).
@@ -59,6 +63,7 @@ impl Default for RefineConfig {
             memory: 8,
             relinearize: 10,
             window_gain: 1e-2,
+            gain_span: 5,
             ftol: 1e-7,
             gtol: 1e-6,
             lambda_theta: 10.0,
@@ -352,11 +357,16 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             let mut pre = Riccati::new(ws.jacobians(), |i| refine_model(&pb, &at, &gn, &reversed, i));
             rebuild = rebuild.max(t_pre.elapsed());
             let left = cfg.max_iterations - out.iterations;
+            let stall = f_start.filter(|_| cfg.gain_span > 0 && cfg.gain_span < cfg.relinearize).map(|f0: f64| {
+                let rate = cfg.window_gain * cfg.gain_span as f64 / cfg.relinearize as f64;
+                (cfg.gain_span, rate * (f0 - f_prev).max(0.0))
+            });
             let opts = lbfgs::Options {
                 // A short first window: a model rebuilt early knows where probes ran into limits.
                 max_iterations: if out.iterations == 0 { FIRST_WINDOW.min(cfg.relinearize) } else { cfg.relinearize }
                     .min(left),
                 expected_evaluation: eval_time,
+                stall,
                 ..fit_opts
             };
             let t_win = Instant::now();
