@@ -471,7 +471,7 @@ impl Prepared {
                     let n = set.lon.stride - 1;
                     let lj = set.lat.straight;
                     let coarse = (ESTIMATE_STRIDE..=n).step_by(ESTIMATE_STRIDE);
-                    let est = partial_cost(set, &self.cfg, &self.discs, (li, lj), near, wb, coarse, None)
+                    let est = partial_cost(set, &self.cfg, &self.discs, (li, lj), near, wb, coarse, None, None)
                         .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
                         + lon_estimate(set, li, wb, &self.cfg);
                     (est, si, li)
@@ -488,7 +488,10 @@ impl Prepared {
         // still unknown. Which thread costs what varies; the minimum does not.
         let cursor = AtomicUsize::new(0);
         let workers = rayon::current_num_threads().max(1);
-        let run_task = |tensor: &mut [f64; TENSOR_LEN], near: &mut Near, &(_, si, li): &(f64, usize, usize)| {
+        let run_task = |tensor: &mut [f64; TENSOR_LEN],
+                        near: &mut Near,
+                        killers: &mut Killers,
+                        &(_, si, li): &(f64, usize, usize)| {
             let set = &self.sets[si];
             let b = set.world.behaviour;
             let wb = weights.behaviour(b.index());
@@ -500,7 +503,7 @@ impl Prepared {
             near.reset(set, li);
             let mut local: Option<(f64, CandidateId)> = None;
             for lj in 0..set.lat.params.len() {
-                if bound && !screen(set, &self.cfg, &self.discs, li, lj, near, wb, lon_cost, &best_bits) {
+                if bound && !screen(set, &self.cfg, &self.discs, li, lj, near, wb, lon_cost, &best_bits, killers) {
                     continue;
                 }
                 let bnd = bound.then_some((wb, &best_bits, lon_cost));
@@ -527,11 +530,12 @@ impl Prepared {
             .map(|_| {
                 let mut tensor = Box::new([0.0; TENSOR_LEN]);
                 let mut near = Near::default();
+                let mut killers = Killers::default();
                 let mut best: Option<(f64, CandidateId)> = None;
                 loop {
                     let i = cursor.fetch_add(1, Ordering::Relaxed);
                     let Some(task) = tasks.get(i) else { break };
-                    best = better(best, run_task(&mut tensor, &mut near, task));
+                    best = better(best, run_task(&mut tensor, &mut near, &mut killers, task));
                 }
                 best
             })
@@ -847,6 +851,7 @@ fn partial_cost(
     wb: &[f64],
     steps: impl Iterator<Item = usize>,
     stop: Option<(f64, &AtomicU64)>,
+    mut trace: Option<&mut Vec<(f64, usize)>>,
 ) -> Option<f64> {
     let w = &set.world;
     let lon = &set.lon;
@@ -871,7 +876,11 @@ fn partial_cost(
         step_costs(&step, set, cfg, discs, near, StepKind::SingleState, &mut row);
         let t = lon.buckets[i] as usize;
         let wrow = &wb[tensor_index(0, t)..tensor_index(0, t) + NUM_SUB_COSTS];
-        partial += wrow.iter().zip(row.row.iter()).map(|(a, b)| a * b).sum::<f64>() * cfg.dt;
+        let here = wrow.iter().zip(row.row.iter()).map(|(a, b)| a * b).sum::<f64>() * cfg.dt;
+        partial += here;
+        if let Some(t) = trace.as_deref_mut() {
+            t.push((here, i));
+        }
         if let Some((lon_cost, best)) = stop
             && partial + lon_cost > unordered(best.load(Ordering::Relaxed))
         {
@@ -890,6 +899,10 @@ fn partial_cost(
 /// steps of [`LonProfiles::screen_order`] are a subset of its non-negative terms, so once they
 /// and the longitudinal-only part exceed the best total the candidate cannot win. Costs that a
 /// sequential pass would find late (a collision at 8 s) are found within a few steps.
+///
+/// `killers` are the steps that weighed most in the last candidate screened out, tried first:
+/// the neighbours of a candidate (its other lateral profiles) mostly lose at the same steps. Any order gives the same answer; the
+/// order only changes how soon a loser is found.
 #[allow(clippy::too_many_arguments)]
 fn screen(
     set: &BehaviourSet,
@@ -901,9 +914,51 @@ fn screen(
     wb: &[f64],
     lon_cost: f64,
     best: &AtomicU64,
+    killers: &mut Killers,
 ) -> bool {
-    partial_cost(set, cfg, discs, (li, lj), near, wb, set.lon.screen_order.iter().copied(), Some((lon_cost, best)))
-        .is_some()
+    let first = killers.steps;
+    let order = first
+        .into_iter()
+        .filter(|&k| k != 0)
+        .chain(set.lon.screen_order.iter().copied().filter(|k| !first.contains(k)));
+    killers.trace.clear();
+    let stop = Some((lon_cost, best));
+    let pass = partial_cost(set, cfg, discs, (li, lj), near, wb, order, stop, Some(&mut killers.trace)).is_some();
+    if !pass {
+        killers.learn();
+    }
+    pass
+}
+
+/// The steps that weighed most in recently screened-out candidates (0: none; step 0 is never
+/// screened), and the per-step costs of the current screening.
+#[derive(Debug, Clone, Default)]
+struct Killers {
+    steps: [usize; KILLERS],
+    trace: Vec<(f64, usize)>,
+}
+
+/// How many of a rejected candidate's heaviest steps the next screenings try first.
+const KILLERS: usize = 8;
+
+impl Killers {
+    /// Keeps the heaviest steps of the screening just rejected.
+    fn learn(&mut self) {
+        let mut top = [(f64::NEG_INFINITY, 0usize); KILLERS];
+        for &(c, k) in &self.trace {
+            if c > top[KILLERS - 1].0 {
+                let mut j = KILLERS - 1;
+                while j > 0 && c > top[j - 1].0 {
+                    top[j] = top[j - 1];
+                    j -= 1;
+                }
+                top[j] = (c, k);
+            }
+        }
+        for (s, t) in self.steps.iter_mut().zip(top) {
+            *s = if t.0 > 0.0 { t.1 } else { 0 };
+        }
+    }
 }
 
 /// The longitudinal-only sub-costs of one step, in [`LON_ONLY`] order.

@@ -1,19 +1,48 @@
 //! The argmin is the brute-force minimum, and neither the bound nor the thread count changes it.
 
-use planner::{Planner, PlannerConfig, PruneMode, Weights};
+use planner::{Planner, PlannerConfig, PruneMode, WeightLayout, Weights};
 use scenarios::synthetic;
 
 fn pool(n: usize) -> rayon::ThreadPool {
     rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap()
 }
 
+/// The hand-set weights, and per-entry perturbations of them in the finest layout (as a
+/// learner would make): the bounds and the screening order must hold for any positive weights.
+fn weight_sets() -> Vec<Weights> {
+    let base = Weights::hand_set().expand_to(WeightLayout::PerBehaviourTime).unwrap();
+    let mut sets = vec![Weights::hand_set()];
+    for seed in 1..=2u64 {
+        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let params: Vec<f64> = base
+            .parameters()
+            .iter()
+            .map(|w| {
+                // xorshift: a fixed, dependency-free sequence; factors in [e^-1, e^1].
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+                w * (2.0 * u - 1.0).exp()
+            })
+            .collect();
+        sets.push(Weights::from_parameters(WeightLayout::PerBehaviourTime, &params).unwrap());
+    }
+    sets
+}
+
 #[test]
 fn argmin_equals_the_brute_force_minimum() {
-    let weights = Weights::hand_set();
+    for weights in weight_sets() {
+        argmin_is_brute_force(&weights);
+    }
+}
+
+fn argmin_is_brute_force(weights: &Weights) {
     for ep in synthetic::suite(1) {
         let planner = Planner::new(PlannerConfig::default()).unwrap();
         let prepared = planner.prepare(&ep.snapshot).unwrap();
-        let plan = prepared.argmin(&weights).unwrap();
+        let plan = prepared.argmin(weights).unwrap();
         let all = prepared.all_costs();
         let brute = (0..all.ids.len())
             .filter(|&i| all.feasible[i])
