@@ -5,6 +5,7 @@
 //! Data flows one way: snapshot → [`Prepared`] (paths, per-behaviour worlds, longitudinal and
 //! lateral profiles as struct-of-arrays) → per-candidate cost tensors → argmin → trajectory.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Instant;
 
@@ -20,7 +21,7 @@ use crate::costs::{self, BucketRow, Sink, Step, bucket_of};
 use crate::path::{CartesianState, FrenetState, PathError, frenet_to_cartesian};
 use crate::poly::Stitched;
 use crate::weights::{TENSOR_LEN, Weights, tensor_index};
-use crate::world::{self, BehaviourWorld};
+use crate::world::{self, BehaviourWorld, ObstaclePoses};
 
 /// Why a snapshot could not be planned in.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -221,25 +222,42 @@ impl Planner {
         let t0 = Instant::now();
         snap.validate()?;
         let cfg = &self.cfg;
-        let paths = world::lane_paths(snap, cfg);
+        // In phases, each parallel over everything of its kind (the behaviours' tails being
+        // short), so that two threads share three behaviours evenly: the lanes' paths with the
+        // obstacles' poses; then every (behaviour, obstacle) projection with every behaviour's
+        // longitudinal profiles; then each behaviour's merge, stopping points and pools.
+        let (paths, poses) =
+            rayon::join(|| world::lane_paths(snap, cfg), || Arc::new(ObstaclePoses::of(snap, cfg.steps())));
         let ego_lane = snap.ego_lane as usize;
         let path_of = |lane: usize| match &paths[lane] {
             Ok(p) => Ok(p),
             Err(e) => Err(PlanError::ReferencePath { lane, source: e.clone() }),
         };
         let origin = path_of(ego_lane)?;
-        let mut behaviours = Vec::new();
+        let mut worlds = Vec::new();
         for &b in Behaviour::ALL {
             if let Some(t) = world::target_lane(snap, b) {
-                behaviours.push((b, t, path_of(t)?));
+                worlds.push(world::frame(snap, cfg, b, (t, path_of(t)?), origin, poses.clone()));
             }
         }
         let discs = Discs::cover(snap.ego_length, snap.ego_width, cfg.costs.ego_circles);
-        let sets: Vec<BehaviourSet> = behaviours
-            .par_iter()
-            .map(|&(b, t, path)| {
-                let w = world::prepare(snap, cfg, b, t, path, origin);
-                let lon = longitudinal_profiles(&w, cfg);
+        let obstacles = poses.tracks.len();
+        let jobs: Vec<(usize, usize)> =
+            (0..worlds.len()).flat_map(|wi| (0..obstacles).map(move |oi| (wi, oi))).collect();
+        let (projected, lons): (Vec<world::Projected>, Vec<LonProfiles>) = rayon::join(
+            || jobs.par_iter().map(|&(wi, oi)| world::project(&worlds[wi], cfg, oi)).collect(),
+            || worlds.par_iter().map(|w| longitudinal_profiles(w, cfg)).collect(),
+        );
+        let mut projected = projected.into_iter();
+        let per_world: Vec<Vec<world::Projected>> =
+            (0..worlds.len()).map(|_| projected.by_ref().take(obstacles).collect()).collect();
+        let sets: Vec<BehaviourSet> = worlds
+            .into_par_iter()
+            .zip(lons)
+            .zip(per_world)
+            .map(|((mut w, mut lon), projected)| {
+                world::populate(&mut w, snap, cfg, projected);
+                longitudinal_rows(&w, cfg, &mut lon);
                 let lat = lateral_profiles(&w, cfg);
                 let pools = Pools::build(&w, &lon, &lat, cfg, &discs);
                 BehaviourSet { world: w, lon, lat, pools }
@@ -601,7 +619,16 @@ impl Pools {
         let max_turn = (cfg.limits.max_curvature * cfg.limits.max_lateral_acceleration).sqrt() * cfg.dt;
         let ego_sweep = v_max * cfg.dt + reach_e * max_turn;
         let back = reach_e + discs.radius + w.max_reach + w.max_safety.max(w.max_sweep + ego_sweep) + 4.0;
-        let mut pools = Pools { back, ..Pools::default() };
+        let n = w.entries.len();
+        let mut pools = Pools {
+            back,
+            prox: Vec::with_capacity(n),
+            prox_fs: Vec::with_capacity(n),
+            prox_off: Vec::with_capacity(lon.stride + 1),
+            lead: Vec::with_capacity(n),
+            lead_fs: Vec::with_capacity(n),
+            lead_off: Vec::with_capacity(lon.stride + 1),
+        };
         for k in 0..lon.stride {
             pools.prox_off.push(pools.prox.len() as u32);
             pools.lead_off.push(pools.lead.len() as u32);
@@ -1048,7 +1075,6 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
     let mut v = vec![0.0; params.len() * stride];
     let mut a = vec![0.0; params.len() * stride];
     let mut feasible = vec![true; params.len()];
-    let mut base = vec![[[0.0; NUM_TIME_BUCKETS]; LON_ONLY.len()]; params.len()];
     let lim = &cfg.limits;
     let buckets: Vec<u8> = (0..stride).map(|k| if k == 0 { 0 } else { bucket_of(k, n) as u8 }).collect();
     // Each profile is independent: fill them in parallel, each into its own slices.
@@ -1056,9 +1082,8 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
         .zip(v.par_chunks_mut(stride))
         .zip(a.par_chunks_mut(stride))
         .zip(feasible.par_iter_mut())
-        .zip(base.par_iter_mut())
         .zip(params.par_iter())
-        .for_each(|(((((s, v), a), feasible), base), p)| {
+        .for_each(|((((s, v), a), feasible), p)| {
             let Some(poly) =
                 Stitched::longitudinal(st.s, st.s_dot, st.s_ddot, p.mid_speed, p.mid_time, p.end_speed, p.end_time)
             else {
@@ -1074,19 +1099,6 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
                     *feasible = false;
                 }
             }
-            // Longitudinal-only rows: progress and the yield stopping points.
-            let mut row = LonRow { row: [0.0; LON_ONLY.len()] };
-            for k in 1..=n {
-                let b = buckets[k] as usize;
-                row.row = [0.0; LON_ONLY.len()];
-                row.add(SubCost::Progress, costs::speed::progress(s[k], s[k - 1], cfg.dt));
-                if !w.yields.is_empty() {
-                    costs::yielding::add(k, s[k], w, &mut row);
-                }
-                for (r, v) in row.row.iter().enumerate() {
-                    base[r][b] += v * cfg.dt;
-                }
-            }
         });
     let mut screen_order = Vec::with_capacity(n);
     for stride in [16, 8, 4, 2, 1] {
@@ -1096,7 +1108,29 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
             }
         }
     }
-    LonProfiles { stride, params, s, v, a, feasible, base, buckets, screen_order }
+    LonProfiles { stride, params, s, v, a, feasible, base: Vec::new(), buckets, screen_order }
+}
+
+/// The [`LON_ONLY`] rows of every profile: progress and the yield stopping points (which need
+/// the populated world).
+fn longitudinal_rows(w: &BehaviourWorld, cfg: &PlannerConfig, lon: &mut LonProfiles) {
+    let (n, stride) = (cfg.steps(), lon.stride);
+    let mut base = vec![[[0.0; NUM_TIME_BUCKETS]; LON_ONLY.len()]; lon.len()];
+    base.par_iter_mut().zip(lon.s.par_chunks(stride)).for_each(|(base, s)| {
+        let mut row = LonRow { row: [0.0; LON_ONLY.len()] };
+        for k in 1..=n {
+            let b = lon.buckets[k] as usize;
+            row.row = [0.0; LON_ONLY.len()];
+            row.add(SubCost::Progress, costs::speed::progress(s[k], s[k - 1], cfg.dt));
+            if !w.yields.is_empty() {
+                costs::yielding::add(k, s[k], w, &mut row);
+            }
+            for (r, v) in row.row.iter().enumerate() {
+                base[r][b] += v * cfg.dt;
+            }
+        }
+    });
+    lon.base = base;
 }
 
 fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LatProfiles {

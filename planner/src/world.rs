@@ -4,6 +4,8 @@
 
 use ipc_types::{Behaviour, Lane, NO_SIGNAL, ObstacleClass, PREDICTION_DT, SignalState, Snapshot, SubCost};
 
+use std::sync::Arc;
+
 use crate::config::PlannerConfig;
 use rayon::prelude::*;
 
@@ -65,9 +67,11 @@ impl LaneView {
     }
 }
 
-/// One obstacle mode at one step, with the previous step's pose for the swept check.
-#[derive(Debug, Clone, Copy)]
-pub struct ObstacleEntry {
+/// One obstacle mode at one step as predicted, with the previous step's pose for the swept
+/// check. Independent of the behaviour: built once per cycle and shared by every behaviour's
+/// world ([`ObstaclePoses`]), which keeps only the frame-dependent part ([`ObstacleEntry`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ObstaclePose {
     pub x: f64,
     pub y: f64,
     pub cos: f64,
@@ -80,20 +84,110 @@ pub struct ObstacleEntry {
     pub half_width: f64,
     /// Half diagonal: no point of the footprint is farther from its centre.
     pub reach: f64,
-    /// Half extent of the footprint across the path at this step.
-    pub lat_extent: f64,
     /// How far any point of the footprint moved since the previous step (translation plus
     /// rotation sweep): bounds how much the clearance can change between the two.
     pub sweep: f64,
-    pub fs: f64,
-    pub fd: f64,
-    /// Speed along the path (negative when against it).
-    pub v_along: f64,
+    /// Speed along the heading.
+    pub v: f64,
     pub probability: f64,
     pub class: usize,
-    pub obstacle: u16,
     pub mode: u8,
     /// Prediction step (index of the state).
+    pub step: u16,
+}
+
+/// The poses of one obstacle: its modes' states, in mode and step order.
+#[derive(Debug, Clone, Default)]
+pub struct ObstacleTrack {
+    /// `(first pose, number of poses)` of every mode with a positive probability.
+    pub modes: Vec<(u16, u16)>,
+    pub poses: Vec<ObstaclePose>,
+}
+
+/// Every obstacle's poses, by obstacle index in the snapshot.
+#[derive(Debug, Clone, Default)]
+pub struct ObstaclePoses {
+    pub tracks: Vec<ObstacleTrack>,
+    /// Half diagonal of the largest footprint.
+    pub max_reach: f64,
+}
+
+impl ObstaclePoses {
+    /// The poses of the snapshot's obstacles up to step `n`, one task per obstacle.
+    pub fn of(snapshot: &Snapshot, n: usize) -> Self {
+        let obstacles = snapshot.obstacles.as_slice();
+        let tracks = obstacles.par_iter().map(|ob| track(ob, n)).collect();
+        let max_reach = obstacles.iter().map(|ob| (ob.length / 2.0).hypot(ob.width / 2.0)).fold(0.0, f64::max);
+        ObstaclePoses { tracks, max_reach }
+    }
+
+    /// The pose an entry stands for. Entries index the poses they were projected from.
+    #[inline(always)]
+    pub fn get(&self, e: &ObstacleEntry) -> &ObstaclePose {
+        &self.tracks[e.obstacle as usize].poses[e.pose as usize]
+    }
+}
+
+fn track(ob: &ipc_types::Obstacle, n: usize) -> ObstacleTrack {
+    let mut t = ObstacleTrack::default();
+    let Ok(class) = ob.class() else { return t };
+    let (hl, hw) = (ob.length / 2.0, ob.width / 2.0);
+    let reach = hl.hypot(hw);
+    t.poses.reserve(ob.modes.len() * (n + 1));
+    for (mi, mode) in ob.modes.as_slice().iter().enumerate() {
+        if mode.probability <= 0.0 {
+            continue;
+        }
+        let start = t.poses.len();
+        let mut prev: Option<(f64, f64, f64, f64)> = None;
+        for (i, st) in mode.states.as_slice().iter().enumerate().take(n + 1) {
+            let (sn, cs) = st.theta.sin_cos();
+            let (px, py, pc, ps) = prev.unwrap_or((st.x, st.y, cs, sn));
+            prev = Some((st.x, st.y, cs, sn));
+            t.poses.push(ObstaclePose {
+                x: st.x,
+                y: st.y,
+                cos: cs,
+                sin: sn,
+                prev_x: px,
+                prev_y: py,
+                prev_cos: pc,
+                prev_sin: ps,
+                half_length: hl,
+                half_width: hw,
+                reach,
+                sweep: ((st.x - px).powi(2) + (st.y - py).powi(2)).sqrt() + reach * (sn * pc - cs * ps).abs(),
+                v: st.v,
+                probability: mode.probability,
+                class: class_slot(class),
+                mode: mi as u8,
+                step: i as u16,
+            });
+        }
+        t.modes.push((start as u16, (t.poses.len() - start) as u16));
+    }
+    t
+}
+
+/// An obstacle pose in one behaviour's path frame: what the costs filter on, and which pose
+/// it is ([`BehaviourWorld::pose`]). Small, so that a world's entries are cheap to gather.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ObstacleEntry {
+    pub fs: f64,
+    pub fd: f64,
+    /// Half extent of the footprint across the path at this step.
+    pub lat_extent: f64,
+    /// Speed along the path (negative when against it).
+    pub v_along: f64,
+    /// The pose's sweep since the previous step and its footprint's half width (here too, for
+    /// the prefilters).
+    pub sweep: f64,
+    pub half_width: f64,
+    pub class: usize,
+    pub obstacle: u16,
+    /// Index into the obstacle's [`ObstacleTrack::poses`].
+    pub pose: u16,
+    /// Prediction step.
     pub step: u16,
 }
 
@@ -117,6 +211,13 @@ pub struct BehaviourWorld {
     pub corridor_right: f64,
     pub target: LaneView,
     pub origin: LaneView,
+    /// Snapshot indices of the target and origin lanes, and the origin lane's arc-length offset
+    /// to this path.
+    pub target_idx: usize,
+    pub origin_idx: usize,
+    pub origin_offset: f64,
+    /// The obstacles' poses, shared by every behaviour's world.
+    pub poses: Arc<ObstaclePoses>,
     /// Obstacle entries of all steps, in obstacle, mode and step order.
     pub entries: Vec<ObstacleEntry>,
     /// Indices into `entries`, each step's sorted by `fs`: step `i` is
@@ -136,6 +237,12 @@ pub struct BehaviourWorld {
 }
 
 impl BehaviourWorld {
+    /// The pose an entry stands for.
+    #[inline(always)]
+    pub fn pose(&self, e: &ObstacleEntry) -> &ObstaclePose {
+        self.poses.get(e)
+    }
+
     #[inline(always)]
     /// Step `i`'s entry indices, sorted by `fs`.
     pub fn step_order(&self, i: usize) -> &[u32] {
@@ -169,13 +276,16 @@ pub fn target_lane(snapshot: &Snapshot, b: Behaviour) -> Option<usize> {
     }
 }
 
-pub fn prepare(
+/// The first part of a behaviour's world: its frame, corridor and lanes, with the shared
+/// obstacle poses but no entries or stopping points yet ([`project`] and [`populate`] add
+/// them; [`prepare`] does all three).
+pub fn frame(
     snapshot: &Snapshot,
     cfg: &PlannerConfig,
     behaviour: Behaviour,
-    target_idx: usize,
-    target_path: &ReferencePath,
+    (target_idx, target_path): (usize, &ReferencePath),
     origin_path: &ReferencePath,
+    poses: Arc<ObstaclePoses>,
 ) -> BehaviourWorld {
     let lanes = snapshot.lanes.as_slice();
     let origin_idx = snapshot.ego_lane as usize;
@@ -195,28 +305,49 @@ pub fn prepare(
     };
     let target = LaneView::new(target_lane, 0.0, start.s);
     let origin = LaneView::new(origin_lane, origin_offset, start.s);
-
-    let n = cfg.steps();
-    let lateral_reach = corridor_left.max(-corridor_right) + 12.0;
-    let mut max_reach: f64 = 0.0;
-    let mut yields = Vec::new();
     let ego_half_length = snapshot.ego_length / 2.0;
-    let ego_front0 = start.s + ego_half_length;
+    BehaviourWorld {
+        behaviour,
+        path,
+        start,
+        corridor_left,
+        corridor_right,
+        target,
+        origin,
+        target_idx,
+        origin_idx,
+        origin_offset,
+        max_reach: poses.max_reach,
+        poses,
+        entries: Vec::new(),
+        order: Vec::new(),
+        offsets: vec![0; cfg.steps() + 2],
+        yields: Vec::new(),
+        ego_half_length,
+        ego_half_width: snapshot.ego_width / 2.0,
+        ego_reach: ego_half_length.hypot(snapshot.ego_width / 2.0),
+        max_safety: cfg.costs.safety_distance.iter().fold(0.0, |a: f64, b| a.max(*b)),
+        max_sweep: 0.0,
+    }
+}
 
-    // Obstacles are projected into this path's frame independently, in parallel; merged in
-    // obstacle order and then sorted, so the result does not depend on the thread count.
-    let per_obstacle: Vec<Projected> = snapshot
-        .obstacles
-        .as_slice()
-        .par_iter()
-        .enumerate()
-        .map(|(oi, ob)| {
-            project_obstacle(oi, ob, &path, cfg, n, lateral_reach, corridor_left, corridor_right, ego_front0)
-        })
-        .collect();
-    let mut entries = Vec::with_capacity(per_obstacle.iter().map(|p| p.0.len()).sum());
-    for (ob, (list, ys)) in snapshot.obstacles.as_slice().iter().zip(per_obstacle) {
-        max_reach = max_reach.max((ob.length / 2.0).hypot(ob.width / 2.0));
+/// Obstacle `oi`'s poses in the world's frame, and the yield points it makes there.
+/// Independent per obstacle and behaviour: callers run them in parallel.
+pub fn project(w: &BehaviourWorld, cfg: &PlannerConfig, oi: usize) -> Projected {
+    let Some(track) = w.poses.tracks.get(oi) else { return (Vec::new(), Vec::new()) };
+    let lateral_reach = w.corridor_left.max(-w.corridor_right) + 12.0;
+    let corridor = (w.corridor_left, w.corridor_right);
+    project_obstacle(oi, track, &w.path, cfg, lateral_reach, corridor, w.start.s + w.ego_half_length)
+}
+
+/// The last part: every obstacle's [`project`]ion, in obstacle order, merged and sorted by step
+/// and `fs`; and the stopping points of crosswalks and stop lines.
+pub fn populate(w: &mut BehaviourWorld, snapshot: &Snapshot, cfg: &PlannerConfig, projected: Vec<Projected>) {
+    let n = cfg.steps();
+    let ego_front0 = w.start.s + w.ego_half_length;
+    let mut yields = Vec::new();
+    let mut entries = Vec::with_capacity(projected.iter().map(|p| p.0.len()).sum());
+    for (list, ys) in projected {
         entries.extend(list);
         yields.extend(ys);
     }
@@ -237,124 +368,106 @@ pub fn prepare(
         keyed[fill[k]] = (e.fs, j as u32);
         fill[k] += 1;
     }
+    // Each step's slice sorted on its own, in parallel.
+    let mut steps = Vec::with_capacity(n + 1);
+    let mut rest = keyed.as_mut_slice();
     for i in 0..=n {
-        keyed[offsets[i]..offsets[i + 1]].sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        let (head, tail) = rest.split_at_mut(offsets[i + 1] - offsets[i]);
+        steps.push(head);
+        rest = tail;
     }
-    let order: Vec<u32> = keyed.iter().map(|k| k.1).collect();
-    let max_sweep = entries.iter().map(|e| e.sweep).fold(0.0, f64::max);
+    steps.par_iter_mut().with_min_len(8).for_each(|s| s.sort_unstable_by(|a, b| a.0.total_cmp(&b.0)));
+    w.order = keyed.iter().map(|k| k.1).collect();
+    w.max_sweep = entries.iter().map(|e| e.sweep).fold(0.0, f64::max);
+    w.entries = entries;
+    w.offsets = offsets;
 
-    crosswalk_yields(snapshot, cfg, &path, corridor_left, corridor_right, ego_front0, n, &mut yields);
-    stop_line_yields(snapshot, cfg, [(target_idx, 0.0), (origin_idx, origin_offset)], ego_front0, &mut yields);
-
-    BehaviourWorld {
-        behaviour,
-        path,
-        start,
-        corridor_left,
-        corridor_right,
-        target,
-        origin,
-        entries,
-        order,
-        offsets,
-        max_reach,
-        yields,
-        ego_half_length,
-        ego_half_width: snapshot.ego_width / 2.0,
-        ego_reach: ego_half_length.hypot(snapshot.ego_width / 2.0),
-        max_safety: cfg.costs.safety_distance.iter().fold(0.0, |a: f64, b| a.max(*b)),
-        max_sweep,
-    }
+    crosswalk_yields(snapshot, cfg, &w.path, w.corridor_left, w.corridor_right, ego_front0, n, &mut yields);
+    let lanes = [(w.target_idx, 0.0), (w.origin_idx, w.origin_offset)];
+    stop_line_yields(snapshot, cfg, lanes, ego_front0, &mut yields);
+    w.yields = yields;
 }
 
-/// One obstacle's entries `(step, entry)` in a path's frame, and the yield points it makes.
-type Projected = (Vec<ObstacleEntry>, Vec<YieldPoint>);
+/// A behaviour's whole world: [`frame`], [`project`] for every obstacle, [`populate`].
+pub fn prepare(
+    snapshot: &Snapshot,
+    cfg: &PlannerConfig,
+    behaviour: Behaviour,
+    target: (usize, &ReferencePath),
+    origin_path: &ReferencePath,
+    poses: Arc<ObstaclePoses>,
+) -> BehaviourWorld {
+    let mut w = frame(snapshot, cfg, behaviour, target, origin_path, poses);
+    let projected = (0..w.poses.tracks.len()).into_par_iter().map(|oi| project(&w, cfg, oi)).collect();
+    populate(&mut w, snapshot, cfg, projected);
+    w
+}
 
-/// Projects one obstacle's predictions into a path's frame.
-#[allow(clippy::too_many_arguments)]
+/// One obstacle's entries in a path's frame, and the yield points it makes.
+pub type Projected = (Vec<ObstacleEntry>, Vec<YieldPoint>);
+
+/// Projects one obstacle's poses into a path's frame.
 fn project_obstacle(
     oi: usize,
-    ob: &ipc_types::Obstacle,
+    track: &ObstacleTrack,
     path: &ReferencePath,
     cfg: &PlannerConfig,
-    n: usize,
     lateral_reach: f64,
-    corridor_left: f64,
-    corridor_right: f64,
+    (corridor_left, corridor_right): (f64, f64),
     ego_front0: f64,
 ) -> Projected {
-    let mut out = Vec::with_capacity(ob.modes.len() * (n + 1));
+    let mut out = Vec::with_capacity(track.poses.len());
     let mut yields = Vec::new();
-    let Ok(class) = ob.class() else { return (out, yields) };
-    let (hl, hw) = (ob.length / 2.0, ob.width / 2.0);
-    let reach = hl.hypot(hw);
     let crossing_cos = cfg.costs.crossing_heading.cos();
-    for (mi, mode) in ob.modes.as_slice().iter().enumerate() {
-        if mode.probability <= 0.0 {
-            continue;
-        }
-        let states = mode.states.as_slice();
+    for &(start, len) in &track.modes {
+        let poses = &track.poses[start as usize..(start as usize + len as usize)];
+        let Some(first) = poses.first() else { continue };
         let mut hint: Option<f64> = None;
         let mut crossing = StepMask::default();
         let mut crossing_s = f64::INFINITY;
-        let mut prev: Option<(f64, f64, f64, f64)> = None;
-        for (i, st) in states.iter().enumerate().take(n + 1) {
+        for (i, st) in poses.iter().enumerate() {
             let (fs, fd, pp) = hint
                 .and_then(|h| path.project_from(st.x, st.y, h))
                 .unwrap_or_else(|| path.project_point(st.x, st.y, hint));
             // Next guess: one Newton step from this projection towards the next state's position
             // (exact to first order, so the projection usually needs a single correction).
-            hint = states.get(i + 1).map(|nx| {
+            hint = poses.get(i + 1).map(|nx| {
                 let (ex, ey) = (nx.x - pp.x, nx.y - pp.y);
                 let along = ex * pp.cos + ey * pp.sin;
                 fs + along / (1.0 - pp.kappa * fd).max(0.1)
             });
-            let (sn, cs) = st.theta.sin_cos();
             // Heading relative to the path, as cosine and sine.
-            let (rc, rs) = (cs * pp.cos + sn * pp.sin, sn * pp.cos - cs * pp.sin);
-            let (px, py, pc, ps) = prev.unwrap_or((st.x, st.y, cs, sn));
-            prev = Some((st.x, st.y, cs, sn));
+            let (rc, rs) = (st.cos * pp.cos + st.sin * pp.sin, st.sin * pp.cos - st.cos * pp.sin);
             if fd.abs() <= lateral_reach {
                 out.push(ObstacleEntry {
-                    x: st.x,
-                    y: st.y,
-                    cos: cs,
-                    sin: sn,
-                    prev_x: px,
-                    prev_y: py,
-                    prev_cos: pc,
-                    prev_sin: ps,
-                    half_length: hl,
-                    half_width: hw,
-                    reach,
-                    lat_extent: hl * rs.abs() + hw * rc.abs(),
-                    sweep: ((st.x - px).powi(2) + (st.y - py).powi(2)).sqrt() + reach * (sn * pc - cs * ps).abs(),
                     fs,
                     fd,
+                    lat_extent: st.half_length * rs.abs() + st.half_width * rc.abs(),
                     v_along: st.v * rc,
-                    probability: mode.probability,
-                    class: class_slot(class),
+                    sweep: st.sweep,
+                    half_width: st.half_width,
+                    class: st.class,
                     obstacle: oi as u16,
-                    mode: mi as u8,
-                    step: i as u16,
+                    pose: (start as usize + i) as u16,
+                    step: st.step,
                 });
             }
             // A vehicle crossing the corridor ahead: yield to it while it is in the way.
-            if matches!(class, ObstacleClass::Vehicle | ObstacleClass::Unknown)
+            if st.class == 0
                 && rc.abs() < crossing_cos
-                && fd <= corridor_left + reach
-                && fd >= corridor_right - reach
-                && fs - reach > ego_front0
+                && fd <= corridor_left + st.reach
+                && fd >= corridor_right - st.reach
+                && fs - st.reach > ego_front0
             {
-                mask_set(&mut crossing, i);
-                crossing_s = crossing_s.min(fs - reach - cfg.costs.stop_margin);
+                mask_set(&mut crossing, st.step as usize);
+                crossing_s = crossing_s.min(fs - st.reach - cfg.costs.stop_margin);
             }
         }
         if crossing != StepMask::default() {
             yields.push(YieldPoint {
                 kind: SubCost::YieldCrossingVehicle,
                 s_stop: crossing_s,
-                probability: mode.probability,
+                probability: first.probability,
                 active: lead_in(crossing, cfg.costs.yield_lead_time),
             });
         }

@@ -6,9 +6,10 @@ use ipc_types::{
 };
 use planner::costs::obstacle::{Discs, Swept, clearance};
 use planner::costs::{self, Acc, Sink, Step};
-use planner::world::{self, BehaviourWorld, ObstacleEntry, YieldPoint};
+use planner::world::{self, BehaviourWorld, ObstacleEntry, ObstaclePose, ObstacleTrack, YieldPoint};
 use planner::{PlannerConfig, TENSOR_LEN};
 use scenarios::road::straight_mover;
+use std::sync::Arc;
 
 const DT: f64 = 0.1;
 
@@ -31,7 +32,7 @@ fn world_of(s: &Snapshot) -> BehaviourWorld {
     let cfg = PlannerConfig::default();
     let paths = world::lane_paths(s, &cfg);
     let p = paths[0].as_ref().unwrap();
-    world::prepare(s, &cfg, Behaviour::KeepLane, 0, p, p)
+    world::prepare(s, &cfg, Behaviour::KeepLane, (0, p), p, Arc::new(world::ObstaclePoses::of(s, cfg.steps())))
 }
 
 /// The SDV at `x` (on the lane centre unless `d` says otherwise), heading +x, at 10 m/s.
@@ -71,8 +72,9 @@ fn close(a: f64, b: f64) {
     assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()), "{a} vs {b}");
 }
 
-fn entry(x: f64, y: f64, hl: f64, hw: f64, class: usize, p: f64) -> ObstacleEntry {
-    ObstacleEntry {
+/// An aligned obstacle pose at `(x, y)`, standing still.
+fn pose(x: f64, y: f64, hl: f64, hw: f64, class: usize, p: f64) -> ObstaclePose {
+    ObstaclePose {
         x,
         y,
         cos: 1.0,
@@ -84,26 +86,43 @@ fn entry(x: f64, y: f64, hl: f64, hw: f64, class: usize, p: f64) -> ObstacleEntr
         half_length: hl,
         half_width: hw,
         reach: hl.hypot(hw),
-        lat_extent: hw,
         sweep: 0.0,
-        fs: x + 30.0,
-        fd: y,
-        v_along: 0.0,
+        v: 0.0,
         probability: p,
         class,
-        obstacle: 0,
         mode: 0,
         step: 1,
     }
 }
 
+/// Adds `o` to the world's poses (as a new obstacle) and returns its entry, at `fs = x + 30`
+/// (the path starts 30 m behind the origin) and `fd = y`.
+fn place(w: &mut BehaviourWorld, o: ObstaclePose) -> ObstacleEntry {
+    let poses = Arc::make_mut(&mut w.poses);
+    poses.tracks.push(ObstacleTrack { modes: vec![(0, 1)], poses: vec![o] });
+    poses.max_reach = poses.max_reach.max(o.reach);
+    w.max_reach = w.max_reach.max(o.reach);
+    ObstacleEntry {
+        fs: o.x + 30.0,
+        fd: o.y,
+        lat_extent: o.half_width,
+        v_along: 0.0,
+        sweep: o.sweep,
+        half_width: o.half_width,
+        class: o.class,
+        obstacle: (poses.tracks.len() - 1) as u16,
+        pose: 0,
+        step: o.step,
+    }
+}
+
 #[test]
 fn overlap_is_the_mode_probability_per_step() {
-    let w = world_of(&snapshot());
+    let mut w = world_of(&snapshot());
     let cfg = PlannerConfig::default();
     let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
     for (class, k) in [(0, SubCost::OverlapVehicle), (1, SubCost::OverlapPedestrian), (2, SubCost::OverlapCyclist)] {
-        let e = entry(13.0, 0.5, 2.0, 0.9, class, 0.4);
+        let e = place(&mut w, pose(13.0, 0.5, 2.0, 0.9, class, 0.4));
         let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &[0], &w, &cfg.costs, &discs, Swept::Yes, acc));
         close(val(&t, k), 0.4 * DT);
     }
@@ -111,19 +130,20 @@ fn overlap_is_the_mode_probability_per_step() {
 
 #[test]
 fn overlap_catches_a_fast_crossing_obstacle_between_two_steps() {
-    let w = world_of(&snapshot());
+    let mut w = world_of(&snapshot());
     let cfg = PlannerConfig::default();
     let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
     // A 1 m box crossing at 50 and at 80 m/s: `y` m right of the SDV at the previous step,
     // `y` m left now, far enough that it is clear at both evaluation steps.
     for y in [2.5, 4.0] {
-        let mut e = entry(10.0, y, 0.5, 0.5, 0, 1.0);
-        e.prev_y = -y;
-        e.cos = 0.0;
-        e.sin = 1.0;
-        e.prev_cos = 0.0;
-        e.prev_sin = 1.0;
-        e.sweep = 2.0 * y;
+        let mut o = pose(10.0, y, 0.5, 0.5, 0, 1.0);
+        o.prev_y = -y;
+        o.cos = 0.0;
+        o.sin = 1.0;
+        o.prev_cos = 0.0;
+        o.prev_sin = 1.0;
+        o.sweep = 2.0 * y;
+        let e = place(&mut w, o);
         let mut st = step(10.0, 0.0);
         st.prev_x = 10.0; // the SDV stands still
         let now = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, y, 0.0, 1.0), 0.5, 0.5);
@@ -136,13 +156,13 @@ fn overlap_catches_a_fast_crossing_obstacle_between_two_steps() {
 
 #[test]
 fn safety_distance_is_the_squared_violation_times_speed() {
-    let w = world_of(&snapshot());
+    let mut w = world_of(&snapshot());
     let cfg = PlannerConfig::default();
     let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
     for (class, k) in [(0, SubCost::DistanceVehicle), (1, SubCost::DistancePedestrian), (2, SubCost::DistanceCyclist)] {
         // Aligned box beside the SDV: clearance = y − 0.9 (box half width) − circle radius = 0.3.
         let y = 0.9 + discs.radius + 0.3;
-        let e = entry(10.0, y, 2.0, 0.9, class, 0.5);
+        let e = place(&mut w, pose(10.0, y, 2.0, 0.9, class, 0.5));
         let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &[0], &w, &cfg.costs, &discs, Swept::Yes, acc));
         let viol: f64 = cfg.costs.safety_distance[class] - 0.3;
         close(val(&t, k), 0.5 * 10.0 * viol * viol * DT);
@@ -164,9 +184,9 @@ fn driving_path_and_lane_boundaries() {
 
 #[test]
 fn headway_is_the_gap_violation_weighted_by_lateral_overlap() {
-    let w = world_of(&snapshot());
+    let mut w = world_of(&snapshot());
     let p = PlannerConfig::default().costs;
-    let mut lead = entry(30.0, 0.0, 2.25, 0.9, 0, 1.0);
+    let mut lead = place(&mut w, pose(30.0, 0.0, 2.25, 0.9, 0, 1.0));
     lead.v_along = 5.0;
     // need = 10²/(2·3) − 5²/(2·6) + 10·0.5 + 3 ; gap = 20 − 2.25 − 2.25
     let need = 100.0 / 6.0 - 25.0 / 12.0 + 5.0 + 3.0;
@@ -175,7 +195,6 @@ fn headway_is_the_gap_violation_weighted_by_lateral_overlap() {
     close(val(&t, SubCost::Headway), viol * viol * DT);
     // Lateral extents 0.25 m apart with a 0.5 m fade: weight 1 − 0.5²·(3 − 2·0.5) = 0.5.
     lead.fd = 1.8 + 0.25;
-    lead.y = lead.fd;
     let t = run(|acc| costs::headway::add(&step(10.0, 0.0), &[lead], &[0], &w, &p, acc));
     close(val(&t, SubCost::Headway), 0.5 * viol * viol * DT);
 }

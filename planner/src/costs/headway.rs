@@ -54,15 +54,16 @@ pub fn add(
         if e.fs <= step.s || e.class == 1 {
             continue;
         }
+        let o = w.pose(e);
         let vl = e.v_along.max(0.0);
-        let gap = e.fs - step.s - w.ego_half_length - e.half_length;
+        let gap = e.fs - step.s - w.ego_half_length - o.half_length;
         let viol = own - vl * vl / (2.0 * p.headway_leader_brake) - gap;
         if viol <= 0.0 {
             continue;
         }
-        let sep = (e.fd - step.d).abs() - (w.ego_half_width + e.half_width);
+        let sep = (e.fd - step.d).abs() - (w.ego_half_width + o.half_width);
         let lw = lateral_weight(sep, p.headway_lateral_fade);
-        total += lw * e.probability * viol * viol;
+        total += lw * o.probability * viol * viol;
     }
     acc.add(Headway, total);
 }

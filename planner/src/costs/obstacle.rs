@@ -11,7 +11,7 @@ use ipc_types::SubCost::{self, *};
 
 use super::{Sink, Step, viol2};
 use crate::config::CostParams;
-use crate::world::{BehaviourWorld, ObstacleEntry};
+use crate::world::{BehaviourWorld, ObstacleEntry, ObstaclePose};
 
 const OVERLAP: [SubCost; 3] = [OverlapVehicle, OverlapPedestrian, OverlapCyclist];
 const DISTANCE: [SubCost; 3] = [DistanceVehicle, DistancePedestrian, DistanceCyclist];
@@ -74,7 +74,7 @@ pub fn clearance(
 /// Whether the SDV and the obstacle touch anywhere in the open interval between the previous
 /// step and this one (both endpoints are tested by the caller).
 #[inline]
-pub fn collides_between(step: &Step, e: &ObstacleEntry, discs: &Discs, clear_now: f64) -> bool {
+pub fn collides_between(step: &Step, e: &ObstaclePose, discs: &Discs, clear_now: f64) -> bool {
     // How far any point of either body can move relative to the other over the step.
     let rel_dx = (step.x - step.prev_x) - (e.x - e.prev_x);
     let rel_dy = (step.y - step.prev_y) - (e.y - e.prev_y);
@@ -161,22 +161,23 @@ pub fn add(
         if (e.fd - step.d).abs() > ego_lat + e.lat_extent + margin + 0.2 {
             continue;
         }
-        let (dx, dy) = (e.x - step.x, e.y - step.y);
-        let r = disc_reach + e.reach + margin;
+        let o = w.pose(e);
+        let (dx, dy) = (o.x - step.x, o.y - step.y);
+        let r = disc_reach + o.reach + margin;
         if dx * dx + dy * dy > r * r {
             continue;
         }
         let clear = clearance(
             discs,
             (step.x, step.y, step.cos, step.sin),
-            (e.x, e.y, e.cos, e.sin),
-            e.half_length,
-            e.half_width,
+            (o.x, o.y, o.cos, o.sin),
+            o.half_length,
+            o.half_width,
         );
-        if clear < 0.0 || (swept && collides_between(step, e, discs, clear)) {
-            acc.add(OVERLAP[e.class], e.probability);
+        if clear < 0.0 || (swept && collides_between(step, o, discs, clear)) {
+            acc.add(OVERLAP[e.class], o.probability);
         }
         let v = step.v.max(0.0);
-        acc.add(DISTANCE[e.class], e.probability * v * viol2(p.safety_distance[e.class] - clear));
+        acc.add(DISTANCE[e.class], o.probability * v * viol2(p.safety_distance[e.class] - clear));
     }
 }

@@ -26,7 +26,7 @@ use crate::costs::headway::required_gap;
 use crate::costs::obstacle::Discs;
 use crate::path::wrap_angle;
 use crate::weights::{TENSOR_LEN, Weights, tensor_index};
-use crate::world::{BehaviourWorld, ObstacleEntry, mask_get};
+use crate::world::{BehaviourWorld, ObstaclePose, mask_get};
 
 /// The features one step's sub-costs are functions of.
 pub mod feat {
@@ -92,7 +92,7 @@ fn extents<T: Real>(rel: T, hl: f64, hw: f64) -> (T, T, T, T) {
 
 /// Distance from a point to an oriented rectangle (negative inside) and its gradient.
 #[inline(always)]
-fn box_distance<T: Real>(px: T, py: T, e: &ObstacleEntry) -> (T, T, T) {
+fn box_distance<T: Real>(px: T, py: T, e: &ObstaclePose) -> (T, T, T) {
     let (rx, ry) = (px - e.x, py - e.y);
     let along = rx * e.cos + ry * e.sin;
     let across = ry * e.cos - rx * e.sin;
@@ -286,13 +286,14 @@ impl<'p> Problem<'p> {
                 if e.fs > s + ahead {
                     break;
                 }
-                let near = reach_e + e.reach + p.safety_distance[e.class].max(2.0) + NEAR_MARGIN;
-                let (dx, dy) = (e.x - st.x, e.y - st.y);
+                let o = world.pose(e);
+                let near = reach_e + o.reach + p.safety_distance[e.class].max(2.0) + NEAR_MARGIN;
+                let (dx, dy) = (o.x - st.x, o.y - st.y);
                 if dx * dx + dy * dy < near * near {
                     // The obstacle's heading relative to the path at its `s`, as cosine and sine.
                     let pe = world.path.eval(e.fs);
-                    let (rc, rs) = (e.cos * pe.cos + e.sin * pe.sin, e.sin * pe.cos - e.cos * pe.sin);
-                    let lon_extent = e.half_length * rc.abs() + e.half_width * rs.abs();
+                    let (rc, rs) = (o.cos * pe.cos + o.sin * pe.sin, o.sin * pe.cos - o.cos * pe.sin);
+                    let lon_extent = o.half_length * rc.abs() + o.half_width * rs.abs();
                     let (g_lon, lon_side) = if e.fs >= s {
                         ((e.fs - lon_extent) - (s + lon), Side::Front)
                     } else {
@@ -306,7 +307,7 @@ impl<'p> Problem<'p> {
                     let side = if g_lat >= g_lon { lat_side } else { lon_side };
                     sides.push(Assigned { entry: ix, side, lon_extent });
                 }
-                let sep = (e.fd - d).abs() - (world.ego_half_width + e.half_width);
+                let sep = (e.fd - d).abs() - (world.ego_half_width + o.half_width);
                 if e.class != 1 && e.fs > s - 2.0 && e.fs - s < lead_reach && sep < p.headway_lateral_fade + 1.5 {
                     leaders.push(ix);
                 }
@@ -422,26 +423,27 @@ impl<'p> Problem<'p> {
                 Side::Left => ((d + hlat) - (e.fd - e.lat_extent), [(feat::D, c(1.0)), (feat::REL, dhlat)]),
                 Side::Right => (c::<T>(e.fd + e.lat_extent) - (d - hlat), [(feat::D, c(-1.0)), (feat::REL, dhlat)]),
             };
+            let ob = w.pose(e);
             let (v2, dv) = viol2(viol);
             if v2.val() > 0.0 {
-                let g = dv * e.probability;
+                let g = dv * ob.probability;
                 sink.add(
                     OVERLAP[e.class],
-                    v2 * e.probability,
+                    v2 * ob.probability,
                     &[(parts[0].0, parts[0].1 * g), (parts[1].0, parts[1].1 * g)],
                 );
             }
             // Clearance of the nearest circle; none can be within the safety distance when the
             // centres are farther apart than both reaches and that distance.
-            let (cx, cy) = (x[X].val() - e.x, x[Y].val() - e.y);
-            let r = self.ego_reach + e.reach + p.safety_distance[e.class];
+            let (cx, cy) = (x[X].val() - ob.x, x[Y].val() - ob.y);
+            let r = self.ego_reach + ob.reach + p.safety_distance[e.class];
             if cx * cx + cy * cy > r * r {
                 continue;
             }
             let (sn, cs) = *trig.get_or_insert_with(|| x[TH].sin_cos());
             let mut best: Option<(T, T, T, f64)> = None;
             for &o in &self.discs.offsets[..self.discs.count] {
-                let (dist, gx, gy) = box_distance(x[X] + cs * o, x[Y] + sn * o, e);
+                let (dist, gx, gy) = box_distance(x[X] + cs * o, x[Y] + sn * o, ob);
                 if best.is_none_or(|b| dist.val() < b.0.val()) {
                     best = Some((dist, gx, gy, o));
                 }
@@ -449,7 +451,7 @@ impl<'p> Problem<'p> {
             let Some((dist, gx, gy, o)) = best else { continue };
             let (v2, dv) = viol2(c::<T>(p.safety_distance[e.class] + self.discs.radius) - dist);
             if v2.val() > 0.0 {
-                let pr = e.probability;
+                let pr = ob.probability;
                 let gth = (gy * cs - gx * sn) * o;
                 let k = vpos * (-dv) * pr;
                 sink.add(
@@ -480,16 +482,17 @@ impl<'p> Problem<'p> {
             if e.fs <= s.val() {
                 continue;
             }
+            let ob = w.pose(e);
             let vl = e.v_along.max(0.0);
-            let gap = c::<T>(e.fs - w.ego_half_length - e.half_length) - s;
+            let gap = c::<T>(e.fs - w.ego_half_length - ob.half_length) - s;
             let viol = own - vl * vl / (2.0 * p.headway_leader_brake) - gap;
             if viol.val() <= 0.0 {
                 continue;
             }
             let (ad, sd) = abs(c::<T>(e.fd) - d);
-            let sep = ad - (w.ego_half_width + e.half_width);
+            let sep = ad - (w.ego_half_width + ob.half_width);
             let (lw, dlw) = lateral_weight(sep, p.headway_lateral_fade);
-            let pv = viol * e.probability;
+            let pv = viol * ob.probability;
             hw += lw * pv * viol;
             hs += lw * pv * 2.0;
             hv += lw * pv * (down * dvpos * 2.0);
