@@ -21,7 +21,7 @@ use crate::costs::{self, BucketRow, Sink, Step, bucket_of};
 use crate::path::{CartesianState, FrenetState, PathError, frenet_to_cartesian};
 use crate::poly::Stitched;
 use crate::weights::{TENSOR_LEN, Weights, tensor_index};
-use crate::world::{self, BehaviourWorld, ObstaclePoses};
+use crate::world::{self, BehaviourWorld, Coverage, ObstaclePoses};
 
 /// Why a snapshot could not be planned in.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -32,6 +32,27 @@ pub enum PlanError {
     ReferencePath { lane: usize, source: PathError },
     #[error("the sampling grid produced no candidates")]
     NoCandidates,
+}
+
+/// Which obstacle entries a prepared snapshot keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ObstacleScope {
+    /// Those within reach of some candidate, with [`world::COVERAGE_SLACK_S`] and
+    /// [`world::COVERAGE_SLACK_V`] to spare: exact for every candidate and for trajectories near
+    /// them (refinements); [`Prepared::cost_states`] refuses others.
+    #[default]
+    Candidates,
+    /// All of them: for costing any trajectory (a human's, say), at some cost in time.
+    All,
+}
+
+/// Why [`Prepared::cost_states`] could not cost a trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum CostStatesError {
+    #[error("behaviour {0:?} is not allowed in this snapshot")]
+    NotAllowed(Behaviour),
+    #[error("step {step} is outside the obstacle coverage (prepare with ObstacleScope::All)")]
+    OutsideCoverage { step: usize },
 }
 
 /// Sub-costs that depend only on the longitudinal profile, precomputed once per profile.
@@ -217,8 +238,14 @@ impl Planner {
         &self.cfg
     }
 
-    /// Validates the snapshot and builds everything the costing needs.
+    /// Validates the snapshot and builds everything the costing needs, with the obstacle
+    /// entries that the candidates can reach ([`ObstacleScope::Candidates`]).
     pub fn prepare(&self, snap: &Snapshot) -> Result<Prepared, PlanError> {
+        self.prepare_with(snap, ObstacleScope::Candidates)
+    }
+
+    /// As [`Self::prepare`], with the obstacle entries of `scope`.
+    pub fn prepare_with(&self, snap: &Snapshot, scope: ObstacleScope) -> Result<Prepared, PlanError> {
         let t0 = Instant::now();
         snap.validate()?;
         let cfg = &self.cfg;
@@ -256,7 +283,11 @@ impl Planner {
             .zip(lons)
             .zip(per_world)
             .map(|((mut w, mut lon), projected)| {
-                world::populate(&mut w, snap, cfg, projected);
+                let coverage = match scope {
+                    ObstacleScope::Candidates => Coverage::of_profiles(&lon.s, &lon.v, lon.stride),
+                    ObstacleScope::All => Coverage::everything(cfg.steps()),
+                };
+                world::populate(&mut w, snap, cfg, projected, coverage);
                 longitudinal_rows(&w, cfg, &mut lon);
                 let lat = lateral_profiles(&w, cfg);
                 let pools = Pools::build(&w, &lon, &lat, cfg, &discs);
@@ -392,19 +423,28 @@ impl Prepared {
     /// The behaviour stage's cost tensor of any trajectory in behaviour `b`'s world — a refined
     /// one, the human's — with the very families that cost the candidates, on the states as
     /// given (their own κ̇; jerk and wrench as backward differences, as for candidates). Also
-    /// whether every state is within the vehicle's limits. `None` if `b` is not allowed here.
-    pub fn cost_states(&self, b: Behaviour, states: &[EgoState]) -> Option<(Box<[f64; TENSOR_LEN]>, bool)> {
-        let set = self.set(b)?;
+    /// whether every state is within the vehicle's limits. An error if `b` is not allowed here,
+    /// or if the trajectory leaves the obstacle coverage this snapshot was prepared with (where
+    /// its tensor could miss an obstacle: prepare with [`ObstacleScope::All`] for any trajectory).
+    pub fn cost_states(
+        &self,
+        b: Behaviour,
+        states: &[EgoState],
+    ) -> Result<(Box<[f64; TENSOR_LEN]>, bool), CostStatesError> {
+        let set = self.set(b).ok_or(CostStatesError::NotAllowed(b))?;
         let w = &set.world;
         let (cfg, dt) = (&self.cfg, self.cfg.dt);
         let n = cfg.steps();
         let mut tensor = Box::new([0.0; TENSOR_LEN]);
         let mut feasible = true;
-        let Some(first) = states.first() else { return Some((tensor, feasible)) };
+        let Some(first) = states.first() else { return Ok((tensor, feasible)) };
         let mut prev = *first;
         let mut s_prev = w.start.s;
         for (i, st) in states.iter().enumerate().skip(1).take(n) {
             let (s, _) = w.path.project(st.x, st.y, Some(s_prev + st.v.max(0.0) * dt));
+            if !w.coverage.contains(i, s, st.v) {
+                return Err(CostStatesError::OutsideCoverage { step: i });
+            }
             let pp = w.path.eval(s);
             let d = -(st.x - pp.x) * pp.sin + (st.y - pp.y) * pp.cos;
             let (sin, cos) = st.theta.sin_cos();
@@ -438,7 +478,7 @@ impl Prepared {
             prev = *st;
             s_prev = s;
         }
-        Some((tensor, feasible))
+        Ok((tensor, feasible))
     }
 
     /// The SDV's footprint circles.
@@ -1087,6 +1127,8 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
             let Some(poly) =
                 Stitched::longitudinal(st.s, st.s_dot, st.s_ddot, p.mid_speed, p.mid_time, p.end_speed, p.end_time)
             else {
+                // Never feasible; standing still keeps it out of the obstacle coverage's way.
+                s.fill(st.s);
                 *feasible = false;
                 return;
             };

@@ -20,7 +20,9 @@ pub mod weights;
 pub mod weights_file;
 pub mod world;
 
-pub use behaviour::{BehaviourPlan, CandidateCosts, CandidateId, PlanError, Planner, Prepared};
+pub use behaviour::{
+    BehaviourPlan, CandidateCosts, CandidateId, CostStatesError, ObstacleScope, PlanError, Planner, Prepared,
+};
 pub use config::{PlannerConfig, PruneMode};
 pub use joint::JointPlan;
 pub use trajectory::{RefineConfig, TrajectoryPlan};

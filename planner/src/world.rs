@@ -224,6 +224,8 @@ pub struct BehaviourWorld {
     /// `order[offsets[i]..offsets[i + 1]]`.
     pub order: Vec<u32>,
     pub offsets: Vec<usize>,
+    /// Where the entries are complete.
+    pub coverage: Coverage,
     pub max_reach: f64,
     pub yields: Vec<YieldPoint>,
     pub ego_half_length: f64,
@@ -276,6 +278,94 @@ pub fn target_lane(snapshot: &Snapshot, b: Behaviour) -> Option<usize> {
     }
 }
 
+/// Where, per step, a world's obstacle entries are complete: every entry that could touch,
+/// crowd or lead an SDV whose path arc length at step `k` is within `[lo[k], hi[k]]`, at a speed
+/// of at most `v_hi[k]`, is kept; the others are dropped when the world is populated (on the
+/// paper workload more than a third lie beyond every candidate's reach).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Coverage {
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+    pub v_hi: Vec<f64>,
+}
+
+/// How far a trajectory may stray from the candidates' band, in arc length (m) and speed
+/// (m/s), and still be costed exactly in a world covering those candidates: room for the
+/// trajectory stage's refinements of them.
+pub const COVERAGE_SLACK_S: f64 = 10.0;
+pub const COVERAGE_SLACK_V: f64 = 3.0;
+
+/// Room beyond every window the costs look through (`Near`, the families' own cut-offs, the
+/// trajectory stage's assignment), so that what the coverage keeps is a superset of what any of
+/// them reads.
+const COVERAGE_MARGIN: f64 = 10.0;
+
+impl Coverage {
+    /// No limits: every entry within the lateral reach is kept, whatever the trajectory.
+    pub fn everything(steps: usize) -> Self {
+        Coverage {
+            lo: vec![f64::NEG_INFINITY; steps + 1],
+            hi: vec![f64::INFINITY; steps + 1],
+            v_hi: vec![f64::INFINITY; steps + 1],
+        }
+    }
+
+    /// The band of profiles of `stride` states each (`s` and `v` at `i * stride + k`), widened
+    /// by the slack.
+    pub fn of_profiles(s: &[f64], v: &[f64], stride: usize) -> Self {
+        let mut c = Coverage {
+            lo: vec![f64::INFINITY; stride],
+            hi: vec![f64::NEG_INFINITY; stride],
+            v_hi: vec![f64::NEG_INFINITY; stride],
+        };
+        for (ps, pv) in s.chunks_exact(stride).zip(v.chunks_exact(stride)) {
+            for k in 0..stride {
+                c.lo[k] = c.lo[k].min(ps[k]);
+                c.hi[k] = c.hi[k].max(ps[k]);
+                c.v_hi[k] = c.v_hi[k].max(pv[k]);
+            }
+        }
+        for k in 0..stride {
+            c.lo[k] -= COVERAGE_SLACK_S;
+            c.hi[k] += COVERAGE_SLACK_S;
+            // Speed along the path, ṡ, understates the Cartesian speed off the path on a curve:
+            // padded as the costs' own windows pad it.
+            c.v_hi[k] = c.v_hi[k].max(0.0) * 1.2 + 1.0 + COVERAGE_SLACK_V;
+        }
+        c
+    }
+
+    /// Whether a state at step `k` with path arc length `s` and speed `v` is costed exactly.
+    pub fn contains(&self, k: usize, s: f64, v: f64) -> bool {
+        match (self.lo.get(k), self.hi.get(k), self.v_hi.get(k)) {
+            (Some(&lo), Some(&hi), Some(&v_hi)) => s >= lo && s <= hi && v <= v_hi,
+            _ => false,
+        }
+    }
+
+    /// Per step, the `fs` interval outside which an entry (moved by at most its own sweep since
+    /// the step before) cannot matter to an SDV in the band.
+    fn cuts(&self, w: &BehaviourWorld, cfg: &PlannerConfig) -> Vec<(f64, f64)> {
+        let behind_base = w.ego_reach + w.max_reach + w.max_safety.max(2.0) + COVERAGE_MARGIN;
+        let max_turn = (cfg.limits.max_curvature * cfg.limits.max_lateral_acceleration).sqrt() * cfg.dt;
+        (0..self.lo.len())
+            .map(|k| {
+                let v_hi = self.v_hi[k];
+                if !v_hi.is_finite() || !self.hi[k].is_finite() || !self.lo[k].is_finite() {
+                    return (f64::NEG_INFINITY, f64::INFINITY);
+                }
+                // The SDV's own motion in a step, as the swept checks see it.
+                let behind = behind_base + v_hi * cfg.dt + w.ego_reach * max_turn;
+                let lead = crate::costs::headway::required_gap(v_hi, 0.0, &cfg.costs)
+                    + w.ego_half_length
+                    + w.max_reach
+                    + COVERAGE_MARGIN;
+                (self.lo[k] - behind, self.hi[k] + behind.max(lead))
+            })
+            .collect()
+    }
+}
+
 /// The first part of a behaviour's world: its frame, corridor and lanes, with the shared
 /// obstacle poses but no entries or stopping points yet ([`project`] and [`populate`] add
 /// them; [`prepare`] does all three).
@@ -322,6 +412,7 @@ pub fn frame(
         entries: Vec::new(),
         order: Vec::new(),
         offsets: vec![0; cfg.steps() + 2],
+        coverage: Coverage::everything(cfg.steps()),
         yields: Vec::new(),
         ego_half_length,
         ego_half_width: snapshot.ego_width / 2.0,
@@ -342,15 +433,30 @@ pub fn project(w: &BehaviourWorld, cfg: &PlannerConfig, oi: usize) -> Projected 
 
 /// The last part: every obstacle's [`project`]ion, in obstacle order, merged and sorted by step
 /// and `fs`; and the stopping points of crosswalks and stop lines.
-pub fn populate(w: &mut BehaviourWorld, snapshot: &Snapshot, cfg: &PlannerConfig, projected: Vec<Projected>) {
+///
+/// Only entries within `coverage` are kept: an entry outside it, moved by at most its own sweep
+/// since the previous step, is beyond every window that the costs of a covered trajectory read.
+pub fn populate(
+    w: &mut BehaviourWorld,
+    snapshot: &Snapshot,
+    cfg: &PlannerConfig,
+    projected: Vec<Projected>,
+    coverage: Coverage,
+) {
     let n = cfg.steps();
     let ego_front0 = w.start.s + w.ego_half_length;
+    let cuts = coverage.cuts(w, cfg);
+    let keep = |e: &ObstacleEntry| {
+        let (lo, hi) = cuts.get(e.step as usize).copied().unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        e.fs + e.sweep >= lo && e.fs - e.sweep <= hi
+    };
     let mut yields = Vec::new();
     let mut entries = Vec::with_capacity(projected.iter().map(|p| p.0.len()).sum());
     for (list, ys) in projected {
-        entries.extend(list);
+        entries.extend(list.into_iter().filter(|e| keep(e)));
         yields.extend(ys);
     }
+    w.coverage = coverage;
     // Bucket entry indices by step (counting sort), then sort each step's by `fs`. The input
     // order is fixed (obstacle, mode, step) and the unstable sort is deterministic for a given
     // input, so ties need no further keys, whatever the thread count.
@@ -399,7 +505,7 @@ pub fn prepare(
 ) -> BehaviourWorld {
     let mut w = frame(snapshot, cfg, behaviour, target, origin_path, poses);
     let projected = (0..w.poses.tracks.len()).into_par_iter().map(|oi| project(&w, cfg, oi)).collect();
-    populate(&mut w, snapshot, cfg, projected);
+    populate(&mut w, snapshot, cfg, projected, Coverage::everything(cfg.steps()));
     w
 }
 

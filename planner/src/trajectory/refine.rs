@@ -142,11 +142,16 @@ fn measure(
     lim: &VehicleLimits,
 ) -> (TrajectoryMetrics, Box<[f64; TENSOR_LEN]>) {
     let b = plan.id.behaviour;
-    let tensor = match known {
-        Some(t) => Box::new(*t),
+    // A trajectory that strays out of the obstacle coverage cannot be costed exactly: an
+    // infinite behaviour cost makes the checks reject it.
+    let (tensor, costed) = match known {
+        Some(t) => (Box::new(*t), true),
         None => {
             let egos: Vec<EgoState> = states.iter().map(dynamics::ego_of).collect();
-            prepared.cost_states(b, &egos).map_or_else(|| Box::new([0.0; TENSOR_LEN]), |x| x.0)
+            match prepared.cost_states(b, &egos) {
+                Ok((t, _)) => (t, true),
+                Err(_) => (Box::new([0.0; TENSOR_LEN]), false),
+            }
         }
     };
     let (cont, side_violation) = pb.tensor_and_sides(states);
@@ -163,7 +168,7 @@ fn measure(
     let within = within_limits(states, lim);
     let m = TrajectoryMetrics {
         cost: weights.dot(b.index(), &cont),
-        behaviour_cost: weights.dot(b.index(), &tensor),
+        behaviour_cost: if costed { weights.dot(b.index(), &tensor) } else { f64::INFINITY },
         overlap,
         side_violation,
         mean_abs_jerk: jerk,
