@@ -64,6 +64,9 @@ const LON_ONLY: [SubCost; 5] = [
     SubCost::YieldRedSignal,
 ];
 
+/// One profile's [`LON_ONLY`] rows, `[row][bucket]`.
+type LonRows = [[f64; NUM_TIME_BUCKETS]; LON_ONLY.len()];
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LonParams {
     pub mid_speed: f64,
@@ -90,7 +93,7 @@ pub struct LonProfiles {
     pub a: Vec<f64>,
     pub feasible: Vec<bool>,
     /// The [`LON_ONLY`] rows of the cost tensor, `[profile][row][bucket]`.
-    base: Vec<[[f64; NUM_TIME_BUCKETS]; LON_ONLY.len()]>,
+    base: Vec<LonRows>,
     /// Time bucket of each step.
     buckets: Vec<u8>,
     /// Steps the screening pass visits: every step, coarse to fine (every 16th, then every 8th,
@@ -278,20 +281,37 @@ impl Planner {
         let mut projected = projected.into_iter();
         let per_world: Vec<Vec<world::Projected>> =
             (0..worlds.len()).map(|_| projected.by_ref().take(obstacles).collect()).collect();
+        let mut worlds = worlds;
+        worlds.par_iter_mut().zip(&lons).zip(per_world).for_each(|((w, lon), projected)| {
+            let coverage = match scope {
+                ObstacleScope::Candidates => Coverage::of_profiles(&lon.s, &lon.v, lon.stride),
+                ObstacleScope::All => Coverage::everything(cfg.steps()),
+            };
+            world::populate(w, snap, cfg, projected, coverage);
+        });
+        // Rows and pools of every behaviour as six tasks rather than three: three behaviours'
+        // tails on two threads would leave one idle.
+        let (rows, tails): (Vec<_>, Vec<_>) = rayon::join(
+            || worlds.par_iter().zip(&lons).map(|(w, lon)| longitudinal_rows(w, cfg, lon)).collect(),
+            || {
+                worlds
+                    .par_iter()
+                    .zip(&lons)
+                    .map(|(w, lon)| {
+                        let lat = lateral_profiles(w, cfg);
+                        let pools = Pools::build(w, lon, &lat, cfg, &discs);
+                        (lat, pools)
+                    })
+                    .collect()
+            },
+        );
         let sets: Vec<BehaviourSet> = worlds
-            .into_par_iter()
+            .into_iter()
             .zip(lons)
-            .zip(per_world)
-            .map(|((mut w, mut lon), projected)| {
-                let coverage = match scope {
-                    ObstacleScope::Candidates => Coverage::of_profiles(&lon.s, &lon.v, lon.stride),
-                    ObstacleScope::All => Coverage::everything(cfg.steps()),
-                };
-                world::populate(&mut w, snap, cfg, projected, coverage);
-                longitudinal_rows(&w, cfg, &mut lon);
-                let lat = lateral_profiles(&w, cfg);
-                let pools = Pools::build(&w, &lon, &lat, cfg, &discs);
-                BehaviourSet { world: w, lon, lat, pools }
+            .zip(rows.into_iter().zip(tails))
+            .map(|((world, mut lon), (base, (lat, pools)))| {
+                lon.base = base;
+                BehaviourSet { world, lon, lat, pools }
             })
             .collect();
         if sets.iter().all(|s| s.candidates() == 0) {
@@ -1155,9 +1175,9 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
 
 /// The [`LON_ONLY`] rows of every profile: progress and the yield stopping points (which need
 /// the populated world).
-fn longitudinal_rows(w: &BehaviourWorld, cfg: &PlannerConfig, lon: &mut LonProfiles) {
+fn longitudinal_rows(w: &BehaviourWorld, cfg: &PlannerConfig, lon: &LonProfiles) -> Vec<LonRows> {
     let (n, stride) = (cfg.steps(), lon.stride);
-    let mut base = vec![[[0.0; NUM_TIME_BUCKETS]; LON_ONLY.len()]; lon.len()];
+    let mut base: Vec<LonRows> = vec![[[0.0; NUM_TIME_BUCKETS]; LON_ONLY.len()]; lon.len()];
     base.par_iter_mut().zip(lon.s.par_chunks(stride)).for_each(|(base, s)| {
         let mut row = LonRow { row: [0.0; LON_ONLY.len()] };
         for k in 1..=n {
@@ -1172,7 +1192,7 @@ fn longitudinal_rows(w: &BehaviourWorld, cfg: &PlannerConfig, lon: &mut LonProfi
             }
         }
     });
-    lon.base = base;
+    base
 }
 
 fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LatProfiles {

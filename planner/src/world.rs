@@ -116,7 +116,7 @@ impl ObstaclePoses {
     /// The poses of the snapshot's obstacles up to step `n`, one task per obstacle.
     pub fn of(snapshot: &Snapshot, n: usize) -> Self {
         let obstacles = snapshot.obstacles.as_slice();
-        let tracks = obstacles.par_iter().map(|ob| track(ob, n)).collect();
+        let tracks = obstacles.par_iter().with_max_len(1).map(|ob| track(ob, n)).collect();
         let max_reach = obstacles.iter().map(|ob| (ob.length / 2.0).hypot(ob.width / 2.0)).fold(0.0, f64::max);
         ObstaclePoses { tracks, max_reach }
     }
