@@ -281,7 +281,6 @@ impl Planner {
         let mut projected = projected.into_iter();
         let per_world: Vec<Vec<world::Projected>> =
             (0..worlds.len()).map(|_| projected.by_ref().take(obstacles).collect()).collect();
-        let mut worlds = worlds;
         worlds.par_iter_mut().zip(&lons).zip(per_world).for_each(|((w, lon), projected)| {
             let coverage = match scope {
                 ObstacleScope::Candidates => Coverage::of_profiles(&lon.s, &lon.v, lon.stride),
