@@ -20,13 +20,6 @@ fn weights() -> Weights {
     for k in ipc_types::SubCost::ALL {
         p[k.index()] = planner::weights::default_weight(k);
     }
-    if let Ok(v) = std::env::var("TMP_W") {
-        for kv in v.split(',') {
-            let (k, x) = kv.split_once('=').unwrap();
-            let k = ipc_types::SubCost::ALL.iter().find(|s| s.name() == k).unwrap();
-            p[k.index()] = x.parse().unwrap();
-        }
-    }
     Weights::global(&p).unwrap()
 }
 
