@@ -218,7 +218,7 @@ pub struct BehaviourWorld {
     pub origin_offset: f64,
     /// The obstacles' poses, shared by every behaviour's world.
     pub poses: Arc<ObstaclePoses>,
-    /// Obstacle entries of all steps, in obstacle, mode and step order.
+    /// Obstacle entries of all steps, by step and, within a step, by `fs`.
     pub entries: Vec<ObstacleEntry>,
     /// Indices into `entries`, each step's sorted by `fs`: step `i` is
     /// `order[offsets[i]..offsets[i + 1]]`.
@@ -451,28 +451,35 @@ pub fn populate(
         e.fs + e.sweep >= lo && e.fs - e.sweep <= hi
     };
     let mut yields = Vec::new();
-    let mut entries = Vec::with_capacity(projected.iter().map(|p| p.0.len()).sum());
-    for (list, ys) in projected {
-        entries.extend(list.into_iter().filter(|e| keep(e)));
-        yields.extend(ys);
-    }
+    let lists: Vec<Vec<ObstacleEntry>> = projected
+        .into_iter()
+        .map(|(list, ys)| {
+            yields.extend(ys);
+            list
+        })
+        .collect();
     w.coverage = coverage;
-    // Bucket entry indices by step (counting sort), then sort each step's by `fs`. The input
-    // order is fixed (obstacle, mode, step) and the unstable sort is deterministic for a given
-    // input, so ties need no further keys, whatever the thread count.
+    // Bucket the kept entries by step (counting sort), sort each step's by `fs`, and gather them
+    // in that order: each step's entries are then contiguous and sorted, so `order` is the
+    // identity and the costs read them front to back. The input order is fixed (obstacle, mode,
+    // step) and the unstable sort is deterministic for a given input, so ties need no further
+    // keys, whatever the thread count.
     let mut offsets = vec![0usize; n + 2];
-    for e in &entries {
+    for e in lists.iter().flatten().filter(|e| keep(e)) {
         offsets[e.step as usize + 1] += 1;
     }
     for i in 0..=n {
         offsets[i + 1] += offsets[i];
     }
-    let mut keyed: Vec<(f64, u32)> = vec![(0.0, 0); entries.len()];
+    let total = offsets[n + 1];
+    let mut keyed: Vec<(f64, u32, u32)> = vec![(0.0, 0, 0); total];
     let mut fill = offsets.clone();
-    for (j, e) in entries.iter().enumerate() {
-        let k = e.step as usize;
-        keyed[fill[k]] = (e.fs, j as u32);
-        fill[k] += 1;
+    for (l, list) in lists.iter().enumerate() {
+        for (j, e) in list.iter().enumerate().filter(|(_, e)| keep(e)) {
+            let k = e.step as usize;
+            keyed[fill[k]] = (e.fs, l as u32, j as u32);
+            fill[k] += 1;
+        }
     }
     // Each step's slice sorted on its own, in parallel.
     let mut steps = Vec::with_capacity(n + 1);
@@ -483,7 +490,8 @@ pub fn populate(
         rest = tail;
     }
     steps.par_iter_mut().with_min_len(8).for_each(|s| s.sort_unstable_by(|a, b| a.0.total_cmp(&b.0)));
-    w.order = keyed.iter().map(|k| k.1).collect();
+    let entries: Vec<ObstacleEntry> = keyed.iter().map(|&(_, l, j)| lists[l as usize][j as usize]).collect();
+    w.order = (0..total as u32).collect();
     w.max_sweep = entries.iter().map(|e| e.sweep).fold(0.0, f64::max);
     w.entries = entries;
     w.offsets = offsets;
