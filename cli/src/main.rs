@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use ipc_types::{EgoState, SubCost};
+use ipc_types::{EgoState, NUM_TIME_BUCKETS, SubCost};
+use planner::weights::tensor_index;
 use planner::{JointPlan, Planner, PlannerConfig, Prepared, RefineConfig, Weights};
 use scenarios::{Episode, commonroad, synthetic};
 
@@ -239,8 +240,9 @@ fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>, weigh
                 let mut top: Vec<(f64, SubCost)> = SubCost::ALL
                     .iter()
                     .map(|k| {
-                        let v: f64 =
-                            (0..21).map(|b| t[k.index() * 21 + b] * weights.get(beh.index(), k.index(), b)).sum();
+                        let v: f64 = (0..NUM_TIME_BUCKETS)
+                            .map(|b| t[tensor_index(k.index(), b)] * weights.get(beh.index(), k.index(), b))
+                            .sum();
                         (v, *k)
                     })
                     .collect();

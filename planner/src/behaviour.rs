@@ -199,7 +199,7 @@ impl BehaviourPlan {
 #[derive(Debug, Clone)]
 pub struct CandidateCosts {
     pub ids: Vec<CandidateId>,
-    /// `ids.len() × TENSOR_LEN`, each `[sub-cost][bucket]`.
+    /// `ids.len() × TENSOR_LEN`, each `[bucket][sub-cost]` (see [`crate::weights::tensor_index`]).
     pub tensors: Vec<f64>,
     pub feasible: Vec<bool>,
 }

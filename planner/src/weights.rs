@@ -52,7 +52,7 @@ pub enum WeightsError {
     Value { index: usize, name: &'static str, value: f64 },
 }
 
-/// Weights, always stored as the full `[behaviour][sub-cost][bucket]` tensor.
+/// Weights, always stored as the full `[behaviour][bucket][sub-cost]` tensor (see [`tensor_index`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Weights {
     layout: WeightLayout,

@@ -87,7 +87,7 @@ pub trait Sink {
     fn add(&mut self, k: SubCost, value: f64);
 }
 
-/// Adds per-step values into a `[sub-cost][bucket]` tensor.
+/// Adds per-step values into a `[bucket][sub-cost]` tensor (see [`tensor_index`]).
 pub struct Acc<'t> {
     pub tensor: &'t mut [f64; TENSOR_LEN],
     pub bucket: usize,
