@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use ipc_types::{EgoState, NUM_TIME_BUCKETS, SubCost};
+use ipc_types::{CostFamily, EgoState, NUM_TIME_BUCKETS, SubCost};
 use planner::weights::tensor_index;
 use planner::{JointPlan, Planner, PlannerConfig, Prepared, RefineConfig, Weights};
 use scenarios::{Episode, commonroad, synthetic};
@@ -267,6 +267,27 @@ fn l2_at(plan: &[EgoState], human: &[EgoState], t: f64) -> Option<f64> {
     Some((a.x - b.x).hypot(a.y - b.y))
 }
 
+/// The share of τ*'s positive weighted cost that comes from the obstacle and headway families
+/// (overlap, safety distance, headway): near 1 where the behaviour stage found nothing safe.
+fn safety_share(o: &Outcome, weights: &Weights) -> f64 {
+    let p = &o.joint.behaviour;
+    let b = p.id.behaviour;
+    let Ok((tensor, _)) = o.prepared.cost_states(b, &p.trajectory) else { return 0.0 };
+    let (mut safety, mut positive) = (0.0, 0.0);
+    for k in SubCost::ALL {
+        let v: f64 = (0..NUM_TIME_BUCKETS)
+            .map(|t| tensor[tensor_index(k.index(), t)] * weights.get(b.index(), k.index(), t))
+            .sum();
+        if v > 0.0 {
+            positive += v;
+            if matches!(k.family(), CostFamily::Obstacle | CostFamily::Headway) {
+                safety += v;
+            }
+        }
+    }
+    if positive > 0.0 { safety / positive } else { 0.0 }
+}
+
 /// Per scenario family: what the trajectory stage did, summed for the closing table.
 #[derive(Default)]
 struct FamilyStats {
@@ -320,25 +341,34 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
         let (p, t) = (&o.joint.behaviour, &o.joint.trajectory);
         let fin = if t.status.refined() { &t.refined } else { &t.coarse };
         let family = if ep.human.is_some() { "ngsim" } else { ep.name.split('/').next().unwrap_or(&ep.name) };
-        let st = match stats.iter_mut().find(|(f, _)| f == family) {
-            Some((_, st)) => st,
-            None => {
-                stats.push((family.to_string(), FamilyStats::default()));
-                let last = stats.len() - 1;
-                &mut stats[last].1
-            }
+        // Recorded traffic is dense: where τ* already breaks the safety rules, refinement
+        // trades comfort for them, so those episodes are also summed apart.
+        let groups = match (ep.human.is_some(), safety_share(&o, weights) > 0.5) {
+            (false, _) => [family, "synthetic, all"],
+            (true, false) => [family, "ngsim, τ* clear"],
+            (true, true) => [family, "ngsim, τ* in conflict"],
         };
-        st.episodes += 1;
-        st.refined += usize::from(t.status.refined());
-        st.cost[0] += t.coarse.cost;
-        st.cost[1] += fin.cost;
-        st.jerk[0] += t.coarse.mean_abs_jerk;
-        st.jerk[1] += fin.mean_abs_jerk;
-        st.lat[0] += t.coarse.mean_abs_lateral_acceleration;
-        st.lat[1] += fin.mean_abs_lateral_acceleration;
-        st.worst_side = st.worst_side.max(fin.side_violation - t.coarse.side_violation.max(0.0));
-        st.new_overlaps += usize::from(t.coarse.overlap == 0.0 && fin.overlap > 0.0);
-        st.trajectory_ms.push(t.total_us / 1e3);
+        for group in groups {
+            let st = match stats.iter_mut().find(|(f, _)| f == group) {
+                Some((_, st)) => st,
+                None => {
+                    stats.push((group.to_string(), FamilyStats::default()));
+                    let last = stats.len() - 1;
+                    &mut stats[last].1
+                }
+            };
+            st.episodes += 1;
+            st.refined += usize::from(t.status.refined());
+            st.cost[0] += t.coarse.cost;
+            st.cost[1] += fin.cost;
+            st.jerk[0] += t.coarse.mean_abs_jerk;
+            st.jerk[1] += fin.mean_abs_jerk;
+            st.lat[0] += t.coarse.mean_abs_lateral_acceleration;
+            st.lat[1] += fin.mean_abs_lateral_acceleration;
+            st.worst_side = st.worst_side.max(fin.side_violation - t.coarse.side_violation.max(0.0));
+            st.new_overlaps += usize::from(t.coarse.overlap == 0.0 && fin.overlap > 0.0);
+            st.trajectory_ms.push(t.total_us / 1e3);
+        }
         let l2 = |tt| {
             ep.human.as_deref().and_then(|h| l2_at(&t.trajectory, h, tt)).map_or("-".to_string(), |v| format!("{v:.2}"))
         };
@@ -367,7 +397,8 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
     }
     say!("");
     say!("per family (means over its episodes; the returned trajectory, τ* where refinement was rejected;");
-    say!("side +m: worst side-assignment violation beyond τ*'s own; new ovl: overlaps τ* did not have):");
+    say!("side +m: worst side-assignment violation beyond τ*'s own; new ovl: overlaps τ* did not have;");
+    say!("τ* in conflict: overlap, obstacle-distance and headway terms are over half of τ*'s positive cost):");
     say!(
         "{:<22} {:>4} {:>7} {:>19} {:>15} {:>15} {:>10} {:>8} {:>10}",
         "family",
@@ -380,6 +411,8 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
         "new ovl",
         "med ms"
     );
+    // Families in the order met, then the groups that sum over several.
+    stats.sort_by_key(|(group, _)| group.contains(", "));
     for (family, st) in &mut stats {
         let n = st.episodes as f64;
         st.trajectory_ms.sort_by(f64::total_cmp);
