@@ -181,8 +181,8 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
             budget: budget.map(|b| std::time::Duration::from_secs_f64(b / 1e3)),
             ..RefineConfig::default()
         };
-        let (mut wall, mut fit, mut refine_ms, mut its, mut evs, mut drop) =
-            (vec![], vec![], vec![], vec![], vec![], vec![]);
+        let (mut wall, mut fit, mut refine_ms, mut its, mut fit_its, mut evs, mut drop) =
+            (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
         let mut statuses = std::collections::BTreeMap::new();
         pool.install(|| {
             for r in 0..n + 5 {
@@ -196,6 +196,7 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
                 fit.push(t.fit_us / 1e3);
                 refine_ms.push(t.refine_us / 1e3);
                 its.push(t.iterations as f64);
+                fit_its.push(t.fit_iterations as f64);
                 evs.push(t.evaluations as f64);
                 // What the caller got: 0 when τ* came back.
                 let returned = if t.status.refined() { t.refined.cost } else { t.coarse.cost };
@@ -203,12 +204,14 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
                 *statuses.entry(t.status.name()).or_insert(0) += 1;
             }
         });
-        (wall, fit, refine_ms, its, evs, drop, statuses)
+        (wall, fit, refine_ms, its, fit_its, evs, drop, statuses)
     };
-    let (mut wall, mut fit, mut refine_ms, mut its, mut evs, mut drop, statuses) = run(None, reps);
-    let (it_m, ev_m, drop_m) = (median(&mut its), median(&mut evs), median(&mut drop));
+    let (mut wall, mut fit, mut refine_ms, mut its, mut fit_its, mut evs, mut drop, statuses) = run(None, reps);
+    let (it_m, fit_it_m, ev_m, drop_m) = (median(&mut its), median(&mut fit_its), median(&mut evs), median(&mut drop));
     // `trajectory`: the whole stage (set-up, fit, refinement, checks), as a caller sees it.
+    // The fitter's row counts the fitter's iterations; the others the refinement's.
     for (stage, v) in [("fitter", &mut fit), ("refine", &mut refine_ms), ("trajectory", &mut wall)] {
+        let it_m = if stage == "fitter" { fit_it_m } else { it_m };
         v.sort_by(f64::total_cmp);
         let row = TrajRow {
             stage,
@@ -241,7 +244,7 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
         rows.push(row);
     }
     for b in budgets {
-        let (mut wall, _, _, mut its, mut evs, mut drop, statuses) = run(Some(b), budget_reps);
+        let (mut wall, _, _, mut its, _, mut evs, mut drop, statuses) = run(Some(b), budget_reps);
         wall.sort_by(f64::total_cmp);
         let row = TrajRow {
             stage: "budget",
