@@ -21,7 +21,7 @@ use crate::costs::{self, BucketRow, Sink, Step, bucket_of};
 use crate::path::{CartesianState, FrenetState, PathError, frenet_to_cartesian};
 use crate::poly::Stitched;
 use crate::weights::{TENSOR_LEN, Weights, tensor_index};
-use crate::world::{self, BehaviourWorld, Coverage, ObstaclePoses};
+use crate::world::{self, BehaviourWorld, Coverage, ObstaclePoses, ProjectionCut};
 
 /// Why a snapshot could not be planned in.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -254,8 +254,9 @@ impl Planner {
         let cfg = &self.cfg;
         // In phases, each parallel over everything of its kind (the behaviours' tails being
         // short), so that two threads share three behaviours evenly: the lanes' paths with the
-        // obstacles' poses; then every (behaviour, obstacle) projection with every behaviour's
-        // longitudinal profiles; then each behaviour's merge, stopping points and pools.
+        // obstacles' poses; every behaviour's longitudinal profiles, which fix its coverage;
+        // every (behaviour, obstacle) projection, leaving out what the coverage cannot use;
+        // then each behaviour's merge, stopping points and pools.
         let (paths, poses) =
             rayon::join(|| world::lane_paths(snap, cfg), || Arc::new(ObstaclePoses::of(snap, cfg.steps())));
         let ego_lane = snap.ego_lane as usize;
@@ -274,20 +275,29 @@ impl Planner {
         let obstacles = poses.tracks.len();
         let jobs: Vec<(usize, usize)> =
             (0..worlds.len()).flat_map(|wi| (0..obstacles).map(move |oi| (wi, oi))).collect();
-        let (projected, lons): (Vec<world::Projected>, Vec<LonProfiles>) = rayon::join(
-            || jobs.par_iter().map(|&(wi, oi)| world::project(&worlds[wi], cfg, oi)).collect(),
-            || worlds.par_iter().map(|w| longitudinal_profiles(w, cfg)).collect(),
-        );
+        let lons: Vec<LonProfiles> = worlds.par_iter().map(|w| longitudinal_profiles(w, cfg)).collect();
+        let (coverages, cuts): (Vec<Coverage>, Vec<ProjectionCut>) = worlds
+            .iter()
+            .zip(&lons)
+            .map(|(w, lon)| match scope {
+                ObstacleScope::Candidates => {
+                    let c = Coverage::of_profiles(&lon.s, &lon.v, lon.stride);
+                    let cut = ProjectionCut::new(w, cfg, &c);
+                    (c, cut)
+                }
+                ObstacleScope::All => (Coverage::everything(cfg.steps()), ProjectionCut::none(cfg.steps())),
+            })
+            .unzip();
+        let projected: Vec<world::Projected> =
+            jobs.par_iter().map(|&(wi, oi)| world::project(&worlds[wi], cfg, oi, &cuts[wi])).collect();
         let mut projected = projected.into_iter();
         let per_world: Vec<Vec<world::Projected>> =
             (0..worlds.len()).map(|_| projected.by_ref().take(obstacles).collect()).collect();
-        worlds.par_iter_mut().zip(&lons).zip(per_world).for_each(|((w, lon), projected)| {
-            let coverage = match scope {
-                ObstacleScope::Candidates => Coverage::of_profiles(&lon.s, &lon.v, lon.stride),
-                ObstacleScope::All => Coverage::everything(cfg.steps()),
-            };
-            world::populate(w, snap, cfg, projected, coverage);
-        });
+        worlds.par_iter_mut().zip(coverages).zip(per_world.into_par_iter().zip(&cuts)).for_each(
+            |((w, coverage), (projected, cut))| {
+                world::populate(w, snap, cfg, projected, coverage, cut);
+            },
+        );
         // Rows and pools of every behaviour as six tasks rather than three: three behaviours'
         // tails on two threads would leave one idle.
         let (rows, tails): (Vec<_>, Vec<_>) = rayon::join(

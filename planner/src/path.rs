@@ -44,6 +44,43 @@ pub struct ReferencePath {
     h: f64,
     inv_h: f64,
     knots: Vec<Knot>,
+    /// Heading bounds over runs of blocks of [`HEADING_BLOCK`] arcs, as a sparse table: level
+    /// `l`, entry `i` covers blocks `i .. i + 2^l` (`heading_bounds` reads two entries).
+    blocks: Vec<Vec<HeadingBounds>>,
+}
+
+/// Arcs per block of [`ReferencePath::heading_bounds`]: its queries cost one step per block.
+const HEADING_BLOCK: usize = 64;
+
+/// A heading with its cosine and sine.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Heading {
+    pub theta: f64,
+    pub cos: f64,
+    pub sin: f64,
+}
+
+/// The least and greatest heading over a stretch of path.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HeadingBounds {
+    pub lo: Heading,
+    pub hi: Heading,
+}
+
+impl HeadingBounds {
+    fn of(k: &Knot) -> Self {
+        let h = Heading { theta: k.theta, cos: k.cos, sin: k.sin };
+        HeadingBounds { lo: h, hi: h }
+    }
+
+    fn widen(&mut self, o: &HeadingBounds) {
+        if o.lo.theta < self.lo.theta {
+            self.lo = o.lo;
+        }
+        if o.hi.theta > self.hi.theta {
+            self.hi = o.hi;
+        }
+    }
 }
 
 /// `(x, y)` in the frame of an arc's start point `p`: along `ξ`, across `η`, `q = 1 − κη` and
@@ -156,7 +193,52 @@ impl ReferencePath {
             x += h * (c * sf - s * cf);
             y += h * (s * sf + c * cf);
         }
-        Ok(ReferencePath { h, inv_h: 1.0 / h, knots })
+        // Headings are linear along each arc, so a block's extremes are at its knots (the next
+        // block's first knot included: it ends the block's last arc).
+        let base: Vec<HeadingBounds> = (0..n.div_ceil(HEADING_BLOCK))
+            .map(|b| {
+                let (from, to) = (b * HEADING_BLOCK, ((b + 1) * HEADING_BLOCK).min(n - 1));
+                let mut hb = HeadingBounds::of(&knots[from]);
+                for k in &knots[from..=to] {
+                    hb.widen(&HeadingBounds::of(k));
+                }
+                hb
+            })
+            .collect();
+        let mut blocks = vec![base];
+        while let Some(prev) = blocks.last().filter(|p| p.len() > 1) {
+            let half = 1 << (blocks.len() - 1);
+            let next: Vec<HeadingBounds> = (0..prev.len().saturating_sub(half))
+                .map(|i| {
+                    let mut hb = prev[i];
+                    hb.widen(&prev[i + half]);
+                    hb
+                })
+                .collect();
+            if next.is_empty() {
+                break;
+            }
+            blocks.push(next);
+        }
+        Ok(ReferencePath { h, inv_h: 1.0 / h, knots, blocks })
+    }
+
+    /// Bounds on the path's heading over arc lengths `[a, b]`, straight extensions included:
+    /// exact at block granularity, so possibly wider than the stretch itself, never narrower.
+    pub fn heading_bounds(&self, a: f64, b: f64) -> HeadingBounds {
+        let last = self.knots.len() - 1;
+        let base = &self.blocks[0];
+        let block = |s: f64| {
+            let i = if s.is_nan() || s <= 0.0 { 0.0 } else { (s * self.inv_h).min(last as f64) };
+            (i as usize / HEADING_BLOCK).min(base.len() - 1)
+        };
+        let (first, end) = (block(a.min(b)), block(a.max(b)));
+        // Two overlapping runs of 2^l blocks cover [first, end].
+        let l = (usize::BITS - 1 - (end - first + 1).leading_zeros()) as usize;
+        let level = &self.blocks[l];
+        let mut hb = level[first];
+        hb.widen(&level[end + 1 - (1 << l)]);
+        hb
     }
 
     pub fn length(&self) -> f64 {
@@ -408,6 +490,10 @@ pub fn wrap_angle(a: f64) -> f64 {
 mod tests {
     use super::*;
 
+    fn close(a: f64, b: f64, tol: f64) {
+        assert!((a - b).abs() <= tol, "{a} vs {b}");
+    }
+
     fn arc(radius: f64, length: f64, ds: f64) -> Vec<Point2> {
         let n = (length / ds) as usize + 1;
         (0..n)
@@ -416,6 +502,36 @@ mod tests {
                 Point2 { x: radius * th.sin(), y: radius * (1.0 - th.cos()) }
             })
             .collect()
+    }
+
+    #[test]
+    fn heading_bounds_hold_every_heading_of_the_stretch() {
+        // An S-bend: headings rise, then fall, so extremes lie inside stretches too.
+        let pts: Vec<Point2> = (0..=600)
+            .map(|i| {
+                let x = i as f64 * 0.5;
+                Point2 { x, y: 20.0 * (x / 40.0).sin() }
+            })
+            .collect();
+        let p = ReferencePath::from_polyline(&pts, 0.5, 0.0).unwrap();
+        let mut widest: f64 = 0.0;
+        for (a, b) in [(-20.0, 5.0), (3.0, 40.0), (30.0, 31.0), (55.0, 170.0), (120.0, 400.0), (250.0, 260.0)] {
+            let hb = p.heading_bounds(a, b);
+            assert!(hb.lo.theta <= hb.hi.theta);
+            close(hb.lo.cos, hb.lo.theta.cos(), 1e-12);
+            close(hb.hi.sin, hb.hi.theta.sin(), 1e-12);
+            let mut s = a;
+            while s <= b {
+                let th = p.eval(s).theta;
+                assert!(
+                    th >= hb.lo.theta - 1e-12 && th <= hb.hi.theta + 1e-12,
+                    "[{a}, {b}] at {s}: {th} not in {hb:?}"
+                );
+                s += 0.05;
+            }
+            widest = widest.max(hb.hi.theta - hb.lo.theta);
+        }
+        assert!(widest > 0.8, "the bend is exercised: {widest}");
     }
 
     #[test]

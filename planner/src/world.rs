@@ -9,7 +9,7 @@ use std::sync::Arc;
 use crate::config::PlannerConfig;
 use rayon::prelude::*;
 
-use crate::path::{FrenetState, PathError, ReferencePath};
+use crate::path::{FrenetState, PathError, PathPoint, ReferencePath};
 
 /// Steps are at most 10 s / 0.1 s plus the current one: a mask of 128 bits covers them.
 pub type StepMask = [u64; 2];
@@ -192,7 +192,7 @@ pub struct ObstacleEntry {
 }
 
 /// A point the SDV's front must not pass while `active` (per step).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct YieldPoint {
     pub kind: SubCost,
     pub s_stop: f64,
@@ -422,13 +422,128 @@ pub fn frame(
     }
 }
 
-/// Obstacle `oi`'s poses in the world's frame, and the yield points it makes there.
-/// Independent per obstacle and behaviour: callers run them in parallel.
-pub fn project(w: &BehaviourWorld, cfg: &PlannerConfig, oi: usize) -> Projected {
+/// How far from the path an obstacle entry is kept at all.
+fn lateral_reach(w: &BehaviourWorld) -> f64 {
+    w.corridor_left.max(-w.corridor_right) + 12.0
+}
+
+/// Room for rounding in the bounds of [`ProjectionCut`] (m, and in cosines).
+const CUT_EPS: f64 = 1e-6;
+
+/// Which poses [`project`] may leave unprojected: those that provably give neither an entry
+/// that [`populate`] keeps nor a crossing-vehicle yield point. Projection is the largest part
+/// of preparing a world, and on the paper workload a third of the poses lie beyond the
+/// coverage; a Euclidean test rules most of them out for the price of a distance.
+///
+/// Why it is exact: the path is parameterised by arc length, so a pose at `(fs, fd)` is at
+/// least `|fs − s₀| − |fd|` from the path point at the SDV's `s₀` (a chord is no longer than
+/// its arc). A pose farther than `max(hi − s₀, s₀ − lo) + sweep + lateral reach` therefore has
+/// an `fs` beyond its step's cut, or an `fd` beyond the lateral reach: no kept entry. A vehicle
+/// counts as crossing only within the corridor (`|fd| ≤ corridor + reach`) and at a relative
+/// heading whose cosine is below `cos(crossing_heading)`. Where all of the path's headings lie
+/// within `β < π/2` of their mean, a chord is at least `cos β` times its arc, so such a pose has
+/// `|fs − s₀| ≤ (distance + corridor + reach)/cos β`; over that stretch the path's headings lie
+/// within [`ReferencePath::heading_bounds`], and if the relative heading is not crossing at either
+/// bound and the bounds are closer than the gap between crossing lobes (`π − 2·crossing_heading`),
+/// it is not crossing anywhere in between.
+#[derive(Debug, Clone)]
+pub struct ProjectionCut {
+    /// Per step, the `fs` interval outside which entries are dropped.
+    pub cuts: Vec<(f64, f64)>,
+    /// The path point at the SDV's arc length `s0`.
+    origin: (f64, f64),
+    s0: f64,
+    /// Per step: a pose farther than this plus its sweep from `origin` makes no kept entry.
+    radius: Vec<f64>,
+    /// `cos β`; 0 where the path turns by π or more (then vehicles are always projected).
+    cos_beta: f64,
+    /// The whole path's heading bounds: a pose aligned at both is aligned everywhere, which
+    /// settles most poses without a stretch lookup.
+    all: crate::path::HeadingBounds,
+    crossing_cos: f64,
+    /// The widest stretch of path headings the crossing test accepts: the angular gap between
+    /// crossing lobes, `π − 2·crossing_heading` (less a margin).
+    max_heading_span: f64,
+    /// `max(|corridor_left|, |corridor_right|)`: with a pose's reach, the largest `|fd|` at
+    /// which a vehicle counts as crossing.
+    corridor: f64,
+}
+
+impl ProjectionCut {
+    /// The cut of `coverage` in world `w` (only its frame, paths and obstacle poses are read).
+    pub fn new(w: &BehaviourWorld, cfg: &PlannerConfig, coverage: &Coverage) -> Self {
+        let cuts = coverage.cuts(w, cfg);
+        let s0 = w.start.s;
+        let p0 = w.path.eval(s0);
+        let reach = lateral_reach(w);
+        let radius = cuts.iter().map(|&(lo, hi)| (hi - s0).max(s0 - lo) + reach + CUT_EPS).collect();
+        let all = w.path.heading_bounds(f64::NEG_INFINITY, f64::INFINITY);
+        let beta = (all.hi.theta - all.lo.theta) / 2.0;
+        let cos_beta = if beta < std::f64::consts::FRAC_PI_2 - 1e-3 { beta.cos() } else { 0.0 };
+        let alpha = cfg.costs.crossing_heading;
+        ProjectionCut {
+            cuts,
+            origin: (p0.x, p0.y),
+            s0,
+            radius,
+            cos_beta,
+            all,
+            crossing_cos: alpha.cos(),
+            max_heading_span: std::f64::consts::PI - 2.0 * alpha - 1e-3,
+            corridor: w.corridor_left.abs().max(w.corridor_right.abs()),
+        }
+    }
+
+    /// Cuts nothing: every pose is projected.
+    pub fn none(steps: usize) -> Self {
+        ProjectionCut {
+            cuts: vec![(f64::NEG_INFINITY, f64::INFINITY); steps + 1],
+            origin: (0.0, 0.0),
+            s0: 0.0,
+            radius: vec![f64::INFINITY; steps + 1],
+            cos_beta: 0.0,
+            all: crate::path::HeadingBounds::default(),
+            crossing_cos: 1.0,
+            max_heading_span: 0.0,
+            corridor: 0.0,
+        }
+    }
+
+    /// Whether pose `st` may be left unprojected (see the type's documentation).
+    #[inline]
+    fn skips(&self, path: &ReferencePath, st: &ObstaclePose) -> bool {
+        let Some(&r) = self.radius.get(st.step as usize) else { return false };
+        let (dx, dy) = (st.x - self.origin.0, st.y - self.origin.1);
+        let far = r + st.sweep;
+        let d2 = dx * dx + dy * dy;
+        if !(far.is_finite() && d2 > far * far) {
+            return false;
+        }
+        if st.class != 0 {
+            return true; // only vehicles make crossing yields
+        }
+        if self.cos_beta <= 0.0 {
+            return false;
+        }
+        let aligned = |h: &crate::path::Heading| (st.cos * h.cos + st.sin * h.sin).abs() >= self.crossing_cos + CUT_EPS;
+        let within = |hb: &crate::path::HeadingBounds| {
+            hb.hi.theta - hb.lo.theta < self.max_heading_span && aligned(&hb.lo) && aligned(&hb.hi)
+        };
+        if within(&self.all) {
+            return true;
+        }
+        let u = (d2.sqrt() + self.corridor + st.reach) / self.cos_beta + CUT_EPS;
+        within(&path.heading_bounds(self.s0 - u, self.s0 + u))
+    }
+}
+
+/// Obstacle `oi`'s poses in the world's frame, and the yield points it makes there, leaving
+/// out the poses `cut` rules out. Independent per obstacle and behaviour: callers run them in
+/// parallel.
+pub fn project(w: &BehaviourWorld, cfg: &PlannerConfig, oi: usize, cut: &ProjectionCut) -> Projected {
     let Some(track) = w.poses.tracks.get(oi) else { return (Vec::new(), Vec::new()) };
-    let lateral_reach = w.corridor_left.max(-w.corridor_right) + 12.0;
     let corridor = (w.corridor_left, w.corridor_right);
-    project_obstacle(oi, track, &w.path, cfg, lateral_reach, corridor, w.start.s + w.ego_half_length)
+    project_obstacle(oi, track, &w.path, cfg, lateral_reach(w), corridor, w.start.s + w.ego_half_length, cut)
 }
 
 /// The last part: every obstacle's [`project`]ion, in obstacle order, merged and sorted by step
@@ -442,10 +557,11 @@ pub fn populate(
     cfg: &PlannerConfig,
     projected: Vec<Projected>,
     coverage: Coverage,
+    cut: &ProjectionCut,
 ) {
     let n = cfg.steps();
     let ego_front0 = w.start.s + w.ego_half_length;
-    let cuts = coverage.cuts(w, cfg);
+    let cuts = &cut.cuts;
     let keep = |e: &ObstacleEntry| {
         let (lo, hi) = cuts.get(e.step as usize).copied().unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
         e.fs + e.sweep >= lo && e.fs - e.sweep <= hi
@@ -512,8 +628,9 @@ pub fn prepare(
     poses: Arc<ObstaclePoses>,
 ) -> BehaviourWorld {
     let mut w = frame(snapshot, cfg, behaviour, target, origin_path, poses);
-    let projected = (0..w.poses.tracks.len()).into_par_iter().map(|oi| project(&w, cfg, oi)).collect();
-    populate(&mut w, snapshot, cfg, projected, Coverage::everything(cfg.steps()));
+    let cut = ProjectionCut::none(cfg.steps());
+    let projected = (0..w.poses.tracks.len()).into_par_iter().map(|oi| project(&w, cfg, oi, &cut)).collect();
+    populate(&mut w, snapshot, cfg, projected, Coverage::everything(cfg.steps()), &cut);
     w
 }
 
@@ -521,6 +638,7 @@ pub fn prepare(
 pub type Projected = (Vec<ObstacleEntry>, Vec<YieldPoint>);
 
 /// Projects one obstacle's poses into a path's frame.
+#[allow(clippy::too_many_arguments)]
 fn project_obstacle(
     oi: usize,
     track: &ObstacleTrack,
@@ -529,6 +647,7 @@ fn project_obstacle(
     lateral_reach: f64,
     (corridor_left, corridor_right): (f64, f64),
     ego_front0: f64,
+    cut: &ProjectionCut,
 ) -> Projected {
     let mut out = Vec::with_capacity(track.poses.len());
     let mut yields = Vec::new();
@@ -536,20 +655,25 @@ fn project_obstacle(
     for &(start, len) in &track.modes {
         let poses = &track.poses[start as usize..(start as usize + len as usize)];
         let Some(first) = poses.first() else { continue };
-        let mut hint: Option<f64> = None;
+        // The last projected pose, from which the next projection starts.
+        let mut last: Option<(f64, f64, PathPoint)> = None;
         let mut crossing = StepMask::default();
         let mut crossing_s = f64::INFINITY;
         for (i, st) in poses.iter().enumerate() {
-            let (fs, fd, pp) = hint
-                .and_then(|h| path.project_from(st.x, st.y, h))
-                .unwrap_or_else(|| path.project_point(st.x, st.y, hint));
-            // Next guess: one Newton step from this projection towards the next state's position
-            // (exact to first order, so the projection usually needs a single correction).
-            hint = poses.get(i + 1).map(|nx| {
-                let (ex, ey) = (nx.x - pp.x, nx.y - pp.y);
+            if cut.skips(path, st) {
+                continue;
+            }
+            // Guess: one Newton step from the last projection towards this position (exact to
+            // first order, so the projection usually needs a single correction).
+            let hint = last.map(|(fs, fd, pp)| {
+                let (ex, ey) = (st.x - pp.x, st.y - pp.y);
                 let along = ex * pp.cos + ey * pp.sin;
                 fs + along / (1.0 - pp.kappa * fd).max(0.1)
             });
+            let (fs, fd, pp) = hint
+                .and_then(|h| path.project_from(st.x, st.y, h))
+                .unwrap_or_else(|| path.project_point(st.x, st.y, hint));
+            last = Some((fs, fd, pp));
             // Heading relative to the path, as cosine and sine.
             let (rc, rs) = (st.cos * pp.cos + st.sin * pp.sin, st.sin * pp.cos - st.cos * pp.sin);
             if fd.abs() <= lateral_reach {
