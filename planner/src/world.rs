@@ -652,11 +652,14 @@ fn project_obstacle(
     let mut out = Vec::with_capacity(track.poses.len());
     let mut yields = Vec::new();
     let crossing_cos = cfg.costs.crossing_heading.cos();
+    // The obstacle's first projection: every mode starts where the obstacle is now, so it
+    // starts each later mode's projections instead of a search along the whole path.
+    let mut seed: Option<(f64, f64, PathPoint)> = None;
     for &(start, len) in &track.modes {
         let poses = &track.poses[start as usize..(start as usize + len as usize)];
         let Some(first) = poses.first() else { continue };
         // The last projected pose, from which the next projection starts.
-        let mut last: Option<(f64, f64, PathPoint)> = None;
+        let mut last = seed;
         let mut crossing = StepMask::default();
         let mut crossing_s = f64::INFINITY;
         for (i, st) in poses.iter().enumerate() {
@@ -674,6 +677,7 @@ fn project_obstacle(
                 .and_then(|h| path.project_from(st.x, st.y, h))
                 .unwrap_or_else(|| path.project_point(st.x, st.y, hint));
             last = Some((fs, fd, pp));
+            seed = seed.or(last);
             // Heading relative to the path, as cosine and sine.
             let (rc, rs) = (st.cos * pp.cos + st.sin * pp.sin, st.sin * pp.cos - st.cos * pp.sin);
             if fd.abs() <= lateral_reach {
