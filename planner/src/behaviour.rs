@@ -358,8 +358,9 @@ impl Prepared {
         let mut best = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true);
         let mut status = PlanStatus::Ok;
         if best.is_none() {
-            // Nothing feasible: return the least-cost candidate anyway and say so.
-            best = self.search(weights, PruneMode::CostAll, false, false);
+            // Nothing feasible: return the least-cost candidate anyway and say so. The bounds
+            // hold whatever the feasibility, and this is when a deadline matters most.
+            best = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false);
             status = PlanStatus::NoFeasibleCandidate;
         }
         let (_, id) = best.ok_or(PlanError::NoCandidates)?;
@@ -558,7 +559,7 @@ impl Prepared {
                     let n = set.lon.stride - 1;
                     let lj = set.lat.straight;
                     let coarse = (ESTIMATE_STRIDE..=n).step_by(ESTIMATE_STRIDE);
-                    let est = partial_cost(set, &self.cfg, &self.discs, (li, lj), near, wb, coarse, None, None)
+                    let est = partial_cost(set, &self.cfg, &self.discs, (li, lj), near, wb, coarse, prune, None, None)
                         .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
                         + lon_estimate(set, li, wb, &self.cfg);
                     (est, si, li)
@@ -590,7 +591,9 @@ impl Prepared {
             near.reset(set, li);
             let mut local: Option<(f64, CandidateId)> = None;
             for lj in 0..set.lat.params.len() {
-                if bound && !screen(set, &self.cfg, &self.discs, li, lj, near, wb, lon_cost, &best_bits, killers) {
+                if bound
+                    && !screen(set, &self.cfg, &self.discs, (li, lj), near, wb, prune, lon_cost, &best_bits, killers)
+                {
                     continue;
                 }
                 let bnd = bound.then_some((wb, &best_bits, lon_cost));
@@ -935,7 +938,8 @@ const ESTIMATE_STRIDE: usize = 10;
 /// need only the state at each given step — obstacle overlap (at the step; the between-steps
 /// check needs the previous one) and distance, path, headway, route and speed — summed over
 /// those steps. Every omitted term is ≥ 0, so it never exceeds the full sum. `None` if a state
-/// there breaks a hard limit (under `PruneMode::Skip`) or the running sum plus `stop.0` exceeds
+/// there breaks a hard limit (under `PruneMode::Skip`: the search's mode, not the
+/// configuration's, which the fallback for when nothing is feasible overrides) or the running sum plus `stop.0` exceeds
 /// the best total in `stop.1`.
 #[allow(clippy::too_many_arguments)]
 fn partial_cost(
@@ -946,6 +950,7 @@ fn partial_cost(
     near: &mut Near,
     wb: &[f64],
     steps: impl Iterator<Item = usize>,
+    prune: PruneMode,
     stop: Option<(f64, &AtomicU64)>,
     mut trace: Option<&mut Vec<(f64, usize)>>,
 ) -> Option<f64> {
@@ -964,7 +969,7 @@ fn partial_cost(
         let f = FrenetState { s, s_dot: lon.v[base + i], s_ddot: lon.a[base + i], d, dp, dpp };
         let c = frenet_to_cartesian(&pp, &f)?;
         // κ̇ needs the previous state: every other limit is checked here.
-        if cfg.prune == PruneMode::Skip && breaks_limits(&c, 0.0, c.v * c.v * c.kappa, lim) {
+        if prune == PruneMode::Skip && breaks_limits(&c, 0.0, c.v * c.v * c.kappa, lim) {
             return None;
         }
         let step = Step::single_state(i, (s, lon.s[base + i - 1], d), &pp, &c);
@@ -1004,10 +1009,10 @@ fn screen(
     set: &BehaviourSet,
     cfg: &PlannerConfig,
     discs: &Discs,
-    li: usize,
-    lj: usize,
+    (li, lj): (usize, usize),
     near: &mut Near,
     wb: &[f64],
+    prune: PruneMode,
     lon_cost: f64,
     best: &AtomicU64,
     killers: &mut Killers,
@@ -1019,7 +1024,8 @@ fn screen(
         .chain(set.lon.screen_order.iter().copied().filter(|k| !first.contains(k)));
     killers.trace.clear();
     let stop = Some((lon_cost, best));
-    let pass = partial_cost(set, cfg, discs, (li, lj), near, wb, order, stop, Some(&mut killers.trace)).is_some();
+    let pass =
+        partial_cost(set, cfg, discs, (li, lj), near, wb, order, prune, stop, Some(&mut killers.trace)).is_some();
     if !pass {
         killers.learn();
     }

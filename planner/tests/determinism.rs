@@ -1,5 +1,6 @@
 //! The argmin is the brute-force minimum, and neither the bound nor the thread count changes it.
 
+use ipc_types::PlanStatus;
 use planner::{Planner, PlannerConfig, PruneMode, WeightLayout, Weights};
 use scenarios::synthetic;
 
@@ -98,4 +99,50 @@ fn the_wire_plan_carries_behaviour_costs_and_trajectory() {
     assert!((total - plan.total).abs() <= 1e-9 * total.abs().max(1.0));
     let summed: f64 = plan.sub_costs.iter().zip(0..).map(|(c, k)| c * w.get(plan.id.behaviour.index(), k, 0)).sum();
     assert!((summed - plan.total).abs() <= 1e-9 * summed.abs().max(1.0), "global weights: Σ_k w_k c_k = f");
+}
+
+/// Where no candidate is feasible (two recorded NGSIM states whose every continuation breaks a
+/// limit), the plan is the least-cost candidate of all, says so, and is the same with or without
+/// the bounds and on any thread count.
+#[test]
+fn with_nothing_feasible_the_least_cost_candidate_is_returned() {
+    let weights = Weights::hand_set();
+    let wanted = ["USA_US101-10_1_T-1/vehicle-598", "USA_US101-15_1_T-1/vehicle-451"];
+    let mut found = 0;
+    for f in scenarios::ngsim_files() {
+        for ep in scenarios::commonroad::load(&f).unwrap() {
+            if !wanted.contains(&ep.name.as_str()) {
+                continue;
+            }
+            found += 1;
+            let mut plans = Vec::new();
+            for threads in [1, 2] {
+                for bound in [false, true] {
+                    let cfg = PlannerConfig { branch_and_bound: bound, ..PlannerConfig::default() };
+                    let prepared = Planner::new(cfg).unwrap().prepare(&ep.snapshot).unwrap();
+                    let plan = pool(threads).install(|| prepared.argmin(&weights).unwrap());
+                    assert_eq!(plan.status, PlanStatus::NoFeasibleCandidate, "{}", ep.name);
+                    let all = prepared.all_costs();
+                    assert!(all.feasible.iter().all(|f| !f), "{}", ep.name);
+                    let brute = (0..all.ids.len())
+                        .map(|i| {
+                            let b = all.ids[i].behaviour.index();
+                            (
+                                weights.behaviour(b).iter().zip(all.tensor(i)).map(|(w, c)| w * c).sum::<f64>(),
+                                all.ids[i],
+                            )
+                        })
+                        .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
+                        .unwrap();
+                    assert_eq!(plan.id, brute.1, "{} (bound {bound}, {threads} threads)", ep.name);
+                    plans.push(plan);
+                }
+            }
+            for p in &plans[1..] {
+                assert_eq!(p.id, plans[0].id, "{}", ep.name);
+                assert_eq!(p.total.to_bits(), plans[0].total.to_bits(), "{}", ep.name);
+            }
+        }
+    }
+    assert_eq!(found, wanted.len());
 }
