@@ -103,6 +103,28 @@ fn refinement_is_safe_and_lowers_cost_jerk_and_lateral_acceleration() {
     assert!(lat[1] < lat[0], "mean |lateral acceleration| {:.3} → {:.3}", lat[0] / n, lat[1] / n);
 }
 
+/// Every recorded vehicle of every shipped NGSIM file (578 episodes), both stages: no error,
+/// and every answer passes the safety checks, including where nothing is feasible.
+#[test]
+fn every_ngsim_episode_plans_safely() {
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let cfg = RefineConfig::default();
+    let (mut n, mut refined, mut infeasible) = (0, 0, 0);
+    for f in scenarios::ngsim_files() {
+        for ep in commonroad::load(&f).unwrap() {
+            let j = plan(&planner, &ep, &cfg);
+            check_safe(&ep.name, &j.trajectory, &cfg);
+            n += 1;
+            refined += usize::from(j.trajectory.status.refined());
+            infeasible += usize::from(j.behaviour.status == PlanStatus::NoFeasibleCandidate);
+        }
+    }
+    eprintln!("{n} episodes, {refined} refined, {infeasible} without a feasible candidate");
+    assert!(n > 500, "{n} episodes");
+    assert!(infeasible > 0, "the fallback for when nothing is feasible is exercised");
+    assert!(refined * 10 >= n * 8, "only {refined} of {n} refined");
+}
+
 #[test]
 fn any_budget_gives_a_safe_answer() {
     let planner = Planner::new(PlannerConfig::default()).unwrap();
