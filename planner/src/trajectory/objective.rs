@@ -26,7 +26,7 @@ use crate::costs::headway::required_gap;
 use crate::costs::obstacle::Discs;
 use crate::path::wrap_angle;
 use crate::weights::{TENSOR_LEN, Weights, tensor_index};
-use crate::world::{BehaviourWorld, ObstaclePose, mask_get};
+use crate::world::{BehaviourWorld, Coverage, ObstaclePose, mask_get};
 
 /// The features one step's sub-costs are functions of.
 pub mod feat {
@@ -234,8 +234,18 @@ pub struct Problem<'p> {
     pub hints: Vec<f64>,
     sides: Vec<Assigned>,
     side_offsets: Vec<usize>,
-    leaders: Vec<u32>,
+    leaders: Vec<Leader>,
     leader_offsets: Vec<usize>,
+}
+
+/// A possible leader at one step: its entry, and the arc length past which the SDV's safe gap
+/// to it is violated at zero own speed (its stopping point less both half lengths). The SDV's
+/// own stopping distance only adds to that, so a leader whose `stop` lies beyond the SDV's arc
+/// length plus its own stopping distance is skipped without reading its entry.
+#[derive(Debug, Clone, Copy)]
+struct Leader {
+    entry: u32,
+    stop: f64,
 }
 
 /// How much farther than `τ*`'s reach an obstacle mode is still considered.
@@ -244,12 +254,18 @@ const NEAR_MARGIN: f64 = 6.0;
 impl<'p> Problem<'p> {
     /// The problem around `reference` (`τ*`, state 0 the SDV's current one) in `world`, with the
     /// behaviour's weights `w` (`[bucket][sub-cost]`).
+    ///
+    /// `band` is where the behaviour's candidates are (`Coverage::of_profiles` of its
+    /// longitudinal profiles): leaders are looked for as far ahead as any trajectory in it could
+    /// need, not only `τ*`, so that a refinement that drives on faster than `τ*` still sees the
+    /// vehicle it closes in on.
     pub fn new(
         world: &'p BehaviourWorld,
         cfg: &'p PlannerConfig,
         discs: Discs,
         reference: &[EgoState],
         w: &[f64],
+        band: &Coverage,
     ) -> Self {
         let dt = cfg.dt;
         let n = reference.len().saturating_sub(1).min(cfg.steps());
@@ -274,7 +290,17 @@ impl<'p> Problem<'p> {
             hints.push(s);
             let rel = wrap_angle(st.theta - world.path.eval(s).theta);
             let (lon, _, lat, _) = extents(rel, world.ego_half_length, world.ego_half_width);
-            let lead_reach = required_gap(st.v.max(0.0) + 3.0, 0.0, p) + world.ego_half_length + world.max_reach + 10.0;
+            let lead_tail = world.ego_half_length + world.max_reach + 10.0;
+            let own_reach = required_gap(st.v.max(0.0) + 3.0, 0.0, p) + lead_tail;
+            // Within the entries every world keeps (the coverage cut reaches this far ahead of
+            // the band too), so a cut world and a full one see the same leaders.
+            let band_reach = match (band.hi.get(i), band.v_hi.get(i)) {
+                (Some(&hi), Some(&v)) if hi.is_finite() && v.is_finite() => {
+                    (hi - s).max(0.0) + required_gap(v, 0.0, p) + lead_tail
+                }
+                _ => 0.0,
+            };
+            let lead_reach = own_reach.max(band_reach);
             // Entries are sorted by `fs`; none farther along the path than the Euclidean radius
             // (plus slack for curvature) can be near.
             let order = world.step_order(i);
@@ -309,7 +335,9 @@ impl<'p> Problem<'p> {
                 }
                 let sep = (e.fd - d).abs() - (world.ego_half_width + o.half_width);
                 if e.class != 1 && e.fs > s - 2.0 && e.fs - s < lead_reach && sep < p.headway_lateral_fade + 1.5 {
-                    leaders.push(ix);
+                    let stop = e.fs - world.ego_half_length - o.half_length
+                        + e.v_along.max(0.0).powi(2) / (2.0 * p.headway_leader_brake);
+                    leaders.push(Leader { entry: ix, stop });
                 }
             }
             side_offsets.push(sides.len());
@@ -337,12 +365,14 @@ impl<'p> Problem<'p> {
     pub fn around(prepared: &'p Prepared, plan: &BehaviourPlan, weights: &Weights) -> Option<Self> {
         let b = plan.id.behaviour;
         let set = prepared.set(b)?;
+        let band = Coverage::of_profiles(&set.lon.s, &set.lon.v, set.lon.stride);
         Some(Problem::new(
             &set.world,
             prepared.config(),
             *prepared.discs(),
             &plan.trajectory,
             weights.behaviour(b.index()),
+            &band,
         ))
     }
 
@@ -351,7 +381,7 @@ impl<'p> Problem<'p> {
         &self.sides[self.side_offsets[i - 1]..self.side_offsets[i]]
     }
 
-    fn leaders(&self, i: usize) -> &[u32] {
+    fn leaders(&self, i: usize) -> &[Leader] {
         &self.leaders[self.leader_offsets[i - 1]..self.leader_offsets[i]]
     }
 
@@ -477,8 +507,13 @@ impl<'p> Problem<'p> {
         let own = vpos * vpos / (2.0 * p.headway_ego_brake) + vpos * p.headway_reaction_time + p.headway_min_gap;
         let down = vpos / p.headway_ego_brake + p.headway_reaction_time;
         let (mut hw, mut hs, mut hd, mut hv) = (zero, zero, zero, zero);
-        for &ix in self.leaders(i) {
-            let e = &w.entries[ix as usize];
+        // Rounding room for the prefilter: below it the exact test decides.
+        let reach = own.val() + s.val() + 1e-6;
+        for l in self.leaders(i) {
+            if l.stop > reach {
+                continue;
+            }
+            let e = &w.entries[l.entry as usize];
             if e.fs <= s.val() {
                 continue;
             }
