@@ -38,9 +38,13 @@ enum Command {
         /// Seed of a built-in family.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Which episode of a CommonRoad file (one per recorded vehicle).
-        #[arg(long, default_value_t = 0)]
-        episode: usize,
+        /// Which episode of a CommonRoad file (one per recorded vehicle): its index, or the
+        /// vehicle as the demo names it (`vehicle-476`).
+        #[arg(long, default_value = "0")]
+        episode: String,
+        /// The same as `--episode`, by vehicle id.
+        #[arg(long, conflicts_with = "episode")]
+        vehicle: Option<u32>,
         /// Write a picture of the cycle here.
         #[arg(long)]
         svg: Option<PathBuf>,
@@ -75,8 +79,9 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Plan { scenario, seed, episode, svg, weights } => {
-            load_weights(weights.as_deref()).and_then(|w| plan(&scenario, seed, episode, svg.as_deref(), &w))
+        Command::Plan { scenario, seed, episode, vehicle, svg, weights } => {
+            let which = vehicle.map_or(episode, |v| format!("vehicle-{v}"));
+            load_weights(weights.as_deref()).and_then(|w| plan(&scenario, seed, &which, svg.as_deref(), &w))
         }
         Command::Demo { out, seed, seeds, ngsim_files, weights } => {
             load_weights(weights.as_deref()).and_then(|w| demo(&out, seed..seed + seeds.max(1), ngsim_files, &w))
@@ -111,7 +116,7 @@ fn load_weights(path: Option<&Path>) -> Result<Weights, String> {
     Weights::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn load(scenario: &str, seed: u64, episode: usize) -> Result<Episode, String> {
+fn load(scenario: &str, seed: u64, episode: &str) -> Result<Episode, String> {
     if let Some(ep) = synthetic::family(scenario, seed) {
         return Ok(ep);
     }
@@ -124,9 +129,19 @@ fn load(scenario: &str, seed: u64, episode: usize) -> Result<Episode, String> {
     }
     let eps = commonroad::load(path).map_err(|e| e.to_string())?;
     let n = eps.len();
-    eps.into_iter()
-        .nth(episode)
-        .ok_or_else(|| format!("{scenario} has {n} episodes; --episode {episode} is out of range"))
+    // An index, or a vehicle: `vehicle-476` names the episode whose ego is vehicle 476.
+    if episode.starts_with("vehicle-") {
+        return eps
+            .into_iter()
+            .find(|ep| ep.name.rsplit('/').next() == Some(episode))
+            .ok_or_else(|| format!("{scenario} has no episode for {episode}"));
+    }
+    match episode.parse::<usize>() {
+        Ok(i) => {
+            eps.into_iter().nth(i).ok_or_else(|| format!("{scenario} has {n} episodes; --episode {i} is out of range"))
+        }
+        Err(_) => Err(format!("--episode {episode}: an index below {n} or `vehicle-ID`")),
+    }
 }
 
 struct Outcome {
@@ -178,7 +193,7 @@ fn picture(ep: &Episode, o: &Outcome, path: &Path) -> Result<(), String> {
     std::fs::write(path, pic.render()).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn plan(scenario: &str, seed: u64, episode: usize, svg_out: Option<&Path>, weights: &Weights) -> Result<(), String> {
+fn plan(scenario: &str, seed: u64, episode: &str, svg_out: Option<&Path>, weights: &Weights) -> Result<(), String> {
     let ep = load(scenario, seed, episode)?;
     let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
     let o = run(&planner, weights, &ep)?;
