@@ -1,0 +1,89 @@
+//! The `planner` command as a user runs it: the demo (the README's main command, on a small
+//! sample), planning one episode by name, and clear errors for what it cannot do.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn planner(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_planner")).args(args).output().unwrap()
+}
+
+fn text(o: &Output) -> (String, String) {
+    (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+fn ngsim(file: &str) -> String {
+    scenarios::ngsim_dir().join(file).to_string_lossy().into_owned()
+}
+
+/// A fresh directory for one test's pictures, removed afterwards.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("planner-cli-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        Scratch(dir)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[test]
+fn the_demo_plans_every_family_and_draws_each() {
+    let out = Scratch::new("demo");
+    let o = planner(&["demo", "--ngsim-files", "1", "--out", out.0.to_str().unwrap()]);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stderr}");
+    for family in scenarios::synthetic::FAMILIES {
+        assert!(stdout.lines().any(|l| l.starts_with(&format!("{family}/0"))), "no row for {family}:\n{stdout}");
+    }
+    assert!(stdout.contains("per family") && stdout.contains("synthetic, all"), "{stdout}");
+    let svgs = std::fs::read_dir(&out.0)
+        .unwrap()
+        .filter(|e| e.as_ref().is_ok_and(|e| e.path().extension().is_some_and(|x| x == "svg")))
+        .count();
+    // Ten families plus two NGSIM episodes.
+    assert_eq!(svgs, scenarios::synthetic::FAMILIES.len() + 2, "{stdout}");
+}
+
+#[test]
+fn an_episode_is_found_by_index_or_by_vehicle() {
+    let file = ngsim("USA_US101-20_1_T-1.xml.gz");
+    let by_index = text(&planner(&["plan", "--scenario", &file, "--episode", "16"])).0;
+    let name = by_index.lines().next().unwrap().split_whitespace().last().unwrap().to_string();
+    let vehicle = name.rsplit('/').next().unwrap();
+    let id = vehicle.strip_prefix("vehicle-").unwrap();
+    for args in [["--episode", vehicle], ["--vehicle", id]] {
+        let o = planner(&["plan", "--scenario", &file, args[0], args[1]]);
+        assert!(o.status.success());
+        assert_eq!(text(&o).0.lines().next(), by_index.lines().next(), "{args:?}");
+    }
+}
+
+#[test]
+fn what_cannot_be_planned_is_an_error_with_a_reason() {
+    let file = ngsim("USA_US101-20_1_T-1.xml.gz");
+    let weights = Scratch::new("weights");
+    std::fs::create_dir_all(&weights.0).unwrap();
+    let bad = weights.0.join("w.json");
+    std::fs::write(&bad, r#"{"layout": "Global", "weights": {"jerk": -1.0}}"#).unwrap();
+    let cases: [(Vec<&str>, &str); 5] = [
+        (vec!["plan", "--scenario", "no_such_family"], "neither a built-in family"),
+        (vec!["plan", "--scenario", &file, "--episode", "9999"], "out of range"),
+        (vec!["plan", "--scenario", &file, "--episode", "vehicle-0"], "no episode for vehicle-0"),
+        (vec!["plan", "--scenario", &file, "--episode", "abc"], "an index below"),
+        (vec!["plan", "--scenario", "lead_vehicle", "--weights", bad.to_str().unwrap()], "w.json"),
+    ];
+    for (args, why) in cases {
+        let o = planner(&args);
+        let (_, stderr) = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {stderr}");
+        assert!(stderr.contains("error:") && stderr.contains(why), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+}
