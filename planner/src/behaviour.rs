@@ -92,6 +92,9 @@ pub struct LonProfiles {
     pub v: Vec<f64>,
     pub a: Vec<f64>,
     pub feasible: Vec<bool>,
+    /// Where the profiles are, per step ([`Coverage::of_profiles`]): the world's obstacle
+    /// coverage, and how far ahead the trajectory stage looks for leaders.
+    pub band: Coverage,
     /// The [`LON_ONLY`] rows of the cost tensor, `[profile][row][bucket]`.
     base: Vec<LonRows>,
     /// Time bucket of each step.
@@ -280,11 +283,7 @@ impl Planner {
             .iter()
             .zip(&lons)
             .map(|(w, lon)| match scope {
-                ObstacleScope::Candidates => {
-                    let c = Coverage::of_profiles(&lon.s, &lon.v, lon.stride);
-                    let cut = ProjectionCut::new(w, cfg, &c);
-                    (c, cut)
-                }
+                ObstacleScope::Candidates => (lon.band.clone(), ProjectionCut::new(w, cfg, &lon.band)),
                 ObstacleScope::All => (Coverage::everything(cfg.steps()), ProjectionCut::none(cfg.steps())),
             })
             .unzip();
@@ -939,8 +938,8 @@ const ESTIMATE_STRIDE: usize = 10;
 /// check needs the previous one) and distance, path, headway, route and speed — summed over
 /// those steps. Every omitted term is ≥ 0, so it never exceeds the full sum. `None` if a state
 /// there breaks a hard limit (under `PruneMode::Skip`: the search's mode, not the
-/// configuration's, which the fallback for when nothing is feasible overrides) or the running sum plus `stop.0` exceeds
-/// the best total in `stop.1`.
+/// configuration's, which the fallback for when nothing is feasible overrides) or the running
+/// sum plus `stop.0` exceeds the best total in `stop.1`.
 #[allow(clippy::too_many_arguments)]
 fn partial_cost(
     set: &BehaviourSet,
@@ -1185,7 +1184,8 @@ fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles
             }
         }
     }
-    LonProfiles { stride, params, s, v, a, feasible, base: Vec::new(), buckets, screen_order }
+    let band = Coverage::of_profiles(&s, &v, stride);
+    LonProfiles { stride, params, s, v, a, feasible, band, base: Vec::new(), buckets, screen_order }
 }
 
 /// The [`LON_ONLY`] rows of every profile: progress and the yield stopping points (which need

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use crate::config::PlannerConfig;
 use rayon::prelude::*;
 
-use crate::path::{FrenetState, PathError, PathPoint, ReferencePath};
+use crate::path::{FrenetState, Heading, HeadingBounds, PathError, PathPoint, ReferencePath};
 
 /// Steps are at most 10 s / 0.1 s plus the current one: a mask of 128 bits covers them.
 pub type StepMask = [u64; 2];
@@ -459,7 +459,7 @@ pub struct ProjectionCut {
     cos_beta: f64,
     /// The whole path's heading bounds: a pose aligned at both is aligned everywhere, which
     /// settles most poses without a stretch lookup.
-    all: crate::path::HeadingBounds,
+    all: HeadingBounds,
     crossing_cos: f64,
     /// The widest stretch of path headings the crossing test accepts: the angular gap between
     /// crossing lobes, `π − 2·crossing_heading` (less a margin).
@@ -502,7 +502,7 @@ impl ProjectionCut {
             s0: 0.0,
             radius: vec![f64::INFINITY; steps + 1],
             cos_beta: 0.0,
-            all: crate::path::HeadingBounds::default(),
+            all: HeadingBounds::default(),
             crossing_cos: 1.0,
             max_heading_span: 0.0,
             corridor: 0.0,
@@ -525,8 +525,8 @@ impl ProjectionCut {
         if self.cos_beta <= 0.0 {
             return false;
         }
-        let aligned = |h: &crate::path::Heading| (st.cos * h.cos + st.sin * h.sin).abs() >= self.crossing_cos + CUT_EPS;
-        let within = |hb: &crate::path::HeadingBounds| {
+        let aligned = |h: &Heading| (st.cos * h.cos + st.sin * h.sin).abs() >= self.crossing_cos + CUT_EPS;
+        let within = |hb: &HeadingBounds| {
             hb.hi.theta - hb.lo.theta < self.max_heading_span && aligned(&hb.lo) && aligned(&hb.hi)
         };
         if within(&self.all) {

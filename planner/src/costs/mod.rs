@@ -2,7 +2,8 @@
 //! step into the candidate's cost tensor through [`Acc`]; the values are time-integrated (× dt)
 //! there, so a sub-cost's entry in bucket `t` is `Σ_{steps i in t} c_k(i)·dt`.
 //!
-//! Families never allocate and read only the prepared [`BehaviourWorld`](crate::world::BehaviourWorld) and the [`Step`].
+//! Families never allocate and read only the prepared
+//! [`BehaviourWorld`](crate::world::BehaviourWorld) and the [`Step`].
 
 pub mod dynamics;
 pub mod headway;

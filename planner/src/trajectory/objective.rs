@@ -255,8 +255,7 @@ impl<'p> Problem<'p> {
     /// The problem around `reference` (`τ*`, state 0 the SDV's current one) in `world`, with the
     /// behaviour's weights `w` (`[bucket][sub-cost]`).
     ///
-    /// `band` is where the behaviour's candidates are (`Coverage::of_profiles` of its
-    /// longitudinal profiles): leaders are looked for as far ahead as any trajectory in it could
+    /// `band` is where the behaviour's candidates are ([`LonProfiles::band`](crate::behaviour::LonProfiles::band)): leaders are looked for as far ahead as any trajectory in it could
     /// need, not only `τ*`, so that a refinement that drives on faster than `τ*` still sees the
     /// vehicle it closes in on.
     pub fn new(
@@ -365,14 +364,13 @@ impl<'p> Problem<'p> {
     pub fn around(prepared: &'p Prepared, plan: &BehaviourPlan, weights: &Weights) -> Option<Self> {
         let b = plan.id.behaviour;
         let set = prepared.set(b)?;
-        let band = Coverage::of_profiles(&set.lon.s, &set.lon.v, set.lon.stride);
         Some(Problem::new(
             &set.world,
             prepared.config(),
             *prepared.discs(),
             &plan.trajectory,
             weights.behaviour(b.index()),
-            &band,
+            &set.lon.band,
         ))
     }
 
