@@ -61,9 +61,15 @@ enum Command {
         /// Synthetic seeds to run, from `--seed` on.
         #[arg(long, default_value_t = 1)]
         seeds: u64,
-        /// NGSIM files to sample (two episodes each).
+        /// NGSIM files to sample.
         #[arg(long, default_value_t = 4)]
         ngsim_files: usize,
+        /// Episodes to take from each NGSIM file, spread over its vehicles; 0 takes every one.
+        #[arg(long, default_value_t = 2)]
+        per_file: usize,
+        /// Print the table only; write no pictures.
+        #[arg(long)]
+        no_pictures: bool,
         /// A JSON weight file (see `planner weights`); the hand-set weights otherwise.
         #[arg(long)]
         weights: Option<PathBuf>,
@@ -83,8 +89,9 @@ fn main() -> ExitCode {
             let which = vehicle.map_or(episode, |v| format!("vehicle-{v}"));
             load_weights(weights.as_deref()).and_then(|w| plan(&scenario, seed, &which, svg.as_deref(), &w))
         }
-        Command::Demo { out, seed, seeds, ngsim_files, weights } => {
-            load_weights(weights.as_deref()).and_then(|w| demo(&out, seed..seed + seeds.max(1), ngsim_files, &w))
+        Command::Demo { out, seed, seeds, ngsim_files, per_file, no_pictures, weights } => {
+            let sample = Sample { seeds: seed..seed + seeds.max(1), ngsim_files, per_file };
+            load_weights(weights.as_deref()).and_then(|w| demo((!no_pictures).then_some(out.as_path()), &sample, &w))
         }
         Command::Weights => {
             say!("{}", Weights::hand_set().to_json());
@@ -314,16 +321,27 @@ struct FamilyStats {
     worst_side: f64,
     new_overlaps: usize,
     trajectory_ms: Vec<f64>,
+    /// Distance to the human at 3 s, of τ* and of the returned trajectory.
+    l2_3s: [Vec<f64>; 2],
 }
 
-fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &Weights) -> Result<(), String> {
+/// Which episodes the demo plans.
+struct Sample {
+    seeds: std::ops::Range<u64>,
+    ngsim_files: usize,
+    /// Episodes per NGSIM file, evenly spread over its vehicles; 0 for all.
+    per_file: usize,
+}
+
+fn demo(out: Option<&Path>, sample: &Sample, weights: &Weights) -> Result<(), String> {
     let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
-    let mut episodes: Vec<Episode> = seeds.flat_map(synthetic::suite).collect();
-    for f in scenarios::ngsim_files().iter().take(ngsim_files) {
+    let mut episodes: Vec<Episode> = sample.seeds.clone().flat_map(synthetic::suite).collect();
+    for f in scenarios::ngsim_files().iter().take(sample.ngsim_files) {
         match commonroad::load(f) {
             Ok(eps) => {
-                let step = (eps.len() / 2).max(1);
-                episodes.extend(eps.into_iter().step_by(step).take(2));
+                let take = if sample.per_file == 0 { eps.len() } else { sample.per_file };
+                let step = (eps.len() / take.max(1)).max(1);
+                episodes.extend(eps.into_iter().step_by(step).take(take));
             }
             Err(e) => eprintln!("skipping {}: {e}", f.display()),
         }
@@ -383,6 +401,12 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
             st.worst_side = st.worst_side.max(fin.side_violation - t.coarse.side_violation.max(0.0));
             st.new_overlaps += usize::from(t.coarse.overlap == 0.0 && fin.overlap > 0.0);
             st.trajectory_ms.push(t.total_us / 1e3);
+            if let Some(h) = ep.human.as_deref() {
+                if let (Some(c), Some(r)) = (l2_at(&p.trajectory, h, 3.0), l2_at(&t.trajectory, h, 3.0)) {
+                    st.l2_3s[0].push(c);
+                    st.l2_3s[1].push(r);
+                }
+            }
         }
         let l2 = |tt| {
             ep.human.as_deref().and_then(|h| l2_at(&t.trajectory, h, tt)).map_or("-".to_string(), |v| format!("{v:.2}"))
@@ -407,15 +431,17 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
             (p.timings.prepare_us + p.timings.behaviour_us) / 1e3,
             t.total_us / 1e3
         );
-        let file = out.join(format!("{}.svg", ep.name.replace('/', "_")));
-        picture(ep, &o, &file)?;
+        if let Some(out) = out {
+            picture(ep, &o, &out.join(format!("{}.svg", ep.name.replace('/', "_"))))?;
+        }
     }
     say!("");
     say!("per family (means over its episodes; the returned trajectory, τ* where refinement was rejected;");
     say!("side +m: worst side-assignment violation beyond τ*'s own; new ovl: overlaps τ* did not have;");
-    say!("τ* in conflict: overlap, obstacle-distance and headway terms are over half of τ*'s positive cost):");
+    say!("τ* in conflict: overlap, obstacle-distance and headway terms are over half of τ*'s positive cost;");
+    say!("L2@3s: median distance to the human at 3 s, m):");
     say!(
-        "{:<22} {:>4} {:>7} {:>19} {:>15} {:>15} {:>10} {:>8} {:>10}",
+        "{:<22} {:>4} {:>7} {:>19} {:>15} {:>15} {:>10} {:>8} {:>13} {:>10}",
         "family",
         "n",
         "refined",
@@ -424,6 +450,7 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
         "|lat acc|",
         "side +m",
         "new ovl",
+        "L2@3s",
         "med ms"
     );
     // Families in the order met, then the groups that sum over several.
@@ -431,8 +458,16 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
     for (family, st) in &mut stats {
         let n = st.episodes as f64;
         st.trajectory_ms.sort_by(f64::total_cmp);
+        let l2 = st.l2_3s.each_mut().map(|v| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied()
+        });
+        let l2 = match l2 {
+            [Some(c), Some(r)] => format!("{c:.2} → {r:.2}"),
+            _ => "-".to_string(),
+        };
         say!(
-            "{:<22} {:>4} {:>7} {:>8.1} → {:>8.1} {:>6.3} → {:>6.3} {:>6.3} → {:>6.3} {:>10.3} {:>8} {:>10.2}",
+            "{:<22} {:>4} {:>7} {:>8.1} → {:>8.1} {:>6.3} → {:>6.3} {:>6.3} → {:>6.3} {:>10.3} {:>8} {:>13} {:>10.2}",
             family,
             st.episodes,
             st.refined,
@@ -444,9 +479,12 @@ fn demo(out: &Path, seeds: std::ops::Range<u64>, ngsim_files: usize, weights: &W
             st.lat[1] / n,
             st.worst_side,
             st.new_overlaps,
+            l2,
             st.trajectory_ms[st.trajectory_ms.len() / 2]
         );
     }
-    say!("pictures in {}", out.display());
+    if let Some(out) = out {
+        say!("pictures in {}", out.display());
+    }
     Ok(())
 }

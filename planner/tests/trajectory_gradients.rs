@@ -144,7 +144,7 @@ fn weight_jacobian_matches_differences_in_every_layout() {
                 let _ = k;
                 let pi = layout.parameter_index(0, param.index(), t);
                 // ∇f is linear in w: a large step only shrinks the rounding error.
-                let eps = 0.5;
+                let eps = 1e3;
                 let grad_with = |delta: f64| -> Vec<f64> {
                     let mut q = pb.clone();
                     for kk in 0..30 {
