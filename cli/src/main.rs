@@ -401,11 +401,11 @@ fn demo(out: Option<&Path>, sample: &Sample, weights: &Weights) -> Result<(), St
             st.worst_side = st.worst_side.max(fin.side_violation - t.coarse.side_violation.max(0.0));
             st.new_overlaps += usize::from(t.coarse.overlap == 0.0 && fin.overlap > 0.0);
             st.trajectory_ms.push(t.total_us / 1e3);
-            if let Some(h) = ep.human.as_deref() {
-                if let (Some(c), Some(r)) = (l2_at(&p.trajectory, h, 3.0), l2_at(&t.trajectory, h, 3.0)) {
-                    st.l2_3s[0].push(c);
-                    st.l2_3s[1].push(r);
-                }
+            if let Some(h) = ep.human.as_deref()
+                && let (Some(c), Some(r)) = (l2_at(&p.trajectory, h, 3.0), l2_at(&t.trajectory, h, 3.0))
+            {
+                st.l2_3s[0].push(c);
+                st.l2_3s[1].push(r);
             }
         }
         let l2 = |tt| {
