@@ -110,19 +110,69 @@ fn every_ngsim_episode_plans_safely() {
     let planner = Planner::new(PlannerConfig::default()).unwrap();
     let cfg = RefineConfig::default();
     let (mut n, mut refined, mut infeasible) = (0, 0, 0);
+    let (mut jerk, mut lat) = ([0.0; 2], [0.0; 2]);
     for f in scenarios::ngsim_files() {
         for ep in commonroad::load(&f).unwrap() {
             let j = plan(&planner, &ep, &cfg);
-            check_safe(&ep.name, &j.trajectory, &cfg);
+            let t = &j.trajectory;
+            check_safe(&ep.name, t, &cfg);
             n += 1;
-            refined += usize::from(j.trajectory.status.refined());
+            refined += usize::from(t.status.refined());
             infeasible += usize::from(j.behaviour.status == PlanStatus::NoFeasibleCandidate);
+            let fin = if t.status.refined() { &t.refined } else { &t.coarse };
+            jerk[0] += t.coarse.mean_abs_jerk;
+            jerk[1] += fin.mean_abs_jerk;
+            lat[0] += t.coarse.mean_abs_lateral_acceleration;
+            lat[1] += fin.mean_abs_lateral_acceleration;
         }
     }
-    eprintln!("{n} episodes, {refined} refined, {infeasible} without a feasible candidate");
+    let m = n as f64;
+    eprintln!(
+        "{n} episodes, {refined} refined, {infeasible} without a feasible candidate; mean |jerk| {:.3} → {:.3}, \
+         |lateral acceleration| {:.3} → {:.3}",
+        jerk[0] / m,
+        jerk[1] / m,
+        lat[0] / m,
+        lat[1] / m
+    );
     assert!(n > 500, "{n} episodes");
     assert!(infeasible > 0, "the fallback for when nothing is feasible is exercised");
-    assert!(refined * 10 >= n * 8, "only {refined} of {n} refined");
+    // 538 of 578 with the hand-set weights.
+    assert!(refined * 10 >= n * 9, "only {refined} of {n} refined");
+    assert!(jerk[1] < jerk[0], "mean |jerk| rose over the NGSIM episodes: {:.3} → {:.3}", jerk[0] / m, jerk[1] / m);
+    assert!(lat[1] < lat[0], "mean |lateral acceleration| rose: {:.3} → {:.3}", lat[0] / m, lat[1] / m);
+}
+
+/// NGSIM episodes where the optimum of `f` lies past a side assignment by more than the
+/// tolerance: without raising the side penalty the refinement can only fall back to an iterate
+/// from before it went past (or to `τ*`); with it, it converges within the tolerance, lower.
+#[test]
+fn raising_the_side_penalty_keeps_refinements_within_their_sides() {
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    for (file, vehicle) in [("USA_US101-24_1_T-1", 42), ("USA_US101-11_1_T-1", 116), ("USA_US101-6_1_T-1", 408)] {
+        let path = scenarios::ngsim_dir().join(format!("{file}.xml.gz"));
+        let eps = commonroad::load(&path).unwrap();
+        let ep = eps.iter().find(|e| e.name == format!("{file}/vehicle-{vehicle}")).unwrap();
+        let loose = RefineConfig { side_tightenings: 0, ..RefineConfig::default() };
+        let l = plan(&planner, ep, &loose).trajectory;
+        check_safe(&ep.name, &l, &loose);
+        let cfg = RefineConfig::default();
+        let t = plan(&planner, ep, &cfg).trajectory;
+        check_safe(&ep.name, &t, &cfg);
+        let returned = |t: &TrajectoryPlan| if t.status.refined() { t.refined.cost } else { t.coarse.cost };
+        eprintln!("{}: {:?} {:.1}, tightened {:?} {:.1}", ep.name, l.status, returned(&l), t.status, returned(&t));
+        assert!(
+            matches!(
+                l.status,
+                RefinementStatus::EarlierIterate | RefinementStatus::RejectedObstacle | RefinementStatus::RejectedCost
+            ),
+            "{}: {:?}",
+            ep.name,
+            l.status
+        );
+        assert_eq!(t.status, RefinementStatus::Converged, "{}", ep.name);
+        assert!(returned(&t) < returned(&l), "{}", ep.name);
+    }
 }
 
 #[test]

@@ -236,6 +236,10 @@ pub struct Problem<'p> {
     side_offsets: Vec<usize>,
     leaders: Vec<Leader>,
     leader_offsets: Vec<usize>,
+    /// Factor on the side-violation (continuous overlap) terms: 1 for `f` itself; refinement
+    /// raises it only to pull iterates back inside their side assignments (a penalty
+    /// continuation), and judges every result by `f`.
+    pub side_scale: f64,
 }
 
 /// A possible leader at one step: its entry, and the arc length past which the SDV's safe gap
@@ -356,6 +360,7 @@ impl<'p> Problem<'p> {
             side_offsets,
             leaders,
             leader_offsets,
+            side_scale: 1.0,
         }
     }
 
@@ -454,12 +459,9 @@ impl<'p> Problem<'p> {
             let ob = w.pose(e);
             let (v2, dv) = viol2(viol);
             if v2.val() > 0.0 {
-                let g = dv * ob.probability;
-                sink.add(
-                    OVERLAP[e.class],
-                    v2 * ob.probability,
-                    &[(parts[0].0, parts[0].1 * g), (parts[1].0, parts[1].1 * g)],
-                );
+                let q = ob.probability * self.side_scale;
+                let g = dv * q;
+                sink.add(OVERLAP[e.class], v2 * q, &[(parts[0].0, parts[0].1 * g), (parts[1].0, parts[1].1 * g)]);
             }
             // Clearance of the nearest circle; none can be within the safety distance when the
             // centres are farther apart than both reaches and that distance.
@@ -728,6 +730,14 @@ impl Problem<'_> {
     }
 
     /// Largest side-assignment violation at step `i`, m.
+    /// The largest side-assignment violation along `states`, m (≤ 0 where every obstacle mode
+    /// is clear of its side; 0 without any).
+    pub fn side_violation(&self, states: &[State]) -> f64 {
+        (1..=self.n.min(states.len().saturating_sub(1)))
+            .map(|i| self.step_side_violation(i, &states[i], &self.project(i, &states[i])))
+            .fold(0.0, f64::max)
+    }
+
     fn step_side_violation(&self, i: usize, x: &State, pc: &Projection<f64>) -> f64 {
         let rel = wrap_angle(x[TH] - pc.path_theta);
         let (hlon, _, hlat, _) = extents(rel, self.world.ego_half_length, self.world.ego_half_width);

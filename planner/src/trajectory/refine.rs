@@ -52,6 +52,9 @@ pub struct RefineConfig {
     pub barrier: bool,
     /// Largest violation of a side assignment accepted beyond `τ*`'s own, m.
     pub side_tolerance: f64,
+    /// Times refinement may multiply the side-violation penalty by 10 when an iterate goes past
+    /// `side_tolerance` (0: never; such iterates are then only not kept as fallbacks).
+    pub side_tightenings: usize,
 }
 
 impl Default for RefineConfig {
@@ -69,6 +72,7 @@ impl Default for RefineConfig {
             lambda_theta: 10.0,
             lambda_dynamics: 0.01,
             side_tolerance: 0.05,
+            side_tightenings: 2,
             barrier: true,
         }
     }
@@ -101,7 +105,8 @@ pub struct TrajectoryPlan {
     /// The behaviour stage's cost tensor of the returned trajectory.
     pub tensor: Box<[f64; TENSOR_LEN]>,
     pub coarse: TrajectoryMetrics,
-    /// Of the optimised trajectory, whether or not it was returned.
+    /// Of the latest iterate checked, whether or not it was returned: the optimised one, or
+    /// the latest one kept within the side tolerance if the optimised one was not.
     pub refined: TrajectoryMetrics,
     pub fit_iterations: usize,
     pub iterations: usize,
@@ -127,6 +132,9 @@ pub fn within_limits(states: &[State], lim: &VehicleLimits) -> bool {
 
 /// Iterations before the first rebuild of the preconditioner.
 const FIRST_WINDOW: usize = 3;
+
+/// What each side tightening multiplies the side-violation penalty by.
+const SIDE_TIGHTENING: f64 = 10.0;
 
 /// Most iterates the final checks try before falling back to `τ*`.
 const MAX_CHECKS: usize = 3;
@@ -246,7 +254,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     let coarse_states: Vec<State> = plan.trajectory.iter().map(dynamics::state_of).collect();
     let coarse_controls = dynamics::controls_from(&plan.trajectory, pcfg.dt);
     let pb = Problem::around(prepared, plan, weights).filter(|_| plan.trajectory.len() >= 2);
-    let Some(pb) = pb else {
+    let Some(mut pb) = pb else {
         // Not reachable for a plan made from `prepared` (a behaviour it has, at least one step):
         // answer with τ* all the same.
         return TrajectoryPlan {
@@ -328,6 +336,8 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         if cfg.barrier && !barrier && coarse_drivable {
             x = flatten(&coarse_controls);
             barrier = true;
+            // Refinement starts from here, so here is its first fallback.
+            checkpoints.push(x.clone());
         }
         let mut mem = lbfgs::Memory::default();
         let mut f_prev = f64::INFINITY;
@@ -337,6 +347,9 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         let mut at_x = false;
         let mut reversed = vec![false; n_states];
         let mut eval_time = Duration::ZERO;
+        let allowed_side = coarse.side_violation.max(0.0) + cfg.side_tolerance;
+        let mut tightenings = 0;
+        let mut phase_start = 0;
         loop {
             if opt_deadline.is_some_and(|d| Instant::now() + rebuild + eval_time > d) {
                 out.stop = Stop::Deadline;
@@ -361,14 +374,15 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             let at = ws.states.clone();
             let mut pre = Riccati::new(ws.jacobians(), |i| refine_model(&pb, &at, &gn, &reversed, i));
             rebuild = rebuild.max(t_pre.elapsed());
-            let left = cfg.max_iterations - out.iterations;
+            let phase_iterations = out.iterations - phase_start;
+            let left = cfg.max_iterations.saturating_sub(phase_iterations);
             let stall = f_start.filter(|_| cfg.gain_span > 0 && cfg.gain_span < cfg.relinearize).map(|f0: f64| {
                 let rate = cfg.window_gain * cfg.gain_span as f64 / cfg.relinearize as f64;
                 (cfg.gain_span, rate * (f0 - f_prev).max(0.0))
             });
             let opts = lbfgs::Options {
                 // A short first window: a model rebuilt early knows where probes ran into limits.
-                max_iterations: if out.iterations == 0 { FIRST_WINDOW.min(cfg.relinearize) } else { cfg.relinearize }
+                max_iterations: if phase_iterations == 0 { FIRST_WINDOW.min(cfg.relinearize) } else { cfg.relinearize }
                     .min(left),
                 expected_evaluation: eval_time,
                 stall,
@@ -406,9 +420,6 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             out.iterations += o.iterations;
             out.evaluations += o.evaluations;
             x = o.x;
-            if o.iterations > 0 {
-                checkpoints.push(x.clone());
-            }
             out.f = o.f;
             known = Some((o.f, o.g));
             // A window that ran out of iterations ended on an accepted evaluation: the workspace
@@ -416,7 +427,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             at_x = o.stop == Stop::MaxIterations && o.evaluations > 0;
             let done = match o.stop {
                 Stop::MaxIterations => {
-                    if out.iterations >= cfg.max_iterations {
+                    if out.iterations - phase_start >= cfg.max_iterations {
                         Some(Stop::MaxIterations)
                     } else if f_prev - o.f <= cfg.ftol * o.f.abs().max(1.0) * cfg.relinearize as f64
                         || f_prev - o.f <= cfg.window_gain * (f0 - o.f)
@@ -431,9 +442,31 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             f_prev = o.f;
             if let Some(stop) = done {
                 out.stop = stop;
+            }
+            // The squared side violations are a penalty: where the other terms pull hard enough,
+            // iterates go past a side by more than the checks accept. Such an iterate is no
+            // fallback; the penalty is raised and refinement goes on from it (a fresh L-BFGS,
+            // as the curvature changed). Results are judged by `f` all the same.
+            if o.iterations > 0 {
+                if !at_x {
+                    ws.rollout(&pb, x.as_chunks::<2>().0, false);
+                }
+                if pb.side_violation(&ws.states) <= allowed_side {
+                    checkpoints.push(x.clone());
+                } else if tightenings < cfg.side_tightenings && done != Some(Stop::Deadline) {
+                    tightenings += 1;
+                    pb.side_scale *= SIDE_TIGHTENING;
+                    phase_start = out.iterations;
+                    mem = lbfgs::Memory::default();
+                    (f_prev, f_start, known, at_x) = (f64::INFINITY, None, None, false);
+                    continue;
+                }
+            }
+            if done.is_some() {
                 break;
             }
         }
+        pb.side_scale = 1.0;
         out.x = x;
     }
     let refine_us = t_ref.elapsed().as_secs_f64() * 1e6;
@@ -446,13 +479,12 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         Stop::MaxIterations => RefinementStatus::MaxIterations,
         Stop::LineSearch => RefinementStatus::Stalled,
     };
-    if checkpoints.last().is_none_or(|c| *c != out.x) {
-        checkpoints.push(out.x.clone());
-    }
+    // The checkpoints are the fit and the window ends within the side tolerance: a run that
+    // ended past it falls back to them.
     let mut verdict: Option<(RefinementStatus, TrajectoryMetrics)> = None;
     let mut chosen = None;
     let mut check_time = Duration::ZERO;
-    for (n, x) in checkpoints.iter().rev().take(MAX_CHECKS).enumerate() {
+    for x in checkpoints.iter().rev().take(MAX_CHECKS) {
         if verdict.is_some() && deadline.is_some_and(|d| Instant::now() + check_time > d) {
             break;
         }
@@ -468,7 +500,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             RefinementStatus::RejectedObstacle
         } else if m.cost > coarse.cost || m.behaviour_cost > coarse.behaviour_cost {
             RefinementStatus::RejectedCost
-        } else if n == 0 {
+        } else if *x == out.x {
             reached
         } else {
             RefinementStatus::EarlierIterate
