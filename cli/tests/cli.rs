@@ -52,6 +52,32 @@ fn the_demo_plans_every_family_and_draws_each() {
 }
 
 #[test]
+fn the_demo_takes_as_many_episodes_per_file_as_asked_and_can_skip_pictures() {
+    let out = Scratch::new("demo-per-file");
+    let file = scenarios::ngsim_files().into_iter().next().unwrap();
+    let all = scenarios::commonroad::load(&file).unwrap().len();
+    for (per_file, rows) in [("3", 3.min(all)), ("0", all)] {
+        let o = planner(&[
+            "demo",
+            "--ngsim-files",
+            "1",
+            "--per-file",
+            per_file,
+            "--no-pictures",
+            "--out",
+            out.0.to_str().unwrap(),
+        ]);
+        let (stdout, stderr) = text(&o);
+        assert!(o.status.success(), "{stderr}");
+        let ngsim_rows = stdout.lines().filter(|l| l.starts_with("USA_")).count();
+        assert_eq!(ngsim_rows, rows, "--per-file {per_file}:\n{stdout}");
+        // The summary's L2 column has the NGSIM medians.
+        assert!(stdout.lines().any(|l| l.starts_with("ngsim ") && l.contains(" → ")), "{stdout}");
+    }
+    assert!(!out.0.exists(), "--no-pictures wrote pictures");
+}
+
+#[test]
 fn an_episode_is_found_by_index_or_by_vehicle() {
     let file = ngsim("USA_US101-20_1_T-1.xml.gz");
     let by_index = text(&planner(&["plan", "--scenario", &file, "--episode", "16"])).0;
