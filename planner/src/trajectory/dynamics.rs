@@ -219,6 +219,50 @@ pub fn controls_from(traj: &[EgoState], dt: f64) -> Vec<Control> {
     traj.windows(2).map(|p| [(p[1].a - p[0].a) / dt, (p[1].kappa_dot - p[0].kappa_dot) / dt]).collect()
 }
 
+/// [`controls_from`], but stopping where `traj` stops: those controls' rollout can pass
+/// standstill by a few cm/s (a stitched polynomial's speed is no cubic within a step) and then
+/// reverse for the rest of the horizon. Here the jerk tracks `traj`'s acceleration from the
+/// rollout's own (`j_t = (a*_t − a_{t−1})/dt`), and a step that would take the speed below 0
+/// becomes, with the step before it, the two constant jerks that end both at `v = 0, a = 0`
+/// (`j₁ = −(v₀ + 1.5·a₀·dt)/dt²`, `j₂ = −a₀/dt − j₁`), or, where that would dip below 0 on the
+/// way, the one jerk that ends the step at `v = 0`. Curvature rates are as [`controls_from`].
+pub fn stopping_controls_from(traj: &[EgoState], dt: f64) -> Vec<Control> {
+    let lon = |v: f64, a: f64, j: f64| (v + a * dt + j * dt * dt * 0.5, a + j * dt);
+    let mut u = controls_from(traj, dt);
+    let Some(first) = traj.first() else { return u };
+    // (v, a) before each step.
+    let mut before = Vec::with_capacity(u.len() + 1);
+    let (mut v, mut a) = (first.v, first.a);
+    for i in 0..u.len() {
+        before.push((v, a));
+        let mut j = (traj[i + 1].a - a) / dt;
+        let (v1, a1) = lon(v, a, j);
+        if v1 < 0.0 && v >= 0.0 {
+            let two = i.checked_sub(1).map(|k| {
+                let (v0, a0) = before[k];
+                let j1 = -(v0 + 1.5 * a0 * dt) / (dt * dt);
+                (k, j1, -a0 / dt - j1, lon(v0, a0, j1))
+            });
+            match two {
+                Some((k, j1, j2, (vm, am))) if vm >= 0.0 => {
+                    u[k][0] = j1;
+                    j = j2;
+                    (v, a) = lon(vm, am, j2);
+                    before[i] = (vm, am);
+                }
+                _ => {
+                    j = -2.0 * (v + a * dt) / (dt * dt);
+                    (v, a) = lon(v, a, j);
+                }
+            }
+        } else {
+            (v, a) = (v1, a1);
+        }
+        u[i][0] = j;
+    }
+    u
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -331,6 +375,58 @@ mod tests {
         let back = controls_from(&states, DT);
         for (a, b) in us.iter().zip(&back) {
             assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9);
+        }
+        // Nothing stops here, so the stopping variant is the same.
+        let stopping = stopping_controls_from(&states, DT);
+        for (a, b) in back.iter().zip(&stopping) {
+            assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9);
+        }
+    }
+
+    /// Braking at 2 m/s² from `v0` to a stop between two steps, then standing: the
+    /// differences' rollout reverses; the stopping controls' ends at rest and never does.
+    fn braking_to_a_stop(v0: f64) -> Vec<EgoState> {
+        let b = 2.0;
+        let stop = v0 / b;
+        (0..=40)
+            .map(|i| {
+                let t = (i as f64 * DT).min(stop);
+                let moving = (i as f64) * DT < stop;
+                EgoState {
+                    x: v0 * t - 0.5 * b * t * t,
+                    v: if moving { v0 - b * t } else { 0.0 },
+                    a: if moving { -b } else { 0.0 },
+                    ..EgoState::default()
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn stopping_controls_stop_where_the_differences_reverse() {
+        // 0.06 m/s at the last step before the stop: the two-step stop, exact. A stop within the
+        // first step has no step before it: the one-step stop, which leaves a creep (< a·dt/2).
+        for v0 in [4.06, 0.05] {
+            let traj = braking_to_a_stop(v0);
+            let s0 = state_of(&traj[0]);
+            let plain = rollout(&s0, &controls_from(&traj, DT), DT);
+            let min_plain = plain.iter().map(|s| s[4]).fold(f64::INFINITY, f64::min);
+            assert!(min_plain < -0.02, "v0 {v0}: the differences do not reverse ({min_plain})");
+            let u = stopping_controls_from(&traj, DT);
+            let stopping = rollout(&s0, &u, DT);
+            for (i, s) in stopping.iter().enumerate() {
+                assert!(s[4] >= -1e-12, "v0 {v0}: reverses at step {i}: {}", s[4]);
+            }
+            let last = stopping[stopping.len() - 1];
+            assert!(last[4].abs() < 0.2 && last[5].abs() < 1e-9, "v0 {v0}: not at rest: {last:?}");
+            if v0 == 4.06 {
+                assert!(last[4].abs() < 1e-9, "the two-step stop ends exactly at rest: {}", last[4]);
+            }
+            // Up to the steps that stop, the controls are the differences.
+            let plain_u = controls_from(&traj, DT);
+            for i in 0..if v0 > 1.0 { 19 } else { 0 } {
+                assert!((u[i][0] - plain_u[i][0]).abs() < 1e-9, "v0 {v0}: step {i} changed");
+            }
         }
     }
 }

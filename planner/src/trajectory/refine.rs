@@ -280,9 +280,20 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     // iterate's and one fallback's.
     let opt_deadline = deadline.map(|d| d.checked_sub(setup * 5 / 2).unwrap_or(t0));
     let mut ws = Gradient::<f64>::new();
-    // Linearise the dynamics once, along the finite-difference controls' rollout.
+    // Linearise the dynamics once, along the finite-difference controls' rollout, or, where that
+    // reverses after a stop, along controls that stop exactly (both stages then start drivable).
     ws.rollout(&pb, &coarse_controls, true);
-    let coarse_drivable = within_limits(&ws.states, &pcfg.limits);
+    let mut coarse_drivable = within_limits(&ws.states, &pcfg.limits);
+    let mut start = coarse_controls.clone();
+    if !coarse_drivable {
+        let stopping = dynamics::stopping_controls_from(&plan.trajectory, pcfg.dt);
+        ws.rollout(&pb, &stopping, true);
+        if within_limits(&ws.states, &pcfg.limits) {
+            (start, coarse_drivable) = (stopping, true);
+        } else {
+            ws.rollout(&pb, &coarse_controls, true);
+        }
+    }
     let mut fit_pre = Riccati::new(ws.jacobians(), |i| fit_model(&pb, &coarse_states, i, cfg));
 
     // Fit.
@@ -303,7 +314,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     };
     let fitted = if opt_deadline.is_none_or(|d| Instant::now() < d) {
         lbfgs::minimize(
-            flatten(&coarse_controls),
+            flatten(&start),
             None,
             |q, o| fit_pre.apply(q, o),
             |x, g| ws.value_grad(&fit, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0),
@@ -311,7 +322,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             &mut lbfgs::Memory::default(),
         )
     } else {
-        let x = flatten(&coarse_controls);
+        let x = flatten(&start);
         let g = vec![0.0; x.len()];
         lbfgs::Outcome { x, g, f: 0.0, f_start: 0.0, iterations: 0, evaluations: 0, stop: Stop::Deadline }
     };
@@ -330,11 +341,11 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         let mut x = fitted.x.clone();
         let mut known = None;
         ws.rollout(&pb, x.as_chunks::<2>().0, false);
-        // The barrier needs a drivable start: the fit if it is, else τ*'s own controls if they
-        // are; without one the final check decides.
+        // The barrier needs a drivable start: the fit if it is, else the fit's own start if that
+        // is; without one the final check decides.
         let mut barrier = cfg.barrier && within_limits(&ws.states, &pcfg.limits);
         if cfg.barrier && !barrier && coarse_drivable {
-            x = flatten(&coarse_controls);
+            x = flatten(&start);
             barrier = true;
             // Refinement starts from here, so here is its first fallback.
             checkpoints.push(x.clone());
