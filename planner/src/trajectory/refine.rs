@@ -28,6 +28,7 @@ pub struct RefineConfig {
     /// Wall-time budget of the whole stage; `None` runs to convergence.
     pub budget: Option<Duration>,
     pub fit_iterations: usize,
+    /// Refinement iterations, per penalty phase (each side tightening starts a new one).
     pub max_iterations: usize,
     /// L-BFGS memory (pairs).
     pub memory: usize,
