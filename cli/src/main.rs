@@ -210,11 +210,15 @@ fn plan(scenario: &str, seed: u64, episode: &str, svg_out: Option<&Path>, weight
     say!("behaviour  {}  (status {:?})", p.id.behaviour.name(), p.status);
     say!("candidates {} ({} longitudinally feasible)", p.candidates, p.lon_feasible);
     say!(
-        "trajectory {}: fit {} iterations, refinement {} ({} evaluations)",
+        "trajectory {}: fit {} iterations, refinement {} ({} evaluations){}",
         t.status.name(),
         t.fit_iterations,
         t.iterations,
-        t.evaluations
+        t.evaluations,
+        match t.side_tightenings {
+            0 => String::new(),
+            k => format!(", side penalty raised ×10 {k} time{}", if k == 1 { "" } else { "s" }),
+        }
     );
     say!("{:<28} {:>12} {:>12}", "", "coarse (τ*)", "refined");
     type Metric = fn(&planner::trajectory::TrajectoryMetrics) -> f64;

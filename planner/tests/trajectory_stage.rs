@@ -171,6 +171,7 @@ fn raising_the_side_penalty_keeps_refinements_within_their_sides() {
             l.status
         );
         assert_eq!(t.status, RefinementStatus::Converged, "{}", ep.name);
+        assert!(t.side_tightenings > 0 && l.side_tightenings == 0, "{}", ep.name);
         assert!(returned(&t) < returned(&l), "{}", ep.name);
     }
 }

@@ -111,6 +111,8 @@ pub struct TrajectoryPlan {
     pub refined: TrajectoryMetrics,
     pub fit_iterations: usize,
     pub iterations: usize,
+    /// How often the side-violation penalty was raised (see [`RefineConfig::side_tightenings`]).
+    pub side_tightenings: usize,
     pub evaluations: usize,
     pub setup_us: f64,
     pub fit_us: f64,
@@ -266,6 +268,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             coarse: TrajectoryMetrics::default(),
             refined: TrajectoryMetrics::default(),
             fit_iterations: 0,
+            side_tightenings: 0,
             iterations: 0,
             evaluations: 0,
             setup_us: 0.0,
@@ -338,6 +341,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     let mut out = fitted.clone();
     out.iterations = 0;
     out.evaluations = 0;
+    let mut tightenings = 0;
     if fitted.stop != Stop::Deadline || fitted.iterations > 0 {
         let mut x = fitted.x.clone();
         let mut known = None;
@@ -360,7 +364,6 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         let mut reversed = vec![false; n_states];
         let mut eval_time = Duration::ZERO;
         let allowed_side = coarse.side_violation.max(0.0) + cfg.side_tolerance;
-        let mut tightenings = 0;
         let mut phase_start = 0;
         loop {
             if opt_deadline.is_some_and(|d| Instant::now() + rebuild + eval_time > d) {
@@ -539,6 +542,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         coarse,
         refined,
         fit_iterations: fitted.iterations,
+        side_tightenings: tightenings,
         iterations: out.iterations,
         evaluations: fitted.evaluations + out.evaluations,
         setup_us: setup.as_secs_f64() * 1e6,
