@@ -174,7 +174,7 @@ impl Default for PlannerConfig {
             prune: PruneMode::Skip,
             branch_and_bound: true,
             path_spacing: 0.5,
-            path_smoothing: 3.0,
+            path_smoothing: 6.0,
         }
     }
 }

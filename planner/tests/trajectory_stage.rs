@@ -149,7 +149,7 @@ fn every_ngsim_episode_plans_safely() {
 #[test]
 fn raising_the_side_penalty_keeps_refinements_within_their_sides() {
     let planner = Planner::new(PlannerConfig::default()).unwrap();
-    for (file, vehicle) in [("USA_US101-24_1_T-1", 42), ("USA_US101-11_1_T-1", 116), ("USA_US101-6_1_T-1", 408)] {
+    for (file, vehicle) in [("USA_US101-20_1_T-1", 484), ("USA_US101-26_1_T-1", 21), ("USA_US101-6_1_T-1", 408)] {
         let path = scenarios::ngsim_dir().join(format!("{file}.xml.gz"));
         let eps = commonroad::load(&path).unwrap();
         let ep = eps.iter().find(|e| e.name == format!("{file}/vehicle-{vehicle}")).unwrap();
