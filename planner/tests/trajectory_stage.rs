@@ -137,7 +137,7 @@ fn every_ngsim_episode_plans_safely() {
     );
     assert!(n > 500, "{n} episodes");
     assert!(infeasible > 0, "the fallback for when nothing is feasible is exercised");
-    // 549 of 578 with the hand-set weights.
+    // 560 of 578 with the hand-set weights.
     assert!(refined * 10 >= n * 9, "only {refined} of {n} refined");
     assert!(jerk[1] < jerk[0], "mean |jerk| rose over the NGSIM episodes: {:.3} → {:.3}", jerk[0] / m, jerk[1] / m);
     assert!(lat[1] < lat[0], "mean |lateral acceleration| rose: {:.3} → {:.3}", lat[0] / m, lat[1] / m);
