@@ -181,9 +181,7 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
             budget: budget.map(|b| std::time::Duration::from_secs_f64(b / 1e3)),
             ..RefineConfig::default()
         };
-        let (mut wall, mut fit, mut refine_ms, mut its, mut fit_its, mut evs, mut drop) =
-            (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
-        let mut statuses = std::collections::BTreeMap::new();
+        let mut runs = Runs::default();
         pool.install(|| {
             for r in 0..n + 5 {
                 let t0 = Instant::now();
@@ -192,25 +190,27 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
                 if r < 5 {
                     continue;
                 }
-                wall.push(ms);
-                fit.push(t.fit_us / 1e3);
-                refine_ms.push(t.refine_us / 1e3);
-                its.push(t.iterations as f64);
-                fit_its.push(t.fit_iterations as f64);
-                evs.push(t.evaluations as f64);
+                runs.wall.push(ms);
+                runs.fit.push(t.fit_us / 1e3);
+                runs.refine.push(t.refine_us / 1e3);
+                runs.iterations.push(t.iterations as f64);
+                runs.fit_iterations.push(t.fit_iterations as f64);
+                runs.evaluations.push(t.evaluations as f64);
                 // What the caller got: 0 when τ* came back.
                 let returned = if t.status.refined() { t.refined.cost } else { t.coarse.cost };
-                drop.push(t.coarse.cost - returned);
-                *statuses.entry(t.status.name()).or_insert(0) += 1;
+                runs.drop.push(t.coarse.cost - returned);
+                *runs.statuses.entry(t.status.name()).or_insert(0) += 1;
             }
         });
-        (wall, fit, refine_ms, its, fit_its, evs, drop, statuses)
+        runs
     };
-    let (mut wall, mut fit, mut refine_ms, mut its, mut fit_its, mut evs, mut drop, statuses) = run(None, reps);
-    let (it_m, fit_it_m, ev_m, drop_m) = (median(&mut its), median(&mut fit_its), median(&mut evs), median(&mut drop));
+    let Runs { mut wall, mut fit, mut refine, mut iterations, mut fit_iterations, mut evaluations, mut drop, statuses } =
+        run(None, reps);
+    let (it_m, fit_it_m, ev_m, drop_m) =
+        (median(&mut iterations), median(&mut fit_iterations), median(&mut evaluations), median(&mut drop));
     // `trajectory`: the whole stage (set-up, fit, refinement, checks), as a caller sees it.
     // The fitter's row counts the fitter's iterations; the others the refinement's.
-    for (stage, v) in [("fitter", &mut fit), ("refine", &mut refine_ms), ("trajectory", &mut wall)] {
+    for (stage, v) in [("fitter", &mut fit), ("refine", &mut refine), ("trajectory", &mut wall)] {
         let it_m = if stage == "fitter" { fit_it_m } else { it_m };
         v.sort_by(f64::total_cmp);
         let row = TrajRow {
@@ -244,7 +244,7 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
         rows.push(row);
     }
     for b in budgets {
-        let (mut wall, _, _, mut its, _, mut evs, mut drop, statuses) = run(Some(b), budget_reps);
+        let Runs { mut wall, mut iterations, mut evaluations, mut drop, statuses, .. } = run(Some(b), budget_reps);
         wall.sort_by(f64::total_cmp);
         let row = TrajRow {
             stage: "budget",
@@ -258,8 +258,8 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
             p999_ms: Some(percentile(&wall, 0.999)),
             max_ms: wall[wall.len() - 1],
             budget_ms: Some(b),
-            iterations_median: median(&mut its),
-            evaluations_median: median(&mut evs),
+            iterations_median: median(&mut iterations),
+            evaluations_median: median(&mut evaluations),
             cost_drop_median: median(&mut drop),
             statuses,
         };
@@ -278,6 +278,19 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
         rows.push(row);
     }
     write_json(json, &rows)
+}
+
+/// Per-run samples of the trajectory bench (ms, counts, cost drops) and how the runs ended.
+#[derive(Default)]
+struct Runs {
+    wall: Vec<f64>,
+    fit: Vec<f64>,
+    refine: Vec<f64>,
+    iterations: Vec<f64>,
+    fit_iterations: Vec<f64>,
+    evaluations: Vec<f64>,
+    drop: Vec<f64>,
+    statuses: std::collections::BTreeMap<&'static str, usize>,
 }
 
 fn behaviour(

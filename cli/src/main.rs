@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use ipc_types::{CostFamily, EgoState, NUM_TIME_BUCKETS, SubCost};
-use planner::weights::tensor_index;
-use planner::{JointPlan, Planner, PlannerConfig, Prepared, RefineConfig, Weights};
+use ipc_types::{CostFamily, EgoState, SubCost};
+
+use planner::{JointPlan, Planner, PlannerConfig, Prepared, RefineConfig, TENSOR_LEN, Weights};
 use scenarios::{Episode, commonroad, synthetic};
 
 /// Writes a line to stdout; a closed pipe (`| head`) ends the command quietly instead of panicking.
@@ -245,11 +245,14 @@ fn plan(scenario: &str, seed: u64, episode: &str, svg_out: Option<&Path>, weight
     say!("{:<32} {:>12} {:>10} {:>12} {:>12}", "sub-cost", "value", "weight", "weighted", "τ* weighted");
     let b = p.id.behaviour.index();
     let returned = planner::costs::sum_over_time(&t.tensor);
+    let (weighted, coarse_weighted) =
+        (weights.weighted_sub_costs(b, &t.tensor), weights.weighted_sub_costs(b, &p.tensor));
     for k in SubCost::ALL {
-        let w = weights.get(b, k.index(), 0);
-        let (v, c) = (returned[k.index()], p.sub_costs[k.index()]);
-        if v != 0.0 || c != 0.0 {
-            say!("{:<32} {:>12.4} {:>10.3} {:>12.4} {:>12.4}", k.name(), v, w, v * w, c * w);
+        let (v, i) = (returned[k.index()], k.index());
+        // With per-bucket weights, the weight the value was charged at on average.
+        let w = if v != 0.0 { weighted[i] / v } else { weights.get(b, i, 0) };
+        if v != 0.0 || p.sub_costs[i] != 0.0 {
+            say!("{:<32} {:>12.4} {:>10.3} {:>12.4} {:>12.4}", k.name(), v, w, weighted[i], coarse_weighted[i]);
         }
     }
     // The best of each behaviour, to see what the choice was made against.
@@ -258,20 +261,13 @@ fn plan(scenario: &str, seed: u64, episode: &str, svg_out: Option<&Path>, weight
         let beh = set.world.behaviour;
         let best = (0..all.ids.len())
             .filter(|&i| all.ids[i].behaviour == beh && all.feasible[i])
-            .map(|i| (weights.behaviour(beh.index()).iter().zip(all.tensor(i)).map(|(w, c)| w * c).sum::<f64>(), i))
+            .filter_map(|i| <&[f64; TENSOR_LEN]>::try_from(all.tensor(i)).ok())
+            .map(|t| (weights.dot(beh.index(), t), t))
             .min_by(|a, b| a.0.total_cmp(&b.0));
         match best {
-            Some((c, i)) => {
-                let t: &[f64] = all.tensor(i);
-                let mut top: Vec<(f64, SubCost)> = SubCost::ALL
-                    .iter()
-                    .map(|k| {
-                        let v: f64 = (0..NUM_TIME_BUCKETS)
-                            .map(|b| t[tensor_index(k.index(), b)] * weights.get(beh.index(), k.index(), b))
-                            .sum();
-                        (v, *k)
-                    })
-                    .collect();
+            Some((c, t)) => {
+                let parts = weights.weighted_sub_costs(beh.index(), t);
+                let mut top: Vec<(f64, SubCost)> = SubCost::ALL.iter().map(|k| (parts[k.index()], *k)).collect();
                 top.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
                 let parts: Vec<String> = top.iter().take(4).map(|(v, k)| format!("{} {v:.1}", k.name())).collect();
                 say!("best {:<13} {c:>10.2}  ({})", beh.name(), parts.join(", "));
@@ -299,11 +295,10 @@ fn safety_share(o: &Outcome, weights: &Weights) -> f64 {
     let p = &o.joint.behaviour;
     let b = p.id.behaviour;
     let Ok((tensor, _)) = o.prepared.cost_states(b, &p.trajectory) else { return 0.0 };
+    let parts = weights.weighted_sub_costs(b.index(), &tensor);
     let (mut safety, mut positive) = (0.0, 0.0);
     for k in SubCost::ALL {
-        let v: f64 = (0..NUM_TIME_BUCKETS)
-            .map(|t| tensor[tensor_index(k.index(), t)] * weights.get(b.index(), k.index(), t))
-            .sum();
+        let v = parts[k.index()];
         if v > 0.0 {
             positive += v;
             if matches!(k.family(), CostFamily::Obstacle | CostFamily::Headway) {

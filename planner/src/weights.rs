@@ -134,6 +134,13 @@ impl Weights {
         self.behaviour(b).iter().zip(tensor.iter()).map(|(w, c)| w * c).sum()
     }
 
+    /// Each sub-cost's share of [`Self::dot`]: `Σ_t w[b,k,t] c[k,t]` for every `k` (they sum to
+    /// the total), so a breakdown is right in every layout, time buckets included.
+    pub fn weighted_sub_costs(&self, b: usize, tensor: &[f64; TENSOR_LEN]) -> [f64; NUM_SUB_COSTS] {
+        let w = self.behaviour(b);
+        std::array::from_fn(|k| (0..NUM_TIME_BUCKETS).map(|t| w[tensor_index(k, t)] * tensor[tensor_index(k, t)]).sum())
+    }
+
     /// Gradient of `f` with respect to this layout's parameters, given the cost tensor of a
     /// trajectory of behaviour `b` (`∂f/∂w[b,k,t] = c[k,t]`, summed over tied entries).
     pub fn parameter_gradient(&self, b: usize, tensor: &[f64; TENSOR_LEN]) -> Vec<f64> {
@@ -226,6 +233,25 @@ mod tests {
         let g = w.parameter_gradient(1, &c);
         let expected: f64 = (0..NUM_TIME_BUCKETS).map(|t| tensor_index(4, t) as f64).sum();
         assert_eq!(g[4], expected);
+    }
+
+    #[test]
+    fn weighted_sub_costs_use_each_bucket_weight_and_sum_to_the_total() {
+        // Per-bucket weights: a breakdown by the first bucket's weight would be wrong here.
+        let mut params = vec![0.0; WeightLayout::PerBehaviourTime.parameter_count()];
+        for (i, p) in params.iter_mut().enumerate() {
+            *p = 1.0 + (i % 7) as f64;
+        }
+        let w = Weights::from_parameters(WeightLayout::PerBehaviourTime, &params).unwrap();
+        let mut c = [0.0; TENSOR_LEN];
+        for (i, v) in c.iter_mut().enumerate() {
+            *v = (i % 5) as f64 - 1.0;
+        }
+        let parts = w.weighted_sub_costs(2, &c);
+        let k = 3;
+        let by_hand: f64 = (0..NUM_TIME_BUCKETS).map(|t| w.get(2, k, t) * c[tensor_index(k, t)]).sum();
+        assert_eq!(parts[k], by_hand);
+        assert!((parts.iter().sum::<f64>() - w.dot(2, &c)).abs() < 1e-9);
     }
 
     #[test]

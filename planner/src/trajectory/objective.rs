@@ -259,9 +259,10 @@ impl<'p> Problem<'p> {
     /// The problem around `reference` (`τ*`, state 0 the SDV's current one) in `world`, with the
     /// behaviour's weights `w` (`[bucket][sub-cost]`).
     ///
-    /// `band` is where the behaviour's candidates are ([`LonProfiles::band`](crate::behaviour::LonProfiles::band)): leaders are looked for as far ahead as any trajectory in it could
-    /// need, not only `τ*`, so that a refinement that drives on faster than `τ*` still sees the
-    /// vehicle it closes in on.
+    /// `band` is where the behaviour's candidates are
+    /// ([`LonProfiles::band`](crate::behaviour::LonProfiles::band)): leaders are looked for as far
+    /// ahead as any trajectory in it could need, not only `τ*`, so that a refinement that drives
+    /// on faster than `τ*` still sees the vehicle it closes in on.
     pub fn new(
         world: &'p BehaviourWorld,
         cfg: &'p PlannerConfig,
@@ -729,7 +730,6 @@ impl Problem<'_> {
         out
     }
 
-    /// Largest side-assignment violation at step `i`, m.
     /// The largest side-assignment violation along `states`, m (≤ 0 where every obstacle mode
     /// is clear of its side; 0 without any).
     pub fn side_violation(&self, states: &[State]) -> f64 {
@@ -738,6 +738,7 @@ impl Problem<'_> {
             .fold(0.0, f64::max)
     }
 
+    /// Largest side-assignment violation at step `i`, m.
     fn step_side_violation(&self, i: usize, x: &State, pc: &Projection<f64>) -> f64 {
         let rel = wrap_angle(x[TH] - pc.path_theta);
         let (hlon, _, hlat, _) = extents(rel, self.world.ego_half_length, self.world.ego_half_width);
