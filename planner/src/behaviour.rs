@@ -234,6 +234,16 @@ fn unordered(u: u64) -> f64 {
     if u >> 63 == 1 { f64::from_bits(u & !(1 << 63)) } else { f64::from_bits(!u) }
 }
 
+/// Whether a lower bound on a candidate's total rules it out against the best total so far.
+/// The bounds are sums in other orders than the total's, so a candidate that ties the best
+/// (two profiles can cost the same to the bit) may see its bound a few ulps above it: the
+/// slack keeps ties costed, so the lowest id wins whichever thread found the other first.
+#[inline]
+fn exceeds_best(bound: f64, best: &AtomicU64) -> bool {
+    let best = unordered(best.load(Ordering::Relaxed));
+    bound > best + 1e-9 * best.abs().max(bound.abs()).max(1.0)
+}
+
 impl Planner {
     pub fn new(cfg: PlannerConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
@@ -584,7 +594,7 @@ impl Prepared {
             let wb = weights.behaviour(b.index());
             let lon_cost = lon_only_cost(set, li, wb);
             // The longitudinal part alone already loses: no lateral profile can win.
-            if bound && lon_cost > unordered(best_bits.load(Ordering::Relaxed)) {
+            if bound && exceeds_best(lon_cost, &best_bits) {
                 return None;
             }
             near.reset(set, li);
@@ -857,7 +867,7 @@ fn evaluate(
             let stepped = flush(&mut row, lon_base, tensor, bucket, b, dt, bound.map(|x| x.0));
             if let Some((_, best, lon_cost)) = bound {
                 partial += stepped;
-                if partial + lon_cost > unordered(best.load(Ordering::Relaxed)) {
+                if exceeds_best(partial + lon_cost, best) {
                     return Outcome { feasible, finished: false };
                 }
             }
@@ -982,13 +992,13 @@ fn partial_cost(
             t.push((here, i));
         }
         if let Some((lon_cost, best)) = stop
-            && partial + lon_cost > unordered(best.load(Ordering::Relaxed))
+            && exceeds_best(partial + lon_cost, best)
         {
             return None;
         }
     }
     if let Some((lon_cost, best)) = stop
-        && partial + lon_cost > unordered(best.load(Ordering::Relaxed))
+        && exceeds_best(partial + lon_cost, best)
     {
         return None;
     }

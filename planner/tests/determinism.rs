@@ -80,6 +80,24 @@ fn same_plan_for_any_thread_count_and_with_or_without_bounds() {
     }
 }
 
+/// `speed_limit_drop` seed 2 has two candidates whose totals tie to the bit; the bounded search
+/// must return the lower id whichever thread costs which first (it did not in ~1 run of 70 on 2
+/// threads when a bound rounded an ulp above the tie).
+#[test]
+fn bit_for_bit_ties_go_to_the_lowest_id_on_every_run() {
+    let weights = Weights::hand_set();
+    let ep = synthetic::family("speed_limit_drop", 2).unwrap();
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let want = pool(1).install(|| planner.plan(&ep.snapshot, &weights).unwrap()).id;
+    for threads in [2, 3] {
+        let pool = pool(threads);
+        for run in 0..150 {
+            let got = pool.install(|| planner.plan(&ep.snapshot, &weights).unwrap()).id;
+            assert_eq!(got, want, "{threads} threads, run {run}");
+        }
+    }
+}
+
 #[test]
 fn the_wire_plan_carries_behaviour_costs_and_trajectory() {
     let ep = synthetic::family("overtake_slow", 0).unwrap();
