@@ -100,7 +100,8 @@ pub struct TrajectoryMetrics {
 pub struct TrajectoryPlan {
     /// States at 0.1 s, state 0 the SDV's current one: the refined trajectory or `τ*`.
     pub trajectory: Vec<EgoState>,
-    /// The controls that drive it (for `τ*`, its finite differences).
+    /// The controls that drive it (for `τ*`, its finite differences, or where their rollout
+    /// reverses after a stop, [`dynamics::stopping_controls_from`] if that one does not).
     pub controls: Vec<Controls<f64>>,
     pub status: RefinementStatus,
     /// The behaviour stage's cost tensor of the returned trajectory.
@@ -286,16 +287,16 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     let mut ws = Gradient::<f64>::new();
     // Linearise the dynamics once, along the finite-difference controls' rollout, or, where that
     // reverses after a stop, along controls that stop exactly (both stages then start drivable).
-    ws.rollout(&pb, &coarse_controls, true);
+    let mut start = coarse_controls;
+    ws.rollout(&pb, &start, true);
     let mut coarse_drivable = within_limits(&ws.states, &pcfg.limits);
-    let mut start = coarse_controls.clone();
     if !coarse_drivable {
         let stopping = dynamics::stopping_controls_from(&plan.trajectory, pcfg.dt);
         ws.rollout(&pb, &stopping, true);
         if within_limits(&ws.states, &pcfg.limits) {
             (start, coarse_drivable) = (stopping, true);
         } else {
-            ws.rollout(&pb, &coarse_controls, true);
+            ws.rollout(&pb, &start, true);
         }
     }
     let mut fit_pre = Riccati::new(ws.jacobians(), |i| fit_model(&pb, &coarse_states, i, cfg));
@@ -532,7 +533,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     let (status, refined) = verdict.unwrap_or((RefinementStatus::NotRun, TrajectoryMetrics::default()));
     let (trajectory, controls, tensor) = match chosen {
         Some((states, controls, tensor)) => (states.iter().map(dynamics::ego_of).collect(), controls, tensor),
-        None => (plan.trajectory.clone(), coarse_controls, coarse_tensor),
+        None => (plan.trajectory.clone(), start, coarse_tensor),
     };
     TrajectoryPlan {
         trajectory,
