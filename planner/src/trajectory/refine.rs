@@ -167,11 +167,10 @@ fn measure(
         }
     };
     let (cont, side_violation) = pb.tensor_and_sides(states);
+    let totals = crate::costs::sum_over_time(&tensor);
     let overlap = [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist]
         .iter()
-        .map(|k| {
-            (0..ipc_types::NUM_TIME_BUCKETS).map(|t| tensor[crate::weights::tensor_index(k.index(), t)]).sum::<f64>()
-        })
+        .map(|k| totals[k.index()])
         .sum();
     let n = states.len().saturating_sub(1).max(1) as f64;
     let dt = pb.dt;
