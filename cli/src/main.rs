@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use ipc_types::{CostFamily, EgoState, SubCost};
 
-use planner::{JointPlan, Planner, PlannerConfig, Prepared, RefineConfig, TENSOR_LEN, Weights};
+use planner::{JointPlan, Planner, PlannerConfig, Prepared, RefineConfig, Weights};
 use scenarios::{Episode, commonroad, synthetic};
 
 /// Writes a line to stdout; a closed pipe (`| head`) ends the command quietly instead of panicking.
@@ -261,8 +261,7 @@ fn plan(scenario: &str, seed: u64, episode: &str, svg_out: Option<&Path>, weight
         let beh = set.world.behaviour;
         let best = (0..all.ids.len())
             .filter(|&i| all.ids[i].behaviour == beh && all.feasible[i])
-            .filter_map(|i| <&[f64; TENSOR_LEN]>::try_from(all.tensor(i)).ok())
-            .map(|t| (weights.dot(beh.index(), t), t))
+            .map(|i| (weights.dot(beh.index(), all.tensor(i)), all.tensor(i)))
             .min_by(|a, b| a.0.total_cmp(&b.0));
         match best {
             Some((c, t)) => {
@@ -294,8 +293,7 @@ fn l2_at(plan: &[EgoState], human: &[EgoState], t: f64) -> Option<f64> {
 fn safety_share(o: &Outcome, weights: &Weights) -> f64 {
     let p = &o.joint.behaviour;
     let b = p.id.behaviour;
-    let Ok((tensor, _)) = o.prepared.cost_states(b, &p.trajectory) else { return 0.0 };
-    let parts = weights.weighted_sub_costs(b.index(), &tensor);
+    let parts = weights.weighted_sub_costs(b.index(), &p.tensor);
     let (mut safety, mut positive) = (0.0, 0.0);
     for k in SubCost::ALL {
         let v = parts[k.index()];
@@ -361,7 +359,8 @@ fn demo(out: Option<&Path>, sample: &Sample, weights: &Weights) -> Result<(), St
         "beh ms",
         "trj ms"
     );
-    let mut stats: Vec<(String, FamilyStats)> = Vec::new();
+    // (name, whether it sums over several families, figures)
+    let mut stats: Vec<(String, bool, FamilyStats)> = Vec::new();
     for ep in &episodes {
         let o = match run(&planner, weights, ep) {
             Ok(o) => o,
@@ -380,13 +379,13 @@ fn demo(out: Option<&Path>, sample: &Sample, weights: &Weights) -> Result<(), St
             (true, false) => [family, "ngsim, τ* clear"],
             (true, true) => [family, "ngsim, τ* in conflict"],
         };
-        for group in groups {
-            let st = match stats.iter_mut().find(|(f, _)| f == group) {
-                Some((_, st)) => st,
+        for (g, group) in groups.into_iter().enumerate() {
+            let st = match stats.iter_mut().find(|(f, ..)| f == group) {
+                Some((.., st)) => st,
                 None => {
-                    stats.push((group.to_string(), FamilyStats::default()));
+                    stats.push((group.to_string(), g > 0, FamilyStats::default()));
                     let last = stats.len() - 1;
-                    &mut stats[last].1
+                    &mut stats[last].2
                 }
             };
             st.episodes += 1;
@@ -453,8 +452,8 @@ fn demo(out: Option<&Path>, sample: &Sample, weights: &Weights) -> Result<(), St
         "med ms"
     );
     // Families in the order met, then the groups that sum over several.
-    stats.sort_by_key(|(group, _)| group.contains(", "));
-    for (family, st) in &mut stats {
+    stats.sort_by_key(|&(_, summary, _)| summary);
+    for (family, _, st) in &mut stats {
         let n = st.episodes as f64;
         st.trajectory_ms.sort_by(f64::total_cmp);
         let l2 = st.l2_3s.each_mut().map(|v| {

@@ -208,8 +208,9 @@ pub struct CandidateCosts {
 }
 
 impl CandidateCosts {
-    pub fn tensor(&self, i: usize) -> &[f64] {
-        &self.tensors[i * TENSOR_LEN..(i + 1) * TENSOR_LEN]
+    /// Candidate `i`'s tensor (`i < ids.len()`).
+    pub fn tensor(&self, i: usize) -> &[f64; TENSOR_LEN] {
+        &self.tensors.as_chunks::<TENSOR_LEN>().0[i]
     }
 }
 
