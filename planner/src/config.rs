@@ -1,7 +1,10 @@
 //! Planner configuration: sampling grids, vehicle limits and sub-cost parameters.
 //! Everything is data; nothing here is a compile-time constant of the algorithm.
 
+use ipc_types::{ObstacleClass, SubCost};
 use serde::{Deserialize, Serialize};
+
+use crate::real::Real;
 
 /// Speeds of a grid, absolute or as fractions of the ego lane's speed limit at the SDV.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,12 +64,54 @@ pub struct VehicleLimits {
     pub max_lateral_acceleration: f64,
 }
 
+/// An obstacle's class as the sub-costs split it: overlap and safety distance have one slot
+/// each per class, because the acceptable clearance differs (and so should the learned weights).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum CostClass {
+    /// Vehicles, and obstacles of unknown class (the cautious reading).
+    #[default]
+    Vehicle,
+    Pedestrian,
+    Cyclist,
+}
+
+impl CostClass {
+    pub const ALL: [CostClass; 3] = [CostClass::Vehicle, CostClass::Pedestrian, CostClass::Cyclist];
+
+    pub fn of(c: ObstacleClass) -> Self {
+        match c {
+            ObstacleClass::Vehicle | ObstacleClass::Unknown => CostClass::Vehicle,
+            ObstacleClass::Pedestrian => CostClass::Pedestrian,
+            ObstacleClass::Cyclist => CostClass::Cyclist,
+        }
+    }
+
+    /// Position in per-class arrays ([`CostParams::safety_distance`]).
+    #[inline(always)]
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The overlap sub-cost of this class.
+    #[inline(always)]
+    pub fn overlap(self) -> SubCost {
+        [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist][self.index()]
+    }
+
+    /// The safety-distance sub-cost of this class.
+    #[inline(always)]
+    pub fn distance(self) -> SubCost {
+        [SubCost::DistanceVehicle, SubCost::DistancePedestrian, SubCost::DistanceCyclist][self.index()]
+    }
+}
+
 /// Parameters of the sub-costs (the weights are separate: see [`crate::Weights`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CostParams {
     /// Circles covering the SDV footprint along its length.
     pub ego_circles: usize,
-    /// Safety distance by class (vehicle/unknown, pedestrian, cyclist), m.
+    /// Safety distance by class, in [`CostClass`] order (vehicle/unknown, pedestrian,
+    /// cyclist), m.
     pub safety_distance: [f64; 3],
     /// Comfortable braking of the SDV for headway, m/s².
     pub headway_ego_brake: f64,
@@ -93,6 +138,24 @@ pub struct CostParams {
     pub comfort_deceleration: f64,
     pub comfort_lateral_acceleration: f64,
     pub comfort_lateral_jerk: f64,
+}
+
+impl CostParams {
+    /// The safety distance kept to obstacles of class `c`, m.
+    #[inline(always)]
+    pub fn safety(&self, c: CostClass) -> f64 {
+        self.safety_distance[c.index()]
+    }
+
+    /// The gap (m) the SDV at speed `v` needs behind a leader at `v_leader`: enough to stop
+    /// with its own comfortable brake after the reaction time if the leader brakes hard
+    /// (paper III-C). Generic so that the trajectory stage differentiates the same formula.
+    #[inline(always)]
+    pub fn required_gap<T: Real>(&self, v: T, v_leader: f64) -> T {
+        v * v / (2.0 * self.headway_ego_brake) - v_leader * v_leader / (2.0 * self.headway_leader_brake)
+            + v * self.headway_reaction_time
+            + self.headway_min_gap
+    }
 }
 
 /// What happens to a candidate that breaks a hard limit.

@@ -2,12 +2,14 @@
 //! Frenet frame, its corridor, and the stopping points it must respect. Built once per planning
 //! cycle and behaviour; read-only while candidates are costed.
 
-use ipc_types::{Behaviour, Lane, NO_SIGNAL, ObstacleClass, PREDICTION_DT, SignalState, Snapshot, SubCost};
-
 use std::sync::Arc;
 
-use crate::config::PlannerConfig;
+use ipc_types::{Behaviour, Lane, NO_SIGNAL, ObstacleClass, PREDICTION_DT, SignalState, Snapshot, SubCost};
 use rayon::prelude::*;
+
+use crate::config::{CostClass, PlannerConfig};
+use crate::frenet::Projection;
+use crate::real::{Real, c};
 
 use crate::path::{FrenetState, Heading, HeadingBounds, PathError, PathPoint, ReferencePath};
 
@@ -23,15 +25,6 @@ pub fn mask_set(m: &mut StepMask, i: usize) {
 #[inline(always)]
 pub fn mask_get(m: &StepMask, i: usize) -> bool {
     i < 128 && m[i / 64] & (1 << (i % 64)) != 0
-}
-
-/// Obstacle class as the sub-costs split it: 0 vehicle (and unknown), 1 pedestrian, 2 cyclist.
-pub fn class_slot(c: ObstacleClass) -> usize {
-    match c {
-        ObstacleClass::Vehicle | ObstacleClass::Unknown => 0,
-        ObstacleClass::Pedestrian => 1,
-        ObstacleClass::Cyclist => 2,
-    }
 }
 
 /// A lane as seen from the behaviour's path frame.
@@ -90,7 +83,7 @@ pub struct ObstaclePose {
     /// Speed along the heading.
     pub v: f64,
     pub probability: f64,
-    pub class: usize,
+    pub class: CostClass,
     pub mode: u8,
     /// Prediction step (index of the state).
     pub step: u16,
@@ -159,7 +152,7 @@ fn track(ob: &ipc_types::Obstacle, n: usize) -> ObstacleTrack {
                 sweep: ((st.x - px).powi(2) + (st.y - py).powi(2)).sqrt() + reach * (sn * pc - cs * ps).abs(),
                 v: st.v,
                 probability: mode.probability,
-                class: class_slot(class),
+                class: CostClass::of(class),
                 mode: mi as u8,
                 step: i as u16,
             });
@@ -183,7 +176,7 @@ pub struct ObstacleEntry {
     /// the prefilters).
     pub sweep: f64,
     pub half_width: f64,
-    pub class: usize,
+    pub class: CostClass,
     pub obstacle: u16,
     /// Index into the obstacle's [`ObstacleTrack::poses`].
     pub pose: u16,
@@ -249,6 +242,23 @@ impl BehaviourWorld {
     /// Step `i`'s entry indices, sorted by `fs`.
     pub fn step_order(&self, i: usize) -> &[u32] {
         if i + 1 < self.offsets.len() { &self.order[self.offsets[i]..self.offsets[i + 1]] } else { &[] }
+    }
+
+    /// The SDV's current state (state 0 of every trajectory) as a projection onto the path: its
+    /// Frenet coordinates as prepared, with no gradients (no trajectory can move it).
+    pub fn start_projection<T: Real>(&self) -> Projection<T> {
+        let zero = c::<T>(0.0);
+        let p = self.path.eval(self.start.s);
+        Projection {
+            s: c(self.start.s),
+            d: c(self.start.d),
+            path_theta: c(p.theta),
+            kappa: p.kappa,
+            s_x: zero,
+            s_y: zero,
+            d_x: zero,
+            d_y: zero,
+        }
     }
 
     /// The lane the SDV occupies at lateral offset `d`: the target once within its half width.
@@ -356,10 +366,7 @@ impl Coverage {
                 }
                 // The SDV's own motion in a step, as the swept checks see it.
                 let behind = behind_base + v_hi * cfg.dt + w.ego_reach * max_turn;
-                let lead = crate::costs::headway::required_gap(v_hi, 0.0, &cfg.costs)
-                    + w.ego_half_length
-                    + w.max_reach
-                    + COVERAGE_MARGIN;
+                let lead = cfg.costs.required_gap(v_hi, 0.0) + w.ego_half_length + w.max_reach + COVERAGE_MARGIN;
                 (self.lo[k] - behind, self.hi[k] + behind.max(lead))
             })
             .collect()
@@ -519,7 +526,7 @@ impl ProjectionCut {
         if !(far.is_finite() && d2 > far * far) {
             return false;
         }
-        if st.class != 0 {
+        if st.class != CostClass::Vehicle {
             return true; // only vehicles make crossing yields
         }
         if self.cos_beta <= 0.0 {
@@ -542,8 +549,76 @@ impl ProjectionCut {
 /// parallel.
 pub fn project(w: &BehaviourWorld, cfg: &PlannerConfig, oi: usize, cut: &ProjectionCut) -> Projected {
     let Some(track) = w.poses.tracks.get(oi) else { return (Vec::new(), Vec::new()) };
-    let corridor = (w.corridor_left, w.corridor_right);
-    project_obstacle(oi, track, &w.path, cfg, lateral_reach(w), corridor, w.start.s + w.ego_half_length, cut)
+    let path = &w.path;
+    let lateral_reach = lateral_reach(w);
+    let (corridor_left, corridor_right) = (w.corridor_left, w.corridor_right);
+    let ego_front0 = w.start.s + w.ego_half_length;
+    let mut out = Vec::with_capacity(track.poses.len());
+    let mut yields = Vec::new();
+    let crossing_cos = cfg.costs.crossing_heading.cos();
+    // The obstacle's first projection: every mode starts where the obstacle is now, so it
+    // starts each later mode's projections instead of a search along the whole path.
+    let mut seed: Option<(f64, f64, PathPoint)> = None;
+    for &(start, len) in &track.modes {
+        let poses = &track.poses[start as usize..(start as usize + len as usize)];
+        let Some(first) = poses.first() else { continue };
+        // The last projected pose, from which the next projection starts.
+        let mut last = seed;
+        let mut crossing = StepMask::default();
+        let mut crossing_s = f64::INFINITY;
+        for (i, st) in poses.iter().enumerate() {
+            if cut.skips(path, st) {
+                continue;
+            }
+            // Guess: one Newton step from the last projection towards this position (exact to
+            // first order, so the projection usually needs a single correction).
+            let hint = last.map(|(fs, fd, pp)| {
+                let (ex, ey) = (st.x - pp.x, st.y - pp.y);
+                let along = ex * pp.cos + ey * pp.sin;
+                fs + along / (1.0 - pp.kappa * fd).max(0.1)
+            });
+            let (fs, fd, pp) = hint
+                .and_then(|h| path.project_from(st.x, st.y, h))
+                .unwrap_or_else(|| path.project_point(st.x, st.y, hint));
+            last = Some((fs, fd, pp));
+            seed = seed.or(last);
+            // Heading relative to the path, as cosine and sine.
+            let (rc, rs) = (st.cos * pp.cos + st.sin * pp.sin, st.sin * pp.cos - st.cos * pp.sin);
+            if fd.abs() <= lateral_reach {
+                out.push(ObstacleEntry {
+                    fs,
+                    fd,
+                    lat_extent: st.half_length * rs.abs() + st.half_width * rc.abs(),
+                    v_along: st.v * rc,
+                    sweep: st.sweep,
+                    half_width: st.half_width,
+                    class: st.class,
+                    obstacle: oi as u16,
+                    pose: (start as usize + i) as u16,
+                    step: st.step,
+                });
+            }
+            // A vehicle crossing the corridor ahead: yield to it while it is in the way.
+            if st.class == CostClass::Vehicle
+                && rc.abs() < crossing_cos
+                && fd <= corridor_left + st.reach
+                && fd >= corridor_right - st.reach
+                && fs - st.reach > ego_front0
+            {
+                mask_set(&mut crossing, st.step as usize);
+                crossing_s = crossing_s.min(fs - st.reach - cfg.costs.stop_margin);
+            }
+        }
+        if crossing != StepMask::default() {
+            yields.push(YieldPoint {
+                kind: SubCost::YieldCrossingVehicle,
+                s_stop: crossing_s,
+                probability: first.probability,
+                active: lead_in(crossing, cfg.costs.yield_lead_time),
+            });
+        }
+    }
+    (out, yields)
 }
 
 /// The last part: every obstacle's [`project`]ion, in obstacle order, merged and sorted by step
@@ -612,7 +687,7 @@ pub fn populate(
     w.entries = entries;
     w.offsets = offsets;
 
-    crosswalk_yields(snapshot, cfg, &w.path, w.corridor_left, w.corridor_right, ego_front0, n, &mut yields);
+    crosswalk_yields(snapshot, cfg, w, &mut yields);
     let lanes = [(w.target_idx, 0.0), (w.origin_idx, w.origin_offset)];
     stop_line_yields(snapshot, cfg, lanes, ego_front0, &mut yields);
     w.yields = yields;
@@ -637,86 +712,6 @@ pub fn prepare(
 /// One obstacle's entries in a path's frame, and the yield points it makes.
 pub type Projected = (Vec<ObstacleEntry>, Vec<YieldPoint>);
 
-/// Projects one obstacle's poses into a path's frame.
-#[allow(clippy::too_many_arguments)]
-fn project_obstacle(
-    oi: usize,
-    track: &ObstacleTrack,
-    path: &ReferencePath,
-    cfg: &PlannerConfig,
-    lateral_reach: f64,
-    (corridor_left, corridor_right): (f64, f64),
-    ego_front0: f64,
-    cut: &ProjectionCut,
-) -> Projected {
-    let mut out = Vec::with_capacity(track.poses.len());
-    let mut yields = Vec::new();
-    let crossing_cos = cfg.costs.crossing_heading.cos();
-    // The obstacle's first projection: every mode starts where the obstacle is now, so it
-    // starts each later mode's projections instead of a search along the whole path.
-    let mut seed: Option<(f64, f64, PathPoint)> = None;
-    for &(start, len) in &track.modes {
-        let poses = &track.poses[start as usize..(start as usize + len as usize)];
-        let Some(first) = poses.first() else { continue };
-        // The last projected pose, from which the next projection starts.
-        let mut last = seed;
-        let mut crossing = StepMask::default();
-        let mut crossing_s = f64::INFINITY;
-        for (i, st) in poses.iter().enumerate() {
-            if cut.skips(path, st) {
-                continue;
-            }
-            // Guess: one Newton step from the last projection towards this position (exact to
-            // first order, so the projection usually needs a single correction).
-            let hint = last.map(|(fs, fd, pp)| {
-                let (ex, ey) = (st.x - pp.x, st.y - pp.y);
-                let along = ex * pp.cos + ey * pp.sin;
-                fs + along / (1.0 - pp.kappa * fd).max(0.1)
-            });
-            let (fs, fd, pp) = hint
-                .and_then(|h| path.project_from(st.x, st.y, h))
-                .unwrap_or_else(|| path.project_point(st.x, st.y, hint));
-            last = Some((fs, fd, pp));
-            seed = seed.or(last);
-            // Heading relative to the path, as cosine and sine.
-            let (rc, rs) = (st.cos * pp.cos + st.sin * pp.sin, st.sin * pp.cos - st.cos * pp.sin);
-            if fd.abs() <= lateral_reach {
-                out.push(ObstacleEntry {
-                    fs,
-                    fd,
-                    lat_extent: st.half_length * rs.abs() + st.half_width * rc.abs(),
-                    v_along: st.v * rc,
-                    sweep: st.sweep,
-                    half_width: st.half_width,
-                    class: st.class,
-                    obstacle: oi as u16,
-                    pose: (start as usize + i) as u16,
-                    step: st.step,
-                });
-            }
-            // A vehicle crossing the corridor ahead: yield to it while it is in the way.
-            if st.class == 0
-                && rc.abs() < crossing_cos
-                && fd <= corridor_left + st.reach
-                && fd >= corridor_right - st.reach
-                && fs - st.reach > ego_front0
-            {
-                mask_set(&mut crossing, st.step as usize);
-                crossing_s = crossing_s.min(fs - st.reach - cfg.costs.stop_margin);
-            }
-        }
-        if crossing != StepMask::default() {
-            yields.push(YieldPoint {
-                kind: SubCost::YieldCrossingVehicle,
-                s_stop: crossing_s,
-                probability: first.probability,
-                active: lead_in(crossing, cfg.costs.yield_lead_time),
-            });
-        }
-    }
-    (out, yields)
-}
-
 /// Extends a mask backwards by `lead` seconds from each first active step.
 fn lead_in(mask: StepMask, lead: f64) -> StepMask {
     let k = (lead / PREDICTION_DT).round() as usize;
@@ -731,17 +726,11 @@ fn lead_in(mask: StepMask, lead: f64) -> StepMask {
     out
 }
 
-#[allow(clippy::too_many_arguments)]
-fn crosswalk_yields(
-    snapshot: &Snapshot,
-    cfg: &PlannerConfig,
-    path: &ReferencePath,
-    left: f64,
-    right: f64,
-    ego_front0: f64,
-    n: usize,
-    yields: &mut Vec<YieldPoint>,
-) {
+/// Stopping points before the crosswalks across `w`'s corridor that a pedestrian or cyclist is on.
+fn crosswalk_yields(snapshot: &Snapshot, cfg: &PlannerConfig, w: &BehaviourWorld, yields: &mut Vec<YieldPoint>) {
+    let (path, left, right) = (&w.path, w.corridor_left, w.corridor_right);
+    let ego_front0 = w.start.s + w.ego_half_length;
+    let n = cfg.steps();
     for cw in snapshot.crosswalks.as_slice() {
         let fr: Vec<(f64, f64)> = cw.corners.iter().map(|c| path.project(c.x, c.y, None)).collect();
         let s_min = fr.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);

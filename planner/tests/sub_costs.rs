@@ -4,8 +4,9 @@ use ipc_types::{
     Behaviour, Crosswalk, EgoState, Lane, NO_LANE, NO_SIGNAL, ObstacleClass, Point2, SignalState, Snapshot, SpeedZone,
     StopLine, SubCost, TrafficSignal,
 };
-use planner::costs::obstacle::{Discs, Swept, clearance};
-use planner::costs::{self, Acc, Sink, Step};
+use planner::config::{CostClass, CostParams};
+use planner::costs::obstacle::{Rect, clearance};
+use planner::costs::{self, Acc, Context, Discs, Motion, OverlapForm, Pose, StepState};
 use planner::world::{self, BehaviourWorld, ObstacleEntry, ObstaclePose, ObstacleTrack, YieldPoint};
 use planner::{PlannerConfig, TENSOR_LEN};
 use scenarios::road::straight_mover;
@@ -35,26 +36,33 @@ fn world_of(s: &Snapshot) -> BehaviourWorld {
     world::prepare(s, &cfg, Behaviour::KeepLane, (0, p), p, Arc::new(world::ObstaclePoses::of(s, cfg.steps())))
 }
 
-/// The SDV at `x` (on the lane centre unless `d` says otherwise), heading +x, at 10 m/s.
-fn step(x: f64, d: f64) -> Step {
-    Step {
+/// The SDV at `x` (on the lane centre unless `d` says otherwise), heading +x, at 10 m/s, with
+/// no acceleration, curvature or change since the previous step.
+fn step(x: f64, d: f64) -> StepState<f64> {
+    let motion =
+        Motion { kappa: 0.0, v: 10.0, a: 0.0, kappa_dot: 0.0, a_prev: 0.0, kappa_dot_prev: 0.0, lat_prev: 0.0 };
+    StepState {
         i: 1,
         s: x + 30.0,
         s_prev: x + 29.0,
         d,
-        path_cos: 1.0,
-        path_sin: 0.0,
+        rel_sin: 0.0,
+        rel_cos: 1.0,
         x,
         y: d,
         cos: 1.0,
         sin: 0.0,
-        prev_x: x - 1.0,
-        prev_y: d,
-        prev_cos: 1.0,
-        prev_sin: 0.0,
-        v: 10.0,
-        ..Step::default()
+        motion,
     }
+}
+
+/// Where the SDV of [`step`] was at the step before: 1 m behind.
+fn before(st: &StepState<f64>) -> Pose {
+    Pose { x: st.x - 1.0, y: st.y, cos: 1.0, sin: 0.0 }
+}
+
+fn context<'a>(w: &'a BehaviourWorld, p: &'a CostParams, discs: &'a Discs) -> Context<'a> {
+    Context { world: w, params: p, discs, dt: DT }
 }
 
 fn run(f: impl FnOnce(&mut Acc)) -> [f64; TENSOR_LEN] {
@@ -73,7 +81,7 @@ fn close(a: f64, b: f64) {
 }
 
 /// An aligned obstacle pose at `(x, y)`, standing still.
-fn pose(x: f64, y: f64, hl: f64, hw: f64, class: usize, p: f64) -> ObstaclePose {
+fn pose(x: f64, y: f64, hl: f64, hw: f64, class: CostClass, p: f64) -> ObstaclePose {
     ObstaclePose {
         x,
         y,
@@ -95,14 +103,15 @@ fn pose(x: f64, y: f64, hl: f64, hw: f64, class: usize, p: f64) -> ObstaclePose 
     }
 }
 
-/// Adds `o` to the world's poses (as a new obstacle) and returns its entry, at `fs = x + 30`
-/// (the path starts 30 m behind the origin) and `fd = y`.
-fn place(w: &mut BehaviourWorld, o: ObstaclePose) -> ObstacleEntry {
+/// Adds `o` to the world's poses (as a new obstacle) and its entry to the world's entries, at
+/// `fs = x + 30` (the path starts 30 m behind the origin) and `fd = y`; returns the entry's index.
+fn place(w: &mut BehaviourWorld, o: ObstaclePose) -> u32 {
     let poses = Arc::make_mut(&mut w.poses);
     poses.tracks.push(ObstacleTrack { modes: vec![(0, 1)], poses: vec![o] });
     poses.max_reach = poses.max_reach.max(o.reach);
     w.max_reach = w.max_reach.max(o.reach);
-    ObstacleEntry {
+    w.max_sweep = w.max_sweep.max(o.sweep);
+    let e = ObstacleEntry {
         fs: o.x + 30.0,
         fd: o.y,
         lat_extent: o.half_width,
@@ -113,7 +122,16 @@ fn place(w: &mut BehaviourWorld, o: ObstaclePose) -> ObstacleEntry {
         obstacle: (poses.tracks.len() - 1) as u16,
         pose: 0,
         step: o.step,
-    }
+    };
+    w.entries.push(e);
+    (w.entries.len() - 1) as u32
+}
+
+/// The obstacle family at `st` over the entries `near`, checked between steps from `before(st)`.
+fn obstacles(w: &BehaviourWorld, discs: &Discs, st: &StepState<f64>, near: &[u32]) -> [f64; TENSOR_LEN] {
+    let p = PlannerConfig::default().costs;
+    let form = OverlapForm::Indicator { near, since: Some(before(st)) };
+    run(|acc| costs::obstacle::add(&context(w, &p, discs), st, &form, acc))
 }
 
 #[test]
@@ -121,9 +139,13 @@ fn overlap_is_the_mode_probability_per_step() {
     let mut w = world_of(&snapshot());
     let cfg = PlannerConfig::default();
     let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
-    for (class, k) in [(0, SubCost::OverlapVehicle), (1, SubCost::OverlapPedestrian), (2, SubCost::OverlapCyclist)] {
+    for (class, k) in [
+        (CostClass::Vehicle, SubCost::OverlapVehicle),
+        (CostClass::Pedestrian, SubCost::OverlapPedestrian),
+        (CostClass::Cyclist, SubCost::OverlapCyclist),
+    ] {
         let e = place(&mut w, pose(13.0, 0.5, 2.0, 0.9, class, 0.4));
-        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &[0], &w, &cfg.costs, &discs, Swept::Yes, acc));
+        let t = obstacles(&w, &discs, &step(10.0, 0.0), &[e]);
         close(val(&t, k), 0.4 * DT);
     }
 }
@@ -136,7 +158,7 @@ fn overlap_catches_a_fast_crossing_obstacle_between_two_steps() {
     // A 1 m box crossing at 50 and at 80 m/s: `y` m right of the SDV at the previous step,
     // `y` m left now, far enough that it is clear at both evaluation steps.
     for y in [2.5, 4.0] {
-        let mut o = pose(10.0, y, 0.5, 0.5, 0, 1.0);
+        let mut o = pose(10.0, y, 0.5, 0.5, CostClass::Vehicle, 1.0);
         o.prev_y = -y;
         o.cos = 0.0;
         o.sin = 1.0;
@@ -144,13 +166,19 @@ fn overlap_catches_a_fast_crossing_obstacle_between_two_steps() {
         o.prev_sin = 1.0;
         o.sweep = 2.0 * y;
         let e = place(&mut w, o);
-        let mut st = step(10.0, 0.0);
-        st.prev_x = 10.0; // the SDV stands still
-        let now = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, y, 0.0, 1.0), 0.5, 0.5);
-        let before = clearance(&discs, (10.0, 0.0, 1.0, 0.0), (10.0, -y, 0.0, 1.0), 0.5, 0.5);
-        assert!(now > 0.5 && before > 0.5, "clear at both evaluation steps");
-        let t = run(|acc| costs::obstacle::add(&st, &[e], &[0], &w, &cfg.costs, &discs, Swept::Yes, acc));
+        let st = step(10.0, 0.0);
+        let rect = |y: f64| Rect { pose: Pose { x: 10.0, y, cos: 0.0, sin: 1.0 }, half_length: 0.5, half_width: 0.5 };
+        let (now, _) = clearance(&discs, (10.0, 0.0, 1.0, 0.0), &rect(y));
+        let (then, _) = clearance(&discs, (10.0, 0.0, 1.0, 0.0), &rect(-y));
+        assert!(now > 0.5 && then > 0.5, "clear at both evaluation steps");
+        // The SDV stands still.
+        let form = OverlapForm::Indicator { near: &[e], since: Some(Pose { x: 10.0, y: 0.0, cos: 1.0, sin: 0.0 }) };
+        let t = run(|acc| costs::obstacle::add(&context(&w, &cfg.costs, &discs), &st, &form, acc));
         close(val(&t, SubCost::OverlapVehicle), DT);
+        // Without the between-steps check it is not caught: that check is what finds it.
+        let form = OverlapForm::Indicator { near: &[e], since: None };
+        let t = run(|acc| costs::obstacle::add(&context(&w, &cfg.costs, &discs), &st, &form, acc));
+        assert_eq!(val(&t, SubCost::OverlapVehicle), 0.0);
     }
 }
 
@@ -159,12 +187,16 @@ fn safety_distance_is_the_squared_violation_times_speed() {
     let mut w = world_of(&snapshot());
     let cfg = PlannerConfig::default();
     let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
-    for (class, k) in [(0, SubCost::DistanceVehicle), (1, SubCost::DistancePedestrian), (2, SubCost::DistanceCyclist)] {
+    for (class, k) in [
+        (CostClass::Vehicle, SubCost::DistanceVehicle),
+        (CostClass::Pedestrian, SubCost::DistancePedestrian),
+        (CostClass::Cyclist, SubCost::DistanceCyclist),
+    ] {
         // Aligned box beside the SDV: clearance = y − 0.9 (box half width) − circle radius = 0.3.
         let y = 0.9 + discs.radius + 0.3;
         let e = place(&mut w, pose(10.0, y, 2.0, 0.9, class, 0.5));
-        let t = run(|acc| costs::obstacle::add(&step(10.0, 0.0), &[e], &[0], &w, &cfg.costs, &discs, Swept::Yes, acc));
-        let viol: f64 = cfg.costs.safety_distance[class] - 0.3;
+        let t = obstacles(&w, &discs, &step(10.0, 0.0), &[e]);
+        let viol: f64 = cfg.costs.safety_distance[class.index()] - 0.3;
         close(val(&t, k), 0.5 * 10.0 * viol * viol * DT);
         assert_eq!(val(&t, SubCost::OverlapVehicle), 0.0);
     }
@@ -174,11 +206,13 @@ fn safety_distance_is_the_squared_violation_times_speed() {
 fn driving_path_and_lane_boundaries() {
     let w = world_of(&snapshot());
     let p = PlannerConfig::default().costs;
-    let t = run(|acc| costs::path::add(&step(10.0, 1.2), &w, &p, acc));
+    let discs = Discs::cover(4.5, 1.8, p.ego_circles);
+    let cx = context(&w, &p, &discs);
+    let t = run(|acc| costs::path::add(&cx, &step(10.0, 1.2), acc));
     close(val(&t, SubCost::DrivingPath), 1.44 * DT);
     close(val(&t, SubCost::LaneBoundaryLeft), (1.2f64 + 0.9 - 1.75).powi(2) * DT);
     assert_eq!(val(&t, SubCost::LaneBoundaryRight), 0.0);
-    let t = run(|acc| costs::path::add(&step(10.0, -1.0), &w, &p, acc));
+    let t = run(|acc| costs::path::add(&cx, &step(10.0, -1.0), acc));
     close(val(&t, SubCost::LaneBoundaryRight), (1.0f64 + 0.9 - 1.75).powi(2) * DT);
 }
 
@@ -186,17 +220,22 @@ fn driving_path_and_lane_boundaries() {
 fn headway_is_the_gap_violation_weighted_by_lateral_overlap() {
     let mut w = world_of(&snapshot());
     let p = PlannerConfig::default().costs;
-    let mut lead = place(&mut w, pose(30.0, 0.0, 2.25, 0.9, 0, 1.0));
-    lead.v_along = 5.0;
+    let discs = Discs::cover(4.5, 1.8, p.ego_circles);
+    let lead = place(&mut w, pose(30.0, 0.0, 2.25, 0.9, CostClass::Vehicle, 1.0)) as usize;
+    w.entries[lead].v_along = 5.0;
     // need = 10²/(2·3) − 5²/(2·6) + 10·0.5 + 3 ; gap = 20 − 2.25 − 2.25
     let need = 100.0 / 6.0 - 25.0 / 12.0 + 5.0 + 3.0;
     let viol: f64 = need - 15.5;
-    let t = run(|acc| costs::headway::add(&step(10.0, 0.0), &[lead], &[0], &w, &p, acc));
+    let t = run(|acc| costs::headway::add(&context(&w, &p, &discs), &step(10.0, 0.0), &[lead as u32], acc));
     close(val(&t, SubCost::Headway), viol * viol * DT);
     // Lateral extents 0.25 m apart with a 0.5 m fade: weight 1 − 0.5²·(3 − 2·0.5) = 0.5.
-    lead.fd = 1.8 + 0.25;
-    let t = run(|acc| costs::headway::add(&step(10.0, 0.0), &[lead], &[0], &w, &p, acc));
+    w.entries[lead].fd = 1.8 + 0.25;
+    let t = run(|acc| costs::headway::add(&context(&w, &p, &discs), &step(10.0, 0.0), &[lead as u32], acc));
     close(val(&t, SubCost::Headway), 0.5 * viol * viol * DT);
+    // A pedestrian does not lead.
+    let ped = place(&mut w, pose(30.0, 0.0, 0.3, 0.3, CostClass::Pedestrian, 1.0));
+    let t = run(|acc| costs::headway::add(&context(&w, &p, &discs), &step(10.0, 0.0), &[ped], acc));
+    assert_eq!(val(&t, SubCost::Headway), 0.0);
 }
 
 #[test]
@@ -206,9 +245,9 @@ fn yield_is_the_squared_overshoot_of_the_stopping_point_while_active() {
     world::mask_set(&mut active, 1);
     w.yields = vec![YieldPoint { kind: SubCost::YieldCrossingVehicle, s_stop: 40.0, probability: 0.3, active }];
     // Front at s = 39.75 + 2.25 = 42: 2 m past the point.
-    let t = run(|acc| costs::yielding::add(1, 39.75, &w, acc));
+    let t = run(|acc| costs::yielding::add(&w, 1, 39.75, acc));
     close(val(&t, SubCost::YieldCrossingVehicle), 0.3 * 4.0 * DT);
-    let t = run(|acc| costs::yielding::add(2, 39.75, &w, acc));
+    let t = run(|acc| costs::yielding::add(&w, 2, 39.75, acc));
     assert_eq!(val(&t, SubCost::YieldCrossingVehicle), 0.0, "inactive at step 2");
 }
 
@@ -252,8 +291,9 @@ fn route_lane_changes_and_lane_end() {
     s.lanes.as_mut_slice()[0].distance_to_end = 50.0;
     let w = world_of(&s);
     let p = PlannerConfig::default().costs;
+    let discs = Discs::cover(4.5, 1.8, p.ego_circles);
     // Lane end at s = 30 + 50 = 80; front at 40 + 30 + 2.25: 7.75 m left, threshold 60.
-    let t = run(|acc| costs::route::add(&step(40.0, 0.0), w.occupied(0.0), &w, &p, acc));
+    let t = run(|acc| costs::route::add(&context(&w, &p, &discs), &step(40.0, 0.0), w.occupied(0.0), acc));
     close(val(&t, SubCost::RouteLaneChanges), 2.0 * DT);
     close(val(&t, SubCost::RouteLaneEnd), (60.0f64 - 7.75).powi(2) * DT);
 }
@@ -264,39 +304,37 @@ fn speed_limit_cost_to_go_and_progress() {
     s.lanes.as_mut_slice()[0].speed_zones.push(SpeedZone { s_start: 80.0, limit: 5.0 }).unwrap();
     let w = world_of(&s);
     let p = PlannerConfig::default().costs;
+    let discs = Discs::cover(4.5, 1.8, p.ego_circles);
     let mut st = step(10.0, 0.0);
-    st.v = 15.0;
+    st.motion.v = 15.0;
     // Front at 42.25; zone at 80: gap 37.75; needed (225 − 25)/(2·37.75); comfortable 2.
     let needed = 200.0 / 75.5;
-    let t = run(|acc| costs::speed::add(&st, w.occupied(0.0), &w, &p, acc));
+    let t = run(|acc| costs::speed::add(&context(&w, &p, &discs), &st, w.occupied(0.0), acc));
     close(val(&t, SubCost::SpeedLimit), 25.0 * DT);
     close(val(&t, SubCost::CostToGo), (needed - 2.0f64).powi(2) * DT);
-    let t = run(|acc| acc.add(SubCost::Progress, costs::speed::progress(41.5, 40.0, DT)));
+    // Reversing at 0.5 m/s costs 10⁴ × 0.25.
+    st.motion.v = -0.5;
+    let t = run(|acc| costs::speed::add(&context(&w, &p, &discs), &st, w.occupied(0.0), acc));
+    close(val(&t, SubCost::SpeedLimit), 1e4 * 0.25 * DT);
+    let t = run(|acc| costs::speed::progress(41.5, 40.0, DT, acc));
     close(val(&t, SubCost::Progress), -1.5);
 }
 
 #[test]
 fn dynamics_terms() {
     let p = PlannerConfig::default().costs;
-    let st = Step {
-        jerk: 3.0,
-        a: -4.0,
-        lat_acc: 3.0,
-        lat_jerk: -3.0,
-        kappa: 0.1,
-        kappa_dot: 0.2,
-        wrench: 0.5,
-        ..step(0.0, 0.0)
-    };
-    let t = run(|acc| costs::dynamics::add(&st, &p, acc));
+    // a: −4.3 → −4 (jerk 3); v²κ: 30·0.1 = 3 after 6 (lateral jerk −30); κ̇ 0.15 → 0.2 (wrench 0.5).
+    let v = 30f64.sqrt();
+    let m = Motion { kappa: 0.1, v, a: -4.0, kappa_dot: 0.2, a_prev: -4.3, kappa_dot_prev: 0.15, lat_prev: 6.0 };
+    let t = run(|acc| costs::dynamics::add(&p, DT, &m, acc));
     close(val(&t, SubCost::Jerk), 9.0 * DT);
     close(val(&t, SubCost::JerkViolation), 0.25 * DT);
     close(val(&t, SubCost::Acceleration), 16.0 * DT);
     close(val(&t, SubCost::AccelerationViolation), 1.0 * DT);
     close(val(&t, SubCost::LateralAcceleration), 9.0 * DT);
     close(val(&t, SubCost::LateralAccelerationViolation), 0.25 * DT);
-    close(val(&t, SubCost::LateralJerk), 9.0 * DT);
-    close(val(&t, SubCost::LateralJerkViolation), 0.25 * DT);
+    close(val(&t, SubCost::LateralJerk), 900.0 * DT);
+    close(val(&t, SubCost::LateralJerkViolation), (30.0f64 - 2.5).powi(2) * DT);
     close(val(&t, SubCost::Curvature), 0.01 * DT);
     close(val(&t, SubCost::Twist), 0.04 * DT);
     close(val(&t, SubCost::Wrench), 0.25 * DT);

@@ -1,20 +1,16 @@
 //! Obstacle family (paper III-A): overlap with and safety distance to predicted obstacles.
 //!
 //! The SDV is a row of circles along its heading that covers its rectangle; obstacles are
-//! oriented rectangles. Overlap is an indicator per obstacle mode (weighted by the mode's
-//! probability) and is also checked *between* two steps: when the relative motion over the step
-//! exceeds the clearance, intermediate poses are tested every circle radius, so a fast crossing
-//! obstacle cannot tunnel through the SDV between two evaluation steps. The safety-distance term
-//! is the squared violation of the class's safety distance, scaled by the SDV's speed.
+//! oriented rectangles. The safety-distance term is the squared violation of the class's safety
+//! distance by the clearance, scaled by the SDV's speed and the mode's probability — the same
+//! function in both stages. The overlap slots take one of two forms ([`OverlapForm`]).
 
-use ipc_types::SubCost::{self, *};
+use crate::config::CostClass;
+use crate::real::{Real, abs, c, viol2};
+use crate::world::{ObstacleEntry, ObstaclePose};
 
-use super::{Sink, Step, viol2};
-use crate::config::CostParams;
-use crate::world::{BehaviourWorld, ObstacleEntry, ObstaclePose};
+use super::{Context, Extents, Sink, StepState, extents, feat, positive};
 
-const OVERLAP: [SubCost; 3] = [OverlapVehicle, OverlapPedestrian, OverlapCyclist];
-const DISTANCE: [SubCost; 3] = [DistanceVehicle, DistancePedestrian, DistanceCyclist];
 /// Most intermediate poses tested between two steps.
 const MAX_SUBSTEPS: usize = 16;
 
@@ -37,51 +33,140 @@ impl Discs {
         }
         Discs { offsets, count: n, radius: (seg / 2.0).hypot(width / 2.0) }
     }
+
+    /// Farthest any circle's centre is from the SDV's centre.
+    #[inline(always)]
+    pub fn centre_reach(&self) -> f64 {
+        self.offsets[self.count - 1].abs()
+    }
+
+    /// Farthest any point of the circles is from the SDV's centre.
+    #[inline(always)]
+    pub fn reach(&self) -> f64 {
+        self.centre_reach() + self.radius
+    }
 }
 
-/// Distance from a point to an oriented rectangle (negative inside: minus the depth).
+/// A position with a heading (as cosine and sine).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    pub x: f64,
+    pub y: f64,
+    pub cos: f64,
+    pub sin: f64,
+}
+
+/// An oriented rectangle: a pose and half extents along and across its heading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rect {
+    pub pose: Pose,
+    pub half_length: f64,
+    pub half_width: f64,
+}
+
+impl Rect {
+    #[inline(always)]
+    pub fn of(o: &ObstaclePose) -> Self {
+        Rect {
+            pose: Pose { x: o.x, y: o.y, cos: o.cos, sin: o.sin },
+            half_length: o.half_length,
+            half_width: o.half_width,
+        }
+    }
+}
+
+/// Which side of the SDV an obstacle mode is on at a step, in the path's frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    Front,
+    Behind,
+    Left,
+    Right,
+}
+
+/// One obstacle mode that can matter at one step, with the side the behaviour stage's choice
+/// `τ*` keeps it on.
+#[derive(Debug, Clone, Copy)]
+pub struct Assigned {
+    pub entry: u32,
+    pub side: Side,
+    /// The obstacle's half extent along the path.
+    pub lon_extent: f64,
+}
+
+/// How the overlap slots are costed, and which obstacle entries a step considers: the one place
+/// where the two stages use different forms of a sub-cost, on purpose. Every other slot, the
+/// safety distance included, is the same function of the same state in both.
+#[derive(Debug, Clone, Copy)]
+pub enum OverlapForm<'a> {
+    /// The behaviour stage's (and [`Prepared::cost_states`](crate::Prepared::cost_states)'):
+    /// `Σ_modes p·1[circles ∩ rectangle ≠ ∅]`. `near` are the world's entries to consider at
+    /// this step, sorted by `fs`. With `since`, the SDV's pose at the previous step, overlap is
+    /// also caught *between* the steps: when the relative motion over the step exceeds the
+    /// clearance, intermediate poses are tested every circle radius, so a fast crossing obstacle
+    /// cannot tunnel through the SDV. Without it (screening from single states) the value is a
+    /// lower bound of the full one.
+    Indicator { near: &'a [u32], since: Option<Pose> },
+    /// The trajectory stage's: an indicator has no useful gradient, so each slot holds
+    /// `Σ p·scale·max(0, v)²`, `v` the distance by which the SDV's footprint crosses to the wrong
+    /// side of the side ([`Side`]) that `τ*` keeps each mode on at this step. `scale` is 1 for
+    /// `f` itself; refinement raises it only to pull iterates back inside their assignments.
+    SideViolation { sides: &'a [Assigned], scale: f64 },
+}
+
+/// Distance from a point to an oriented rectangle (negative inside: minus the depth) and its
+/// gradient over the point.
 #[inline(always)]
-pub fn point_box_distance((px, py): (f64, f64), (bx, by, bc, bs): (f64, f64, f64, f64), hl: f64, hw: f64) -> f64 {
-    let (rx, ry) = (px - bx, py - by);
-    let lx = (rx * bc + ry * bs).abs() - hl;
-    let ly = (-rx * bs + ry * bc).abs() - hw;
-    if lx <= 0.0 && ly <= 0.0 {
-        lx.max(ly)
+pub fn box_distance<T: Real>(px: T, py: T, r: &Rect) -> (T, T, T) {
+    let b = &r.pose;
+    let (rx, ry) = (px - b.x, py - b.y);
+    let along = rx * b.cos + ry * b.sin;
+    let across = ry * b.cos - rx * b.sin;
+    let (aa, sa) = abs(along);
+    let (ac, sc) = abs(across);
+    let (lx, ly) = (aa - r.half_length, ac - r.half_width);
+    // ∂lx/∂p = sa·(cos, sin), ∂ly/∂p = sc·(−sin, cos).
+    let (lxx, lxy, lyx, lyy) = (sa * b.cos, sa * b.sin, -sc * b.sin, sc * b.cos);
+    let zero = c::<T>(0.0);
+    if lx.val() <= 0.0 && ly.val() <= 0.0 {
+        if lx.val() >= ly.val() { (lx, zero + lxx, zero + lxy) } else { (ly, zero + lyx, zero + lyy) }
     } else {
-        let (qx, qy) = (lx.max(0.0), ly.max(0.0));
-        (qx * qx + qy * qy).sqrt()
+        let qx = if lx.val() > 0.0 { lx } else { zero };
+        let qy = if ly.val() > 0.0 { ly } else { zero };
+        let d = (qx * qx + qy * qy).sqrt();
+        let inv = d.recip();
+        (d, (qx * lxx + qy * lyx) * inv, (qx * lxy + qy * lyy) * inv)
     }
 }
 
-/// Clearance between the SDV's circles at a pose and an obstacle rectangle at a pose.
+/// Clearance between the SDV's circles at `(x, y, cos θ, sin θ)` and a rectangle (negative:
+/// they overlap), with its gradient over `(x, y, θ)` (the nearest circle's).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-pub fn clearance(
-    discs: &Discs,
-    (x, y, c, s): (f64, f64, f64, f64),
-    (bx, by, bc, bs): (f64, f64, f64, f64),
-    hl: f64,
-    hw: f64,
-) -> f64 {
-    let mut best = f64::INFINITY;
+pub fn clearance<T: Real>(discs: &Discs, (x, y, cos, sin): (T, T, T, T), r: &Rect) -> (T, [T; 3]) {
+    let mut best: Option<(T, T, T, f64)> = None;
     for &o in &discs.offsets[..discs.count] {
-        let d = point_box_distance((x + o * c, y + o * s), (bx, by, bc, bs), hl, hw);
-        best = best.min(d);
+        let (d, gx, gy) = box_distance(x + cos * o, y + sin * o, r);
+        if best.is_none_or(|b| d.val() < b.0.val()) {
+            best = Some((d, gx, gy, o));
+        }
     }
-    best - discs.radius
+    let zero = c::<T>(0.0);
+    let (d, gx, gy, o) = best.unwrap_or((c(f64::INFINITY), zero, zero, 0.0));
+    // The circle's centre moves by o·(−sin θ, cos θ) per radian of heading.
+    (d - discs.radius, [gx, gy, (gy * cos - gx * sin) * o])
 }
 
 /// Whether the SDV and the obstacle touch anywhere in the open interval between the previous
-/// step and this one (both endpoints are tested by the caller).
+/// step (`since`, and the pose's own previous pose) and this one (both endpoints are tested by
+/// the caller; `clear_now` is the clearance at this one).
 #[inline]
-pub fn collides_between(step: &Step, e: &ObstaclePose, discs: &Discs, clear_now: f64) -> bool {
+pub fn collides_between(now: Pose, since: Pose, e: &ObstaclePose, discs: &Discs, clear_now: f64) -> bool {
     // How far any point of either body can move relative to the other over the step.
-    let rel_dx = (step.x - step.prev_x) - (e.x - e.prev_x);
-    let rel_dy = (step.y - step.prev_y) - (e.y - e.prev_y);
-    let ego_rot = (step.sin * step.prev_cos - step.cos * step.prev_sin).abs();
+    let rel_dx = (now.x - since.x) - (e.x - e.prev_x);
+    let rel_dy = (now.y - since.y) - (e.y - e.prev_y);
+    let ego_rot = (now.sin * since.cos - now.cos * since.sin).abs();
     let obs_rot = (e.sin * e.prev_cos - e.cos * e.prev_sin).abs();
-    let reach_e = discs.offsets[discs.count - 1].abs();
-    let sweep = (rel_dx * rel_dx + rel_dy * rel_dy).sqrt() + ego_rot * reach_e + obs_rot * e.reach;
+    let sweep = (rel_dx * rel_dx + rel_dy * rel_dy).sqrt() + ego_rot * discs.centre_reach() + obs_rot * e.reach;
     if clear_now > sweep {
         return false; // clearance shrinks by at most `sweep` over the step
     }
@@ -89,66 +174,75 @@ pub fn collides_between(step: &Step, e: &ObstaclePose, discs: &Discs, clear_now:
     for m in 1..k {
         let a = m as f64 / k as f64;
         let lerp = |p: f64, q: f64| p + a * (q - p);
-        let (ec, es) = (lerp(step.prev_cos, step.cos), lerp(step.prev_sin, step.sin));
+        let (ec, es) = (lerp(since.cos, now.cos), lerp(since.sin, now.sin));
         let en = ec.hypot(es).max(1e-12);
         let (oc, os) = (lerp(e.prev_cos, e.cos), lerp(e.prev_sin, e.sin));
         let on = oc.hypot(os).max(1e-12);
-        let c = clearance(
-            discs,
-            (lerp(step.prev_x, step.x), lerp(step.prev_y, step.y), ec / en, es / en),
-            (lerp(e.prev_x, e.x), lerp(e.prev_y, e.y), oc / on, os / on),
-            e.half_length,
-            e.half_width,
-        );
-        if c < 0.0 {
+        let r = Rect {
+            pose: Pose { x: lerp(e.prev_x, e.x), y: lerp(e.prev_y, e.y), cos: oc / on, sin: os / on },
+            half_length: e.half_length,
+            half_width: e.half_width,
+        };
+        let (cl, _) = clearance(discs, (lerp(since.x, now.x), lerp(since.y, now.y), ec / en, es / en), &r);
+        if cl < 0.0 {
             return true;
         }
     }
     false
 }
 
-/// Whether overlap is also checked between the previous step and this one.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Swept {
-    /// The full cost: `step.prev_*` is the previous state.
-    Yes,
-    /// Only at the step itself (`step.prev_*` is ignored): a lower bound of the full cost, for
-    /// screening candidates from one state per step.
-    No,
+#[inline(always)]
+pub fn add<T: Real>(cx: &Context, st: &StepState<T>, form: &OverlapForm, sink: &mut impl Sink<T>) {
+    match *form {
+        OverlapForm::Indicator { near, since } => indicator(cx, st, near, since, sink),
+        OverlapForm::SideViolation { sides, scale } => side_violation(cx, st, sides, scale, sink),
+    }
 }
 
+/// The safety-distance term of one obstacle mode from the clearance to it.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-pub fn add(
-    step: &Step,
-    entries: &[ObstacleEntry],
-    near: &[u32],
-    w: &BehaviourWorld,
-    p: &CostParams,
-    discs: &Discs,
-    swept: Swept,
-    acc: &mut impl Sink,
+fn distance<T: Real>(
+    st: &StepState<T>,
+    (class, probability, safety): (CostClass, f64, f64),
+    (clear, g): (T, [T; 3]),
+    sink: &mut impl Sink<T>,
 ) {
+    let (v2, dv) = viol2(c::<T>(safety) - clear);
+    if v2.val() > 0.0 {
+        let (v, dvpos) = positive(st.motion.v);
+        // ∂/∂clear of p·v·(safety − clear)² is −p·v·dv.
+        let k = v * (-dv) * probability;
+        sink.add(
+            class.distance(),
+            v * v2 * probability,
+            &[(feat::V, v2 * (probability * dvpos)), (feat::X, k * g[0]), (feat::Y, k * g[1]), (feat::TH, k * g[2])],
+        );
+    }
+}
+
+/// [`OverlapForm::Indicator`] and the safety distance over the entries `near`.
+#[inline(always)]
+fn indicator<T: Real>(cx: &Context, st: &StepState<T>, near: &[u32], since: Option<Pose>, sink: &mut impl Sink<T>) {
+    let (w, p, discs) = (cx.world, cx.params, cx.discs);
+    let now = Pose { x: st.x.val(), y: st.y.val(), cos: st.cos.val(), sin: st.sin.val() };
+    let (s, d) = (st.s.val(), st.d.val());
     // Half extent of the SDV's circles across the path at this step, and how far any point of
     // them moved since the previous step.
-    let rel_sin = (step.sin * step.path_cos - step.cos * step.path_sin).abs();
-    let reach_e = discs.offsets[discs.count - 1].abs();
-    let ego_lat = reach_e * rel_sin + discs.radius;
-    let disc_reach = reach_e + discs.radius;
-    let swept = swept == Swept::Yes;
-    let ego_sweep = if swept {
-        let (mx, my) = (step.x - step.prev_x, step.y - step.prev_y);
-        (mx * mx + my * my).sqrt() + reach_e * (step.sin * step.prev_cos - step.cos * step.prev_sin).abs()
-    } else {
-        0.0
-    };
+    let reach_e = discs.centre_reach();
+    let ego_lat = reach_e * st.rel_sin.val().abs() + discs.radius;
+    let disc_reach = discs.reach();
+    let ego_sweep = since.map_or(0.0, |q| {
+        let (mx, my) = (now.x - q.x, now.y - q.y);
+        (mx * mx + my * my).sqrt() + reach_e * (now.sin * q.cos - now.cos * q.sin).abs()
+    });
+    let swept = since.is_some();
     // Past this Frenet distance ahead nothing can matter; the 4 m covers the stretch of `s`
     // against Euclidean distance off the path on curves.
     let far = disc_reach + w.max_reach + w.max_safety.max(if swept { ego_sweep + w.max_sweep } else { 0.0 }) + 4.0;
     for &ix in near {
-        let e = &entries[ix as usize];
+        let e = &w.entries[ix as usize];
         // Entries are sorted by `fs`: past this one, every later one is farther ahead.
-        if e.fs - step.s > far {
+        if e.fs - s > far {
             break;
         }
         // Neither an overlap (now or since the previous step) nor a safety-distance violation is
@@ -156,28 +250,75 @@ pub fn add(
         // the relative sweep. The signed distance to the path is 1-Lipschitz, so the lateral
         // Frenet gap is a lower bound of the Euclidean one (0.2 m covers the circle centres'
         // offset on curves).
-        let margin =
-            if swept { p.safety_distance[e.class].max(ego_sweep + e.sweep) } else { p.safety_distance[e.class] };
-        if (e.fd - step.d).abs() > ego_lat + e.lat_extent + margin + 0.2 {
+        let safety = p.safety(e.class);
+        let margin = if swept { safety.max(ego_sweep + e.sweep) } else { safety };
+        if (e.fd - d).abs() > ego_lat + e.lat_extent + margin + 0.2 {
             continue;
         }
         let o = w.pose(e);
-        let (dx, dy) = (o.x - step.x, o.y - step.y);
+        let (dx, dy) = (o.x - now.x, o.y - now.y);
         let r = disc_reach + o.reach + margin;
         if dx * dx + dy * dy > r * r {
             continue;
         }
-        let clear = clearance(
-            discs,
-            (step.x, step.y, step.cos, step.sin),
-            (o.x, o.y, o.cos, o.sin),
-            o.half_length,
-            o.half_width,
-        );
-        if clear < 0.0 || (swept && collides_between(step, o, discs, clear)) {
-            acc.add(OVERLAP[e.class], o.probability);
+        let cl = clearance(discs, (st.x, st.y, st.cos, st.sin), &Rect::of(o));
+        let clear = cl.0.val();
+        if clear < 0.0 || since.is_some_and(|q| collides_between(now, q, o, discs, clear)) {
+            sink.add(e.class.overlap(), c(o.probability), &[]);
         }
-        let v = step.v.max(0.0);
-        acc.add(DISTANCE[e.class], o.probability * v * viol2(p.safety_distance[e.class] - clear));
+        distance(st, (e.class, o.probability, safety), cl, sink);
     }
+}
+
+/// [`OverlapForm::SideViolation`] and the safety distance over the assigned entries.
+#[inline(always)]
+fn side_violation<T: Real>(cx: &Context, st: &StepState<T>, sides: &[Assigned], scale: f64, sink: &mut impl Sink<T>) {
+    let (w, p, discs) = (cx.world, cx.params, cx.discs);
+    let (s, d) = (st.s, st.d);
+    let ext = extents(st.rel_sin, st.rel_cos, w.ego_half_length, w.ego_half_width);
+    for a in sides {
+        let e = &w.entries[a.entry as usize];
+        let o = w.pose(e);
+        let (v, parts) = side_excess(a, e, (s, d), &ext);
+        let (v2, dv) = viol2(v);
+        if v2.val() > 0.0 {
+            let q = o.probability * scale;
+            let g = dv * q;
+            sink.add(e.class.overlap(), v2 * q, &[(parts[0].0, parts[0].1 * g), (parts[1].0, parts[1].1 * g)]);
+        }
+        // None of the circles can be within the safety distance when the centres are farther
+        // apart than both reaches and that distance.
+        let safety = p.safety(e.class);
+        let (cx_, cy_) = (st.x.val() - o.x, st.y.val() - o.y);
+        let r = discs.reach() + o.reach + safety;
+        if cx_ * cx_ + cy_ * cy_ > r * r {
+            continue;
+        }
+        let cl = clearance(discs, (st.x, st.y, st.cos, st.sin), &Rect::of(o));
+        distance(st, (e.class, o.probability, safety), cl, sink);
+    }
+}
+
+/// By how far the SDV at `(s, d)` with extents `ext` is past the side `a` keeps entry `e` on
+/// (≤ 0: on its side), with its partials over two features.
+#[inline(always)]
+fn side_excess<T: Real>(a: &Assigned, e: &ObstacleEntry, (s, d): (T, T), ext: &Extents<T>) -> (T, [(usize, T); 2]) {
+    match a.side {
+        Side::Front => ((s + ext.lon) - (e.fs - a.lon_extent), [(feat::S, c(1.0)), (feat::REL, ext.dlon)]),
+        Side::Behind => (c::<T>(e.fs + a.lon_extent) - (s - ext.lon), [(feat::S, c(-1.0)), (feat::REL, ext.dlon)]),
+        Side::Left => ((d + ext.lat) - (e.fd - e.lat_extent), [(feat::D, c(1.0)), (feat::REL, ext.dlat)]),
+        Side::Right => (c::<T>(e.fd + e.lat_extent) - (d - ext.lat), [(feat::D, c(-1.0)), (feat::REL, ext.dlat)]),
+    }
+}
+
+/// By how far the SDV at `(s, d)` with relative heading `(rel_sin, rel_cos)` is past the side
+/// `a` keeps entry `e` on, m (≤ 0: on its side): the quantity the side-violation form squares.
+pub fn side_excess_value(
+    a: &Assigned,
+    e: &ObstacleEntry,
+    (s, d): (f64, f64),
+    (rel_sin, rel_cos): (f64, f64),
+    (half_length, half_width): (f64, f64),
+) -> f64 {
+    side_excess(a, e, (s, d), &extents(rel_sin, rel_cos, half_length, half_width)).0
 }

@@ -2,17 +2,23 @@
 
 use ipc_types::SubCost::*;
 
-use super::{Sink, Step, sq, viol2};
-use crate::config::CostParams;
-use crate::world::BehaviourWorld;
+use crate::real::{Real, c, viol2};
+
+use super::{Context, Sink, StepState, extents, feat};
 
 #[inline(always)]
-pub fn add(step: &Step, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
-    acc.add(DrivingPath, sq(step.d));
+pub fn add<T: Real>(cx: &Context, st: &StepState<T>, sink: &mut impl Sink<T>) {
+    let (w, p) = (cx.world, cx.params);
+    let d = st.d;
+    sink.add(DrivingPath, d * d, &[(feat::D, d * 2.0)]);
     // The footprint's lateral half extent, from its heading relative to the path.
-    let rel_sin = (step.sin * step.path_cos - step.cos * step.path_sin).abs();
-    let rel_cos = (step.cos * step.path_cos + step.sin * step.path_sin).abs();
-    let half = w.ego_half_width * rel_cos + w.ego_half_length * rel_sin;
-    acc.add(LaneBoundaryLeft, viol2(step.d + half - (w.corridor_left - p.lane_boundary_margin)));
-    acc.add(LaneBoundaryRight, viol2((w.corridor_right + p.lane_boundary_margin) - (step.d - half)));
+    let ext = extents(st.rel_sin, st.rel_cos, w.ego_half_length, w.ego_half_width);
+    let (v2, dv) = viol2(d + ext.lat - (w.corridor_left - p.lane_boundary_margin));
+    if v2.val() > 0.0 {
+        sink.add(LaneBoundaryLeft, v2, &[(feat::D, dv), (feat::REL, dv * ext.dlat)]);
+    }
+    let (v2, dv) = viol2(c::<T>(w.corridor_right + p.lane_boundary_margin) - (d - ext.lat));
+    if v2.val() > 0.0 {
+        sink.add(LaneBoundaryRight, v2, &[(feat::D, -dv), (feat::REL, dv * ext.dlat)]);
+    }
 }

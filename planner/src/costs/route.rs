@@ -3,16 +3,20 @@
 
 use ipc_types::SubCost::*;
 
-use super::{Sink, Step, viol2};
-use crate::config::CostParams;
-use crate::world::{BehaviourWorld, LaneView};
+use crate::real::{Real, c, viol2};
+use crate::world::LaneView;
 
-/// `lane` is the lane the SDV occupies at this step ([`BehaviourWorld::occupied`]).
+use super::{Context, Sink, StepState, feat};
+
+/// `lane` is the lane the SDV occupies at this step ([`BehaviourWorld::occupied`](crate::world::BehaviourWorld::occupied)).
 #[inline(always)]
-pub fn add(step: &Step, lane: &LaneView, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
-    acc.add(RouteLaneChanges, lane.route_changes);
+pub fn add<T: Real>(cx: &Context, st: &StepState<T>, lane: &LaneView, sink: &mut impl Sink<T>) {
+    sink.add(RouteLaneChanges, c(lane.route_changes), &[]);
     if let Some(end) = lane.end_s {
-        let remaining = end - (step.s + w.ego_half_length);
-        acc.add(RouteLaneEnd, viol2(p.lane_end_threshold - remaining));
+        let remaining = c::<T>(end) - (st.s + cx.world.ego_half_length);
+        let (v2, dv) = viol2(c::<T>(cx.params.lane_end_threshold) - remaining);
+        if v2.val() > 0.0 {
+            sink.add(RouteLaneEnd, v2, &[(feat::S, dv)]);
+        }
     }
 }

@@ -2,9 +2,10 @@
 
 use ipc_types::SubCost::*;
 
-use super::{Sink, Step, viol2};
-use crate::config::CostParams;
-use crate::world::{BehaviourWorld, LaneView};
+use crate::real::{Real, c, viol2};
+use crate::world::LaneView;
+
+use super::{Context, Sink, StepState, feat};
 
 /// How much more a m/s of reversing costs than a m/s over the limit: the stages plan forward
 /// motion, and the trajectory stage must not creep backwards at a stop.
@@ -12,26 +13,39 @@ pub const REVERSING: f64 = 1e4;
 
 /// Speed limit and cost-to-go in `lane`, the lane the SDV occupies at this step.
 #[inline(always)]
-pub fn add(step: &Step, lane: &LaneView, w: &BehaviourWorld, p: &CostParams, acc: &mut impl Sink) {
-    let front = step.s + w.ego_half_length;
-    let mut limit_here = lane.zones.first().map_or(f64::INFINITY, |z| z.1);
-    let mut worst: f64 = 0.0;
+pub fn add<T: Real>(cx: &Context, st: &StepState<T>, lane: &LaneView, sink: &mut impl Sink<T>) {
+    let (s, v) = (st.s, st.motion.v);
+    let front = s + cx.world.ego_half_length;
+    // The zone needing the hardest braking: its excess over the comfortable deceleration, and
+    // the partials of the needed deceleration over v and s.
+    let mut worst: Option<(T, T, T)> = None;
     for &(s0, limit) in &lane.zones {
-        if step.s >= s0 {
-            limit_here = limit;
-        }
-        let gap = s0 - front;
-        if gap > 0.0 && limit < step.v {
-            let needed = (step.v * step.v - limit * limit) / (2.0 * gap);
-            worst = worst.max(needed - p.cost_to_go_deceleration);
+        let gap = c::<T>(s0) - front;
+        if gap.val() > 0.0 && limit < v.val() {
+            let needed = (v * v - limit * limit) / (gap * 2.0);
+            let excess = needed - cx.params.cost_to_go_deceleration;
+            if excess.val() > worst.map_or(0.0, |w| w.0.val()) {
+                // ∂needed/∂v = v/gap, ∂needed/∂s = needed/gap (the gap shrinks as s grows).
+                worst = Some((excess, v / gap, needed / gap));
+            }
         }
     }
-    acc.add(SpeedLimit, viol2(step.v - limit_here) + REVERSING * viol2(-step.v));
-    acc.add(CostToGo, viol2(worst));
+    // Bounded to [0, limit]: reversing is a violation too. No zone: no limit (v − ∞ < 0).
+    let (v2, dv) = viol2(v - lane.limit_at(s.val()));
+    let (r2, dr) = viol2(-v);
+    if v2.val() > 0.0 || r2.val() > 0.0 {
+        sink.add(SpeedLimit, v2 + r2 * REVERSING, &[(feat::V, dv - dr * REVERSING)]);
+    }
+    if let Some((excess, dn_dv, dn_ds)) = worst {
+        let (v2, dv) = viol2(excess);
+        sink.add(CostToGo, v2, &[(feat::V, dv * dn_dv), (feat::S, dv * dn_ds)]);
+    }
 }
 
-/// Progress along the path over the step, negated; as a rate so that `× dt` gives metres.
+/// Progress along the path over the step, negated (a reward); as a rate, so that `× dt` gives
+/// metres.
 #[inline(always)]
-pub fn progress(s: f64, s_prev: f64, dt: f64) -> f64 {
-    -(s - s_prev) / dt
+pub fn progress<T: Real>(s: T, s_prev: T, dt: f64, sink: &mut impl Sink<T>) {
+    let inv = 1.0 / dt;
+    sink.add(Progress, (s_prev - s) * inv, &[(feat::S, c(-inv)), (feat::SP, c(inv))]);
 }

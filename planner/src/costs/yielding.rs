@@ -1,17 +1,22 @@
 //! Yield family (paper III-D): stopping points before crosswalks with pedestrians, crossing
 //! vehicles' conflict zones, stop-sign lines and red signals. Each is the squared longitudinal
 //! violation of the point by the SDV's front, weighted by the probability of the prediction mode
-//! that makes it active at that step. It depends only on the longitudinal profile.
+//! that makes it active at that step. It depends only on the arc length `s`.
 
-use super::{Sink, viol2};
+use crate::real::{Real, viol2};
 use crate::world::{BehaviourWorld, mask_get};
 
+use super::{Sink, feat};
+
 #[inline(always)]
-pub fn add(i: usize, s: f64, w: &BehaviourWorld, acc: &mut impl Sink) {
+pub fn add<T: Real>(w: &BehaviourWorld, i: usize, s: T, sink: &mut impl Sink<T>) {
     let front = s + w.ego_half_length;
     for y in &w.yields {
         if mask_get(&y.active, i) {
-            acc.add(y.kind, y.probability * viol2(front - y.s_stop));
+            let (v2, dv) = viol2(front - y.s_stop);
+            if v2.val() > 0.0 {
+                sink.add(y.kind, v2 * y.probability, &[(feat::S, dv * y.probability)]);
+            }
         }
     }
 }

@@ -14,9 +14,10 @@
 use ipc_types::{NUM_SUB_COSTS, NUM_TIME_BUCKETS};
 
 use super::dynamics::{NQ, StepJacobian, TH, step_trig};
-use super::frenet::Projection;
-use super::objective::{PerSubCost, Problem, Weighted, feat};
-use super::real::{Dual64, Real, c, lift};
+use super::objective::{PerSubCost, Problem, Weighted};
+use crate::costs::feat;
+use crate::frenet::Projection;
+use crate::real::{Dual64, Real, c, lift};
 use crate::weights::{TENSOR_LEN, WeightLayout};
 
 pub type Controls<T> = [T; 2];

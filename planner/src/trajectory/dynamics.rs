@@ -9,34 +9,17 @@
 
 use ipc_types::EgoState;
 
-use super::real::{Real, c, small_sin_cos};
+use crate::real::{Real, c, small_sin_cos};
+pub use crate::state::{A, K, KD, State, TH, V, X, Y, ego_of, state_of};
 
-/// `[x, y, θ, κ, v, a, κ̇]`.
-pub type State = [f64; 7];
 /// `[jerk, wrench]`: the time derivatives of acceleration and of curvature rate.
 pub type Control = [f64; 2];
-
-pub fn state_of(e: &EgoState) -> State {
-    e.as_array()
-}
-
-pub fn ego_of(s: &State) -> EgoState {
-    EgoState { x: s[0], y: s[1], theta: s[2], kappa: s[3], v: s[4], a: s[5], kappa_dot: s[6] }
-}
 
 /// Nodes and weights of 3-point Gauss–Legendre quadrature on [0, 1]: exact for degree 5, so
 /// over a 0.1 s step its error in `∫ v cos θ` is ~dt⁷·v·θ̇⁶/2·10⁶, far below a micrometre.
 const GL_NODES: [f64; 3] = [0.112_701_665_379_258_3, 0.5, 0.887_298_334_620_741_7];
 const GL_WEIGHTS: [f64; 3] = [5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0];
 
-/// Indices of the state components.
-pub const X: usize = 0;
-pub const Y: usize = 1;
-pub const TH: usize = 2;
-pub const K: usize = 3;
-pub const V: usize = 4;
-pub const A: usize = 5;
-pub const KD: usize = 6;
 /// Columns of a step's Jacobian: the previous state's 7 components, then jerk and wrench.
 pub const NQ: usize = 9;
 /// `∂τ_t / ∂(τ_{t−1}, u_t)`, rows by state component.

@@ -11,9 +11,10 @@ use ipc_types::NUM_SUB_COSTS;
 
 use super::adjoint::StageCost;
 use super::dynamics::{State, TH, X, Y};
-use super::frenet::Projection;
-use super::objective::{Chain, Problem, Weighted, dynamics_terms, feat};
-use super::real::{Real, c};
+use super::objective::{Chain, Problem, Weighted};
+use crate::costs::{self, Motion, feat};
+use crate::frenet::Projection;
+use crate::real::{Real, c};
 
 pub struct Fit<'a, 'p> {
     pub problem: &'a Problem<'p>,
@@ -50,7 +51,7 @@ impl StageCost for Fit<'_, '_> {
             *o = v * self.lambda_dynamics;
         }
         let mut sink = Weighted { w: &w, value: zero, feat: [zero; feat::COUNT] };
-        dynamics_terms(self.problem.costs, self.problem.dt, xp, x, &mut sink);
+        costs::dynamics::add(self.problem.costs, self.problem.dt, &Motion::of(xp, x), &mut sink);
         let (gp, mut g) = Chain::states_only(xp).apply(&sink.feat);
         let (ex, ey) = (x[X] - t[X], x[Y] - t[Y]);
         let (sn, cs) = x[TH].sin_cos();

@@ -10,11 +10,9 @@
 pub mod adjoint;
 pub mod dynamics;
 pub mod fit;
-pub mod frenet;
 pub mod lbfgs;
 pub mod objective;
 pub mod precond;
-pub mod real;
 pub mod refine;
 
 pub use refine::{RefineConfig, TrajectoryMetrics, TrajectoryPlan, refine};

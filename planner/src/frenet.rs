@@ -5,8 +5,8 @@
 //! the closed form around it then carries every derivative exactly, to any order, whatever the
 //! scalar type.
 
-use super::real::{Real, c, small_sin_cos};
 use crate::path::ReferencePath;
+use crate::real::{Real, c, small_sin_cos};
 
 /// A point's Frenet coordinates and what the costs need with them.
 #[derive(Debug, Clone, Copy)]
@@ -79,7 +79,7 @@ pub fn project<T: Real>(path: &ReferencePath, x: T, y: T, hint: f64) -> Projecti
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::trajectory::real::Dual64;
+    use crate::real::Dual64;
     use ipc_types::Point2;
 
     fn curved() -> ReferencePath {

@@ -1,0 +1,356 @@
+//! The behaviour planner (paper Section IV-A): sample stitched-polynomial candidates for every
+//! allowed behaviour, map them to Cartesian states with Γ⁻¹, prune infeasible ones, cost each
+//! with all 30 sub-costs per time bucket, and take the argmin of `wᵀc`.
+//!
+//! Data flows one way: snapshot → [`Prepared`] (paths, per-behaviour worlds, longitudinal and
+//! lateral profiles as struct-of-arrays: [`profiles`]; per-step obstacle pools: [`pools`]) →
+//! per-candidate cost tensors ([`evaluate`], after [`screen`]ing) → argmin ([`search`]) →
+//! trajectory → wire form ([`wire`]).
+
+mod evaluate;
+pub mod pools;
+pub mod profiles;
+mod screen;
+mod search;
+mod wire;
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use ipc_types::{Behaviour, EgoState, NUM_SUB_COSTS, PlanStatus, Snapshot, SnapshotError, StageTimings, SubCost};
+use rayon::prelude::*;
+
+pub use pools::{Near, Pools};
+pub use profiles::{LatParams, LatProfiles, LonParams, LonProfiles};
+
+use crate::config::{ConfigError, PlannerConfig, PruneMode};
+use crate::costs::{self, Discs};
+use crate::path::PathError;
+use crate::weights::{TENSOR_LEN, Weights};
+use crate::world::{self, BehaviourWorld, Coverage, ObstaclePoses, ProjectionCut};
+use evaluate::Costing;
+use profiles::{lateral_profiles, longitudinal_profiles, longitudinal_rows};
+
+/// Why a snapshot could not be planned in.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    #[error("invalid snapshot: {0}")]
+    InvalidSnapshot(#[from] SnapshotError),
+    #[error("lane {lane} cannot be a reference path: {source}")]
+    ReferencePath { lane: usize, source: PathError },
+    #[error("the sampling grid produced no candidates")]
+    NoCandidates,
+}
+
+/// Which obstacle entries a prepared snapshot keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ObstacleScope {
+    /// Those within reach of some candidate, with [`world::COVERAGE_SLACK_S`] and
+    /// [`world::COVERAGE_SLACK_V`] to spare: exact for every candidate and for trajectories near
+    /// them (refinements); [`Prepared::cost_states`] refuses others.
+    #[default]
+    Candidates,
+    /// All of them: for costing any trajectory (a human's, say), at some cost in time.
+    All,
+}
+
+/// Why [`Prepared::cost_states`] could not cost a trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum CostStatesError {
+    #[error("behaviour {0:?} is not allowed in this snapshot")]
+    NotAllowed(Behaviour),
+    #[error("step {step} is outside the obstacle coverage (prepare with ObstacleScope::All)")]
+    OutsideCoverage { step: usize },
+}
+/// One allowed behaviour, ready for costing.
+#[derive(Debug, Clone)]
+pub struct BehaviourSet {
+    pub world: BehaviourWorld,
+    pub lon: LonProfiles,
+    pub lat: LatProfiles,
+    pub pools: Pools,
+}
+
+impl BehaviourSet {
+    pub fn candidates(&self) -> usize {
+        self.lon.len() * self.lat.params.len()
+    }
+}
+
+/// A candidate: behaviour, longitudinal profile, lateral profile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct CandidateId {
+    pub behaviour: Behaviour,
+    pub lon: u32,
+    pub lat: u32,
+}
+
+/// A snapshot prepared for costing: everything that does not depend on the weights.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub sets: Vec<BehaviourSet>,
+    pub ego: EgoState,
+    pub sequence: u64,
+    discs: Discs,
+    cfg: PlannerConfig,
+    prepare_us: f64,
+}
+
+/// The chosen candidate of the behaviour stage.
+#[derive(Debug, Clone)]
+pub struct BehaviourPlan {
+    pub id: CandidateId,
+    pub total: f64,
+    pub tensor: Box<[f64; TENSOR_LEN]>,
+    pub sub_costs: [f64; NUM_SUB_COSTS],
+    /// States at 0.1 s from now (state 0 is the SDV's current state).
+    pub trajectory: Vec<EgoState>,
+    pub status: PlanStatus,
+    pub candidates: usize,
+    pub lon_feasible: usize,
+    pub timings: StageTimings,
+}
+
+/// All candidates' cost tensors, for learning (top-K loss-augmented inference needs them all).
+#[derive(Debug, Clone)]
+pub struct CandidateCosts {
+    pub ids: Vec<CandidateId>,
+    /// `ids.len() × TENSOR_LEN`, each `[bucket][sub-cost]` (see [`crate::weights::tensor_index`]).
+    pub tensors: Vec<f64>,
+    pub feasible: Vec<bool>,
+}
+
+impl CandidateCosts {
+    /// Candidate `i`'s tensor (`i < ids.len()`).
+    pub fn tensor(&self, i: usize) -> &[f64; TENSOR_LEN] {
+        &self.tensors.as_chunks::<TENSOR_LEN>().0[i]
+    }
+}
+
+/// The behaviour planner. Holds only its configuration: no state survives a call.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    cfg: PlannerConfig,
+}
+
+impl Planner {
+    pub fn new(cfg: PlannerConfig) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        Ok(Planner { cfg })
+    }
+
+    pub fn config(&self) -> &PlannerConfig {
+        &self.cfg
+    }
+
+    /// Validates the snapshot and builds everything the costing needs, with the obstacle
+    /// entries that the candidates can reach ([`ObstacleScope::Candidates`]).
+    pub fn prepare(&self, snap: &Snapshot) -> Result<Prepared, PlanError> {
+        self.prepare_with(snap, ObstacleScope::Candidates)
+    }
+
+    /// As [`Self::prepare`], with the obstacle entries of `scope`.
+    pub fn prepare_with(&self, snap: &Snapshot, scope: ObstacleScope) -> Result<Prepared, PlanError> {
+        let t0 = Instant::now();
+        snap.validate()?;
+        let cfg = &self.cfg;
+        // In phases, each parallel over everything of its kind (the behaviours' tails being
+        // short), so that two threads share three behaviours evenly: the lanes' paths with the
+        // obstacles' poses; every behaviour's longitudinal profiles, which fix its coverage;
+        // every (behaviour, obstacle) projection, leaving out what the coverage cannot use;
+        // then each behaviour's merge, stopping points and pools.
+        let (paths, poses) =
+            rayon::join(|| world::lane_paths(snap, cfg), || Arc::new(ObstaclePoses::of(snap, cfg.steps())));
+        let ego_lane = snap.ego_lane as usize;
+        let path_of = |lane: usize| match &paths[lane] {
+            Ok(p) => Ok(p),
+            Err(e) => Err(PlanError::ReferencePath { lane, source: e.clone() }),
+        };
+        let origin = path_of(ego_lane)?;
+        let mut worlds = Vec::new();
+        for &b in Behaviour::ALL {
+            if let Some(t) = world::target_lane(snap, b) {
+                worlds.push(world::frame(snap, cfg, b, (t, path_of(t)?), origin, poses.clone()));
+            }
+        }
+        let discs = Discs::cover(snap.ego_length, snap.ego_width, cfg.costs.ego_circles);
+        let obstacles = poses.tracks.len();
+        let jobs: Vec<(usize, usize)> =
+            (0..worlds.len()).flat_map(|wi| (0..obstacles).map(move |oi| (wi, oi))).collect();
+        let lons: Vec<LonProfiles> = worlds.par_iter().map(|w| longitudinal_profiles(w, cfg)).collect();
+        let (coverages, cuts): (Vec<Coverage>, Vec<ProjectionCut>) = worlds
+            .iter()
+            .zip(&lons)
+            .map(|(w, lon)| match scope {
+                ObstacleScope::Candidates => (lon.band.clone(), ProjectionCut::new(w, cfg, &lon.band)),
+                ObstacleScope::All => (Coverage::everything(cfg.steps()), ProjectionCut::none(cfg.steps())),
+            })
+            .unzip();
+        let projected: Vec<world::Projected> =
+            jobs.par_iter().map(|&(wi, oi)| world::project(&worlds[wi], cfg, oi, &cuts[wi])).collect();
+        let mut projected = projected.into_iter();
+        let per_world: Vec<Vec<world::Projected>> =
+            (0..worlds.len()).map(|_| projected.by_ref().take(obstacles).collect()).collect();
+        worlds.par_iter_mut().zip(coverages).zip(per_world.into_par_iter().zip(&cuts)).for_each(
+            |((w, coverage), (projected, cut))| {
+                world::populate(w, snap, cfg, projected, coverage, cut);
+            },
+        );
+        // Rows and pools of every behaviour as six tasks rather than three: three behaviours'
+        // tails on two threads would leave one idle.
+        let (rows, tails): (Vec<_>, Vec<_>) = rayon::join(
+            || worlds.par_iter().zip(&lons).map(|(w, lon)| longitudinal_rows(w, cfg, lon)).collect(),
+            || {
+                worlds
+                    .par_iter()
+                    .zip(&lons)
+                    .map(|(w, lon)| {
+                        let lat = lateral_profiles(w, cfg);
+                        let pools = Pools::build(w, lon, &lat, cfg, &discs);
+                        (lat, pools)
+                    })
+                    .collect()
+            },
+        );
+        let sets: Vec<BehaviourSet> = worlds
+            .into_iter()
+            .zip(lons)
+            .zip(rows.into_iter().zip(tails))
+            .map(|((world, mut lon), (base, (lat, pools)))| {
+                lon.base = base;
+                BehaviourSet { world, lon, lat, pools }
+            })
+            .collect();
+        if sets.iter().all(|s| s.candidates() == 0) {
+            return Err(PlanError::NoCandidates);
+        }
+        Ok(Prepared {
+            sets,
+            ego: snap.ego,
+            sequence: snap.sequence,
+            discs,
+            cfg: cfg.clone(),
+            prepare_us: t0.elapsed().as_secs_f64() * 1e6,
+        })
+    }
+
+    /// Prepares the snapshot and returns the argmin candidate with its trajectory.
+    pub fn plan(&self, snap: &Snapshot, weights: &Weights) -> Result<BehaviourPlan, PlanError> {
+        self.prepare(snap)?.argmin(weights)
+    }
+}
+
+impl Prepared {
+    pub fn candidates(&self) -> usize {
+        self.sets.iter().map(BehaviourSet::candidates).sum()
+    }
+
+    pub fn set(&self, b: Behaviour) -> Option<&BehaviourSet> {
+        self.sets.iter().find(|s| s.world.behaviour == b)
+    }
+
+    /// The argmin of `wᵀc` over every candidate of every allowed behaviour; ties go to the
+    /// lowest [`CandidateId`], so the answer does not depend on the number of threads.
+    pub fn argmin(&self, weights: &Weights) -> Result<BehaviourPlan, PlanError> {
+        let t0 = Instant::now();
+        let mut best = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true);
+        let mut status = PlanStatus::Ok;
+        if best.is_none() {
+            // Nothing feasible: return the least-cost candidate anyway and say so. The bounds
+            // hold whatever the feasibility, and this is when a deadline matters most.
+            best = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false);
+            status = PlanStatus::NoFeasibleCandidate;
+        }
+        let (_, id) = best.ok_or(PlanError::NoCandidates)?;
+        let mut tensor = Box::new([0.0; TENSOR_LEN]);
+        let mut trajectory = Vec::with_capacity(self.cfg.steps() + 1);
+        self.evaluate_id(id, &mut tensor, Some(&mut trajectory));
+        let total = weights.dot(id.behaviour.index(), &tensor);
+        let sub_costs = costs::sum_over_time(&tensor);
+        if status == PlanStatus::Ok
+            && (sub_costs[SubCost::OverlapVehicle.index()]
+                + sub_costs[SubCost::OverlapPedestrian.index()]
+                + sub_costs[SubCost::OverlapCyclist.index()])
+                > 0.0
+        {
+            status = PlanStatus::Colliding;
+        }
+        let behaviour_us = t0.elapsed().as_secs_f64() * 1e6;
+        Ok(BehaviourPlan {
+            id,
+            total,
+            tensor,
+            sub_costs,
+            trajectory,
+            status,
+            candidates: self.candidates(),
+            lon_feasible: self
+                .sets
+                .iter()
+                .map(|s| s.lon.feasible.iter().filter(|f| **f).count() * s.lat.params.len())
+                .sum(),
+            timings: StageTimings {
+                prepare_us: self.prepare_us,
+                behaviour_us,
+                trajectory_us: 0.0,
+                total_us: self.prepare_us + behaviour_us,
+            },
+        })
+    }
+
+    /// Every candidate's cost tensor (no pruning, no bounds).
+    pub fn all_costs(&self) -> CandidateCosts {
+        let mut ids = Vec::with_capacity(self.candidates());
+        for set in &self.sets {
+            for li in 0..set.lon.len() {
+                for lj in 0..set.lat.params.len() {
+                    ids.push(CandidateId { behaviour: set.world.behaviour, lon: li as u32, lat: lj as u32 });
+                }
+            }
+        }
+        let mut tensors = vec![0.0; ids.len() * TENSOR_LEN];
+        let feasible: Vec<bool> = tensors
+            .par_chunks_mut(TENSOR_LEN)
+            .zip(ids.par_iter())
+            .map(|(chunk, id)| {
+                let mut t = [0.0; TENSOR_LEN];
+                let ok = self.evaluate_id(*id, &mut t, None);
+                chunk.copy_from_slice(&t);
+                ok
+            })
+            .collect();
+        CandidateCosts { ids, tensors, feasible }
+    }
+
+    /// Re-evaluates one candidate fully; returns whether it is feasible.
+    pub fn evaluate_id(
+        &self,
+        id: CandidateId,
+        tensor: &mut [f64; TENSOR_LEN],
+        out: Option<&mut Vec<EgoState>>,
+    ) -> bool {
+        let Some(set) = self.set(id.behaviour) else { return false };
+        let mut near = Near::default();
+        near.reset(set, id.lon as usize);
+        let cx = Costing { set, cfg: &self.cfg, discs: &self.discs, ego: &self.ego, prune: PruneMode::CostAll };
+        evaluate::evaluate(&cx, (id.lon as usize, id.lat as usize), &mut near, tensor, None, out).feasible
+    }
+
+    /// The SDV's footprint circles.
+    pub fn discs(&self) -> &Discs {
+        &self.discs
+    }
+
+    /// The configuration it was prepared with.
+    pub fn config(&self) -> &PlannerConfig {
+        &self.cfg
+    }
+
+    /// The trajectory of any candidate (for drawing them all).
+    pub fn trajectory(&self, id: CandidateId) -> Vec<EgoState> {
+        let mut out = Vec::with_capacity(self.cfg.steps() + 1);
+        let mut t = [0.0; TENSOR_LEN];
+        self.evaluate_id(id, &mut t, Some(&mut out));
+        out
+    }
+}

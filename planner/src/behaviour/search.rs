@@ -1,0 +1,174 @@
+//! The argmin: best-first ordering of the longitudinal profiles, a shared cursor over them, and
+//! branch and bound on lower bounds of the candidates' totals.
+
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+
+use ipc_types::SubCost;
+use rayon::prelude::*;
+
+use crate::config::{PlannerConfig, PruneMode};
+use crate::real::viol2;
+use crate::weights::{TENSOR_LEN, Weights, tensor_index};
+
+use super::evaluate::{Costing, evaluate};
+use super::profiles::LON_ONLY;
+use super::screen::{Killers, partial_cost, screen};
+use super::{BehaviourSet, CandidateId, Near, Prepared};
+
+/// f64 → u64 preserving order, for a lock-free shared minimum.
+fn ordered(f: f64) -> u64 {
+    let b = f.to_bits();
+    if b >> 63 == 0 { b | (1 << 63) } else { !b }
+}
+
+fn unordered(u: u64) -> f64 {
+    if u >> 63 == 1 { f64::from_bits(u & !(1 << 63)) } else { f64::from_bits(!u) }
+}
+
+/// Whether a lower bound on a candidate's total rules it out against the best total so far.
+/// The bounds are sums in other orders than the total's, so a candidate that ties the best
+/// (two profiles can cost the same to the bit) may see its bound a few ulps above it: the
+/// slack keeps ties costed, so the lowest id wins whichever thread found the other first.
+#[inline]
+pub(super) fn exceeds_best(bound: f64, best: &AtomicU64) -> bool {
+    let best = unordered(best.load(Ordering::Relaxed));
+    bound > best + 1e-9 * best.abs().max(bound.abs()).max(1.0)
+}
+
+/// Steps between the states the ordering estimate looks at.
+const ESTIMATE_STRIDE: usize = 10;
+
+impl Prepared {
+    /// Lowest-cost feasible (or, with `require_feasible = false`, any) candidate, costing under
+    /// `prune` (the fallback for when nothing is feasible costs everything).
+    pub(super) fn search(
+        &self,
+        weights: &Weights,
+        prune: PruneMode,
+        bound: bool,
+        require_feasible: bool,
+    ) -> Option<(f64, CandidateId)> {
+        // Phase 1, per longitudinal profile: its near-obstacle lists, and an estimate of its best
+        // candidate (the longitudinal-only part plus every 10th step of the lateral profile that
+        // goes straight back to the path). Phase 2 costs candidates in that order, so a good total
+        // is found early and the bounds bite; the order changes the time, never the answer.
+        let costing =
+            |si: usize| Costing { set: &self.sets[si], cfg: &self.cfg, discs: &self.discs, ego: &self.ego, prune };
+        let mut keys: Vec<(usize, usize)> = Vec::new();
+        for (si, set) in self.sets.iter().enumerate() {
+            for li in 0..set.lon.len() {
+                if prune == PruneMode::Skip && !set.lon.feasible[li] {
+                    continue;
+                }
+                keys.push((si, li));
+            }
+        }
+        let mut tasks: Vec<(f64, usize, usize)> = if bound {
+            keys.par_iter()
+                .map_init(Near::default, |near, &(si, li)| {
+                    let set = &self.sets[si];
+                    let wb = weights.behaviour(set.world.behaviour.index());
+                    near.reset(set, li);
+                    let n = set.lon.stride - 1;
+                    let lj = set.lat.straight;
+                    let coarse = (ESTIMATE_STRIDE..=n).step_by(ESTIMATE_STRIDE);
+                    let est = partial_cost(&costing(si), (li, lj), near, wb, coarse, None, None)
+                        .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
+                        + lon_estimate(set, li, wb, &self.cfg);
+                    (est, si, li)
+                })
+                .collect()
+        } else {
+            // No bound: the order does not matter.
+            keys.iter().map(|&(si, li)| (0.0, si, li)).collect()
+        };
+        tasks.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let best_bits = AtomicU64::new(ordered(f64::INFINITY));
+        // Workers take tasks strictly in order from a shared cursor (rather than splitting the
+        // list), so no thread spends its time on the worst profiles while the best total is
+        // still unknown. Which thread costs what varies; the minimum does not.
+        let cursor = AtomicUsize::new(0);
+        let workers = rayon::current_num_threads().max(1);
+        let run_task = |tensor: &mut [f64; TENSOR_LEN],
+                        near: &mut Near,
+                        killers: &mut Killers,
+                        &(_, si, li): &(f64, usize, usize)| {
+            let set = &self.sets[si];
+            let b = set.world.behaviour;
+            let wb = weights.behaviour(b.index());
+            let lon_cost = lon_only_cost(set, li, wb);
+            // The longitudinal part alone already loses: no lateral profile can win.
+            if bound && exceeds_best(lon_cost, &best_bits) {
+                return None;
+            }
+            near.reset(set, li);
+            let cx = costing(si);
+            let mut local: Option<(f64, CandidateId)> = None;
+            for lj in 0..set.lat.params.len() {
+                if bound && !screen(&cx, (li, lj), near, wb, (lon_cost, &best_bits), killers) {
+                    continue;
+                }
+                let bnd = bound.then_some((wb, &best_bits, lon_cost));
+                let o = evaluate(&cx, (li, lj), near, tensor, bnd, None);
+                if !o.finished || (require_feasible && !o.feasible) {
+                    continue;
+                }
+                let total: f64 = wb.iter().zip(tensor.iter()).map(|(w, c)| w * c).sum();
+                let id = CandidateId { behaviour: b, lon: li as u32, lat: lj as u32 };
+                if local.is_none_or(|(bt, bid)| total < bt || (total == bt && id < bid)) {
+                    local = Some((total, id));
+                }
+                best_bits.fetch_min(ordered(total), Ordering::Relaxed);
+            }
+            local
+        };
+        let better = |a: Option<(f64, CandidateId)>, b: Option<(f64, CandidateId)>| match (a, b) {
+            (None, x) | (x, None) => x,
+            (Some(x), Some(y)) => Some(if y.0 < x.0 || (y.0 == x.0 && y.1 < x.1) { y } else { x }),
+        };
+        (0..workers)
+            .into_par_iter()
+            .with_max_len(1)
+            .map(|_| {
+                let mut tensor = Box::new([0.0; TENSOR_LEN]);
+                let mut near = Near::default();
+                let mut killers = Killers::default();
+                let mut best: Option<(f64, CandidateId)> = None;
+                loop {
+                    let i = cursor.fetch_add(1, Ordering::Relaxed);
+                    let Some(task) = tasks.get(i) else { break };
+                    best = better(best, run_task(&mut tensor, &mut near, &mut killers, task));
+                }
+                best
+            })
+            .reduce(|| None, better)
+    }
+}
+
+/// The weighted longitudinal-only part of a profile's cost, over the whole horizon. Every other
+/// sub-cost is ≥ 0 and every weight ≥ 0, so this plus the other sub-costs of the buckets costed
+/// so far is a lower bound on the candidate's total.
+fn lon_only_cost(set: &BehaviourSet, li: usize, wb: &[f64]) -> f64 {
+    let base = &set.lon.base[li];
+    let mut v = 0.0;
+    for (r, k) in LON_ONLY.iter().enumerate() {
+        for (t, c) in base[r].iter().enumerate() {
+            v += wb[tensor_index(k.index(), t)] * c;
+        }
+    }
+    v
+}
+
+/// A cheap longitudinal-only cost estimate for ordering.
+fn lon_estimate(set: &BehaviourSet, li: usize, wb: &[f64], cfg: &PlannerConfig) -> f64 {
+    let base = lon_only_cost(set, li, wb);
+    let st = set.lon.stride;
+    let w_acc = wb[tensor_index(SubCost::Acceleration.index(), 0)];
+    let w_lim = wb[tensor_index(SubCost::SpeedLimit.index(), 0)];
+    let mut extra = 0.0;
+    for k in 1..st {
+        let (v, a, s) = (set.lon.v[li * st + k], set.lon.a[li * st + k], set.lon.s[li * st + k]);
+        extra += (w_acc * a * a + w_lim * viol2(v - set.world.origin.limit_at(s)).0) * cfg.dt;
+    }
+    base + extra
+}

@@ -1,0 +1,27 @@
+//! The behaviour stage's plan in its wire form.
+
+use ipc_types::Plan;
+
+use super::BehaviourPlan;
+
+impl BehaviourPlan {
+    /// The wire form of this plan.
+    pub fn to_wire(&self, sequence: u64, weights_version: u64) -> Box<Plan> {
+        let mut p = Box::new(Plan::default());
+        p.sequence = sequence;
+        p.weights_version = weights_version;
+        p.behaviour = self.id.behaviour.code();
+        p.status = self.status as u8;
+        p.candidates_evaluated = self.candidates as u32;
+        p.candidates_feasible = self.lon_feasible as u32;
+        p.total_cost = self.total;
+        p.coarse_cost = self.total;
+        p.sub_costs = self.sub_costs;
+        for s in self.trajectory.iter().take(ipc_types::MAX_PLAN_STEPS) {
+            // Capacity is checked by `take`.
+            let _ = p.trajectory.push(*s);
+        }
+        p.timings = self.timings;
+        p
+    }
+}
