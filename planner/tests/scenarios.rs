@@ -2,6 +2,7 @@
 //! would, with zero overlap, on several seeds.
 
 use ipc_types::{Behaviour, EgoState, SubCost};
+use planner::config::CostClass;
 use planner::{BehaviourPlan, Planner, PlannerConfig, Weights};
 use scenarios::{Episode, synthetic};
 
@@ -72,8 +73,31 @@ fn cyclist_is_passed_inside_the_lane() {
 }
 
 #[test]
-fn parked_car_is_passed_in_the_next_lane() {
-    check("parked_car", |_, _| {});
+fn parked_car_is_passed_in_the_next_lane_with_the_safety_distance() {
+    let cfg = PlannerConfig::default();
+    check("parked_car", |ep, p| {
+        // The parked car: a 4.5 × 1.8 box at rest in the ego lane.
+        let car = ep.snapshot.obstacles.as_slice()[0].modes.as_slice()[0].states.as_slice()[0];
+        let (hl, hw) = (ep.snapshot.ego_length / 2.0, ep.snapshot.ego_width / 2.0);
+        let mut beside = 0;
+        for s in &p.trajectory {
+            // Alongside it (any longitudinal overlap of the two footprints), the gap across the
+            // lane between the footprints' sides must keep the vehicle safety distance.
+            if (s.x - car.x).abs() < hl + 2.25 + cfg.costs.safety(CostClass::Vehicle) {
+                beside += 1;
+                let gap = (s.y - car.y).abs() - hw - 0.9;
+                assert!(
+                    gap >= cfg.costs.safety(CostClass::Vehicle) - 0.05,
+                    "{}: {gap:.2} m beside the parked car at x {:.1}",
+                    ep.name,
+                    s.x
+                );
+            }
+        }
+        assert!(beside > 0, "{}: the plan reaches the parked car", ep.name);
+        let end = p.trajectory.last().unwrap();
+        assert!(end.x > car.x + 10.0, "{}: drives on past it, ends at x {}", ep.name, end.x);
+    });
 }
 
 #[test]
@@ -102,6 +126,39 @@ fn stops_before_the_red_light() {
         let max_front = p.trajectory.iter().map(|s| x_front(s, 2.25)).fold(f64::MIN, f64::max);
         assert!(max_front <= line, "{}: front {max_front} past line {line}", ep.name);
         assert!(p.trajectory.last().unwrap().v < 0.3, "{}: stopped", ep.name);
+    });
+}
+
+#[test]
+fn stops_at_the_stop_sign() {
+    check("stop_sign", |ep, p| {
+        let line = ep.snapshot.stop_lines.as_slice()[0].s - 30.0;
+        let max_front = p.trajectory.iter().map(|s| x_front(s, 2.25)).fold(f64::MIN, f64::max);
+        assert!(max_front <= line, "{}: front {max_front} past line {line}", ep.name);
+        assert!(p.trajectory.last().unwrap().v < 0.3, "{}: stopped", ep.name);
+    });
+}
+
+#[test]
+fn yields_to_the_crossing_vehicle() {
+    check("crossing_vehicle", |ep, p| {
+        let car = &ep.snapshot.obstacles.as_slice()[0].modes.as_slice()[0].states;
+        let x_cross = car.as_slice()[0].x;
+        let reach = 2.25f64.hypot(0.9);
+        let mut waited = false;
+        for (k, s) in p.trajectory.iter().enumerate() {
+            // While the car is within reach of the lane, the SDV's front stays short of its path.
+            let y = car.as_slice()[k].y;
+            if y > -1.75 - reach && y < 1.75 + reach {
+                waited = true;
+                let front = x_front(s, 2.25);
+                assert!(front < x_cross - reach, "{}: front {front:.1} at the crossing at step {k}", ep.name);
+            }
+        }
+        assert!(waited, "{}: the car crosses within the horizon", ep.name);
+        // Whether it drives on afterwards is the weights' trade-off, not the yield's: with the
+        // hand-set ones (jerk 10 against progress 1), the behaviour stage waits at the crossing
+        // and the refinement drives on (62 m in 10 s on seed 0).
     });
 }
 

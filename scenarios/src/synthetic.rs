@@ -3,7 +3,8 @@
 //! seed 0 is the canonical layout.
 
 use ipc_types::{
-    Behaviour, Crosswalk, EgoState, ObstacleClass, Point2, SignalState, Snapshot, SpeedZone, StopLine, TrafficSignal,
+    Behaviour, Crosswalk, EgoState, NO_SIGNAL, ObstacleClass, Point2, SignalState, Snapshot, SpeedZone, StopLine,
+    TrafficSignal,
 };
 
 use crate::road::{Road, Shape, follower, straight_mover};
@@ -13,13 +14,15 @@ const CAR: (f64, f64) = (4.5, 1.8);
 const EGO: (f64, f64) = (4.5, 1.8);
 
 /// Names of the families, in suite order.
-pub const FAMILIES: [&str; 10] = [
+pub const FAMILIES: [&str; 12] = [
     "lead_vehicle",
     "overtake_slow",
     "cyclist_nudge",
     "parked_car",
     "crosswalk_pedestrian",
     "red_light",
+    "stop_sign",
+    "crossing_vehicle",
     "dead_end",
     "speed_limit_drop",
     "curved_road",
@@ -116,6 +119,30 @@ pub fn family(name: &str, seed: u64) -> Option<Episode> {
                 ..Default::default()
             });
             let _ = s.stop_lines.push(StopLine { s: road.lane_s(0, line), lane: 0, signal: 0, ..Default::default() });
+            (s, Some(Behaviour::KeepLane))
+        }
+        "stop_sign" => {
+            let road = straight(1, 3.5);
+            let line = j(&mut rng, 40.0);
+            let mut s = base(&road, 0, j(&mut rng, 12.0), 14.0);
+            let _ = s.stop_lines.push(StopLine {
+                s: road.lane_s(0, line),
+                lane: 0,
+                signal: NO_SIGNAL,
+                ..Default::default()
+            });
+            (s, Some(Behaviour::KeepLane))
+        }
+        "crossing_vehicle" => {
+            // A car crossing the road from the right, in the lane from about 2.5 s to 3.6 s: the
+            // SDV at speed would reach the crossing then.
+            let road = straight(1, 3.5);
+            let (at, v) = (j(&mut rng, 45.0), j(&mut rng, 8.0));
+            let mut s = base(&road, 0, j(&mut rng, 12.0), 14.0);
+            push_ob(
+                &mut s,
+                straight_mover(1, ObstacleClass::Vehicle, CAR, (at, -25.0), std::f64::consts::FRAC_PI_2, v),
+            );
             (s, Some(Behaviour::KeepLane))
         }
         "dead_end" => {

@@ -143,6 +143,10 @@ pub struct Problem<'p> {
     pub dt: f64,
     /// Steps after the current state.
     pub n: usize,
+    /// Steps of the planner's horizon: time buckets split it, whatever `n` (a shorter
+    /// reference, a human's recorded few seconds, is costed in the same buckets as the
+    /// candidates, so that a per-bucket weight means the same time span in both stages).
+    horizon: usize,
     pub x0: State,
     /// The behaviour's weights (`[bucket][sub-cost]`), premultiplied by `dt`.
     pub weights: Box<[f64; TENSOR_LEN]>,
@@ -263,6 +267,7 @@ impl<'p> Problem<'p> {
             discs,
             dt,
             n,
+            horizon: cfg.steps(),
             x0,
             weights,
             hints,
@@ -300,12 +305,12 @@ impl<'p> Problem<'p> {
 
     /// The weights of step `i`'s bucket, × dt.
     pub fn step_weights(&self, i: usize) -> &[f64] {
-        let t = bucket_of(i, self.n);
+        let t = bucket_of(i, self.horizon);
         &self.weights[tensor_index(0, t)..tensor_index(0, t) + NUM_SUB_COSTS]
     }
 
     pub fn bucket(&self, i: usize) -> usize {
-        bucket_of(i, self.n)
+        bucket_of(i, self.horizon)
     }
 
     /// Projection of state `i` (state 0 is the SDV's current one, fixed).
