@@ -197,7 +197,7 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
                 runs.fit_iterations.push(t.fit_iterations as f64);
                 runs.evaluations.push(t.evaluations as f64);
                 // What the caller got: 0 when τ* came back.
-                let returned = if t.status.refined() { t.refined.cost } else { t.coarse.cost };
+                let returned = t.returned().cost;
                 runs.drop.push(t.coarse.cost - returned);
                 *runs.statuses.entry(t.status.name()).or_insert(0) += 1;
             }

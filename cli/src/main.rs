@@ -190,7 +190,7 @@ fn picture(ep: &Episode, o: &Outcome, path: &Path) -> Result<(), String> {
             ep.name,
             b.id.behaviour.name(),
             t.coarse.cost,
-            if t.status.refined() { t.refined.cost } else { t.coarse.cost },
+            t.returned().cost,
             t.status.name()
         ),
     };
@@ -370,7 +370,7 @@ fn demo(out: Option<&Path>, sample: &Sample, weights: &Weights) -> Result<(), St
             }
         };
         let (p, t) = (&o.joint.behaviour, &o.joint.trajectory);
-        let fin = if t.status.refined() { &t.refined } else { &t.coarse };
+        let fin = t.returned();
         let family = if ep.human.is_some() { "ngsim" } else { ep.name.split('/').next().unwrap_or(&ep.name) };
         // Recorded traffic is dense: where τ* already breaks the safety rules, refinement
         // trades comfort for them, so those episodes are also summed apart.

@@ -39,7 +39,7 @@ fn atanc<T: Real>(z: T) -> T {
         let z2 = z * z;
         c::<T>(1.0) - z2 * (c::<T>(1.0 / 3.0) - z2 * (c::<T>(0.2) - z2 * (c::<T>(1.0 / 7.0) - z2 * (1.0 / 9.0))))
     } else {
-        z.atan() / z
+        z.atan() * z.recip()
     }
 }
 
@@ -64,10 +64,13 @@ pub fn project<T: Real>(path: &ReferencePath, x: T, y: T, hint: f64) -> Projecti
     // On the circle through the base point with curvature κ (a line when κ = 0):
     // u = atan2(κξ, 1 − κη)/κ and d = (1 − √((κξ)² + (1 − κη)²))/κ, in forms stable at κ → 0.
     let q = c::<T>(1.0) - eta * k;
-    let z = xi * k / q;
-    let u = xi / q * atanc(z);
+    // Divisions by a scalar of type T are written as products with its reciprocal: that is how
+    // dual numbers divide, so the real parts stay bit-identical to the f64 computation.
+    let inv_q = q.recip();
+    let z = xi * k * inv_q;
+    let u = xi * inv_q * atanc(z);
     let m = q * (c::<T>(1.0) + z * z).sqrt();
-    let d = (eta * 2.0 - (eta * eta + xi * xi) * k) / (m + 1.0);
+    let d = (eta * 2.0 - (eta * eta + xi * xi) * k) * (m + 1.0).recip();
     let turn = u * k;
     let path_theta = turn + p.theta;
     let (st, ct) = small_sin_cos(turn);

@@ -1,6 +1,6 @@
 //! Both stages together: the behaviour stage's argmin, then the trajectory stage on it.
 
-use ipc_types::{Plan, Snapshot};
+use ipc_types::{Plan, PlanStatus, Snapshot};
 
 use crate::behaviour::{BehaviourPlan, PlanError, Planner, Prepared};
 use crate::costs::sum_over_time;
@@ -17,13 +17,29 @@ pub struct JointPlan {
 }
 
 impl JointPlan {
-    /// The wire form: the returned trajectory with its behaviour-stage sub-costs and total,
-    /// `τ*`'s total as the coarse cost, and both statuses.
-    pub fn to_wire(&self, sequence: u64, weights_version: u64, weights: &Weights) -> Box<Plan> {
-        let mut p = self.behaviour.to_wire(sequence, weights_version);
+    /// The status of the trajectory that is sent: a refinement is within the vehicle's limits
+    /// (refinement rejects any that is not), so it is colliding if it overlaps an obstacle and
+    /// feasible otherwise, whatever `τ*` was; an unrefined answer is `τ*`, with its status.
+    pub fn status(&self) -> PlanStatus {
+        let t = &self.trajectory;
+        if !t.status.refined() {
+            self.behaviour.status
+        } else if t.refined.overlap > 0.0 {
+            PlanStatus::Colliding
+        } else {
+            PlanStatus::Ok
+        }
+    }
+
+    /// The wire form for snapshot `sequence`: the returned trajectory with its behaviour-stage
+    /// sub-costs and total and its status, `τ*`'s total as the coarse cost, the refinement's
+    /// status, and the version of the weights both stages used.
+    pub fn to_wire(&self, sequence: u64) -> Box<Plan> {
+        let mut p = self.behaviour.to_wire(sequence);
+        p.status = self.status() as u8;
         p.refinement = self.trajectory.status as u8;
         p.sub_costs = sum_over_time(&self.trajectory.tensor);
-        p.total_cost = weights.dot(self.behaviour.id.behaviour.index(), &self.trajectory.tensor);
+        p.total_cost = self.trajectory.returned().behaviour_cost;
         p.coarse_cost = self.behaviour.total;
         p.trajectory = Default::default();
         for s in self.trajectory.trajectory.iter().take(ipc_types::MAX_PLAN_STEPS) {

@@ -53,13 +53,41 @@ pub enum WeightsError {
 }
 
 /// Weights, always stored as the full `[behaviour][bucket][sub-cost]` tensor (see [`tensor_index`]).
+///
+/// Every way in validates ([`Weights::from_parameters`]): serde reads and writes the layout, the
+/// free parameters and the version, and deserialising checks them like any other constructor,
+/// since the branch-and-bound argmin is only exact for non-negative weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "WeightsRepr", into = "WeightsRepr")]
 pub struct Weights {
     layout: WeightLayout,
     params: Vec<f64>,
     full: Vec<f64>,
     /// Bumped by whoever publishes new weights; echoed in plans.
     pub version: u64,
+}
+
+/// What a serialised [`Weights`] holds.
+#[derive(Serialize, Deserialize)]
+struct WeightsRepr {
+    layout: WeightLayout,
+    params: Vec<f64>,
+    version: u64,
+}
+
+impl TryFrom<WeightsRepr> for Weights {
+    type Error = WeightsError;
+    fn try_from(r: WeightsRepr) -> Result<Self, WeightsError> {
+        let mut w = Weights::from_parameters(r.layout, &r.params)?;
+        w.version = r.version;
+        Ok(w)
+    }
+}
+
+impl From<Weights> for WeightsRepr {
+    fn from(w: Weights) -> Self {
+        WeightsRepr { layout: w.layout, params: w.params, version: w.version }
+    }
 }
 
 impl Weights {

@@ -42,9 +42,12 @@ fn bad_configurations_are_typed_errors() {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
 
-    /// Any finite perturbation of a valid scene either plans or is rejected with an error.
+    /// Any finite perturbation of the SDV's state in a valid scene (off the road, facing
+    /// backwards, braking or curving hard) is still a valid snapshot, so both stages must
+    /// answer: with a plan, finite, never costlier after refinement than the behaviour stage's
+    /// choice; `NoFeasibleCandidate` where nothing is feasible, never an error.
     #[test]
-    fn perturbed_scenes_never_panic(
+    fn perturbed_valid_scenes_always_plan(
         family in 0usize..synthetic::FAMILIES.len(),
         dx in -50.0f64..50.0,
         dtheta in -3.2f64..3.2,
@@ -60,22 +63,26 @@ proptest! {
         e.v = v;
         e.a = a;
         e.kappa = kappa;
-        if let Ok(plan) = planner.plan(&ep.snapshot, &Weights::hand_set()) {
-            prop_assert_eq!(plan.trajectory.len(), 101);
-            prop_assert!(plan.total.is_finite());
-        }
+        prop_assert!(ep.snapshot.validate().is_ok(), "{:?}", ep.snapshot.validate());
+        let plan = planner.plan(&ep.snapshot, &Weights::hand_set());
+        prop_assert!(plan.is_ok(), "{}: {:?}", ep.name, plan.err());
+        let plan = plan.unwrap();
+        prop_assert_eq!(plan.trajectory.len(), 101);
+        prop_assert!(plan.total.is_finite());
+        prop_assert!(plan.trajectory.iter().all(|s| s.as_array().iter().all(|x| x.is_finite())));
         // Both stages: whatever the start state, the trajectory stage answers, and never with
         // anything costlier than the behaviour stage's choice.
         let cfg = planner::RefineConfig { max_iterations: 20, ..Default::default() };
-        if let Ok(j) = planner.plan_joint(&ep.snapshot, &Weights::hand_set(), &cfg) {
-            let t = &j.trajectory;
-            prop_assert_eq!(t.trajectory.len(), 101);
-            prop_assert!(t.trajectory.iter().all(|s| s.x.is_finite() && s.v.is_finite()));
-            if t.status.refined() {
-                prop_assert!(t.refined.cost <= t.coarse.cost && t.refined.behaviour_cost <= t.coarse.behaviour_cost);
-            } else {
-                prop_assert_eq!(&t.trajectory, &j.behaviour.trajectory);
-            }
+        let j = planner.plan_joint(&ep.snapshot, &Weights::hand_set(), &cfg);
+        prop_assert!(j.is_ok(), "{}: {:?}", ep.name, j.err());
+        let j = j.unwrap();
+        let t = &j.trajectory;
+        prop_assert_eq!(t.trajectory.len(), 101);
+        prop_assert!(t.trajectory.iter().all(|s| s.as_array().iter().all(|x| x.is_finite())));
+        if t.status.refined() {
+            prop_assert!(t.refined.cost <= t.coarse.cost && t.refined.behaviour_cost <= t.coarse.behaviour_cost);
+        } else {
+            prop_assert_eq!(&t.trajectory, &j.behaviour.trajectory);
         }
     }
 
@@ -88,7 +95,7 @@ proptest! {
         let j = planner.plan_joint(&ep.snapshot, &Weights::hand_set(), &planner::RefineConfig::default()).unwrap();
         let t = &j.trajectory;
         prop_assert_eq!(t.trajectory.len(), j.behaviour.trajectory.len());
-        let fin = if t.status.refined() { &t.refined } else { &t.coarse };
+        let fin = t.returned();
         prop_assert!(fin.cost <= t.coarse.cost);
     }
 }

@@ -102,11 +102,13 @@ fn bit_for_bit_ties_go_to_the_lowest_id_on_every_run() {
 fn the_wire_plan_carries_behaviour_costs_and_trajectory() {
     let ep = synthetic::family("overtake_slow", 0).unwrap();
     let planner = Planner::new(PlannerConfig::default()).unwrap();
-    let plan = planner.plan(&ep.snapshot, &Weights::hand_set()).unwrap();
-    let wire = plan.to_wire(ep.snapshot.sequence, 7);
+    let mut weights = Weights::hand_set();
+    weights.version = 7;
+    let plan = planner.plan(&ep.snapshot, &weights).unwrap();
+    let wire = plan.to_wire(ep.snapshot.sequence);
     assert_eq!(wire.behaviour(), Ok(plan.id.behaviour));
     assert_eq!(wire.status(), Ok(plan.status));
-    assert_eq!(wire.weights_version, 7);
+    assert_eq!(wire.weights_version, 7, "the version of the weights the plan was made with");
     assert_eq!(wire.total_cost, plan.total);
     assert_eq!(wire.sub_costs, plan.sub_costs);
     assert_eq!(wire.trajectory.as_slice(), &plan.trajectory[..]);

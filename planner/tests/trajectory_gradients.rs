@@ -26,21 +26,51 @@ fn relative_error(a: &[f64], b: &[f64]) -> f64 {
     num / den.max(1e-12)
 }
 
-/// Runs `check` on each scene with a few random control perturbations of `τ*`'s controls.
+/// Scenes where pushing the SDV on (more jerk than `τ*`'s) drives it into the terms a careful
+/// plan keeps at zero: past stopping points, over a limit before a zone, past a lane end, too
+/// fast on a curve, into a leader's or a pedestrian's side.
+const PUSHED: [(&str, f64); 9] = [
+    ("red_light", 1.5),
+    ("stop_sign", 1.5),
+    ("crossing_vehicle", 1.5),
+    ("crosswalk_pedestrian", 2.0),
+    ("speed_limit_drop", 1.0),
+    ("dead_end", -1.0),
+    ("curved_road", 2.0),
+    ("lead_vehicle", 3.0),
+    ("cut_in", 2.0),
+];
+
+/// Runs `check` on each scene with a few random control perturbations of `τ*`'s controls, and
+/// on the pushed scenes with `τ*`'s controls plus a jerk push over the first 2 s.
 fn for_each_case(mut check: impl FnMut(&str, &Problem, &[[f64; 2]])) {
     let planner = Planner::new(PlannerConfig::default()).unwrap();
     let weights = Weights::hand_set();
     let mut rng = Lcg(7);
-    for name in SCENES {
+    let around = |name: &str| {
         let ep = synthetic::family(name, 0).unwrap();
         let prepared = planner.prepare(&ep.snapshot).unwrap();
         let plan = prepared.argmin(&weights).unwrap();
+        (prepared, plan)
+    };
+    for name in SCENES {
+        let (prepared, plan) = around(name);
         let pb = Problem::around(&prepared, &plan, &weights).unwrap();
         let u0 = controls_from(&plan.trajectory, 0.1);
         for _ in 0..3 {
             let u: Vec<[f64; 2]> = u0.iter().map(|c| [c[0] + 0.3 * rng.next(), c[1] + 2e-4 * rng.next()]).collect();
             check(name, &pb, &u);
         }
+    }
+    for (name, push) in PUSHED {
+        let (prepared, plan) = around(name);
+        let pb = Problem::around(&prepared, &plan, &weights).unwrap();
+        let u: Vec<[f64; 2]> = controls_from(&plan.trajectory, 0.1)
+            .iter()
+            .enumerate()
+            .map(|(i, c)| [c[0] + if i < 20 { push } else { 0.0 } + 0.1 * rng.next(), c[1] + 1e-5 * rng.next()])
+            .collect();
+        check(&format!("{name} pushed"), &pb, &u);
     }
 }
 
@@ -199,14 +229,10 @@ fn every_sub_costs_gradient_matches_differences() {
             checked[k] += 1;
         }
     });
-    for k in [
-        SubCost::DistanceCyclist,
-        SubCost::OverlapCyclist,
-        SubCost::Headway,
-        SubCost::LaneBoundaryLeft,
-        SubCost::Progress,
-        SubCost::Wrench,
-    ] {
+    eprintln!("checked per sub-cost: {checked:?}");
+    // Every sub-cost with a gradient was checked somewhere. The lane changes still needed are a
+    // step function of the occupied lane: zero gradient almost everywhere, nothing to check.
+    for k in SubCost::ALL.into_iter().filter(|&k| k != SubCost::RouteLaneChanges) {
         assert!(checked[k.index()] > 0, "{} never had a gradient", k.name());
     }
 }
@@ -219,6 +245,7 @@ fn imitation_loss_backpropagates_through_unrolled_gradient_steps() {
     use planner::trajectory::fit::Fit;
     let planner = Planner::new(PlannerConfig::default()).unwrap();
     let weights = Weights::hand_set();
+    let mut moved = std::collections::HashSet::new();
     for name in ["cyclist_nudge", "cut_in"] {
         let ep = synthetic::family(name, 0).unwrap();
         let prepared = planner.prepare(&ep.snapshot).unwrap();
@@ -239,6 +266,7 @@ fn imitation_loss_backpropagates_through_unrolled_gradient_steps() {
             Gradient::<f64>::new().value(&loss, it.last().unwrap())
         };
         let it = unroll(&pb, &u0, eta, m);
+        let (tensor0, _) = adjoint::tensor(&pb, &u0);
         // The steps descend f (so the unrolled planner is a sensible one).
         let fs: Vec<f64> = it.iter().map(|u| Gradient::<f64>::new().value(&pb, u)).collect();
         assert!(fs.windows(2).all(|w| w[1] < w[0]), "{name}: {fs:?}");
@@ -247,12 +275,15 @@ fn imitation_loss_backpropagates_through_unrolled_gradient_steps() {
         assert!(loss.steps() > 0);
         for layout in [WeightLayout::Global, WeightLayout::PerBehaviour, WeightLayout::PerBehaviourTime] {
             let g = backprop_unrolled(&pb, &it, eta, &dl, layout, b.index());
-            for (k, t) in [
-                (SubCost::DrivingPath, 4),
-                (SubCost::DistanceCyclist, 2),
-                (SubCost::Headway, 10),
-                (SubCost::Progress, 15),
-            ] {
+            for k in [SubCost::DrivingPath, SubCost::DistanceCyclist, SubCost::Headway, SubCost::Progress] {
+                // The bucket where this sub-cost weighs most along the unrolled iterates: there
+                // its weight moves the loss (elsewhere both sides would be 0 and prove nothing).
+                let t = (0..21)
+                    .max_by(|&a, &c| {
+                        let at = |t: usize| tensor0[planner::weights::tensor_index(k.index(), t)].abs();
+                        at(a).total_cmp(&at(c))
+                    })
+                    .unwrap();
                 let pi = layout.parameter_index(b.index(), k.index(), t);
                 let shifted = |delta: f64| {
                     let mut q = pb.clone();
@@ -269,13 +300,15 @@ fn imitation_loss_backpropagates_through_unrolled_gradient_steps() {
                 let fd = (shifted(h) - shifted(-h)) / (2.0 * h);
                 let e = (g[pi] - fd).abs() / fd.abs().max(1e-9);
                 eprintln!("unrolled {name} {layout:?} {}: relative error {e:.1e}", k.name());
-                assert!(
-                    e <= 1e-5 || (g[pi] - fd).abs() < 1e-12,
-                    "{name} {layout:?} {}: {} vs {fd} ({e:e})",
-                    k.name(),
-                    g[pi]
-                );
+                assert!(e <= 1e-5, "{name} {layout:?} {}: {} vs {fd} ({e:e})", k.name(), g[pi]);
+                if fd.abs() > 1e-9 {
+                    moved.insert(k);
+                }
             }
         }
+    }
+    // Each checked weight moved the loss somewhere: no check passed by comparing two zeros.
+    for k in [SubCost::DrivingPath, SubCost::DistanceCyclist, SubCost::Headway, SubCost::Progress] {
+        assert!(moved.contains(&k), "{}: dL/dw was 0 in every case", k.name());
     }
 }

@@ -1,10 +1,13 @@
 //! The trajectory stage on the synthetic suite and on NGSIM episodes: it never returns anything
 //! worse than the behaviour stage's choice, keeps obstacles on their sides, and smooths.
 
-use ipc_types::{PlanStatus, RefinementStatus};
+use ipc_types::{EgoState, PlanStatus, RefinementStatus, SubCost};
+use planner::config::VehicleLimits;
+use planner::costs::sum_over_time;
 use planner::trajectory::dynamics::{self, rollout};
+use planner::trajectory::objective::Problem;
 use planner::trajectory::{RefineConfig, TrajectoryPlan};
-use planner::{JointPlan, Planner, PlannerConfig, Weights};
+use planner::{JointPlan, Planner, PlannerConfig, Prepared, TENSOR_LEN, Weights};
 use scenarios::{Episode, commonroad, synthetic};
 
 fn episodes() -> Vec<Episode> {
@@ -23,31 +26,71 @@ fn weights() -> Weights {
     Weights::global(&p).unwrap()
 }
 
-fn plan(planner: &Planner, ep: &Episode, cfg: &RefineConfig) -> JointPlan {
-    planner.plan_joint(&ep.snapshot, &weights(), cfg).unwrap()
+/// Both stages on `ep`, with what they were prepared from.
+struct Planned {
+    prepared: Prepared,
+    joint: JointPlan,
 }
 
-/// What must hold of every answer, refined or not.
-fn check_safe(name: &str, t: &TrajectoryPlan, cfg: &RefineConfig) {
-    let fin = if t.status.refined() { &t.refined } else { &t.coarse };
-    assert!(fin.cost <= t.coarse.cost, "{name}: continuous cost rose {} → {}", t.coarse.cost, fin.cost);
-    assert!(fin.behaviour_cost <= t.coarse.behaviour_cost, "{name}: behaviour-stage cost rose");
-    if t.coarse.overlap == 0.0 {
-        assert_eq!(fin.overlap, 0.0, "{name}: refinement made an overlap");
-    }
-    assert!(
-        fin.side_violation <= t.coarse.side_violation.max(0.0) + cfg.side_tolerance,
-        "{name}: side violated by {} m",
-        fin.side_violation
-    );
-    if t.coarse.within_limits {
-        assert!(fin.within_limits, "{name}: a vehicle limit is broken");
-    }
+fn plan(planner: &Planner, ep: &Episode, cfg: &RefineConfig) -> Planned {
+    let prepared = planner.prepare(&ep.snapshot).unwrap();
+    let joint = prepared.plan_joint(&weights(), cfg).unwrap();
+    Planned { prepared, joint }
+}
+
+const OVERLAP: [SubCost; 3] = [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist];
+
+/// Whether every state after the first is within the vehicle's limits, moving forwards:
+/// written out here rather than asked of the planner.
+fn drivable(states: &[EgoState], lim: &VehicleLimits) -> bool {
+    states.iter().skip(1).all(|s| {
+        s.a <= lim.max_acceleration + 1e-9
+            && s.a >= -lim.max_deceleration - 1e-9
+            && s.kappa.abs() <= lim.max_curvature + 1e-12
+            && s.kappa_dot.abs() <= lim.max_curvature_rate + 1e-12
+            && (s.v * s.v * s.kappa).abs() <= lim.max_lateral_acceleration + 1e-9
+            && s.v >= -1e-3
+    })
+}
+
+/// What must hold of every answer, refined or not, recomputed here from the returned states and
+/// from `τ*`'s (not read off the metrics the stage decided by): neither cost rises, no new
+/// overlap, the side assignments hold within the tolerance, and no limit breaks that `τ*` kept.
+fn check_safe(name: &str, p: &Planned, cfg: &RefineConfig) {
+    let (prepared, tau, t) = (&p.prepared, &p.joint.behaviour, &p.joint.trajectory);
+    let w = weights();
+    let b = tau.id.behaviour;
     assert_eq!(t.trajectory.len(), 101, "{name}");
+    if !t.status.refined() {
+        assert_eq!(t.trajectory, tau.trajectory, "{name}: an unrefined answer is τ* itself");
+    }
+    // The behaviour stage's cost, and overlap, of both trajectories: costed again.
+    let (ret, _) = prepared.cost_states(b, &t.trajectory).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let (star, _) = prepared.cost_states(b, &tau.trajectory).unwrap();
+    let (f_ret, f_star) = (w.dot(b.index(), &ret), w.dot(b.index(), &star));
+    assert!(f_ret <= f_star + 1e-9 * f_star.abs().max(1.0), "{name}: behaviour-stage cost rose {f_star} → {f_ret}");
+    let overlap = |t: &[f64; TENSOR_LEN]| OVERLAP.iter().map(|k| sum_over_time(t)[k.index()]).sum::<f64>();
+    if overlap(&star) == 0.0 {
+        assert_eq!(overlap(&ret), 0.0, "{name}: refinement made an overlap");
+    }
+    for (a, c) in t.tensor.iter().zip(ret.iter()) {
+        assert!((a - c).abs() <= 1e-9 * c.abs().max(1.0), "{name}: the reported tensor is not the returned one's");
+    }
+    // The continuous cost and the side assignments, from a problem built afresh around τ*.
+    let pb = Problem::around(prepared, tau, &w).unwrap();
+    let xs = |s: &[EgoState]| s.iter().map(dynamics::state_of).collect::<Vec<_>>();
+    let (x_ret, x_star) = (xs(&t.trajectory), xs(&tau.trajectory));
+    let (c_ret, c_star) = (w.dot(b.index(), &pb.tensor(&x_ret)), w.dot(b.index(), &pb.tensor(&x_star)));
+    assert!(c_ret <= c_star + 1e-9 * c_star.abs().max(1.0), "{name}: continuous cost rose {c_star} → {c_ret}");
+    let (side_ret, side_star) = (pb.side_violation(&x_ret), pb.side_violation(&x_star));
+    assert!(side_ret <= side_star.max(0.0) + cfg.side_tolerance, "{name}: side violated by {side_ret} m");
+    let lim = &prepared.config().limits;
+    if drivable(&tau.trajectory, lim) {
+        assert!(drivable(&t.trajectory, lim), "{name}: a vehicle limit is broken");
+    }
     if t.status.refined() {
         // The returned states are the rollout of the returned controls.
-        let x0 = dynamics::state_of(&t.trajectory[0]);
-        let states = rollout(&x0, &t.controls, 0.1);
+        let states = rollout(&x_ret[0], &t.controls, 0.1);
         for (a, b) in states.iter().zip(&t.trajectory) {
             assert!((a[0] - b.x).abs() < 1e-9 && (a[1] - b.y).abs() < 1e-9, "{name}");
         }
@@ -62,16 +105,16 @@ fn refinement_is_safe_and_lowers_cost_jerk_and_lateral_acceleration() {
     let (mut refined, mut lowered) = (0, 0);
     let (mut jerk, mut lat) = ([0.0; 2], [0.0; 2]);
     for ep in &eps {
-        let j = plan(&planner, ep, &cfg);
-        let t = &j.trajectory;
-        check_safe(&ep.name, t, &cfg);
+        let p = plan(&planner, ep, &cfg);
+        check_safe(&ep.name, &p, &cfg);
+        let t = &p.joint.trajectory;
         if t.status.refined() {
             refined += 1;
             if t.refined.cost < t.coarse.cost {
                 lowered += 1;
             }
         }
-        let fin = if t.status.refined() { &t.refined } else { &t.coarse };
+        let fin = t.returned();
         jerk[0] += t.coarse.mean_abs_jerk;
         jerk[1] += fin.mean_abs_jerk;
         lat[0] += t.coarse.mean_abs_lateral_acceleration;
@@ -113,13 +156,13 @@ fn every_ngsim_episode_plans_safely() {
     let (mut jerk, mut lat) = ([0.0; 2], [0.0; 2]);
     for f in scenarios::ngsim_files() {
         for ep in commonroad::load(&f).unwrap() {
-            let j = plan(&planner, &ep, &cfg);
-            let t = &j.trajectory;
-            check_safe(&ep.name, t, &cfg);
+            let p = plan(&planner, &ep, &cfg);
+            check_safe(&ep.name, &p, &cfg);
+            let (j, t) = (&p.joint, &p.joint.trajectory);
             n += 1;
             refined += usize::from(t.status.refined());
             infeasible += usize::from(j.behaviour.status == PlanStatus::NoFeasibleCandidate);
-            let fin = if t.status.refined() { &t.refined } else { &t.coarse };
+            let fin = t.returned();
             jerk[0] += t.coarse.mean_abs_jerk;
             jerk[1] += fin.mean_abs_jerk;
             lat[0] += t.coarse.mean_abs_lateral_acceleration;
@@ -154,12 +197,14 @@ fn raising_the_side_penalty_keeps_refinements_within_their_sides() {
         let eps = commonroad::load(&path).unwrap();
         let ep = eps.iter().find(|e| e.name == format!("{file}/vehicle-{vehicle}")).unwrap();
         let loose = RefineConfig { side_tightenings: 0, ..RefineConfig::default() };
-        let l = plan(&planner, ep, &loose).trajectory;
+        let l = plan(&planner, ep, &loose);
         check_safe(&ep.name, &l, &loose);
+        let l = l.joint.trajectory;
         let cfg = RefineConfig::default();
-        let t = plan(&planner, ep, &cfg).trajectory;
+        let t = plan(&planner, ep, &cfg);
         check_safe(&ep.name, &t, &cfg);
-        let returned = |t: &TrajectoryPlan| if t.status.refined() { t.refined.cost } else { t.coarse.cost };
+        let t = t.joint.trajectory;
+        let returned = |t: &TrajectoryPlan| t.returned().cost;
         eprintln!("{}: {:?} {:.1}, tightened {:?} {:.1}", ep.name, l.status, returned(&l), t.status, returned(&t));
         assert!(
             matches!(
@@ -182,8 +227,9 @@ fn any_budget_gives_a_safe_answer() {
     for us in [0, 100, 500, 2000] {
         let cfg = RefineConfig { budget: Some(std::time::Duration::from_micros(us)), ..RefineConfig::default() };
         for ep in synthetic::suite(0) {
-            let j = plan(&planner, &ep, &cfg);
-            check_safe(&ep.name, &j.trajectory, &cfg);
+            let p = plan(&planner, &ep, &cfg);
+            check_safe(&ep.name, &p, &cfg);
+            let j = &p.joint;
             if us == 0 {
                 assert!(
                     !j.trajectory.status.refined() || j.trajectory.status == RefinementStatus::Budget,
@@ -203,7 +249,8 @@ fn the_joint_plan_is_deterministic_whatever_the_thread_count() {
         let runs: Vec<JointPlan> = [1, 2, 3]
             .iter()
             .map(|&n| {
-                rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(|| plan(&planner, ep, &cfg))
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+                pool.install(|| plan(&planner, ep, &cfg).joint)
             })
             .collect();
         for r in &runs[1..] {
@@ -217,13 +264,46 @@ fn the_joint_plan_is_deterministic_whatever_the_thread_count() {
 fn the_wire_plan_carries_the_refined_trajectory_and_both_costs() {
     let planner = Planner::new(PlannerConfig::default()).unwrap();
     let ep = synthetic::family("overtake_slow", 0).unwrap();
-    let w = weights();
-    let j = plan(&planner, &ep, &RefineConfig::default());
-    let wire = j.to_wire(7, 3, &w);
+    let mut w = weights();
+    w.version = 3;
+    let j = planner.plan_joint(&ep.snapshot, &w, &RefineConfig::default()).unwrap();
+    let wire = j.to_wire(7);
+    assert_eq!(wire.sequence, 7);
+    assert_eq!(wire.weights_version, 3, "the version of the weights the plan was made with");
     assert_eq!(wire.refinement().unwrap(), j.trajectory.status);
     assert_eq!(wire.status().unwrap(), PlanStatus::Ok);
     assert_eq!(wire.coarse_cost, j.behaviour.total);
+    let total = w.dot(j.behaviour.id.behaviour.index(), &j.trajectory.tensor);
+    assert!((wire.total_cost - total).abs() <= 1e-9 * total.abs(), "{} vs {total}", wire.total_cost);
     assert!(wire.total_cost <= wire.coarse_cost);
     assert_eq!(wire.trajectory.as_slice(), j.trajectory.trajectory.as_slice());
     assert!(wire.timings.trajectory_us > 0.0);
+}
+
+/// The wire status describes the trajectory that is sent, not `τ*`: colliding exactly when the
+/// sent trajectory overlaps an obstacle (costed again here), so a refinement that clears `τ*`'s
+/// overlap is published as feasible.
+#[test]
+fn the_wire_status_is_the_sent_trajectorys() {
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let w = weights();
+    let (mut cleared, mut colliding) = (0, 0);
+    for f in scenarios::ngsim_files().iter().take(10) {
+        for ep in commonroad::load(f).unwrap() {
+            let p = plan(&planner, &ep, &RefineConfig::default());
+            let wire = p.joint.to_wire(1);
+            let b = p.joint.behaviour.id.behaviour;
+            let (sent, _) = p.prepared.cost_states(b, wire.trajectory.as_slice()).unwrap();
+            let overlap: f64 = OVERLAP.iter().map(|k| sum_over_time(&sent)[k.index()]).sum();
+            let status = wire.status().unwrap();
+            assert_eq!(status == PlanStatus::Colliding, overlap > 0.0, "{}: {status:?}, overlap {overlap}", ep.name);
+            if p.joint.behaviour.status == PlanStatus::Colliding {
+                colliding += 1;
+                cleared += usize::from(status == PlanStatus::Ok);
+            }
+            assert!((wire.total_cost - w.dot(b.index(), &sent)).abs() <= 1e-9 * wire.total_cost.abs().max(1.0));
+        }
+    }
+    eprintln!("{colliding} episodes with a colliding τ*, {cleared} cleared by refinement");
+    assert!(cleared > 0, "no refinement cleared an overlap: the case is not exercised");
 }

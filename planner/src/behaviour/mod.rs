@@ -109,6 +109,8 @@ pub struct BehaviourPlan {
     pub candidates: usize,
     pub lon_feasible: usize,
     pub timings: StageTimings,
+    /// The version of the weights the plan was made with.
+    pub weights_version: u64,
 }
 
 /// All candidates' cost tensors, for learning (top-K loss-augmented inference needs them all).
@@ -295,6 +297,7 @@ impl Prepared {
                 trajectory_us: 0.0,
                 total_us: self.prepare_us + behaviour_us,
             },
+            weights_version: weights.version,
         })
     }
 

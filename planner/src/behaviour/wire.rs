@@ -5,11 +5,12 @@ use ipc_types::Plan;
 use super::BehaviourPlan;
 
 impl BehaviourPlan {
-    /// The wire form of this plan.
-    pub fn to_wire(&self, sequence: u64, weights_version: u64) -> Box<Plan> {
+    /// The wire form of this plan, for snapshot `sequence`, with the version of the weights it
+    /// was made with.
+    pub fn to_wire(&self, sequence: u64) -> Box<Plan> {
         let mut p = Box::new(Plan::default());
         p.sequence = sequence;
-        p.weights_version = weights_version;
+        p.weights_version = self.weights_version;
         p.behaviour = self.id.behaviour.code();
         p.status = self.status as u8;
         p.candidates_evaluated = self.candidates as u32;

@@ -22,11 +22,14 @@ pub fn add<T: Real>(cx: &Context, st: &StepState<T>, lane: &LaneView, sink: &mut
     for &(s0, limit) in &lane.zones {
         let gap = c::<T>(s0) - front;
         if gap.val() > 0.0 && limit < v.val() {
-            let needed = (v * v - limit * limit) / (gap * 2.0);
+            // As a product with the reciprocal: how dual numbers divide, so that both scalars'
+            // real parts agree to the bit.
+            let inv_gap = gap.recip();
+            let needed = (v * v - limit * limit) * inv_gap * 0.5;
             let excess = needed - cx.params.cost_to_go_deceleration;
             if excess.val() > worst.map_or(0.0, |w| w.0.val()) {
                 // ∂needed/∂v = v/gap, ∂needed/∂s = needed/gap (the gap shrinks as s grows).
-                worst = Some((excess, v / gap, needed / gap));
+                worst = Some((excess, v * inv_gap, needed * inv_gap));
             }
         }
     }

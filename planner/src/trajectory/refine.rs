@@ -121,6 +121,13 @@ pub struct TrajectoryPlan {
     pub total_us: f64,
 }
 
+impl TrajectoryPlan {
+    /// The metrics of the trajectory returned: the refined one's, or `τ*`'s.
+    pub fn returned(&self) -> &TrajectoryMetrics {
+        if self.status.refined() { &self.refined } else { &self.coarse }
+    }
+}
+
 /// Whether every state after the first is within the vehicle's limits, moving forwards.
 pub fn within_limits(states: &[State], lim: &VehicleLimits) -> bool {
     states.iter().skip(1).all(|s| {
