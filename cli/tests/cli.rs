@@ -96,14 +96,31 @@ fn what_cannot_be_planned_is_an_error_with_a_reason() {
     let file = ngsim("USA_US101-20_1_T-1.xml.gz");
     let weights = Scratch::new("weights");
     std::fs::create_dir_all(&weights.0).unwrap();
-    let bad = weights.0.join("w.json");
-    std::fs::write(&bad, r#"{"layout": "Global", "weights": {"jerk": -1.0}}"#).unwrap();
-    let cases: [(Vec<&str>, &str); 5] = [
+    // A complete, valid file with one weight made negative: only the negativity check can
+    // refuse it. And the same file without its version: only the missing field can.
+    let valid = planner(&["weights"]);
+    assert!(valid.status.success());
+    let valid = text(&valid).0;
+    assert!(valid.contains("\"jerk\": 10.0"), "{valid}");
+    let negative = weights.0.join("negative.json");
+    std::fs::write(&negative, valid.replace("\"jerk\": 10.0", "\"jerk\": -1.0")).unwrap();
+    let unversioned = weights.0.join("unversioned.json");
+    let without: String = valid.lines().filter(|l| !l.contains("\"version\"")).collect::<Vec<_>>().join("\n");
+    assert_ne!(without, valid);
+    std::fs::write(&unversioned, without).unwrap();
+    let cases: [(Vec<&str>, &str); 6] = [
         (vec!["plan", "--scenario", "no_such_family"], "neither a built-in family"),
         (vec!["plan", "--scenario", &file, "--episode", "9999"], "out of range"),
         (vec!["plan", "--scenario", &file, "--episode", "vehicle-0"], "no episode for vehicle-0"),
         (vec!["plan", "--scenario", &file, "--episode", "abc"], "an index below"),
-        (vec!["plan", "--scenario", "lead_vehicle", "--weights", bad.to_str().unwrap()], "w.json"),
+        (
+            vec!["plan", "--scenario", "lead_vehicle", "--weights", negative.to_str().unwrap()],
+            "(jerk) = -1 must be finite and non-negative",
+        ),
+        (
+            vec!["plan", "--scenario", "lead_vehicle", "--weights", unversioned.to_str().unwrap()],
+            "`version` is missing",
+        ),
     ];
     for (args, why) in cases {
         let o = planner(&args);

@@ -3,7 +3,7 @@
 use core::fmt;
 use core::marker::PhantomData;
 
-use bytemuck::Zeroable;
+use bytemuck::{Pod, Zeroable};
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use serde::de::{Deserialize, DeserializeSeed, Deserializer, SeqAccess, Visitor};
 use serde::ser::{Serialize, SerializeSeq, Serializer};
@@ -31,6 +31,34 @@ pub struct Bounded<T, const N: usize> {
 unsafe impl<T: ZeroCopySend, const N: usize> ZeroCopySend for Bounded<T, N> {}
 // SAFETY: all-zero bytes are an empty vector when all-zero bytes are a valid `T`.
 unsafe impl<T: Zeroable, const N: usize> Zeroable for Bounded<T, N> {}
+
+/// Item types of the [`Bounded`] vectors in wire types: plain data (`Pod`) whose size is a
+/// multiple of 8 bytes and whose alignment is 8, so that a `Bounded` of them (an 8-byte header,
+/// then the items) has no padding and is `Pod` itself. Implement it with [`wire_item!`].
+///
+/// # Safety
+/// Only for `Pod` types with `size_of % 8 == 0` and `align_of == 8`.
+pub unsafe trait WireItem: Pod {}
+
+// SAFETY: `repr(C)`; `len` and `_pad` are 8 bytes and the items are 8-aligned with sizes a
+// multiple of 8 (`WireItem`), so there is no padding; every field is `Pod` and the length is
+// any `u32` (readers clamp it), so every bit pattern is a valid value.
+unsafe impl<T: WireItem, const N: usize> Pod for Bounded<T, N> {}
+
+/// Marks types as [`WireItem`]s, checking their size and alignment at compile time.
+macro_rules! wire_item {
+    ($($t:ty),* $(,)?) => {
+        $(
+            const _: () = assert!(
+                core::mem::size_of::<$t>() % 8 == 0 && core::mem::align_of::<$t>() == 8,
+                concat!(stringify!($t), " must be 8-aligned with a size that is a multiple of 8")
+            );
+            // SAFETY: `Pod` by its derive; size and alignment asserted above.
+            unsafe impl $crate::bounded::WireItem for $t {}
+        )*
+    };
+}
+pub(crate) use wire_item;
 
 impl<T: Copy + Zeroable, const N: usize> Default for Bounded<T, N> {
     fn default() -> Self {

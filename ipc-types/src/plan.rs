@@ -1,6 +1,6 @@
 //! The plan: what the planner answers with.
 
-use bytemuck::Zeroable;
+use bytemuck::{Pod, Zeroable};
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use serde::{Deserialize, Serialize};
@@ -100,7 +100,7 @@ impl RefinementStatus {
 
 /// Wall time of each pipeline stage, microseconds.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct StageTimings {
     /// Reference paths and the per-behaviour world (obstacles in Frenet, yield points).
     pub prepare_us: f64,
@@ -111,9 +111,13 @@ pub struct StageTimings {
     pub total_us: f64,
 }
 
+/// The planner's answer to one snapshot.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct Plan {
+    /// [`LAYOUT_VERSION`](crate::LAYOUT_VERSION) of the writer.
+    pub layout_version: u32,
+    pub _pad0: u32,
     /// The snapshot's sequence number.
     pub sequence: u64,
     /// Version of the weights the plan was made with.
@@ -140,7 +144,21 @@ pub struct Plan {
     pub timings: StageTimings,
 }
 
+impl Default for Plan {
+    /// An empty plan of this [`LAYOUT_VERSION`](crate::LAYOUT_VERSION).
+    fn default() -> Self {
+        Plan { layout_version: crate::LAYOUT_VERSION, ..Zeroable::zeroed() }
+    }
+}
+
 impl Plan {
+    /// An empty plan of this [`LAYOUT_VERSION`](crate::LAYOUT_VERSION) on the heap.
+    pub fn new_boxed() -> Box<Plan> {
+        let mut p: Box<Plan> = bytemuck::zeroed_box();
+        p.layout_version = crate::LAYOUT_VERSION;
+        p
+    }
+
     pub fn behaviour(&self) -> Result<Behaviour, UnknownCode> {
         Behaviour::from_code(self.behaviour)
     }

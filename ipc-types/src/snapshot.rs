@@ -4,12 +4,19 @@
 //! straight into shared memory. Enumerations are stored as raw `u8` codes: a byte from another
 //! process may hold any value, so the typed accessors return a `Result` and `validate()` checks them.
 
-use bytemuck::Zeroable;
+use bytemuck::{Pod, Zeroable};
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 use crate::Bounded;
+use crate::bounded::wire_item;
+
+/// Version of the wire layout of [`Snapshot`], [`Plan`](crate::Plan) and
+/// [`WeightsMessage`](crate::WeightsMessage): the first field of each. A reader refuses a message
+/// of another version ([`SnapshotError::LayoutVersion`](crate::SnapshotError)) rather than
+/// misreading its bytes; any change of a field, capacity or order bumps it.
+pub const LAYOUT_VERSION: u32 = 1;
 
 /// Lanes per snapshot.
 pub const MAX_LANES: usize = 8;
@@ -91,7 +98,7 @@ impl Behaviour {
 
 /// SDV state `[x, y, θ, κ, v, a, κ̇]` of the footprint centre, SI units, heading counter-clockwise from +x.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct EgoState {
     pub x: f64,
     pub y: f64,
@@ -109,7 +116,7 @@ impl EgoState {
 }
 
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct Point2 {
     pub x: f64,
     pub y: f64,
@@ -117,7 +124,7 @@ pub struct Point2 {
 
 /// From arc length `s_start` along the lane centre onwards, the limit is `limit` m/s.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct SpeedZone {
     pub s_start: f64,
     pub limit: f64,
@@ -125,7 +132,7 @@ pub struct SpeedZone {
 
 /// One lane: a chain of lane segments flattened into a centre polyline in driving direction.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct Lane {
     pub centre: Bounded<Point2, MAX_LANE_POINTS>,
     /// Lane width, m (boundaries are at ±width/2 from the centre).
@@ -171,7 +178,7 @@ impl Lane {
 
 /// A predicted obstacle state at one prediction step.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct PredictedState {
     pub x: f64,
     pub y: f64,
@@ -180,16 +187,36 @@ pub struct PredictedState {
 }
 
 /// One predicted future of an obstacle, states at [`PREDICTION_DT`] from now (state 0 = now).
+///
+/// A prediction may be shorter than the planning horizon (trackers often predict a few seconds):
+/// past its last state the obstacle goes on at that state's speed along its heading
+/// ([`PredictionMode::state_at`]) rather than vanishing; it must have at least one state.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct PredictionMode {
     pub probability: f64,
     pub states: Bounded<PredictedState, MAX_PREDICTION_STEPS>,
 }
 
+impl PredictionMode {
+    /// The predicted state at step `k` (`k` × [`PREDICTION_DT`] from now): the `k`-th state, or
+    /// past the last one, the last one moved on at its speed along its heading. `None` only for
+    /// a mode without states (which `validate()` refuses).
+    pub fn state_at(&self, k: usize) -> Option<PredictedState> {
+        let states = self.states.as_slice();
+        let last = *states.last()?;
+        if let Some(s) = states.get(k) {
+            return Some(*s);
+        }
+        let t = (k - (states.len() - 1)) as f64 * PREDICTION_DT;
+        let (sin, cos) = last.theta.sin_cos();
+        Some(PredictedState { x: last.x + last.v * t * cos, y: last.y + last.v * t * sin, ..last })
+    }
+}
+
 /// A road user with an oriented-rectangle footprint and up to [`MAX_MODES`] predictions whose probabilities sum to 1.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct Obstacle {
     pub id: u32,
     /// [`ObstacleClass`] code.
@@ -208,7 +235,7 @@ impl Obstacle {
 
 /// A line across `lane` at arc length `s` along its centre.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct StopLine {
     pub s: f64,
     pub lane: u8,
@@ -220,7 +247,7 @@ pub struct StopLine {
 }
 
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct TrafficSignal {
     pub id: u32,
     /// [`SignalState`] code.
@@ -238,15 +265,20 @@ impl TrafficSignal {
 
 /// A crosswalk as a convex quadrilateral.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct Crosswalk {
     pub corners: [Point2; 4],
 }
 
-/// Everything the planner needs for one planning cycle.
+/// Everything the planner needs for one planning cycle. Several hundred KiB: make one with
+/// [`Snapshot::new_boxed`] (it has no `Default`, which would build it on the stack and leave
+/// its layout version 0).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend, Serialize, Deserialize)]
 pub struct Snapshot {
+    /// [`LAYOUT_VERSION`] of the writer.
+    pub layout_version: u32,
+    pub _pad0: u32,
     /// Echoed in the plan, so a client can match plans to snapshots.
     pub sequence: u64,
     pub timestamp_ns: u64,
@@ -264,9 +296,12 @@ pub struct Snapshot {
 }
 
 impl Snapshot {
-    /// An empty snapshot on the heap (it is several hundred KiB: keep it off the stack).
+    /// An empty snapshot of this [`LAYOUT_VERSION`] on the heap (it is several hundred KiB:
+    /// keep it off the stack).
     pub fn new_boxed() -> Box<Snapshot> {
-        bytemuck::zeroed_box()
+        let mut s: Box<Snapshot> = bytemuck::zeroed_box();
+        s.layout_version = LAYOUT_VERSION;
+        s
     }
 
     /// Decodes a serde-encoded snapshot (postcard, JSON, ...) directly into heap storage.
@@ -276,3 +311,16 @@ impl Snapshot {
         Ok(s)
     }
 }
+
+wire_item!(
+    Point2,
+    SpeedZone,
+    Lane,
+    PredictedState,
+    PredictionMode,
+    Obstacle,
+    StopLine,
+    TrafficSignal,
+    Crosswalk,
+    EgoState
+);

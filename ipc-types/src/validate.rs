@@ -8,8 +8,32 @@ pub const MIN_SEGMENT_LENGTH: f64 = 1e-3;
 /// Tolerance on the sum of an obstacle's mode probabilities.
 pub const PROBABILITY_SUM_TOLERANCE: f64 = 1e-3;
 
+/// Physical bounds: a finite value beyond them is refused as out of range rather than planned
+/// with (a lane of 10¹² m would be resampled into more knots than memory holds; a speed of 10³⁰⁰
+/// m/s overflows every profile). They are generous for any road.
+///
+/// Positions, arc lengths and distances: within ±1000 km of the map frame's origin.
+pub const MAX_COORDINATE: f64 = 1e6;
+/// Length of a lane's centre line, m.
+pub const MAX_LANE_LENGTH: f64 = 10_000.0;
+/// Speeds (the SDV's, obstacles', limits), m/s.
+pub const MAX_SPEED: f64 = 100.0;
+/// The SDV's acceleration, m/s², in magnitude.
+pub const MAX_ACCELERATION: f64 = 50.0;
+/// The SDV's curvature, 1/m, and curvature rate, 1/(m·s), in magnitude.
+pub const MAX_CURVATURE: f64 = 10.0;
+pub const MAX_CURVATURE_RATE: f64 = 100.0;
+/// Headings, rad, in magnitude (any angle, wound a few times at most).
+pub const MAX_HEADING: f64 = 100.0;
+/// Lengths and widths of the SDV, obstacles and lanes, m.
+pub const MAX_SIZE: f64 = 50.0;
+/// A signal's time to change, s.
+pub const MAX_TIME_TO_CHANGE: f64 = 1e6;
+
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SnapshotError {
+    #[error("layout version {got}, expected {expected}")]
+    LayoutVersion { got: u32, expected: u32 },
     #[error("{field} is not finite")]
     NonFinite { field: String },
     #[error("{field}: count {count} exceeds capacity {capacity}")]
@@ -46,6 +70,29 @@ fn finite(field: impl FnOnce() -> String, v: f64) -> Result {
     if v.is_finite() { Ok(()) } else { Err(SnapshotError::NonFinite { field: field() }) }
 }
 
+/// Finite and within `±bound`.
+fn bounded(field: impl Fn() -> String, v: f64, bound: f64, expected: &'static str) -> Result {
+    finite(&field, v)?;
+    if v.abs() <= bound { Ok(()) } else { Err(SnapshotError::OutOfRange { field: field(), value: v, expected }) }
+}
+
+fn coordinate(field: impl Fn() -> String, v: f64) -> Result {
+    bounded(field, v, MAX_COORDINATE, "within ±1e6 m")
+}
+
+fn speed(field: impl Fn() -> String, v: f64) -> Result {
+    bounded(field, v, MAX_SPEED, "within ±100 m/s")
+}
+
+fn heading(field: impl Fn() -> String, v: f64) -> Result {
+    bounded(field, v, MAX_HEADING, "within ±100 rad")
+}
+
+fn size(field: impl Fn() -> String, v: f64) -> Result {
+    bounded(&field, v, MAX_SIZE, "at most 50 m")?;
+    positive(field, v)
+}
+
 fn positive(field: impl FnOnce() -> String, v: f64) -> Result {
     if v > 0.0 { Ok(()) } else { Err(SnapshotError::OutOfRange { field: field(), value: v, expected: "> 0" }) }
 }
@@ -73,6 +120,9 @@ fn lane_ref(field: impl FnOnce() -> String, lane: u8, lanes: usize, allow_none: 
 impl Snapshot {
     /// Checks every field; the first problem found is returned.
     pub fn validate(&self) -> Result {
+        if self.layout_version != LAYOUT_VERSION {
+            return Err(SnapshotError::LayoutVersion { got: self.layout_version, expected: LAYOUT_VERSION });
+        }
         let e = &self.ego;
         for (name, v) in [
             ("x", e.x),
@@ -85,10 +135,15 @@ impl Snapshot {
         ] {
             finite(|| format!("ego.{name}"), v)?;
         }
-        finite(|| "ego_length".into(), self.ego_length)?;
-        finite(|| "ego_width".into(), self.ego_width)?;
-        positive(|| "ego_length".into(), self.ego_length)?;
-        positive(|| "ego_width".into(), self.ego_width)?;
+        coordinate(|| "ego.x".into(), e.x)?;
+        coordinate(|| "ego.y".into(), e.y)?;
+        heading(|| "ego.theta".into(), e.theta)?;
+        bounded(|| "ego.kappa".into(), e.kappa, MAX_CURVATURE, "within ±10 1/m")?;
+        speed(|| "ego.v".into(), e.v)?;
+        bounded(|| "ego.a".into(), e.a, MAX_ACCELERATION, "within ±50 m/s²")?;
+        bounded(|| "ego.kappa_dot".into(), e.kappa_dot, MAX_CURVATURE_RATE, "within ±100 1/(m·s)")?;
+        size(|| "ego_length".into(), self.ego_length)?;
+        size(|| "ego_width".into(), self.ego_width)?;
         if e.v < 0.0 {
             return Err(SnapshotError::OutOfRange { field: "ego.v".into(), value: e.v, expected: ">= 0" });
         }
@@ -112,7 +167,7 @@ impl Snapshot {
         }
         let n_signals = self.signals.len();
         for (i, sl) in self.stop_lines.as_slice().iter().enumerate() {
-            finite(|| format!("stop_lines[{i}].s"), sl.s)?;
+            coordinate(|| format!("stop_lines[{i}].s"), sl.s)?;
             lane_ref(|| format!("stop_lines[{i}].lane"), sl.lane, n_lanes, false)?;
             if sl.signal != NO_SIGNAL && sl.signal as usize >= n_signals {
                 return Err(SnapshotError::BadSignalRef { stop_line: i, signal: sl.signal });
@@ -123,12 +178,17 @@ impl Snapshot {
             if sig.state().is_err() {
                 return Err(SnapshotError::UnknownCode { field: format!("signals[{i}].state"), value: sig.state });
             }
-            finite(|| format!("signals[{i}].time_to_change"), sig.time_to_change)?;
+            bounded(
+                || format!("signals[{i}].time_to_change"),
+                sig.time_to_change,
+                MAX_TIME_TO_CHANGE,
+                "within ±1e6 s",
+            )?;
         }
         for (i, cw) in self.crosswalks.as_slice().iter().enumerate() {
             for (j, p) in cw.corners.iter().enumerate() {
-                finite(|| format!("crosswalks[{i}].corners[{j}].x"), p.x)?;
-                finite(|| format!("crosswalks[{i}].corners[{j}].y"), p.y)?;
+                coordinate(|| format!("crosswalks[{i}].corners[{j}].x"), p.x)?;
+                coordinate(|| format!("crosswalks[{i}].corners[{j}].y"), p.y)?;
             }
             let c = &cw.corners;
             let mut area2 = 0.0;
@@ -149,8 +209,8 @@ fn validate_lane(i: usize, lane: &Lane, n_lanes: usize) -> Result {
     capacity(|| format!("lanes[{i}].speed_zones"), &lane.speed_zones)?;
     let pts = lane.centre.as_slice();
     for (j, p) in pts.iter().enumerate() {
-        finite(|| format!("lanes[{i}].centre[{j}].x"), p.x)?;
-        finite(|| format!("lanes[{i}].centre[{j}].y"), p.y)?;
+        coordinate(|| format!("lanes[{i}].centre[{j}].x"), p.x)?;
+        coordinate(|| format!("lanes[{i}].centre[{j}].y"), p.y)?;
     }
     if pts.len() < 2 {
         return Err(SnapshotError::EmptyLane { lane: i, points: pts.len() });
@@ -158,6 +218,13 @@ fn validate_lane(i: usize, lane: &Lane, n_lanes: usize) -> Result {
     let length: f64 = pts.windows(2).map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y)).sum();
     if length < MIN_SEGMENT_LENGTH {
         return Err(SnapshotError::ZeroLengthLane { lane: i });
+    }
+    if length > MAX_LANE_LENGTH {
+        return Err(SnapshotError::OutOfRange {
+            field: format!("lanes[{i}] length"),
+            value: length,
+            expected: "at most 10 km",
+        });
     }
     let mut prev: Option<(f64, f64)> = None;
     for (j, w) in pts.windows(2).enumerate() {
@@ -173,9 +240,8 @@ fn validate_lane(i: usize, lane: &Lane, n_lanes: usize) -> Result {
         }
         prev = Some((dx, dy));
     }
-    finite(|| format!("lanes[{i}].width"), lane.width)?;
-    positive(|| format!("lanes[{i}].width"), lane.width)?;
-    finite(|| format!("lanes[{i}].distance_to_end"), lane.distance_to_end)?;
+    size(|| format!("lanes[{i}].width"), lane.width)?;
+    coordinate(|| format!("lanes[{i}].distance_to_end"), lane.distance_to_end)?;
     let zones = lane.speed_zones.as_slice();
     if zones.is_empty() {
         return Err(SnapshotError::OutOfRange {
@@ -186,8 +252,8 @@ fn validate_lane(i: usize, lane: &Lane, n_lanes: usize) -> Result {
     }
     let mut last_s = f64::NEG_INFINITY;
     for (j, z) in zones.iter().enumerate() {
-        finite(|| format!("lanes[{i}].speed_zones[{j}].s_start"), z.s_start)?;
-        finite(|| format!("lanes[{i}].speed_zones[{j}].limit"), z.limit)?;
+        coordinate(|| format!("lanes[{i}].speed_zones[{j}].s_start"), z.s_start)?;
+        speed(|| format!("lanes[{i}].speed_zones[{j}].limit"), z.limit)?;
         positive(|| format!("lanes[{i}].speed_zones[{j}].limit"), z.limit)?;
         if z.s_start < last_s {
             return Err(SnapshotError::OutOfRange {
@@ -211,10 +277,8 @@ fn validate_obstacle(i: usize, ob: &Obstacle) -> Result {
     if ob.class().is_err() {
         return Err(SnapshotError::UnknownCode { field: format!("obstacles[{i}].class"), value: ob.class });
     }
-    finite(|| format!("obstacles[{i}].length"), ob.length)?;
-    finite(|| format!("obstacles[{i}].width"), ob.width)?;
-    positive(|| format!("obstacles[{i}].length"), ob.length)?;
-    positive(|| format!("obstacles[{i}].width"), ob.width)?;
+    size(|| format!("obstacles[{i}].length"), ob.length)?;
+    size(|| format!("obstacles[{i}].width"), ob.width)?;
     capacity(|| format!("obstacles[{i}].modes"), &ob.modes)?;
     if ob.modes.is_empty() {
         return Err(SnapshotError::NoModes { obstacle: i });
@@ -235,9 +299,11 @@ fn validate_obstacle(i: usize, ob: &Obstacle) -> Result {
             return Err(SnapshotError::EmptyPrediction { obstacle: i, mode: m });
         }
         for (k, s) in mode.states.as_slice().iter().enumerate() {
-            for (name, v) in [("x", s.x), ("y", s.y), ("theta", s.theta), ("v", s.v)] {
-                finite(|| format!("obstacles[{i}].modes[{m}].states[{k}].{name}"), v)?;
-            }
+            let field = |name: &str| format!("obstacles[{i}].modes[{m}].states[{k}].{name}");
+            coordinate(|| field("x"), s.x)?;
+            coordinate(|| field("y"), s.y)?;
+            heading(|| field("theta"), s.theta)?;
+            speed(|| field("v"), s.v)?;
         }
     }
     if (sum - 1.0).abs() > PROBABILITY_SUM_TOLERANCE {

@@ -50,7 +50,7 @@ fn bad_float() -> impl Strategy<Value = f64> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(64))]
+    #![proptest_config(ProptestConfig::with_cases(512))]
 
     #[test]
     fn non_finite_values_anywhere(v in bad_float(), which in 0usize..8, idx in 0usize..20) {
@@ -136,13 +136,72 @@ proptest! {
         prop_assert!(matches!(s.validate(), Err(SnapshotError::BadLaneRef { .. })), "{:?}", s.validate());
     }
 
+    /// What another process may have left in shared memory: random bytes over a valid
+    /// snapshot's own bytes, anywhere, or where its data lies. `validate()` answers with
+    /// `Ok` or a typed error, never a panic.
     #[test]
-    fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..4096)) {
-        // A snapshot decoded from garbage is either rejected by the decoder or validated.
-        if let Ok(s) = Snapshot::decode_boxed(&mut postcard::Deserializer::from_bytes(&bytes)) {
-            let _ = s.validate();
+    fn random_bytes_in_a_snapshot_are_validated_without_panic(
+        writes in proptest::collection::vec((0.0f64..1.0, proptest::collection::vec(any::<u8>(), 1..24)), 1..6),
+    ) {
+        let mut s = valid();
+        let len = std::mem::size_of::<Snapshot>();
+        // The first 16 KiB hold the header, the first lanes and the obstacle: bias writes there.
+        for (at, bytes) in &writes {
+            let bytes_of = bytemuck::bytes_of_mut(&mut *s);
+            let span = if *at < 0.7 { 16 * 1024 } else { len };
+            let start = ((at * span as f64) as usize).min(len - bytes.len());
+            bytes_of[start..start + bytes.len()].copy_from_slice(bytes);
         }
+        let _ = s.validate();
     }
+}
+
+#[test]
+fn wire_layouts_are_fixed() {
+    use std::mem::{align_of, size_of};
+    // Any change here changes what another process reads: bump LAYOUT_VERSION with it.
+    assert_eq!(LAYOUT_VERSION, 1);
+    assert_eq!((size_of::<Snapshot>(), align_of::<Snapshot>()), (347_088, 8));
+    assert_eq!((size_of::<Plan>(), align_of::<Plan>()), (5_992, 8));
+    assert_eq!((size_of::<WeightsMessage>(), align_of::<WeightsMessage>()), (15_144, 8));
+    // The version leads each message, so a reader can check it before anything else.
+    let s = Snapshot::new_boxed();
+    let p = Plan::new_boxed();
+    let w = WeightsMessage::new_boxed();
+    for bytes in [bytemuck::bytes_of(&*s), bytemuck::bytes_of(&*p), bytemuck::bytes_of(&*w)] {
+        assert_eq!(u32::from_ne_bytes(bytes[..4].try_into().unwrap()), LAYOUT_VERSION);
+    }
+    assert_eq!(Plan::default().layout_version, LAYOUT_VERSION);
+}
+
+#[test]
+fn another_layout_version_is_refused() {
+    let mut s = valid();
+    s.layout_version = 0;
+    assert_eq!(s.validate(), Err(SnapshotError::LayoutVersion { got: 0, expected: LAYOUT_VERSION }));
+    let mut w = WeightsMessage::new_boxed();
+    w.layout = LAYOUT_GLOBAL;
+    w.count = NUM_SUB_COSTS as u32;
+    assert_eq!(w.parameters().map(<[f64]>::len), Ok(NUM_SUB_COSTS));
+    w.count = 31;
+    assert_eq!(w.parameters(), Err(WeightsMessageError::Count { layout: 0, expected: 30, got: 31 }));
+    w.layout = 9;
+    assert_eq!(w.parameters(), Err(WeightsMessageError::UnknownLayout(9)));
+    w.layout_version = 2;
+    assert_eq!(w.parameters(), Err(WeightsMessageError::LayoutVersion { got: 2, expected: LAYOUT_VERSION }));
+}
+
+#[test]
+fn a_short_prediction_goes_on_at_its_last_speed_and_heading() {
+    let mut m = PredictionMode { probability: 1.0, ..PredictionMode::default() };
+    m.states.push(PredictedState { x: 1.0, y: 2.0, theta: 0.0, v: 3.0 }).unwrap();
+    m.states.push(PredictedState { x: 1.3, y: 2.0, theta: std::f64::consts::FRAC_PI_2, v: 4.0 }).unwrap();
+    assert_eq!(m.state_at(1), Some(m.states.as_slice()[1]));
+    // 5 steps past the last: 0.5 s at 4 m/s along +y.
+    let s = m.state_at(6).unwrap();
+    assert!((s.x - 1.3).abs() < 1e-12 && (s.y - 4.0).abs() < 1e-12, "{s:?}");
+    assert_eq!((s.theta, s.v), (std::f64::consts::FRAC_PI_2, 4.0));
+    assert_eq!(PredictionMode::default().state_at(0), None);
 }
 
 #[test]

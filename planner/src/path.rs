@@ -309,7 +309,12 @@ impl ReferencePath {
             } else {
                 z.atan() / p.kappa
             };
-            let u = u.clamp(-8.0, 8.0 + self.h);
+            // A hop moves at most one arc's worth (and a bit) at a time; but past either end the
+            // path goes on straight for ever, so there the foot may lie any distance out.
+            let last = self.knots.len() as i64 - 1;
+            let lo = if seg < 0 { f64::NEG_INFINITY } else { -8.0 };
+            let hi = if seg == last { f64::INFINITY } else { 8.0 + self.h };
+            let u = u.clamp(lo, hi);
             let (next, start, point) = self.arc_at(s0 + u);
             if next == seg {
                 return Some((s0, p, u));
@@ -502,6 +507,27 @@ mod tests {
                 Point2 { x: radius * th.sin(), y: radius * (1.0 - th.cos()) }
             })
             .collect()
+    }
+
+    /// Past either end the path goes on straight: a point far beyond it projects onto that
+    /// extension, from a hint on the path too (the hops once stopped 8.5 m past the end).
+    #[test]
+    fn points_beyond_the_ends_project_onto_the_straight_extensions() {
+        let p = ReferencePath::from_polyline(&arc(80.0, 100.0, 1.0), 0.5, 0.0).unwrap();
+        let len = p.length();
+        for (s, d) in [(len + 3.0, 1.5), (len + 12.0, -3.3), (len + 60.0, 2.0), (-4.0, 1.0), (-25.0, -2.5)] {
+            let (x, y) = p.to_cartesian(s, d);
+            // From the nearest end (where the last projection of a road user that drives on
+            // past it lands), and from the answer.
+            for hint in [if s > 0.0 { len - 1.0 } else { 0.5 }, s] {
+                let (fs, fd, _) = p.project_from(x, y, hint).unwrap_or_else(|| p.project_point(x, y, Some(hint)));
+                close(fs, s, 1e-6);
+                close(fd, d, 1e-6);
+            }
+            let (fs, fd) = p.project(x, y, None);
+            close(fs, s, 1e-6);
+            close(fd, d, 1e-6);
+        }
     }
 
     #[test]

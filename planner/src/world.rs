@@ -133,7 +133,8 @@ fn track(ob: &ipc_types::Obstacle, n: usize) -> ObstacleTrack {
         }
         let start = t.poses.len();
         let mut prev: Option<(f64, f64, f64, f64)> = None;
-        for (i, st) in mode.states.as_slice().iter().enumerate().take(n + 1) {
+        // Over the whole horizon: a shorter prediction goes on at its last speed and heading.
+        for (i, st) in (0..=n).map_while(|k| mode.state_at(k)).enumerate() {
             let (sn, cs) = st.theta.sin_cos();
             let (px, py, pc, ps) = prev.unwrap_or((st.x, st.y, cs, sn));
             prev = Some((st.x, st.y, cs, sn));
@@ -746,7 +747,7 @@ fn crosswalk_yields(snapshot: &Snapshot, cfg: &PlannerConfig, w: &BehaviourWorld
             }
             for mode in ob.modes.as_slice() {
                 let mut on = StepMask::default();
-                for (i, st) in mode.states.as_slice().iter().enumerate().take(n + 1) {
+                for (i, st) in (0..=n).map_while(|k| mode.state_at(k)).enumerate() {
                     if inside_convex(&cw.corners, st.x, st.y, 1.0) {
                         mask_set(&mut on, i);
                     }

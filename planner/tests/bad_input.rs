@@ -1,6 +1,6 @@
 //! Malformed snapshots and configurations give typed errors from the planner, never a panic.
 
-use ipc_types::SnapshotError;
+use ipc_types::{Lane, NO_SIGNAL, Snapshot, SnapshotError};
 use planner::{PlanError, Planner, PlannerConfig, Weights, config::ConfigError};
 use proptest::prelude::*;
 use scenarios::synthetic;
@@ -98,4 +98,133 @@ proptest! {
         let fin = t.returned();
         prop_assert!(fin.cost <= t.coarse.cost);
     }
+}
+
+/// Byte ranges of `base` that hold data in use (headers and counts, used items): where a stray
+/// write changes what the planner reads.
+fn used_ranges(base: &Snapshot) -> Vec<(usize, usize)> {
+    use std::mem::size_of;
+    let at = |r: *const u8| r as usize - (base as *const Snapshot as usize);
+    let span = |r: *const u8, len: usize| (at(r), at(r) + len);
+    let mut out = vec![span(base as *const Snapshot as *const u8, at((&base.lanes as *const _) as *const u8) + 8)];
+    for lane in base.lanes.as_slice() {
+        let p = lane as *const Lane as *const u8;
+        out.push(span(p, 8 + lane.centre.len() * size_of::<ipc_types::Point2>()));
+        let w = &lane.width as *const f64 as *const u8;
+        out.push(span(w, size_of::<Lane>() - (at(w) - at(p))));
+    }
+    out.push(span((&base.obstacles as *const _) as *const u8, 8));
+    for ob in base.obstacles.as_slice() {
+        let p = ob as *const ipc_types::Obstacle as *const u8;
+        out.push(span(p, at((&ob.modes as *const _) as *const u8) - at(p) + 8));
+        for m in ob.modes.as_slice() {
+            out.push(span(m as *const _ as *const u8, 16 + m.states.len() * size_of::<ipc_types::PredictedState>()));
+        }
+    }
+    let stop_lines = (&base.stop_lines as *const _) as *const u8;
+    out.push(span(stop_lines, at((&base.crosswalks as *const _) as *const u8) - at(stop_lines) + 8));
+    out
+}
+
+/// What another process may leave in the shared-memory snapshot: bytes written at random over
+/// a valid one — anywhere, or (mostly) where its data lies, as random bytes, as nasty but finite
+/// numbers, or as small changes to the numbers there. 100 000 cases: each is refused with a
+/// typed error or planned (both stages), and a plan is finite throughout.
+#[test]
+fn random_bytes_over_a_valid_snapshot_give_an_error_or_a_finite_plan() {
+    use rayon::prelude::*;
+    const CASES: u64 = 100_000;
+    // A small grid: the same code paths, a fraction of the time per plan.
+    let mut cfg = PlannerConfig { horizon: 5.0, ..PlannerConfig::default() };
+    cfg.longitudinal.end_times = vec![5.0];
+    cfg.lateral.mid_offsets = vec![-0.5, 0.0, 0.5];
+    let planner = Planner::new(cfg).unwrap();
+    let refine = planner::RefineConfig { max_iterations: 10, fit_iterations: 5, ..Default::default() };
+    let weights = Weights::hand_set();
+    let mut base = synthetic::family("cut_in", 0).unwrap().snapshot;
+    // A stop line and a crosswalk too, so their bytes are in use.
+    base.stop_lines.push(ipc_types::StopLine { s: 90.0, lane: 0, signal: NO_SIGNAL, ..Default::default() }).unwrap();
+    base.crosswalks
+        .push(ipc_types::Crosswalk {
+            corners: [(70.0, -4.0), (74.0, -4.0), (74.0, 8.0), (70.0, 8.0)].map(|(x, y)| ipc_types::Point2 { x, y }),
+        })
+        .unwrap();
+    assert_eq!(base.validate(), Ok(()));
+    let ranges = used_ranges(&base);
+    let len = std::mem::size_of::<Snapshot>();
+    let nasty = [0.0, -0.0, 1e-300, 1e6, -1e6, 1e12, -1e12, 1e300, -1e300, f64::MAX, f64::MIN, f64::EPSILON];
+    let (planned, refused) = (0..CASES)
+        .into_par_iter()
+        .map_init(
+            || base.clone(),
+            |s, case| {
+                let mut rng = scenarios::Rng::new(case);
+                let bytes = bytemuck::bytes_of_mut(&mut **s);
+                // Where and what: 80 % in data in use, 20 % anywhere (counts, unused capacity).
+                let (lo, hi) = if rng.range(0.0, 1.0) < 0.8 {
+                    ranges[(rng.next_u64() % ranges.len() as u64) as usize]
+                } else {
+                    (0, len)
+                };
+                let width = [1, 2, 4, 8, 16][(rng.next_u64() % 5) as usize].min(hi - lo);
+                let start = lo + (rng.next_u64() as usize % (hi - lo - width + 1));
+                let start = if width == 8 { start - (start % 8).min(start - lo) } else { start };
+                let saved: Vec<u8> = bytes[start..start + width].to_vec();
+                match rng.next_u64() % 3 {
+                    0 => bytes[start..start + width].iter_mut().for_each(|b| *b = rng.next_u64() as u8),
+                    1 if width == 8 => {
+                        let v = nasty[(rng.next_u64() % nasty.len() as u64) as usize];
+                        bytes[start..start + 8].copy_from_slice(&v.to_ne_bytes());
+                    }
+                    _ if width == 8 => {
+                        let old = f64::from_ne_bytes(bytes[start..start + 8].try_into().unwrap());
+                        let v = if rng.range(0.0, 1.0) < 0.5 {
+                            old * rng.range(0.5, 1.5)
+                        } else {
+                            old + rng.range(-5.0, 5.0)
+                        };
+                        bytes[start..start + 8].copy_from_slice(&v.to_ne_bytes());
+                    }
+                    _ => bytes[start] = rng.next_u64() as u8,
+                }
+                let outcome = match s.validate() {
+                    Err(_) => {
+                        // The planner refuses it with the same error.
+                        assert!(matches!(planner.plan(s, &weights), Err(PlanError::InvalidSnapshot(_))), "case {case}");
+                        (0, 1)
+                    }
+                    Ok(()) => match planner.plan_joint(s, &weights, &refine) {
+                        Ok(j) => {
+                            let finite = |t: &[ipc_types::EgoState]| {
+                                t.iter().all(|e| e.as_array().iter().all(|x| x.is_finite()))
+                            };
+                            assert!(
+                                finite(&j.behaviour.trajectory) && finite(&j.trajectory.trajectory),
+                                "case {case}: non-finite states"
+                            );
+                            let wire = j.to_wire(case);
+                            assert!(
+                                wire.total_cost.is_finite() && wire.coarse_cost.is_finite(),
+                                "case {case}: cost {}",
+                                wire.total_cost
+                            );
+                            assert!(wire.sub_costs.iter().all(|c| c.is_finite()), "case {case}: sub-costs");
+                            (1, 0)
+                        }
+                        // A valid snapshot may still be one the planner cannot plan in (a lane too
+                        // short for a path): a typed error too.
+                        Err(e) => {
+                            assert!(!matches!(e, PlanError::InvalidSnapshot(_)), "case {case}: {e}");
+                            (0, 1)
+                        }
+                    },
+                };
+                bytemuck::bytes_of_mut(&mut **s)[start..start + width].copy_from_slice(&saved);
+                outcome
+            },
+        )
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    eprintln!("{CASES} cases: {planned} planned, {refused} refused");
+    assert_eq!(planned + refused, CASES as usize);
+    assert!(planned > CASES as usize / 10 && refused > CASES as usize / 10, "both outcomes are exercised");
 }

@@ -223,3 +223,28 @@ fn every_family_is_in_the_suite_and_plans() {
         assert_ne!(plan(ep).id.behaviour, Behaviour::ChangeRight, "{}: no right lanes exist", ep.name);
     }
 }
+
+/// A prediction shorter than the horizon goes on at its last speed and heading
+/// (`PredictionMode::state_at`): a lead vehicle at constant speed whose prediction stops after
+/// 2 s is planned around exactly as with its whole 10 s, and not as if it vanished.
+#[test]
+fn a_short_prediction_is_extended_not_dropped() {
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let w = Weights::hand_set();
+    let ep = synthetic::family("lead_vehicle", 0).unwrap();
+    let full = planner.plan(&ep.snapshot, &w).unwrap();
+    let mut short = ep.snapshot.clone();
+    let states = &mut short.obstacles.as_mut_slice()[0].modes.as_mut_slice()[0].states;
+    states.set_raw_len(21);
+    short.validate().unwrap();
+    let cut = planner.plan(&short, &w).unwrap();
+    assert_eq!(cut.id, full.id);
+    for (a, b) in cut.trajectory.iter().zip(&full.trajectory) {
+        assert!((a.x - b.x).abs() < 1e-6 && (a.v - b.v).abs() < 1e-6, "{a:?} vs {b:?}");
+    }
+    assert!((cut.total - full.total).abs() <= 1e-6 * full.total.abs());
+    let mut gone = ep.snapshot.clone();
+    gone.obstacles.clear();
+    let free = planner.plan(&gone, &w).unwrap();
+    assert_ne!(free.id, full.id, "without the lead vehicle the plan differs: the test can tell");
+}

@@ -8,7 +8,7 @@ impl BehaviourPlan {
     /// The wire form of this plan, for snapshot `sequence`, with the version of the weights it
     /// was made with.
     pub fn to_wire(&self, sequence: u64) -> Box<Plan> {
-        let mut p = Box::new(Plan::default());
+        let mut p = Plan::new_boxed();
         p.sequence = sequence;
         p.weights_version = self.weights_version;
         p.behaviour = self.id.behaviour.code();
