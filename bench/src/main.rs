@@ -81,7 +81,11 @@ struct Row {
     mean_ms: f64,
     min_ms: f64,
     prepare_median_ms: f64,
-    cand_per_s: f64,
+    /// Candidates sampled (and considered by the search) per second of the median cycle.
+    considered_per_s: f64,
+    /// Median over the cycles of the candidates costed in full (all 30 sub-costs, whole
+    /// horizon): every one in `full` mode, the few the bounds could not rule out in `bounded`.
+    fully_costed_median: f64,
     behaviour: String,
 }
 
@@ -333,6 +337,7 @@ fn behaviour(
             };
             let mut times = Vec::with_capacity(reps);
             let mut prep = Vec::with_capacity(reps);
+            let mut costed = Vec::with_capacity(reps);
             let mut last = None;
             let result = pool.install(|| {
                 for r in 0..reps + 10 {
@@ -342,6 +347,7 @@ fn behaviour(
                     if r >= 10 {
                         times.push(dt);
                         prep.push(p.timings.prepare_us / 1e3);
+                        costed.push(p.fully_costed as f64);
                     }
                     last = Some(p);
                 }
@@ -353,6 +359,7 @@ fn behaviour(
             }
             times.sort_by(f64::total_cmp);
             prep.sort_by(f64::total_cmp);
+            costed.sort_by(f64::total_cmp);
             let Some(plan) = last else { continue };
             let median = percentile(&times, 0.5);
             let row = Row {
@@ -367,19 +374,21 @@ fn behaviour(
                 mean_ms: times.iter().sum::<f64>() / times.len() as f64,
                 min_ms: times[0],
                 prepare_median_ms: percentile(&prep, 0.5),
-                cand_per_s: plan.candidates as f64 / (median / 1e3),
+                considered_per_s: plan.candidates as f64 / (median / 1e3),
+                fully_costed_median: percentile(&costed, 0.5),
                 behaviour: plan.id.behaviour.name().to_string(),
             };
             say!(
-                "behaviour {:<6} {:<8} threads={} candidates={:5} median={:8.3} ms p99={:8.3} ms (prepare {:.3} ms) cand/s={:>10.0} -> {}",
+                "behaviour {:<6} {:<8} threads={} candidates={:5} fully costed={:5.0} median={:8.3} ms p99={:8.3} ms (prepare {:.3} ms) considered/s={:>10.0} -> {}",
                 row.workload,
                 row.mode,
                 n,
                 row.candidates,
+                row.fully_costed_median,
                 row.median_ms,
                 row.p99_ms,
                 row.prepare_median_ms,
-                row.cand_per_s,
+                row.considered_per_s,
                 row.behaviour
             );
             rows.push(row);

@@ -51,6 +51,10 @@ enum Command {
         /// A JSON weight file (see `planner weights`); the hand-set weights otherwise.
         #[arg(long)]
         weights: Option<PathBuf>,
+        /// Print the plan as one JSON object (the wire plan's `Plan::to_json`) instead of the
+        /// report: behaviour, statuses, costs, sub-costs, trajectory, timings, weights version.
+        #[arg(long)]
+        json: bool,
     },
     /// Plan every built-in scenario and a sample of NGSIM episodes; one table row each, and pictures.
     Demo {
@@ -85,9 +89,9 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Plan { scenario, seed, episode, vehicle, svg, weights } => {
+        Command::Plan { scenario, seed, episode, vehicle, svg, weights, json } => {
             let which = vehicle.map_or(episode, |v| format!("vehicle-{v}"));
-            load_weights(weights.as_deref()).and_then(|w| plan(&scenario, seed, &which, svg.as_deref(), &w))
+            load_weights(weights.as_deref()).and_then(|w| plan(&scenario, seed, &which, svg.as_deref(), &w, json))
         }
         Command::Demo { out, seed, seeds, ngsim_files, per_file, no_pictures, weights } => {
             let sample = Sample { seeds: seed..seed + seeds.max(1), ngsim_files, per_file };
@@ -200,10 +204,26 @@ fn picture(ep: &Episode, o: &Outcome, path: &Path) -> Result<(), String> {
     std::fs::write(path, pic.render()).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn plan(scenario: &str, seed: u64, episode: &str, svg_out: Option<&Path>, weights: &Weights) -> Result<(), String> {
+fn plan(
+    scenario: &str,
+    seed: u64,
+    episode: &str,
+    svg_out: Option<&Path>,
+    weights: &Weights,
+    json: bool,
+) -> Result<(), String> {
     let ep = load(scenario, seed, episode)?;
     let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
     let o = run(&planner, weights, &ep)?;
+    if let Some(path) = svg_out {
+        picture(&ep, &o, path)?;
+    }
+    if json {
+        let wire = o.joint.to_wire(ep.snapshot.sequence);
+        let text = serde_json::to_string_pretty(&wire.to_json()).map_err(|e| e.to_string())?;
+        say!("{text}");
+        return Ok(());
+    }
     let p = &o.joint.behaviour;
     let t = &o.joint.trajectory;
     say!("scenario   {}", ep.name);
@@ -275,7 +295,6 @@ fn plan(scenario: &str, seed: u64, episode: &str, svg_out: Option<&Path>, weight
         }
     }
     if let Some(path) = svg_out {
-        picture(&ep, &o, path)?;
         say!("wrote {}", path.display());
     }
     Ok(())

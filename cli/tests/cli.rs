@@ -130,3 +130,28 @@ fn what_cannot_be_planned_is_an_error_with_a_reason() {
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
 }
+
+/// `plan --json` prints one JSON object: the plan that the text report describes, its total the
+/// weighted sum of the sub-costs it lists (the hand-set weights are one value per sub-cost).
+#[test]
+fn plan_prints_the_plan_as_json() {
+    let o = planner(&["plan", "--scenario", "overtake_slow", "--json"]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let plan: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let report = text(&planner(&["plan", "--scenario", "overtake_slow"])).0;
+    let behaviour = plan["behaviour"].as_str().unwrap();
+    assert!(report.lines().any(|l| l.starts_with("behaviour") && l.contains(behaviour)), "{behaviour}:\n{report}");
+    assert_eq!(plan["status"], "ok");
+    assert_eq!(plan["layout_version"], 1);
+    assert_eq!(plan["trajectory"].as_array().unwrap().len(), 101);
+    let weights: serde_json::Value = serde_json::from_slice(&planner(&["weights"]).stdout).unwrap();
+    let sub_costs = plan["sub_costs"].as_object().unwrap();
+    assert_eq!(sub_costs.len(), 30);
+    let total: f64 = sub_costs.iter().map(|(k, v)| v.as_f64().unwrap() * weights["weights"][k].as_f64().unwrap()).sum();
+    let printed = plan["total_cost"].as_f64().unwrap();
+    assert!((total - printed).abs() <= 1e-9 * printed.abs(), "{total} vs {printed}");
+    assert!(printed <= plan["coarse_cost"].as_f64().unwrap());
+    for key in ["weights_version", "refinement", "timings", "candidates", "candidates_costed"] {
+        assert!(plan.get(key).is_some(), "{key}");
+    }
+}

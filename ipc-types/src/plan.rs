@@ -25,6 +25,16 @@ pub enum PlanStatus {
 }
 
 impl PlanStatus {
+    pub const ALL: [PlanStatus; 3] = [PlanStatus::Ok, PlanStatus::NoFeasibleCandidate, PlanStatus::Colliding];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            PlanStatus::Ok => "ok",
+            PlanStatus::NoFeasibleCandidate => "no_feasible_candidate",
+            PlanStatus::Colliding => "colliding",
+        }
+    }
+
     pub fn from_code(value: u8) -> Result<Self, UnknownCode> {
         match value {
             0 => Ok(PlanStatus::Ok),
@@ -134,6 +144,10 @@ pub struct Plan {
     /// Of those, candidates whose longitudinal profile is within the limits (the rest are never
     /// costed). Counted before costing, so it does not depend on pruning or thread count.
     pub candidates_feasible: u32,
+    /// Candidates costed in full (the search's bounds ruled the others out early). Like the
+    /// timings, it depends on the thread count; the plan does not.
+    pub candidates_costed: u32,
+    pub _pad1: u32,
     /// `wᵀc` of the returned trajectory, as the behaviour stage costs it.
     pub total_cost: f64,
     /// `wᵀc` of the behaviour stage's choice `τ*` (equal to `total_cost` unless refined).
@@ -167,6 +181,53 @@ impl Plan {
     }
     pub fn refinement(&self) -> Result<RefinementStatus, UnknownCode> {
         RefinementStatus::from_code(self.refinement)
+    }
+}
+
+impl Plan {
+    /// The plan as one JSON object, for tools and scripts: codes as names, sub-costs keyed by
+    /// name. Numbers are written so that they read back to the same bits, so two programs'
+    /// plans can be compared exactly (all but `timings`, which are wall times, and
+    /// `candidates_costed`).
+    pub fn to_json(&self) -> serde_json::Value {
+        let name_or_code = |r: Result<&'static str, UnknownCode>, code: u8| match r {
+            Ok(n) => serde_json::Value::from(n),
+            Err(_) => serde_json::Value::from(code),
+        };
+        let sub_costs: serde_json::Map<String, serde_json::Value> =
+            crate::SubCost::ALL.iter().map(|k| (k.name().to_string(), self.sub_costs[k.index()].into())).collect();
+        let trajectory: Vec<serde_json::Value> = self
+            .trajectory
+            .as_slice()
+            .iter()
+            .map(|s| {
+                serde_json::json!({
+                    "x": s.x, "y": s.y, "theta": s.theta, "kappa": s.kappa, "v": s.v, "a": s.a,
+                    "kappa_dot": s.kappa_dot,
+                })
+            })
+            .collect();
+        serde_json::json!({
+            "layout_version": self.layout_version,
+            "sequence": self.sequence,
+            "weights_version": self.weights_version,
+            "behaviour": name_or_code(self.behaviour().map(Behaviour::name), self.behaviour),
+            "status": name_or_code(self.status().map(PlanStatus::name), self.status),
+            "refinement": name_or_code(self.refinement().map(RefinementStatus::name), self.refinement),
+            "candidates": self.candidates_evaluated,
+            "candidates_feasible": self.candidates_feasible,
+            "candidates_costed": self.candidates_costed,
+            "total_cost": self.total_cost,
+            "coarse_cost": self.coarse_cost,
+            "sub_costs": sub_costs,
+            "trajectory": trajectory,
+            "timings": {
+                "prepare_us": self.timings.prepare_us,
+                "behaviour_us": self.timings.behaviour_us,
+                "trajectory_us": self.timings.trajectory_us,
+                "total_us": self.timings.total_us,
+            },
+        })
     }
 }
 

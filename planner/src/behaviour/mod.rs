@@ -108,6 +108,10 @@ pub struct BehaviourPlan {
     pub status: PlanStatus,
     pub candidates: usize,
     pub lon_feasible: usize,
+    /// Candidates costed in full (with all 30 sub-costs over the whole horizon); the others were
+    /// ruled out early by the search's bounds or a limit. Depends on the thread count (which
+    /// bound is known when); the choice does not.
+    pub fully_costed: usize,
     pub timings: StageTimings,
     /// The version of the weights the plan was made with.
     pub weights_version: u64,
@@ -255,12 +259,13 @@ impl Prepared {
     /// lowest [`CandidateId`], so the answer does not depend on the number of threads.
     pub fn argmin(&self, weights: &Weights) -> Result<BehaviourPlan, PlanError> {
         let t0 = Instant::now();
-        let mut best = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true);
+        let (mut best, mut costed) = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true);
         let mut status = PlanStatus::Ok;
         if best.is_none() {
             // Nothing feasible: return the least-cost candidate anyway and say so. The bounds
             // hold whatever the feasibility, and this is when a deadline matters most.
-            best = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false);
+            let (fallback, more) = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false);
+            (best, costed) = (fallback, costed + more);
             status = PlanStatus::NoFeasibleCandidate;
         }
         let (_, id) = best.ok_or(PlanError::NoCandidates)?;
@@ -286,6 +291,7 @@ impl Prepared {
             trajectory,
             status,
             candidates: self.candidates(),
+            fully_costed: costed,
             lon_feasible: self
                 .sets
                 .iter()

@@ -40,14 +40,16 @@ const ESTIMATE_STRIDE: usize = 10;
 
 impl Prepared {
     /// Lowest-cost feasible (or, with `require_feasible = false`, any) candidate, costing under
-    /// `prune` (the fallback for when nothing is feasible costs everything).
+    /// `prune` (the fallback for when nothing is feasible costs everything); and how many
+    /// candidates were costed in full (the others were ruled out by bounds or limits on the way:
+    /// which ones depends on the thread count, the minimum does not).
     pub(super) fn search(
         &self,
         weights: &Weights,
         prune: PruneMode,
         bound: bool,
         require_feasible: bool,
-    ) -> Option<(f64, CandidateId)> {
+    ) -> (Option<(f64, CandidateId)>, usize) {
         // Phase 1, per longitudinal profile: its near-obstacle lists, and an estimate of its best
         // candidate (the longitudinal-only part plus every 10th step of the lateral profile that
         // goes straight back to the path). Phase 2 costs candidates in that order, so a good total
@@ -92,6 +94,7 @@ impl Prepared {
         let run_task = |tensor: &mut [f64; TENSOR_LEN],
                         near: &mut Near,
                         killers: &mut Killers,
+                        costed: &mut usize,
                         &(_, si, li): &(f64, usize, usize)| {
             let set = &self.sets[si];
             let b = set.world.behaviour;
@@ -110,6 +113,7 @@ impl Prepared {
                 }
                 let bnd = bound.then_some((wb, &best_bits, lon_cost));
                 let o = evaluate(&cx, (li, lj), near, tensor, bnd, None);
+                *costed += usize::from(o.finished);
                 if !o.finished || (require_feasible && !o.feasible) {
                     continue;
                 }
@@ -133,15 +137,15 @@ impl Prepared {
                 let mut tensor = Box::new([0.0; TENSOR_LEN]);
                 let mut near = Near::default();
                 let mut killers = Killers::default();
-                let mut best: Option<(f64, CandidateId)> = None;
+                let (mut best, mut costed): (Option<(f64, CandidateId)>, usize) = (None, 0);
                 loop {
                     let i = cursor.fetch_add(1, Ordering::Relaxed);
                     let Some(task) = tasks.get(i) else { break };
-                    best = better(best, run_task(&mut tensor, &mut near, &mut killers, task));
+                    best = better(best, run_task(&mut tensor, &mut near, &mut killers, &mut costed, task));
                 }
-                best
+                (best, costed)
             })
-            .reduce(|| None, better)
+            .reduce(|| (None, 0), |a, b| (better(a.0, b.0), a.1 + b.1))
     }
 }
 

@@ -15,6 +15,7 @@ impl BehaviourPlan {
         p.status = self.status as u8;
         p.candidates_evaluated = self.candidates as u32;
         p.candidates_feasible = self.lon_feasible as u32;
+        p.candidates_costed = self.fully_costed as u32;
         p.total_cost = self.total;
         p.coarse_cost = self.total;
         p.sub_costs = self.sub_costs;
