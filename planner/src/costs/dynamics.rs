@@ -19,9 +19,7 @@ pub fn add<T: Real>(p: &CostParams, dt: f64, m: &Motion<T>, sink: &mut impl Sink
     sink.add(Jerk, jerk * jerk, &[(feat::A, jerk * (2.0 * inv)), (feat::AP, jerk * (-2.0 * inv))]);
     let (aj, sj) = abs(jerk);
     let (v2, dv) = viol2(aj - p.comfort_jerk);
-    if v2.val() > 0.0 {
-        sink.add(JerkViolation, v2, &[(feat::A, dv * (sj * inv)), (feat::AP, dv * (-sj * inv))]);
-    }
+    sink.add_violation(v2.val() > 0.0, JerkViolation, v2, &[(feat::A, dv * (sj * inv)), (feat::AP, dv * (-sj * inv))]);
     let a = m.a;
     sink.add(Acceleration, a * a, &[(feat::A, a * 2.0)]);
     let (v2, dv) = if a.val() >= 0.0 {
@@ -30,27 +28,31 @@ pub fn add<T: Real>(p: &CostParams, dt: f64, m: &Motion<T>, sink: &mut impl Sink
         let (v2, dv) = viol2(-a - p.comfort_deceleration);
         (v2, -dv)
     };
-    if v2.val() > 0.0 {
-        sink.add(AccelerationViolation, v2, &[(feat::A, dv)]);
-    }
+    sink.add_violation(v2.val() > 0.0, AccelerationViolation, v2, &[(feat::A, dv)]);
     let (v, k) = (m.v, m.kappa);
     let lat = v * v * k;
     let (lat_v, lat_k) = (v * k * 2.0, v * v);
     sink.add(LateralAcceleration, lat * lat, &[(feat::V, lat * lat_v * 2.0), (feat::K, lat * lat_k * 2.0)]);
     let (al, sl) = abs(lat);
     let (v2, dv) = viol2(al - p.comfort_lateral_acceleration);
-    if v2.val() > 0.0 {
-        sink.add(LateralAccelerationViolation, v2, &[(feat::V, dv * lat_v * sl), (feat::K, dv * lat_k * sl)]);
-    }
+    sink.add_violation(
+        v2.val() > 0.0,
+        LateralAccelerationViolation,
+        v2,
+        &[(feat::V, dv * lat_v * sl), (feat::K, dv * lat_k * sl)],
+    );
     let lj = (lat - m.lat_prev) * inv;
     let g = lj * (2.0 * inv);
     sink.add(LateralJerk, lj * lj, &[(feat::V, g * lat_v), (feat::K, g * lat_k), (feat::LP, -g)]);
     let (alj, slj) = abs(lj);
     let (v2, dv) = viol2(alj - p.comfort_lateral_jerk);
-    if v2.val() > 0.0 {
-        let g = dv * (slj * inv);
-        sink.add(LateralJerkViolation, v2, &[(feat::V, g * lat_v), (feat::K, g * lat_k), (feat::LP, -g)]);
-    }
+    let g = dv * (slj * inv);
+    sink.add_violation(
+        v2.val() > 0.0,
+        LateralJerkViolation,
+        v2,
+        &[(feat::V, g * lat_v), (feat::K, g * lat_k), (feat::LP, -g)],
+    );
     sink.add(Curvature, k * k, &[(feat::K, k * 2.0)]);
     let kd = m.kappa_dot;
     sink.add(Twist, kd * kd, &[(feat::KD, kd * 2.0)]);

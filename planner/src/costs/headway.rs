@@ -64,7 +64,5 @@ pub fn add<T: Real>(cx: &Context, st: &StepState<T>, leaders: &[u32], sink: &mut
         dv += lw * pv * (down * dvpos * 2.0);
         dd += pv * viol * dlw * (-sd);
     }
-    if total.val() > 0.0 {
-        sink.add(Headway, total, &[(feat::S, ds), (feat::V, dv), (feat::D, dd)]);
-    }
+    sink.add_violation(total.val() > 0.0, Headway, total, &[(feat::S, ds), (feat::V, dv), (feat::D, dd)]);
 }

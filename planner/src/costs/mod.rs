@@ -30,6 +30,7 @@ pub use obstacle::{Assigned, Discs, OverlapForm, Pose, Side};
 
 use crate::config::CostParams;
 use crate::frenet::Projection;
+pub use crate::real::positive;
 use crate::real::{Real, abs, c, small_sin_cos};
 use crate::state::{A, K, KD, TH, V, X, Y};
 use crate::weights::{TENSOR_LEN, tensor_index};
@@ -61,6 +62,16 @@ pub mod feat {
 /// Families skip terms that are exactly zero with zero partials (inactive violations).
 pub trait Sink<T> {
     fn add(&mut self, k: SubCost, value: T, partials: &[(usize, T)]);
+
+    /// A term that is exactly zero, with zero partials, unless `active` (an inactive squared
+    /// violation). Sinks that use the partials skip it; sinks that only sum values override
+    /// this to add it regardless, since adding 0 costs less than a mispredicted branch.
+    #[inline(always)]
+    fn add_violation(&mut self, active: bool, k: SubCost, value: T, partials: &[(usize, T)]) {
+        if active {
+            self.add(k, value, partials);
+        }
+    }
 }
 
 /// What the dynamics family reads of a step: the SDV's own motion now and at the step before.
@@ -226,12 +237,6 @@ pub fn extents<T: Real>(rel_sin: T, rel_cos: T, half_length: f64, half_width: f6
     }
 }
 
-/// `max(0, v)` and its derivative.
-#[inline(always)]
-pub fn positive<T: Real>(v: T) -> (T, f64) {
-    if v.val() > 0.0 { (v, 1.0) } else { (c(0.0), 0.0) }
-}
-
 /// Time bucket of step `i` of `n` (1 ≤ i ≤ n): buckets split (0, T] into 21 equal spans.
 #[inline(always)]
 pub fn bucket_of(i: usize, n: usize) -> usize {
@@ -251,6 +256,10 @@ impl<T: Real> Sink<T> for Acc<'_> {
     fn add(&mut self, k: SubCost, value: T, _: &[(usize, T)]) {
         self.tensor[tensor_index(k.index(), self.bucket)] += value.val() * self.dt;
     }
+    #[inline(always)]
+    fn add_violation(&mut self, _: bool, k: SubCost, value: T, partials: &[(usize, T)]) {
+        self.add(k, value, partials);
+    }
 }
 
 /// Accumulates one time bucket's 30 raw per-step sums (the behaviour stage's hot loop); scaled
@@ -262,6 +271,10 @@ pub struct BucketRow {
 impl Sink<f64> for BucketRow {
     #[inline(always)]
     fn add(&mut self, k: SubCost, value: f64, _: &[(usize, f64)]) {
+        self.row[k.index()] += value;
+    }
+    #[inline(always)]
+    fn add_violation(&mut self, _: bool, k: SubCost, value: f64, _: &[(usize, f64)]) {
         self.row[k.index()] += value;
     }
 }

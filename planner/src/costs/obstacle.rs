@@ -143,15 +143,19 @@ pub fn box_distance<T: Real>(px: T, py: T, r: &Rect) -> (T, T, T) {
 /// they overlap), with its gradient over `(x, y, θ)` (the nearest circle's).
 #[inline(always)]
 pub fn clearance<T: Real>(discs: &Discs, (x, y, cos, sin): (T, T, T, T), r: &Rect) -> (T, [T; 3]) {
-    let mut best: Option<(T, T, T, f64)> = None;
-    for &o in &discs.offsets[..discs.count] {
-        let (d, gx, gy) = box_distance(x + cos * o, y + sin * o, r);
-        if best.is_none_or(|b| d.val() < b.0.val()) {
-            best = Some((d, gx, gy, o));
-        }
+    // The first circle, then any nearer one (by selects: which one is nearest changes from
+    // step to step, and a branch on it would be mispredicted).
+    let o0 = discs.offsets[0];
+    let (mut d, mut gx, mut gy) = box_distance(x + cos * o0, y + sin * o0, r);
+    let mut o = o0;
+    for &oi in &discs.offsets[1..discs.count.max(1)] {
+        let (di, gxi, gyi) = box_distance(x + cos * oi, y + sin * oi, r);
+        let nearer = di.val() < d.val();
+        d = if nearer { di } else { d };
+        gx = if nearer { gxi } else { gx };
+        gy = if nearer { gyi } else { gy };
+        o = if nearer { oi } else { o };
     }
-    let zero = c::<T>(0.0);
-    let (d, gx, gy, o) = best.unwrap_or((c(f64::INFINITY), zero, zero, 0.0));
     // The circle's centre moves by o·(−sin θ, cos θ) per radian of heading.
     (d - discs.radius, [gx, gy, (gy * cos - gx * sin) * o])
 }
@@ -208,16 +212,15 @@ fn distance<T: Real>(
     sink: &mut impl Sink<T>,
 ) {
     let (v2, dv) = viol2(c::<T>(safety) - clear);
-    if v2.val() > 0.0 {
-        let (v, dvpos) = positive(st.motion.v);
-        // ∂/∂clear of p·v·(safety − clear)² is −p·v·dv.
-        let k = v * (-dv) * probability;
-        sink.add(
-            class.distance(),
-            v * v2 * probability,
-            &[(feat::V, v2 * (probability * dvpos)), (feat::X, k * g[0]), (feat::Y, k * g[1]), (feat::TH, k * g[2])],
-        );
-    }
+    let (v, dvpos) = positive(st.motion.v);
+    // ∂/∂clear of p·v·(safety − clear)² is −p·v·dv.
+    let k = v * (-dv) * probability;
+    sink.add_violation(
+        v2.val() > 0.0,
+        class.distance(),
+        v * v2 * probability,
+        &[(feat::V, v2 * (probability * dvpos)), (feat::X, k * g[0]), (feat::Y, k * g[1]), (feat::TH, k * g[2])],
+    );
 }
 
 /// [`OverlapForm::Indicator`] and the safety distance over the entries `near`.
@@ -281,11 +284,10 @@ fn side_violation<T: Real>(cx: &Context, st: &StepState<T>, sides: &[Assigned], 
         let o = w.pose(e);
         let (v, parts) = side_excess(a, e, (s, d), &ext);
         let (v2, dv) = viol2(v);
-        if v2.val() > 0.0 {
-            let q = o.probability * scale;
-            let g = dv * q;
-            sink.add(e.class.overlap(), v2 * q, &[(parts[0].0, parts[0].1 * g), (parts[1].0, parts[1].1 * g)]);
-        }
+        let q = o.probability * scale;
+        let g = dv * q;
+        let partials = [(parts[0].0, parts[0].1 * g), (parts[1].0, parts[1].1 * g)];
+        sink.add_violation(v2.val() > 0.0, e.class.overlap(), v2 * q, &partials);
         // None of the circles can be within the safety distance when the centres are farther
         // apart than both reaches and that distance.
         let safety = p.safety(e.class);

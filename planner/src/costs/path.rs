@@ -14,11 +14,7 @@ pub fn add<T: Real>(cx: &Context, st: &StepState<T>, sink: &mut impl Sink<T>) {
     // The footprint's lateral half extent, from its heading relative to the path.
     let ext = extents(st.rel_sin, st.rel_cos, w.ego_half_length, w.ego_half_width);
     let (v2, dv) = viol2(d + ext.lat - (w.corridor_left - p.lane_boundary_margin));
-    if v2.val() > 0.0 {
-        sink.add(LaneBoundaryLeft, v2, &[(feat::D, dv), (feat::REL, dv * ext.dlat)]);
-    }
+    sink.add_violation(v2.val() > 0.0, LaneBoundaryLeft, v2, &[(feat::D, dv), (feat::REL, dv * ext.dlat)]);
     let (v2, dv) = viol2(c::<T>(w.corridor_right + p.lane_boundary_margin) - (d - ext.lat));
-    if v2.val() > 0.0 {
-        sink.add(LaneBoundaryRight, v2, &[(feat::D, -dv), (feat::REL, dv * ext.dlat)]);
-    }
+    sink.add_violation(v2.val() > 0.0, LaneBoundaryRight, v2, &[(feat::D, -dv), (feat::REL, dv * ext.dlat)]);
 }

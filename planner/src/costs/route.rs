@@ -15,8 +15,6 @@ pub fn add<T: Real>(cx: &Context, st: &StepState<T>, lane: &LaneView, sink: &mut
     if let Some(end) = lane.end_s {
         let remaining = c::<T>(end) - (st.s + cx.world.ego_half_length);
         let (v2, dv) = viol2(c::<T>(cx.params.lane_end_threshold) - remaining);
-        if v2.val() > 0.0 {
-            sink.add(RouteLaneEnd, v2, &[(feat::S, dv)]);
-        }
+        sink.add_violation(v2.val() > 0.0, RouteLaneEnd, v2, &[(feat::S, dv)]);
     }
 }

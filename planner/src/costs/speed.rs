@@ -33,12 +33,17 @@ pub fn add<T: Real>(cx: &Context, st: &StepState<T>, lane: &LaneView, sink: &mut
             }
         }
     }
-    // Bounded to [0, limit]: reversing is a violation too. No zone: no limit (v − ∞ < 0).
-    let (v2, dv) = viol2(v - lane.limit_at(s.val()));
+    // Bounded to [0, limit]: reversing is a violation too. No zone (validation refuses such a
+    // lane): no limit.
+    let limit = lane.limit_at(s.val());
+    let (v2, dv) = if limit.is_finite() { viol2(v - limit) } else { (c(0.0), c(0.0)) };
     let (r2, dr) = viol2(-v);
-    if v2.val() > 0.0 || r2.val() > 0.0 {
-        sink.add(SpeedLimit, v2 + r2 * REVERSING, &[(feat::V, dv - dr * REVERSING)]);
-    }
+    sink.add_violation(
+        v2.val() > 0.0 || r2.val() > 0.0,
+        SpeedLimit,
+        v2 + r2 * REVERSING,
+        &[(feat::V, dv - dr * REVERSING)],
+    );
     if let Some((excess, dn_dv, dn_ds)) = worst {
         let (v2, dv) = viol2(excess);
         sink.add(CostToGo, v2, &[(feat::V, dv * dn_dv), (feat::S, dv * dn_ds)]);

@@ -14,9 +14,7 @@ pub fn add<T: Real>(w: &BehaviourWorld, i: usize, s: T, sink: &mut impl Sink<T>)
     for y in &w.yields {
         if mask_get(&y.active, i) {
             let (v2, dv) = viol2(front - y.s_stop);
-            if v2.val() > 0.0 {
-                sink.add(y.kind, v2 * y.probability, &[(feat::S, dv * y.probability)]);
-            }
+            sink.add_violation(v2.val() > 0.0, y.kind, v2 * y.probability, &[(feat::S, dv * y.probability)]);
         }
     }
 }
