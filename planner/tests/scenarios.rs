@@ -119,9 +119,9 @@ fn stops_for_the_pedestrian_on_the_crosswalk() {
     });
 }
 
-#[test]
-fn stops_before_the_red_light() {
-    check("red_light", |ep, p| {
+/// The front never passes the family's stop line, and the SDV ends stopped.
+fn stops_before_the_line(family: &str) {
+    check(family, |ep, p| {
         let line = ep.snapshot.stop_lines.as_slice()[0].s - 30.0; // lanes start 30 m behind
         let max_front = p.trajectory.iter().map(|s| x_front(s, 2.25)).fold(f64::MIN, f64::max);
         assert!(max_front <= line, "{}: front {max_front} past line {line}", ep.name);
@@ -130,13 +130,13 @@ fn stops_before_the_red_light() {
 }
 
 #[test]
+fn stops_before_the_red_light() {
+    stops_before_the_line("red_light");
+}
+
+#[test]
 fn stops_at_the_stop_sign() {
-    check("stop_sign", |ep, p| {
-        let line = ep.snapshot.stop_lines.as_slice()[0].s - 30.0;
-        let max_front = p.trajectory.iter().map(|s| x_front(s, 2.25)).fold(f64::MIN, f64::max);
-        assert!(max_front <= line, "{}: front {max_front} past line {line}", ep.name);
-        assert!(p.trajectory.last().unwrap().v < 0.3, "{}: stopped", ep.name);
-    });
+    stops_before_the_line("stop_sign");
 }
 
 #[test]
