@@ -13,6 +13,14 @@ pub const MAX_PLAN_STEPS: usize = 101;
 /// Time between plan states, seconds.
 pub const PLAN_DT: f64 = 0.1;
 
+/// [`Plan::cut`]: the behaviour stage's search stopped at the deadline before it had considered
+/// every candidate; the plan is the best one costed so far.
+pub const CUT_SEARCH: u8 = 1;
+/// [`Plan::cut`]: the refinement stopped at the deadline (status `budget`, or an earlier iterate).
+pub const CUT_REFINEMENT: u8 = 2;
+/// [`Plan::cut`]: no time was left for the refinement (status `no_time`).
+pub const CUT_NO_REFINEMENT: u8 = 4;
+
 #[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum PlanStatus {
@@ -69,10 +77,13 @@ pub enum RefinementStatus {
     /// The last iterate failed a check, an earlier iterate of the refinement passed them all and
     /// is returned.
     EarlierIterate = 8,
+    /// Not run: what was left of the budget after the behaviour stage was less than the
+    /// trajectory stage needs at least (its set-up and checks); the trajectory is `τ*`.
+    NoTime = 9,
 }
 
 impl RefinementStatus {
-    pub const ALL: [RefinementStatus; 9] = [
+    pub const ALL: [RefinementStatus; 10] = [
         RefinementStatus::NotRun,
         RefinementStatus::Converged,
         RefinementStatus::Budget,
@@ -82,6 +93,7 @@ impl RefinementStatus {
         RefinementStatus::RejectedLimits,
         RefinementStatus::RejectedObstacle,
         RefinementStatus::EarlierIterate,
+        RefinementStatus::NoTime,
     ];
 
     pub fn from_code(value: u8) -> Result<Self, UnknownCode> {
@@ -104,6 +116,7 @@ impl RefinementStatus {
             Self::RejectedLimits => "rejected_limits",
             Self::RejectedObstacle => "rejected_obstacle",
             Self::EarlierIterate => "earlier_iterate",
+            Self::NoTime => "no_time",
         }
     }
 }
@@ -138,7 +151,9 @@ pub struct Plan {
     pub status: u8,
     /// [`RefinementStatus`] code.
     pub refinement: u8,
-    pub _pad: [u8; 5],
+    /// What a deadline cut: [`CUT_SEARCH`], [`CUT_REFINEMENT`], [`CUT_NO_REFINEMENT`] (bits).
+    pub cut: u8,
+    pub _pad: [u8; 4],
     /// Candidates sampled over all allowed behaviours.
     pub candidates_evaluated: u32,
     /// Of those, candidates whose longitudinal profile is within the limits (the rest are never
@@ -214,6 +229,11 @@ impl Plan {
             "behaviour": name_or_code(self.behaviour().map(Behaviour::name), self.behaviour),
             "status": name_or_code(self.status().map(PlanStatus::name), self.status),
             "refinement": name_or_code(self.refinement().map(RefinementStatus::name), self.refinement),
+            "cut": {
+                "search": self.cut & CUT_SEARCH != 0,
+                "refinement": self.cut & CUT_REFINEMENT != 0,
+                "no_refinement": self.cut & CUT_NO_REFINEMENT != 0,
+            },
             "candidates": self.candidates_evaluated,
             "candidates_feasible": self.candidates_feasible,
             "candidates_costed": self.candidates_costed,

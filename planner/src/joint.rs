@@ -1,8 +1,10 @@
 //! Both stages together: the behaviour stage's argmin, then the trajectory stage on it.
 
-use ipc_types::{Plan, PlanStatus, Snapshot};
+use std::time::{Duration, Instant};
 
-use crate::behaviour::{BehaviourPlan, PlanError, Planner, Prepared};
+use ipc_types::{CUT_NO_REFINEMENT, CUT_REFINEMENT, Plan, PlanStatus, RefinementStatus, Snapshot};
+
+use crate::behaviour::{BehaviourPlan, ObstacleScope, PlanError, Planner, Prepared};
 use crate::costs::sum_over_time;
 use crate::trajectory::{RefineConfig, TrajectoryPlan, refine};
 use crate::weights::Weights;
@@ -35,20 +37,96 @@ impl JointPlan {
     /// sub-costs and total and its status, `τ*`'s total as the coarse cost, the refinement's
     /// status, and the version of the weights both stages used.
     pub fn to_wire(&self, sequence: u64) -> Box<Plan> {
-        let mut p = self.behaviour.to_wire(sequence);
+        let mut p = Plan::new_boxed();
+        self.write_wire(sequence, &mut p);
+        p
+    }
+
+    /// [`Self::to_wire`] into existing storage (a loaned shared-memory response, say): no
+    /// allocation, every field written.
+    pub fn write_wire(&self, sequence: u64, p: &mut Plan) {
+        self.behaviour.write_wire(sequence, p);
+        let t = &self.trajectory;
         p.status = self.status() as u8;
-        p.refinement = self.trajectory.status as u8;
-        p.sub_costs = sum_over_time(&self.trajectory.tensor);
-        p.total_cost = self.trajectory.returned().behaviour_cost;
+        p.refinement = t.status as u8;
+        p.sub_costs = sum_over_time(&t.tensor);
+        p.total_cost = if t.status.refined() { t.refined.behaviour_cost } else { self.behaviour.total };
         p.coarse_cost = self.behaviour.total;
-        p.trajectory = Default::default();
-        for s in self.trajectory.trajectory.iter().take(ipc_types::MAX_PLAN_STEPS) {
+        p.trajectory.clear();
+        for s in t.trajectory.iter().take(ipc_types::MAX_PLAN_STEPS) {
             // Capacity is checked by `take`.
             let _ = p.trajectory.push(*s);
         }
-        p.timings.trajectory_us = self.trajectory.total_us;
+        if t.budget_cut {
+            p.cut |= CUT_REFINEMENT;
+        }
+        if t.status == RefinementStatus::NoTime {
+            p.cut |= CUT_NO_REFINEMENT;
+        }
+        p.timings.trajectory_us = t.total_us;
         p.timings.total_us = p.timings.prepare_us + p.timings.behaviour_us + p.timings.trajectory_us;
-        p
+    }
+}
+
+/// What the trajectory stage took in earlier cycles, to decide whether it fits what is left of
+/// a deadline: a stage that cannot finish its set-up and checks in time is not started.
+#[derive(Debug, Clone)]
+pub struct StageTimes {
+    /// The longest set-up of recent cycles (decaying), µs.
+    setup_us: f64,
+}
+
+impl Default for StageTimes {
+    /// Before any cycle, a cautious 1 ms set-up.
+    fn default() -> Self {
+        StageTimes { setup_us: 1000.0 }
+    }
+}
+
+impl StageTimes {
+    /// The least time worth starting the trajectory stage with: its set-up, a fallback check and
+    /// the final check each cost about one set-up; with an iteration's worth on top.
+    pub fn refine_floor(&self) -> Duration {
+        Duration::from_secs_f64(self.setup_us * 4.0 / 1e6)
+    }
+
+    /// Learns from a cycle: the peak decays by 5 % a cycle, so a slower spell is remembered for a
+    /// while and a faster machine is trusted soon.
+    pub fn observe(&mut self, t: &TrajectoryPlan) {
+        if t.setup_us > 0.0 {
+            self.setup_us = t.setup_us.max(self.setup_us * 0.95);
+        }
+    }
+}
+
+impl Planner {
+    /// A full planning cycle that answers by `deadline`: the behaviour stage may use up to 75 %
+    /// of the time (it is anytime: past its share it returns the best candidate so far, see
+    /// [`Prepared::argmin_until`]); the trajectory stage runs on what is left if that is at least
+    /// [`StageTimes::refine_floor`], with the rest as its budget, and otherwise `τ*` is the
+    /// answer (`RefinementStatus::NoTime`). [`PlanError::Deadline`] if the behaviour stage had no
+    /// candidate by its share.
+    pub fn plan_until(
+        &self,
+        snap: &Snapshot,
+        weights: &Weights,
+        cfg: &RefineConfig,
+        deadline: Instant,
+        times: &mut StageTimes,
+    ) -> Result<JointPlan, PlanError> {
+        let start = Instant::now();
+        let behaviour_deadline = start + deadline.saturating_duration_since(start).mul_f64(0.75);
+        let prepared = self.prepare_until(snap, ObstacleScope::Candidates, Some(behaviour_deadline))?;
+        let behaviour = prepared.argmin_until(weights, Some(behaviour_deadline))?;
+        let left = deadline.saturating_duration_since(Instant::now());
+        let trajectory = if left >= times.refine_floor() {
+            let t = refine(&prepared, &behaviour, weights, &RefineConfig { budget: Some(left), ..cfg.clone() });
+            times.observe(&t);
+            t
+        } else {
+            TrajectoryPlan::unrefined(&behaviour, prepared.config().dt, RefinementStatus::NoTime)
+        };
+        Ok(JointPlan { behaviour, trajectory })
     }
 }
 

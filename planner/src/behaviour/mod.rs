@@ -40,6 +40,22 @@ pub enum PlanError {
     ReferencePath { lane: usize, source: PathError },
     #[error("the sampling grid produced no candidates")]
     NoCandidates,
+    /// The deadline passed before the stage had an answer (while preparing, or before the
+    /// search had costed any candidate in full).
+    #[error("the deadline passed while {0}")]
+    Deadline(&'static str),
+}
+
+/// Whether `deadline` (if any) has passed.
+#[inline]
+pub(crate) fn passed(deadline: Option<Instant>) -> bool {
+    deadline.is_some_and(|d| Instant::now() >= d)
+}
+
+/// `Err(PlanError::Deadline(during))` once `deadline` has passed.
+#[inline]
+fn check(deadline: Option<Instant>, during: &'static str) -> Result<(), PlanError> {
+    if passed(deadline) { Err(PlanError::Deadline(during)) } else { Ok(()) }
 }
 
 /// Which obstacle entries a prepared snapshot keeps.
@@ -112,6 +128,9 @@ pub struct BehaviourPlan {
     /// ruled out early by the search's bounds or a limit. Depends on the thread count (which
     /// bound is known when); the choice does not.
     pub fully_costed: usize,
+    /// Whether the search stopped at a deadline before it had considered every candidate: the
+    /// plan is then the best candidate found so far, not necessarily the argmin.
+    pub cut: bool,
     pub timings: StageTimings,
     /// The version of the weights the plan was made with.
     pub weights_version: u64,
@@ -157,6 +176,19 @@ impl Planner {
 
     /// As [`Self::prepare`], with the obstacle entries of `scope`.
     pub fn prepare_with(&self, snap: &Snapshot, scope: ObstacleScope) -> Result<Prepared, PlanError> {
+        self.prepare_until(snap, scope, None)
+    }
+
+    /// As [`Self::prepare_with`], giving up with [`PlanError::Deadline`] once `deadline` has
+    /// passed: the clock is read between the phases and by every (behaviour, obstacle)
+    /// projection, so no stretch without a check is longer than one phase of one behaviour
+    /// (about 0.3 ms on the paper workload on the machine of `bench/README.md`).
+    pub fn prepare_until(
+        &self,
+        snap: &Snapshot,
+        scope: ObstacleScope,
+        deadline: Option<Instant>,
+    ) -> Result<Prepared, PlanError> {
         let t0 = Instant::now();
         snap.validate()?;
         let cfg = &self.cfg;
@@ -173,6 +205,7 @@ impl Planner {
             Err(e) => Err(PlanError::ReferencePath { lane, source: e.clone() }),
         };
         let origin = path_of(ego_lane)?;
+        check(deadline, "preparing the paths")?;
         let mut worlds = Vec::new();
         for &b in Behaviour::ALL {
             if let Some(t) = world::target_lane(snap, b) {
@@ -184,6 +217,7 @@ impl Planner {
         let jobs: Vec<(usize, usize)> =
             (0..worlds.len()).flat_map(|wi| (0..obstacles).map(move |oi| (wi, oi))).collect();
         let lons: Vec<LonProfiles> = worlds.par_iter().map(|w| longitudinal_profiles(w, cfg)).collect();
+        check(deadline, "sampling the profiles")?;
         let (coverages, cuts): (Vec<Coverage>, Vec<ProjectionCut>) = worlds
             .iter()
             .zip(&lons)
@@ -192,8 +226,17 @@ impl Planner {
                 ObstacleScope::All => (Coverage::everything(cfg.steps()), ProjectionCut::none(cfg.steps())),
             })
             .unzip();
-        let projected: Vec<world::Projected> =
-            jobs.par_iter().map(|&(wi, oi)| world::project(&worlds[wi], cfg, oi, &cuts[wi])).collect();
+        let projected: Vec<world::Projected> = jobs
+            .par_iter()
+            .map(|&(wi, oi)| {
+                if passed(deadline) {
+                    (Vec::new(), Vec::new())
+                } else {
+                    world::project(&worlds[wi], cfg, oi, &cuts[wi])
+                }
+            })
+            .collect();
+        check(deadline, "projecting the obstacles")?;
         let mut projected = projected.into_iter();
         let per_world: Vec<Vec<world::Projected>> =
             (0..worlds.len()).map(|_| projected.by_ref().take(obstacles).collect()).collect();
@@ -202,6 +245,7 @@ impl Planner {
                 world::populate(w, snap, cfg, projected, coverage, cut);
             },
         );
+        check(deadline, "merging the obstacles")?;
         // Rows and pools of every behaviour as six tasks rather than three: three behaviours'
         // tails on two threads would leave one idle.
         let (rows, tails): (Vec<_>, Vec<_>) = rayon::join(
@@ -230,6 +274,7 @@ impl Planner {
         if sets.iter().all(|s| s.candidates() == 0) {
             return Err(PlanError::NoCandidates);
         }
+        check(deadline, "building the pools")?;
         Ok(Prepared {
             sets,
             ego: snap.ego,
@@ -258,17 +303,28 @@ impl Prepared {
     /// The argmin of `wᵀc` over every candidate of every allowed behaviour; ties go to the
     /// lowest [`CandidateId`], so the answer does not depend on the number of threads.
     pub fn argmin(&self, weights: &Weights) -> Result<BehaviourPlan, PlanError> {
+        self.argmin_until(weights, None)
+    }
+
+    /// [`Self::argmin`], anytime: once `deadline` passes the search stops and the best
+    /// candidate costed in full so far is the answer (with [`BehaviourPlan::cut`] set; the
+    /// search takes the most promising longitudinal profiles first, so that is a good one), or
+    /// [`PlanError::Deadline`] if there is none yet. The clock is read before every lateral
+    /// candidate. Without a deadline, or when the search ends before it, the answer is the
+    /// argmin, whatever the thread count.
+    pub fn argmin_until(&self, weights: &Weights, deadline: Option<Instant>) -> Result<BehaviourPlan, PlanError> {
         let t0 = Instant::now();
-        let (mut best, mut costed) = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true);
+        let first = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true, deadline);
+        let (mut best, mut costed, mut cut) = (first.best, first.costed, first.cut);
         let mut status = PlanStatus::Ok;
-        if best.is_none() {
+        if best.is_none() && !cut {
             // Nothing feasible: return the least-cost candidate anyway and say so. The bounds
             // hold whatever the feasibility, and this is when a deadline matters most.
-            let (fallback, more) = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false);
-            (best, costed) = (fallback, costed + more);
+            let fallback = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false, deadline);
+            (best, costed, cut) = (fallback.best, costed + fallback.costed, fallback.cut);
             status = PlanStatus::NoFeasibleCandidate;
         }
-        let (_, id) = best.ok_or(PlanError::NoCandidates)?;
+        let (_, id) = best.ok_or(if cut { PlanError::Deadline("searching") } else { PlanError::NoCandidates })?;
         let mut tensor = Box::new([0.0; TENSOR_LEN]);
         let mut trajectory = Vec::with_capacity(self.cfg.steps() + 1);
         self.evaluate_id(id, &mut tensor, Some(&mut trajectory));
@@ -292,6 +348,7 @@ impl Prepared {
             status,
             candidates: self.candidates(),
             fully_costed: costed,
+            cut,
             lon_feasible: self
                 .sets
                 .iter()

@@ -1,7 +1,8 @@
 //! The argmin: best-first ordering of the longitudinal profiles, a shared cursor over them, and
 //! branch and bound on lower bounds of the candidates' totals.
 
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::time::Instant;
 
 use ipc_types::SubCost;
 use rayon::prelude::*;
@@ -13,7 +14,15 @@ use crate::weights::{TENSOR_LEN, Weights, tensor_index};
 use super::evaluate::{Costing, evaluate};
 use super::profiles::LON_ONLY;
 use super::screen::{Killers, partial_cost, screen};
-use super::{BehaviourSet, CandidateId, Near, Prepared};
+use super::{BehaviourSet, CandidateId, Near, Prepared, passed};
+
+/// What a search found: the lowest-cost candidate (if any), how many candidates it costed in
+/// full, and whether it stopped at the deadline with work left.
+pub(super) struct Searched {
+    pub best: Option<(f64, CandidateId)>,
+    pub costed: usize,
+    pub cut: bool,
+}
 
 /// f64 → u64 preserving order, for a lock-free shared minimum.
 fn ordered(f: f64) -> u64 {
@@ -42,14 +51,17 @@ impl Prepared {
     /// Lowest-cost feasible (or, with `require_feasible = false`, any) candidate, costing under
     /// `prune` (the fallback for when nothing is feasible costs everything); and how many
     /// candidates were costed in full (the others were ruled out by bounds or limits on the way:
-    /// which ones depends on the thread count, the minimum does not).
+    /// which ones depends on the thread count, the minimum does not). Past `deadline` no
+    /// candidate is started: the search ends with the best so far.
     pub(super) fn search(
         &self,
         weights: &Weights,
         prune: PruneMode,
         bound: bool,
         require_feasible: bool,
-    ) -> (Option<(f64, CandidateId)>, usize) {
+        deadline: Option<Instant>,
+    ) -> Searched {
+        let cut = AtomicBool::new(false);
         // Phase 1, per longitudinal profile: its near-obstacle lists, and an estimate of its best
         // candidate (the longitudinal-only part plus every 10th step of the lateral profile that
         // goes straight back to the path). Phase 2 costs candidates in that order, so a good total
@@ -68,6 +80,10 @@ impl Prepared {
         let mut tasks: Vec<(f64, usize, usize)> = if bound {
             keys.par_iter()
                 .map_init(Near::default, |near, &(si, li)| {
+                    if passed(deadline) {
+                        // No time to estimate: last in the order (the search will stop anyway).
+                        return (f64::INFINITY, si, li);
+                    }
                     let set = &self.sets[si];
                     let wb = weights.behaviour(set.world.behaviour.index());
                     near.reset(set, li);
@@ -108,6 +124,10 @@ impl Prepared {
             let cx = costing(si);
             let mut local: Option<(f64, CandidateId)> = None;
             for lj in 0..set.lat.params.len() {
+                if passed(deadline) {
+                    cut.store(true, Ordering::Relaxed);
+                    break;
+                }
                 if bound && !screen(&cx, (li, lj), near, wb, (lon_cost, &best_bits), killers) {
                     continue;
                 }
@@ -130,7 +150,7 @@ impl Prepared {
             (None, x) | (x, None) => x,
             (Some(x), Some(y)) => Some(if y.0 < x.0 || (y.0 == x.0 && y.1 < x.1) { y } else { x }),
         };
-        (0..workers)
+        let found = (0..workers)
             .into_par_iter()
             .with_max_len(1)
             .map(|_| {
@@ -139,13 +159,20 @@ impl Prepared {
                 let mut killers = Killers::default();
                 let (mut best, mut costed): (Option<(f64, CandidateId)>, usize) = (None, 0);
                 loop {
+                    if passed(deadline) {
+                        if cursor.load(Ordering::Relaxed) < tasks.len() {
+                            cut.store(true, Ordering::Relaxed);
+                        }
+                        break;
+                    }
                     let i = cursor.fetch_add(1, Ordering::Relaxed);
                     let Some(task) = tasks.get(i) else { break };
                     best = better(best, run_task(&mut tensor, &mut near, &mut killers, &mut costed, task));
                 }
                 (best, costed)
             })
-            .reduce(|| (None, 0), |a, b| (better(a.0, b.0), a.1 + b.1))
+            .reduce(|| (None, 0), |a, b| (better(a.0, b.0), a.1 + b.1));
+        Searched { best: found.0, costed: found.1, cut: cut.into_inner() }
     }
 }
 

@@ -9,7 +9,15 @@ impl BehaviourPlan {
     /// was made with.
     pub fn to_wire(&self, sequence: u64) -> Box<Plan> {
         let mut p = Plan::new_boxed();
+        self.write_wire(sequence, &mut p);
+        p
+    }
+
+    /// [`Self::to_wire`] into existing storage: no allocation, every field written.
+    pub fn write_wire(&self, sequence: u64, p: &mut Plan) {
+        *p = Plan::default();
         p.sequence = sequence;
+        p.cut = if self.cut { ipc_types::CUT_SEARCH } else { 0 };
         p.weights_version = self.weights_version;
         p.behaviour = self.id.behaviour.code();
         p.status = self.status as u8;
@@ -24,6 +32,5 @@ impl BehaviourPlan {
             let _ = p.trajectory.push(*s);
         }
         p.timings = self.timings;
-        p
     }
 }

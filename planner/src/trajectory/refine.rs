@@ -104,6 +104,8 @@ pub struct TrajectoryPlan {
     /// reverses after a stop, [`dynamics::stopping_controls_from`] if that one does not).
     pub controls: Vec<Controls<f64>>,
     pub status: RefinementStatus,
+    /// Whether the refinement stopped at its budget (whatever was then returned).
+    pub budget_cut: bool,
     /// The behaviour stage's cost tensor of the returned trajectory.
     pub tensor: Box<[f64; TENSOR_LEN]>,
     pub coarse: TrajectoryMetrics,
@@ -122,6 +124,28 @@ pub struct TrajectoryPlan {
 }
 
 impl TrajectoryPlan {
+    /// `τ*` itself, unrefined, with `status` (`NotRun`, or `NoTime` when the budget left none).
+    /// Its metrics are not measured (zero): nothing was refined to compare with.
+    pub fn unrefined(plan: &BehaviourPlan, dt: f64, status: RefinementStatus) -> Self {
+        TrajectoryPlan {
+            trajectory: plan.trajectory.clone(),
+            controls: dynamics::controls_from(&plan.trajectory, dt),
+            status,
+            budget_cut: false,
+            tensor: plan.tensor.clone(),
+            coarse: TrajectoryMetrics::default(),
+            refined: TrajectoryMetrics::default(),
+            fit_iterations: 0,
+            side_tightenings: 0,
+            iterations: 0,
+            evaluations: 0,
+            setup_us: 0.0,
+            fit_us: 0.0,
+            refine_us: 0.0,
+            total_us: 0.0,
+        }
+    }
+
     /// The metrics of the trajectory returned: the refined one's, or `τ*`'s.
     pub fn returned(&self) -> &TrajectoryMetrics {
         if self.status.refined() { &self.refined } else { &self.coarse }
@@ -267,22 +291,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     let Some(mut pb) = pb else {
         // Not reachable for a plan made from `prepared` (a behaviour it has, at least one step):
         // answer with τ* all the same.
-        return TrajectoryPlan {
-            trajectory: plan.trajectory.clone(),
-            controls: coarse_controls,
-            status: RefinementStatus::NotRun,
-            tensor: plan.tensor.clone(),
-            coarse: TrajectoryMetrics::default(),
-            refined: TrajectoryMetrics::default(),
-            fit_iterations: 0,
-            side_tightenings: 0,
-            iterations: 0,
-            evaluations: 0,
-            setup_us: 0.0,
-            fit_us: 0.0,
-            refine_us: 0.0,
-            total_us: 0.0,
-        };
+        return TrajectoryPlan::unrefined(plan, pcfg.dt, RefinementStatus::NotRun);
     };
     let (coarse, coarse_tensor) =
         measure(prepared, plan, weights, &pb, &coarse_states, Some(&plan.tensor), &pcfg.limits);
@@ -545,6 +554,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
         trajectory,
         controls,
         status,
+        budget_cut: out.stop == Stop::Deadline,
         tensor,
         coarse,
         refined,
