@@ -9,6 +9,7 @@
 
 mod bounded;
 mod plan;
+mod service;
 mod snapshot;
 mod sub_cost;
 mod validate;
@@ -16,6 +17,7 @@ mod weights;
 
 pub use bounded::{Bounded, CapacityError};
 pub use plan::*;
+pub use service::*;
 pub use snapshot::*;
 pub use sub_cost::*;
 pub use validate::*;

@@ -1,6 +1,6 @@
 //! The weights `w` of `f = wᵀc`, in the paper's three layouts, all views of one tensor.
 
-use ipc_types::{NUM_BEHAVIOURS, NUM_SUB_COSTS, NUM_TIME_BUCKETS, SubCost};
+use ipc_types::{NUM_BEHAVIOURS, NUM_SUB_COSTS, NUM_TIME_BUCKETS, SubCost, WeightsMessage};
 use serde::{Deserialize, Serialize};
 
 /// Entries of one behaviour's weights (and of one candidate's cost tensor): sub-cost × bucket.
@@ -44,12 +44,34 @@ impl WeightLayout {
     }
 }
 
+impl WeightLayout {
+    /// The layout's code in a [`WeightsMessage`].
+    pub const fn code(self) -> u8 {
+        match self {
+            WeightLayout::Global => ipc_types::LAYOUT_GLOBAL,
+            WeightLayout::PerBehaviour => ipc_types::LAYOUT_PER_BEHAVIOUR,
+            WeightLayout::PerBehaviourTime => ipc_types::LAYOUT_PER_BEHAVIOUR_TIME,
+        }
+    }
+
+    pub fn from_code(code: u8) -> Option<Self> {
+        match code {
+            ipc_types::LAYOUT_GLOBAL => Some(WeightLayout::Global),
+            ipc_types::LAYOUT_PER_BEHAVIOUR => Some(WeightLayout::PerBehaviour),
+            ipc_types::LAYOUT_PER_BEHAVIOUR_TIME => Some(WeightLayout::PerBehaviourTime),
+            _ => None,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WeightsError {
     #[error("layout {layout:?} takes {expected} parameters, got {got}")]
     Length { layout: WeightLayout, expected: usize, got: usize },
     #[error("weight {index} ({name}) = {value} must be finite and non-negative")]
     Value { index: usize, name: &'static str, value: f64 },
+    #[error(transparent)]
+    Message(#[from] ipc_types::WeightsMessageError),
 }
 
 /// Weights, always stored as the full `[behaviour][bucket][sub-cost]` tensor (see [`tensor_index`]).
@@ -116,6 +138,29 @@ impl Weights {
             }
         }
         Ok(Weights { layout, params: params.to_vec(), full, version: 0 })
+    }
+
+    /// From a [`WeightsMessage`], validated like any other way in; the message's version.
+    pub fn from_message(m: &WeightsMessage) -> Result<Self, WeightsError> {
+        let params = m.parameters()?;
+        // `parameters` checked the layout code.
+        let layout = WeightLayout::from_code(m.layout)
+            .ok_or(WeightsError::Message(ipc_types::WeightsMessageError::UnknownLayout(m.layout)))?;
+        let mut w = Weights::from_parameters(layout, params)?;
+        w.version = m.version;
+        Ok(w)
+    }
+
+    /// Writes these weights into a message (every field: the rest of `params` zeroed).
+    pub fn write_message(&self, m: &mut WeightsMessage) {
+        m.layout_version = ipc_types::LAYOUT_VERSION;
+        m.layout = self.layout.code();
+        m._pad = [0; 3];
+        m.version = self.version;
+        m.count = self.params.len() as u32;
+        m._pad1 = 0;
+        m.params[..self.params.len()].copy_from_slice(&self.params);
+        m.params[self.params.len()..].fill(0.0);
     }
 
     pub fn global(w: &[f64; NUM_SUB_COSTS]) -> Result<Self, WeightsError> {
@@ -290,5 +335,29 @@ mod tests {
         p[3] = f64::NAN;
         assert!(Weights::global(&p).is_err());
         assert!(Weights::from_parameters(WeightLayout::PerBehaviour, &p).is_err());
+    }
+
+    #[test]
+    fn weights_cross_as_messages_and_every_way_in_validates() {
+        let mut params = vec![0.0; WeightLayout::PerBehaviourTime.parameter_count()];
+        for (i, p) in params.iter_mut().enumerate() {
+            *p = 0.5 + (i % 11) as f64;
+        }
+        let mut w = Weights::from_parameters(WeightLayout::PerBehaviourTime, &params).unwrap();
+        w.version = 42;
+        let mut m = WeightsMessage::new_boxed();
+        w.write_message(&mut m);
+        let back = Weights::from_message(&m).unwrap();
+        assert_eq!(back, w);
+        m.params[7] = -2.0;
+        assert!(matches!(Weights::from_message(&m), Err(WeightsError::Value { index: 7, .. })));
+        m.layout = 7;
+        assert!(matches!(Weights::from_message(&m), Err(WeightsError::Message(_))));
+        // serde goes through validation too.
+        let json = serde_json::to_string(&Weights::hand_set()).unwrap();
+        let bad = json.replacen("10.0", "-10.0", 1);
+        assert_ne!(bad, json);
+        assert!(serde_json::from_str::<Weights>(&bad).is_err());
+        assert_eq!(serde_json::from_str::<Weights>(&json).unwrap(), Weights::hand_set());
     }
 }

@@ -1,0 +1,117 @@
+//! `planner-service`: the planner as the long-running process an autonomy stack talks to.
+//!
+//! ```text
+//! client ──PlanRequest (shared memory)──▶ Server (planning thread) ──PlanStep: planner::plan_until──▶ PlanResponse
+//!                                            │  weights: WeightsStore::load (one atomic load)
+//!                                            └─ record ──▶ LogHandle (lock-free slots) ──▶ writer thread ──▶ segments
+//! learner/client ──WeightsRequest──▶ weights thread ──validate, persist──▶ WeightsStore::replace
+//! SIGHUP ──▶ weights thread re-reads the weights file;  SIGINT/SIGTERM ──▶ finish, flush, exit 0
+//! ```
+
+pub mod config;
+pub mod log;
+pub mod server;
+pub mod store;
+pub mod weights;
+
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+pub use config::{Cli, Config, ConfigError};
+
+use server::{PlannerStep, Server};
+use store::WeightsStore;
+
+/// Runs the service until SIGINT or SIGTERM. Exit codes: 0 after a clean stop, 1 if it could
+/// not start (the reason is printed).
+pub fn run(cfg: Config) -> ExitCode {
+    match serve(cfg) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(why) => {
+            tracing::error!("{why}");
+            eprintln!("planner-service: {why}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn serve(cfg: Config) -> Result<(), String> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let reload = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).map_err(|e| format!("signal handler: {e}"))?;
+    }
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, reload.clone())
+        .map_err(|e| format!("signal handler: {e}"))?;
+
+    let (store, origin, skipped) =
+        WeightsStore::open(cfg.state_dir.as_deref(), cfg.weights.as_deref()).map_err(|e| e.to_string())?;
+    for s in &skipped {
+        tracing::warn!("persisted weights {} not used: {}", s.path.display(), s.reason);
+    }
+    let store = Arc::new(store);
+    tracing::info!("weights v{} ({origin:?})", store.load().version);
+    let log = match &cfg.log_dir {
+        Some(dir) => Some(log::LogHandle::start(dir, cfg.log.clone()).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let names = transport::Names::new(&cfg.name).map_err(|e| e.to_string())?;
+
+    let weights_thread = {
+        let (names, store, file) = (names.clone(), store.clone(), cfg.weights.clone());
+        let flags = weights::Flags { stop: stop.clone(), reload: reload.clone() };
+        std::thread::Builder::new()
+            .name("weights".into())
+            .spawn(move || weights::run(&names, store, file, flags))
+            .map_err(|e| format!("weights thread: {e}"))?
+    };
+
+    let planner = planner::Planner::new(planner::PlannerConfig::default()).map_err(|e| e.to_string())?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.threads)
+        .thread_name(|i| format!("plan-{i}"))
+        .build()
+        .map_err(|e| format!("thread pool: {e}"))?;
+    let mut step = PlannerStep { planner, pool, refine: planner::RefineConfig::default(), times: Default::default() };
+    let mut server = Server::new(&names, cfg.settings.clone(), store.clone(), log).map_err(|e| e.to_string())?;
+    tracing::info!(
+        "serving `{}` ({} planning threads, {})",
+        cfg.name,
+        cfg.threads,
+        if cfg.settings.spin { "busy-polling" } else { "waiting on events" }
+    );
+    // For whoever started us: the ports exist now.
+    println!("planner-service ready: {}", cfg.name);
+
+    let every = Duration::from_secs_f64(cfg.stats_every);
+    let mut next_stats = Instant::now() + every;
+    while !stop.load(Ordering::Relaxed) {
+        if !server.poll(&mut step) {
+            server.wait(next_stats.saturating_duration_since(Instant::now()).min(Duration::from_millis(50)));
+        }
+        if Instant::now() >= next_stats {
+            tracing::info!("{}", server.stats_line(store.load().version));
+            next_stats = Instant::now() + every;
+        }
+    }
+    tracing::info!("stopping");
+    server.refuse_waiting("the service is stopping");
+    tracing::info!("{}", server.stats_line(store.load().version));
+    let t = server.stats.total.clone();
+    if let Some(log) = server.take_log() {
+        let k = log.counters();
+        let (w, d) = (k.written.load(Ordering::Relaxed), k.dropped.load(Ordering::Relaxed));
+        log.close();
+        tracing::info!("log closed: {w} records written, {d} dropped");
+    }
+    tracing::info!("served {} requests ({} planned, {} deadline misses)", t.requests, t.planned, t.misses);
+    match weights_thread.join() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => tracing::warn!("weights thread: {e}"),
+        Err(_) => tracing::warn!("weights thread panicked"),
+    }
+    drop(server);
+    Ok(())
+}

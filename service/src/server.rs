@@ -1,0 +1,460 @@
+//! The planning thread: plan requests in, answers out, within each request's budget.
+//!
+//! A request is read where the client wrote it (shared memory) and answered into a loaned
+//! response. Requests that arrive while one is planned wait in arrival order, at most
+//! [`Settings::queue`] of them and [`Settings::per_client`] per client (so one client cannot
+//! starve the others); beyond that they are answered `Busy` at once, and a request whose own
+//! deadline has passed, or whose budget was spent waiting, `Expired`. The budget counts from
+//! receipt: the planner is given what is left of it less [`Settings::reserve_us`] for
+//! answering, and is anytime (`planner::Planner::plan_until`).
+//!
+//! The request path — receive, check, queue, answer, hand the record to the log — allocates
+//! nothing in the steady state (`tests/no_alloc.rs`); the planning step is a parameter
+//! ([`PlanStep`]) so that path can be measured on its own.
+
+use std::collections::VecDeque;
+use std::fmt::Write as _;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use hdrhistogram::Histogram;
+use ipc_types::{
+    LAYOUT_VERSION, Plan, PlanOutcome, PlanResponse, ReasonWriter, Snapshot, monotonic_ns, zeroed_in_place,
+};
+use planner::Weights;
+use transport::{
+    IpcListener, IpcNode, IpcNotifier, Names, PlanActiveRequest, PlanServerPort, PlanService, TransportError,
+};
+
+use crate::log::LogHandle;
+use crate::store::WeightsStore;
+
+/// Why the planning thread could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error("latency histogram: {0}")]
+    Histogram(#[from] hdrhistogram::CreationError),
+}
+
+/// How the planning thread serves.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    /// Requests that may wait while one is planned.
+    pub queue: usize,
+    /// Of those, from one client.
+    pub per_client: usize,
+    /// The budget of a request that gives none, µs.
+    pub default_budget_us: u64,
+    /// The largest budget honoured, µs.
+    pub max_budget_us: u64,
+    /// Kept back from each budget for answering, µs.
+    pub reserve_us: u64,
+    /// Busy-poll instead of waiting on events.
+    pub spin: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            queue: 8,
+            per_client: 2,
+            default_budget_us: 20_000,
+            max_budget_us: 1_000_000,
+            reserve_us: 250,
+            spin: false,
+        }
+    }
+}
+
+/// Why planning produced no plan.
+#[derive(Debug)]
+pub enum PlanFailure {
+    /// The snapshot is malformed (the client's fault).
+    Invalid(planner::PlanError),
+    /// No plan could be made in time or at all.
+    Failed(planner::PlanError),
+}
+
+/// The planning step: plans `snapshot` with `weights` by `deadline` into `out` (every field).
+pub trait PlanStep {
+    fn plan(
+        &mut self,
+        snapshot: &Snapshot,
+        weights: &Weights,
+        deadline: Instant,
+        out: &mut Plan,
+    ) -> Result<(), PlanFailure>;
+}
+
+/// The planner on its own thread pool, with what it learned of the trajectory stage's cost.
+pub struct PlannerStep {
+    pub planner: planner::Planner,
+    pub pool: rayon::ThreadPool,
+    pub refine: planner::RefineConfig,
+    pub times: planner::joint::StageTimes,
+}
+
+impl PlanStep for PlannerStep {
+    fn plan(
+        &mut self,
+        snapshot: &Snapshot,
+        weights: &Weights,
+        deadline: Instant,
+        out: &mut Plan,
+    ) -> Result<(), PlanFailure> {
+        let (planner, refine, times) = (&self.planner, &self.refine, &mut self.times);
+        let joint = self.pool.install(|| planner.plan_until(snapshot, weights, refine, deadline, times));
+        match joint {
+            Ok(j) => {
+                let _span = tracing::debug_span!("wire").entered();
+                j.write_wire(snapshot.sequence, out);
+                Ok(())
+            }
+            Err(e @ planner::PlanError::InvalidSnapshot(_)) => Err(PlanFailure::Invalid(e)),
+            Err(e) => Err(PlanFailure::Failed(e)),
+        }
+    }
+}
+
+/// Counts of one stats interval (and of the whole run, for the final line).
+#[derive(Debug, Clone, Default)]
+pub struct Counts {
+    pub requests: u64,
+    pub planned: u64,
+    pub busy: u64,
+    pub expired: u64,
+    pub invalid: u64,
+    pub failed: u64,
+    /// Answers sent after their budget.
+    pub misses: u64,
+    /// Answers that could not be sent (the client had gone).
+    pub unsent: u64,
+}
+
+/// Latencies and counts, reset by each stats line.
+pub struct Stats {
+    pub counts: Counts,
+    pub total: Counts,
+    /// Receipt to answer, µs.
+    pub latency: Histogram<u64>,
+}
+
+impl Stats {
+    fn new() -> Result<Self, hdrhistogram::CreationError> {
+        // Bounds fixed up front (1 µs to 60 s): recording never allocates.
+        let latency = Histogram::new_with_bounds(1, 60_000_000, 3)?;
+        Ok(Stats { counts: Counts::default(), total: Counts::default(), latency })
+    }
+}
+
+struct Waiting {
+    request: PlanActiveRequest,
+    received: Instant,
+    received_ns: u64,
+}
+
+/// The planning thread's ports and state.
+pub struct Server {
+    settings: Settings,
+    // Ports drop before the node that owns them.
+    server: PlanServerPort,
+    listener: IpcListener,
+    to_clients: IpcNotifier,
+    _plan: PlanService,
+    _events: (transport::EventService, transport::EventService),
+    node: IpcNode,
+    store: Arc<WeightsStore>,
+    log: Option<LogHandle>,
+    queue: VecDeque<Waiting>,
+    scratch: Box<Plan>,
+    pub stats: Stats,
+}
+
+impl Server {
+    /// Creates the plan service's ports under `names` (opening the services if they exist).
+    pub fn new(
+        names: &Names,
+        settings: Settings,
+        store: Arc<WeightsStore>,
+        log: Option<LogHandle>,
+    ) -> Result<Self, ServerError> {
+        let node = transport::node("planner-service")?;
+        let plan = transport::plan_service(&node, names)?;
+        let server = plan.server_builder().create().map_err(|e| transport::port_err(&names.plan, e))?;
+        let to_server = transport::events(&node, &names.plan_to_server)?;
+        let listener = transport::listener(&to_server, &names.plan_to_server)?;
+        let to_clients_service = transport::events(&node, &names.to_clients)?;
+        let to_clients = transport::notifier(&to_clients_service, &names.to_clients)?;
+        let queue = VecDeque::with_capacity(settings.queue + 1);
+        Ok(Server {
+            settings,
+            server,
+            listener,
+            to_clients,
+            _plan: plan,
+            _events: (to_server, to_clients_service),
+            node,
+            store,
+            log,
+            queue,
+            scratch: Plan::new_boxed(),
+            stats: Stats::new()?,
+        })
+    }
+
+    pub fn node(&self) -> &IpcNode {
+        &self.node
+    }
+
+    pub fn log(&self) -> Option<&LogHandle> {
+        self.log.as_ref()
+    }
+
+    /// Takes the log out (to close it on shutdown).
+    pub fn take_log(&mut self) -> Option<LogHandle> {
+        self.log.take()
+    }
+
+    /// Waits for a request to arrive (events) or spins once, up to `timeout`.
+    pub fn wait(&self, timeout: Duration) {
+        if self.settings.spin || !self.queue.is_empty() {
+            std::hint::spin_loop();
+        } else if let Err(e) = self.listener.timed_wait(|_| {}, timeout) {
+            tracing::warn!("waiting on events: {e:?}");
+            std::thread::sleep(timeout.min(Duration::from_millis(10)));
+        }
+    }
+
+    /// Receives everything that has arrived and serves the oldest waiting request, if any.
+    /// Returns whether it served one.
+    pub fn poll(&mut self, step: &mut impl PlanStep) -> bool {
+        self.receive_all();
+        let Some(w) = self.queue.pop_front() else { return false };
+        self.serve(w, step);
+        true
+    }
+
+    /// Answers every waiting request `Busy` (on shutdown).
+    pub fn refuse_waiting(&mut self, why: &str) {
+        self.receive_all();
+        while let Some(w) = self.queue.pop_front() {
+            self.refuse(&w.request, w.received_ns, PlanOutcome::Busy, format_args!("{why}"));
+        }
+    }
+
+    fn receive_all(&mut self) {
+        loop {
+            match self.server.receive() {
+                Ok(Some(request)) => self.admit(request),
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!("receiving a plan request: {e:?}");
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Checks a new request and queues it, or answers at once.
+    fn admit(&mut self, request: PlanActiveRequest) {
+        let received = Instant::now();
+        let received_ns = monotonic_ns();
+        let r = request.payload();
+        self.stats.counts.requests += 1;
+        if r.layout_version != LAYOUT_VERSION {
+            let v = r.layout_version;
+            self.refuse(
+                &request,
+                received_ns,
+                PlanOutcome::Invalid,
+                format_args!("request layout version {v}, this service speaks {LAYOUT_VERSION}"),
+            );
+        } else if r.deadline_ns != 0 && received_ns >= r.deadline_ns {
+            let late = (received_ns - r.deadline_ns) / 1000;
+            self.refuse(
+                &request,
+                received_ns,
+                PlanOutcome::Expired,
+                format_args!("received {late} µs after the client's deadline"),
+            );
+        } else if self.queue.len() >= self.settings.queue {
+            let n = self.queue.len();
+            self.refuse(&request, received_ns, PlanOutcome::Busy, format_args!("{n} requests are waiting already"));
+        } else if self.queue.iter().filter(|w| w.request.origin() == request.origin()).count()
+            >= self.settings.per_client
+        {
+            let n = self.settings.per_client;
+            self.refuse(
+                &request,
+                received_ns,
+                PlanOutcome::Busy,
+                format_args!("this client has {n} requests waiting already"),
+            );
+        } else {
+            self.queue.push_back(Waiting { request, received, received_ns });
+        }
+    }
+
+    fn budget(&self, r: &ipc_types::PlanRequest) -> u64 {
+        let b = if r.budget_us == 0 { self.settings.default_budget_us } else { r.budget_us };
+        b.min(self.settings.max_budget_us)
+    }
+
+    fn serve(&mut self, w: Waiting, step: &mut impl PlanStep) {
+        let r = w.request.payload();
+        let budget_us = self.budget(r);
+        let _span = tracing::debug_span!("request", stream = r.stream, budget_us).entered();
+        let deadline = w.received + Duration::from_micros(budget_us.saturating_sub(self.settings.reserve_us));
+        if Instant::now() >= deadline {
+            let waited = w.received.elapsed().as_micros();
+            self.refuse(
+                &w.request,
+                w.received_ns,
+                PlanOutcome::Expired,
+                format_args!("the budget of {budget_us} µs was spent waiting ({waited} µs)"),
+            );
+            return;
+        }
+        // One version of the weights for the whole plan.
+        let weights = self.store.load();
+        let planned = {
+            let _span = tracing::debug_span!("plan", weights = weights.version).entered();
+            step.plan(&r.snapshot, &weights, deadline, &mut self.scratch)
+        };
+        let outcome = match &planned {
+            Ok(()) => PlanOutcome::Planned,
+            Err(PlanFailure::Invalid(_)) => PlanOutcome::Invalid,
+            Err(PlanFailure::Failed(_)) => PlanOutcome::Failed,
+        };
+        let sent = match self.respond(&w.request, w.received_ns, outcome, |reason| match &planned {
+            Ok(()) => Ok(()),
+            Err(PlanFailure::Invalid(e) | PlanFailure::Failed(e)) => write!(reason, "{e}"),
+        }) {
+            Some(sent_ns) => sent_ns,
+            None => monotonic_ns(),
+        };
+        let service_us = sent.saturating_sub(w.received_ns) / 1000;
+        let _ = self.stats.latency.record(service_us.max(1));
+        if service_us > budget_us {
+            self.stats.counts.misses += 1;
+        }
+        if let Some(log) = &self.log {
+            let (scratch, stream) = (&self.scratch, r.stream);
+            log.enqueue(|slot| {
+                slot.header = crate::log::RecordHeader {
+                    stream,
+                    received_ns: w.received_ns,
+                    budget_us,
+                    outcome: outcome.code(),
+                    service_us: service_us as f64,
+                };
+                slot.snapshot = r.snapshot;
+                if outcome == PlanOutcome::Planned {
+                    slot.plan = **scratch;
+                } else {
+                    slot.plan = Plan::default();
+                }
+            });
+        }
+    }
+
+    /// Answers at once with `outcome` and a reason.
+    fn refuse(
+        &mut self,
+        request: &PlanActiveRequest,
+        received_ns: u64,
+        outcome: PlanOutcome,
+        why: std::fmt::Arguments,
+    ) {
+        self.respond(request, received_ns, outcome, |reason| reason.write_fmt(why));
+    }
+
+    /// Writes and sends the response in place: the plan from the scratch plan for `Planned`,
+    /// the reason otherwise; then wakes the client. Returns when it was sent.
+    fn respond(
+        &mut self,
+        request: &PlanActiveRequest,
+        received_ns: u64,
+        outcome: PlanOutcome,
+        reason: impl FnOnce(&mut ReasonWriter) -> std::fmt::Result,
+    ) -> Option<u64> {
+        let c = match outcome {
+            PlanOutcome::Planned => &mut self.stats.counts.planned,
+            PlanOutcome::Busy => &mut self.stats.counts.busy,
+            PlanOutcome::Expired => &mut self.stats.counts.expired,
+            PlanOutcome::Invalid => &mut self.stats.counts.invalid,
+            PlanOutcome::Failed => &mut self.stats.counts.failed,
+        };
+        *c += 1;
+        let mut response = match request.loan_uninit() {
+            Ok(r) => r,
+            Err(e) => {
+                tracing::warn!("loaning a response: {e:?}");
+                self.stats.counts.unsent += 1;
+                return None;
+            }
+        };
+        let p: &mut PlanResponse = zeroed_in_place(response.payload_mut());
+        p.layout_version = LAYOUT_VERSION;
+        p.outcome = outcome.code();
+        p.received_ns = received_ns;
+        if outcome == PlanOutcome::Planned {
+            p.plan = *self.scratch;
+        } else {
+            let _ = reason(&mut ReasonWriter::new(&mut p.reason));
+        }
+        let sent_ns = monotonic_ns();
+        p.sent_ns = sent_ns;
+        // SAFETY: `zeroed_in_place` initialised every byte of the payload.
+        let response = unsafe { response.assume_init() };
+        if let Err(e) = response.send() {
+            tracing::debug!("sending a response: {e:?}");
+            self.stats.counts.unsent += 1;
+            return None;
+        }
+        transport::wake(&self.to_clients, *request.user_header());
+        Some(sent_ns)
+    }
+
+    /// The stats line of the interval since the last one; resets the interval.
+    pub fn stats_line(&mut self, weights_version: u64) -> String {
+        let c = &self.stats.counts;
+        let h = &self.stats.latency;
+        let ms = |v: u64| v as f64 / 1000.0;
+        let (written, dropped) = self.log.as_ref().map_or((0, 0), |l| {
+            let k = l.counters();
+            (k.written.load(std::sync::atomic::Ordering::Relaxed), k.dropped.load(std::sync::atomic::Ordering::Relaxed))
+        });
+        let line = format!(
+            "requests {} (planned {}, busy {}, expired {}, invalid {}, failed {}, unsent {}) p50 {:.3} ms p99 {:.3} ms max {:.3} ms, deadline misses {}, weights v{}, log written {} dropped {}",
+            c.requests,
+            c.planned,
+            c.busy,
+            c.expired,
+            c.invalid,
+            c.failed,
+            c.unsent,
+            ms(h.value_at_quantile(0.5)),
+            ms(h.value_at_quantile(0.99)),
+            ms(h.max()),
+            c.misses,
+            weights_version,
+            written,
+            dropped
+        );
+        let t = &mut self.stats.total;
+        t.requests += c.requests;
+        t.planned += c.planned;
+        t.busy += c.busy;
+        t.expired += c.expired;
+        t.invalid += c.invalid;
+        t.failed += c.failed;
+        t.misses += c.misses;
+        t.unsent += c.unsent;
+        self.stats.counts = Counts::default();
+        self.stats.latency.reset();
+        line
+    }
+}
