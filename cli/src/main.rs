@@ -128,31 +128,7 @@ fn load_weights(path: Option<&Path>) -> Result<Weights, String> {
 }
 
 fn load(scenario: &str, seed: u64, episode: &str) -> Result<Episode, String> {
-    if let Some(ep) = synthetic::family(scenario, seed) {
-        return Ok(ep);
-    }
-    let path = Path::new(scenario);
-    if !path.exists() {
-        return Err(format!(
-            "`{scenario}` is neither a built-in family ({}) nor a file",
-            synthetic::FAMILIES.join(", ")
-        ));
-    }
-    let eps = commonroad::load(path).map_err(|e| e.to_string())?;
-    let n = eps.len();
-    // An index, or a vehicle: `vehicle-476` names the episode whose ego is vehicle 476.
-    if episode.starts_with("vehicle-") {
-        return eps
-            .into_iter()
-            .find(|ep| ep.name.rsplit('/').next() == Some(episode))
-            .ok_or_else(|| format!("{scenario} has no episode for {episode}"));
-    }
-    match episode.parse::<usize>() {
-        Ok(i) => {
-            eps.into_iter().nth(i).ok_or_else(|| format!("{scenario} has {n} episodes; --episode {i} is out of range"))
-        }
-        Err(_) => Err(format!("--episode {episode}: an index below {n} or `vehicle-ID`")),
-    }
+    scenarios::find(scenario, seed, episode)
 }
 
 struct Outcome {

@@ -134,8 +134,10 @@ wire_code!(
         Expired = 2 => "expired",
         /// Refused: the request or its snapshot is malformed (the reason says how).
         Invalid = 3 => "invalid",
-        /// The planner could not plan in time or at all (the reason says why).
+        /// The planner could not plan (the reason says why).
         Failed = 4 => "failed",
+        /// No plan by the deadline: the budget ended before the behaviour stage had a candidate.
+        Late = 5 => "late",
     }
 );
 

@@ -62,3 +62,29 @@ fn malformed_xml_is_an_error_not_a_panic() {
     ));
     assert!(commonroad::load(std::path::Path::new("/nonexistent.xml")).is_err());
 }
+
+/// A recording builds any vehicle's episode at any recorded step: at step 0 the one `load`
+/// gives; at step k the SDV is where its recorded drive is at k, and its future is the rest.
+#[test]
+fn a_recording_gives_each_vehicle_at_every_step() {
+    let path = scenarios::ngsim_dir().join("USA_US101-1_1_T-1.xml.gz");
+    let loaded = commonroad::load(&path).unwrap();
+    let rec = commonroad::Recording::load(&path).unwrap();
+    let first = &loaded[0];
+    let id: u32 = first.name.rsplit("vehicle-").next().unwrap().parse().unwrap();
+    let at0 = rec.episode(id, 0).unwrap();
+    assert_eq!(at0.name, first.name);
+    assert_eq!(*at0.snapshot, *first.snapshot);
+    let human = first.human.as_ref().unwrap();
+    for k in [1, 10, 25] {
+        let ep = rec.episode(id, k).unwrap();
+        ep.snapshot.validate().unwrap();
+        assert_eq!(ep.snapshot.ego.x, human[k].x);
+        assert_eq!(ep.snapshot.ego.y, human[k].y);
+        assert_eq!(ep.snapshot.sequence, first.snapshot.sequence + k as u64);
+        assert_eq!(ep.human.as_ref().unwrap()[0].x, human[k].x);
+        assert!(ep.name.ends_with(&format!("@{k}")));
+    }
+    let (_, steps) = rec.vehicles().into_iter().find(|v| v.0 == id).unwrap();
+    assert!(rec.episode(id, steps).is_none(), "no step past the recording");
+}

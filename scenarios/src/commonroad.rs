@@ -165,8 +165,54 @@ struct Chain {
     right_permitted: bool,
 }
 
-/// Loads a `.xml` or `.xml.gz` file.
-pub fn load(path: &Path) -> Result<Vec<Episode>, ImportError> {
+/// A parsed recording: its lanes and every vehicle's track, from which the episode of any
+/// vehicle at any of its recorded steps can be built ([`Recording::episode`]).
+pub struct Recording {
+    name: String,
+    lanelets: Vec<XLanelet>,
+    chains: Vec<Chain>,
+    tracks: Vec<Track>,
+}
+
+impl Recording {
+    /// Reads a `.xml` or `.xml.gz` file.
+    pub fn load(path: &Path) -> Result<Self, ImportError> {
+        let (text, stem) = read(path)?;
+        Self::parse(&text, &stem)
+    }
+
+    /// Parses CommonRoad XML text.
+    pub fn parse(xml: &str, name: &str) -> Result<Self, ImportError> {
+        let root: XRoot = quick_xml::de::from_str(xml)?;
+        if root.lanelets.is_empty() {
+            return Err(ImportError::NoLanelets);
+        }
+        let chains = build_chains(&root.lanelets);
+        let tracks: Vec<Track> = root.obstacles.iter().filter_map(track).collect();
+        Ok(Recording { name: name.to_string(), lanelets: root.lanelets, chains, tracks })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Every vehicle's id and how many consecutive steps of it are recorded.
+    pub fn vehicles(&self) -> Vec<(u32, usize)> {
+        self.tracks.iter().map(|t| (t.id, t.states.len())).collect()
+    }
+
+    /// The episode of `vehicle` at its recorded step `step` (0 is its first): the SDV in its
+    /// recorded state then, the other vehicles present with their recorded futures, and its own
+    /// recorded future (whatever is left of it) as the human's. `None` if there is no such step,
+    /// or the SDV is on no lane.
+    pub fn episode(&self, vehicle: u32, step: usize) -> Option<Episode> {
+        let ego = self.tracks.iter().find(|t| t.id == vehicle)?;
+        (step < ego.states.len()).then_some(())?;
+        episode_at(&self.name, ego, step, &self.tracks, &self.chains, &self.lanelets)
+    }
+}
+
+fn read(path: &Path) -> Result<(String, String), ImportError> {
     let io = |source| ImportError::Io { path: path.display().to_string(), source };
     let bytes = std::fs::read(path).map_err(io)?;
     let text = if path.extension().is_some_and(|e| e == "gz") {
@@ -178,23 +224,25 @@ pub fn load(path: &Path) -> Result<Vec<Episode>, ImportError> {
     };
     let stem =
         path.file_name().map(|n| n.to_string_lossy().replace(".xml.gz", "").replace(".xml", "")).unwrap_or_default();
+    Ok((text, stem))
+}
+
+/// Loads a `.xml` or `.xml.gz` file: one episode per vehicle with at least 3 s of recorded
+/// future, at its first recorded step.
+pub fn load(path: &Path) -> Result<Vec<Episode>, ImportError> {
+    let (text, stem) = read(path)?;
     parse(&text, &stem)
 }
 
 /// Parses CommonRoad XML text into one episode per vehicle with enough recorded future.
 pub fn parse(xml: &str, name: &str) -> Result<Vec<Episode>, ImportError> {
-    let root: XRoot = quick_xml::de::from_str(xml)?;
-    if root.lanelets.is_empty() {
-        return Err(ImportError::NoLanelets);
-    }
-    let chains = build_chains(&root.lanelets);
-    let tracks: Vec<Track> = root.obstacles.iter().filter_map(track).collect();
+    let rec = Recording::parse(xml, name)?;
     let mut out = Vec::new();
-    for ego in &tracks {
+    for ego in &rec.tracks {
         if ego.states.len() < MIN_FUTURE_STEPS + 1 {
             continue;
         }
-        if let Some(ep) = episode(name, ego, &tracks, &chains, &root.lanelets) {
+        if let Some(ep) = episode_at(&rec.name, ego, 0, &rec.tracks, &rec.chains, &rec.lanelets) {
             out.push(ep);
         }
     }
@@ -358,8 +406,17 @@ fn trimmed(poly: &[Point2], from: f64) -> Vec<Point2> {
         .collect()
 }
 
-fn episode(name: &str, ego: &Track, tracks: &[Track], chains: &[Chain], lanelets: &[XLanelet]) -> Option<Episode> {
-    let (x, y, theta, v, a) = ego.states[0];
+/// The episode of `ego` at its recorded step `start`.
+fn episode_at(
+    name: &str,
+    ego: &Track,
+    start: usize,
+    tracks: &[Track],
+    chains: &[Chain],
+    lanelets: &[XLanelet],
+) -> Option<Episode> {
+    let &(x, y, theta, v, a) = ego.states.get(start)?;
+    let t_now = ego.t0 + start as i64;
     let lane_idx = lane_of(chains, x, y)?;
     // Keep at most MAX_LANES chains: the ego's and the nearest others.
     let mut order: Vec<usize> = (0..chains.len()).collect();
@@ -413,18 +470,18 @@ fn episode(name: &str, ego: &Track, tracks: &[Track], chains: &[Chain], lanelets
     snap.ego = EgoState { x, y, theta, kappa: 0.0, v, a, kappa_dot: 0.0 };
     snap.ego_length = ego.length;
     snap.ego_width = ego.width;
-    snap.sequence = ego.t0 as u64;
+    snap.sequence = t_now as u64;
 
     let mut others: Vec<(f64, &Track)> = tracks
         .iter()
         .filter(|t| t.id != ego.id)
-        .filter_map(|t| t.at(ego.t0).map(|s| ((s.0 - x).hypot(s.1 - y), t)))
+        .filter_map(|t| t.at(t_now).map(|s| ((s.0 - x).hypot(s.1 - y), t)))
         .collect();
     others.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.id.cmp(&b.1.id)));
     for (_, t) in others.into_iter().take(MAX_OBSTACLES) {
         let mut mode = PredictionMode { probability: 1.0, ..PredictionMode::default() };
         for k in 0..MAX_PREDICTION_STEPS as i64 {
-            let Some(&(ox, oy, oth, ov, _)) = t.at(ego.t0 + k) else { break };
+            let Some(&(ox, oy, oth, ov, _)) = t.at(t_now + k) else { break };
             let _ = mode.states.push(PredictedState { x: ox, y: oy, theta: oth, v: ov });
         }
         let mut ob =
@@ -433,8 +490,7 @@ fn episode(name: &str, ego: &Track, tracks: &[Track], chains: &[Chain], lanelets
         let _ = snap.obstacles.push(ob);
     }
 
-    let human: Vec<EgoState> = ego
-        .states
+    let human: Vec<EgoState> = ego.states[start..]
         .iter()
         .take(MAX_PREDICTION_STEPS)
         .map(|&(x, y, theta, v, a)| EgoState { x, y, theta, kappa: 0.0, v, a, kappa_dot: 0.0 })
@@ -454,7 +510,11 @@ fn episode(name: &str, ego: &Track, tracks: &[Track], chains: &[Chain], lanelets
         })
     });
     Some(Episode {
-        name: format!("{name}/vehicle-{}", ego.id),
+        name: if start == 0 {
+            format!("{name}/vehicle-{}", ego.id)
+        } else {
+            format!("{name}/vehicle-{}@{start}", ego.id)
+        },
         family: "ngsim".into(),
         snapshot: snap,
         human: Some(human),

@@ -25,6 +25,36 @@ pub struct Episode {
     pub expected_behaviour: Option<Behaviour>,
 }
 
+/// The episode a user names: a built-in family (with `seed`), or a CommonRoad file and, in it,
+/// `episode` — an index, or the vehicle as episodes name it (`vehicle-476`). The error says what
+/// was wrong, for a command line.
+pub fn find(scenario: &str, seed: u64, episode: &str) -> Result<Episode, String> {
+    if let Some(ep) = synthetic::family(scenario, seed) {
+        return Ok(ep);
+    }
+    let path = std::path::Path::new(scenario);
+    if !path.exists() {
+        return Err(format!(
+            "`{scenario}` is neither a built-in family ({}) nor a file",
+            synthetic::FAMILIES.join(", ")
+        ));
+    }
+    let eps = commonroad::load(path).map_err(|e| e.to_string())?;
+    let n = eps.len();
+    if episode.starts_with("vehicle-") {
+        return eps
+            .into_iter()
+            .find(|ep| ep.name.rsplit('/').next() == Some(episode))
+            .ok_or_else(|| format!("{scenario} has no episode for {episode}"));
+    }
+    match episode.parse::<usize>() {
+        Ok(i) => {
+            eps.into_iter().nth(i).ok_or_else(|| format!("{scenario} has {n} episodes; --episode {i} is out of range"))
+        }
+        Err(_) => Err(format!("--episode {episode}: an index below {n} or `vehicle-ID`")),
+    }
+}
+
 /// The NGSIM files shipped with the repository.
 pub fn ngsim_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("data").join("ngsim")

@@ -73,8 +73,10 @@ impl Default for Settings {
 pub enum PlanFailure {
     /// The snapshot is malformed (the client's fault).
     Invalid(planner::PlanError),
-    /// No plan could be made in time or at all.
+    /// No plan could be made.
     Failed(planner::PlanError),
+    /// No plan could be made by the deadline.
+    Late(planner::PlanError),
 }
 
 /// The planning step: plans `snapshot` with `weights` by `deadline` into `out` (every field).
@@ -113,6 +115,7 @@ impl PlanStep for PlannerStep {
                 Ok(())
             }
             Err(e @ planner::PlanError::InvalidSnapshot(_)) => Err(PlanFailure::Invalid(e)),
+            Err(e @ planner::PlanError::Deadline(_)) => Err(PlanFailure::Late(e)),
             Err(e) => Err(PlanFailure::Failed(e)),
         }
     }
@@ -127,6 +130,7 @@ pub struct Counts {
     pub expired: u64,
     pub invalid: u64,
     pub failed: u64,
+    pub late: u64,
     /// Answers sent after their budget.
     pub misses: u64,
     /// Answers that could not be sent (the client had gone).
@@ -327,10 +331,11 @@ impl Server {
             Ok(()) => PlanOutcome::Planned,
             Err(PlanFailure::Invalid(_)) => PlanOutcome::Invalid,
             Err(PlanFailure::Failed(_)) => PlanOutcome::Failed,
+            Err(PlanFailure::Late(_)) => PlanOutcome::Late,
         };
         let sent = match self.respond(&w.request, w.received_ns, outcome, |reason| match &planned {
             Ok(()) => Ok(()),
-            Err(PlanFailure::Invalid(e) | PlanFailure::Failed(e)) => write!(reason, "{e}"),
+            Err(PlanFailure::Invalid(e) | PlanFailure::Failed(e) | PlanFailure::Late(e)) => write!(reason, "{e}"),
         }) {
             Some(sent_ns) => sent_ns,
             None => monotonic_ns(),
@@ -386,6 +391,7 @@ impl Server {
             PlanOutcome::Expired => &mut self.stats.counts.expired,
             PlanOutcome::Invalid => &mut self.stats.counts.invalid,
             PlanOutcome::Failed => &mut self.stats.counts.failed,
+            PlanOutcome::Late => &mut self.stats.counts.late,
         };
         *c += 1;
         let mut response = match request.loan_uninit() {
@@ -428,11 +434,12 @@ impl Server {
             (k.written.load(std::sync::atomic::Ordering::Relaxed), k.dropped.load(std::sync::atomic::Ordering::Relaxed))
         });
         let line = format!(
-            "requests {} (planned {}, busy {}, expired {}, invalid {}, failed {}, unsent {}) p50 {:.3} ms p99 {:.3} ms max {:.3} ms, deadline misses {}, weights v{}, log written {} dropped {}",
+            "requests {} (planned {}, busy {}, expired {}, late {}, invalid {}, failed {}, unsent {}) p50 {:.3} ms p99 {:.3} ms max {:.3} ms, deadline misses {}, weights v{}, log written {} dropped {}",
             c.requests,
             c.planned,
             c.busy,
             c.expired,
+            c.late,
             c.invalid,
             c.failed,
             c.unsent,
@@ -451,6 +458,7 @@ impl Server {
         t.expired += c.expired;
         t.invalid += c.invalid;
         t.failed += c.failed;
+        t.late += c.late;
         t.misses += c.misses;
         t.unsent += c.unsent;
         self.stats.counts = Counts::default();

@@ -147,7 +147,7 @@ fn persisted(dir: &Path) -> std::io::Result<Vec<(u64, PathBuf)>> {
             out.push((v, path));
         }
     }
-    out.sort_by(|a, b| b.0.cmp(&a.0));
+    out.sort_by_key(|v| std::cmp::Reverse(v.0));
     Ok(out)
 }
 

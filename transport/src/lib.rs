@@ -99,6 +99,9 @@ impl Names {
 /// A node of this process, named `who` (shown by `iox2 node list`). Signals are left to the
 /// program (the service handles SIGTERM, SIGINT and SIGHUP itself).
 pub fn node(who: &str) -> Result<IpcNode, TransportError> {
+    // iceoryx2's own log (its default is to warn that no config file was found): errors only,
+    // unless IOX2_LOG_LEVEL asks for more.
+    set_log_level_from_env_or(LogLevel::Error);
     let name = NodeName::new(who).map_err(|e| TransportError::Node(format!("{who}: {e:?}")))?;
     NodeBuilder::new()
         .name(&name)
