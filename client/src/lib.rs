@@ -293,8 +293,19 @@ impl Request<'_> {
     /// Validates the snapshot (the service's own rules), sends the request with `budget` (the
     /// service answers within it, counted from receipt) and waits for the answer, at most
     /// `2 × budget + slack`.
-    pub fn plan(mut self, budget: Duration) -> Result<PlanAnswer, ClientError> {
+    pub fn plan(self, budget: Duration) -> Result<PlanAnswer, ClientError> {
         self.sample.payload().snapshot.validate()?;
+        self.send_unchecked(budget)
+    }
+
+    /// The whole request as it will be sent, header included.
+    pub fn request_mut(&mut self) -> &mut PlanRequest {
+        self.sample.payload_mut()
+    }
+
+    /// [`Self::plan`] without validating the snapshot here first: what a client without this
+    /// library may send, for testing the service's own checks.
+    pub fn send_unchecked(mut self, budget: Duration) -> Result<PlanAnswer, ClientError> {
         self.sample.payload_mut().budget_us = budget.as_micros().clamp(1, u64::MAX as u128) as u64;
         let c = self.client;
         let pending = self.sample.send().map_err(|e| ClientError::Transfer(format!("{e:?}")))?;

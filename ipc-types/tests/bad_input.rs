@@ -50,7 +50,7 @@ fn bad_float() -> impl Strategy<Value = f64> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(512))]
+    #![proptest_config(ProptestConfig { cases: 512, rng_seed: proptest::test_runner::RngSeed::Fixed(20261216), ..ProptestConfig::default() })]
 
     #[test]
     fn non_finite_values_anywhere(v in bad_float(), which in 0usize..8, idx in 0usize..20) {

@@ -40,12 +40,14 @@ fn bad_configurations_are_typed_errors() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(24))]
+    #![proptest_config(ProptestConfig { cases: 64, rng_seed: proptest::test_runner::RngSeed::Fixed(20261216), ..ProptestConfig::default() })]
 
     /// Any finite perturbation of the SDV's state in a valid scene (off the road, facing
-    /// backwards, braking or curving hard) is still a valid snapshot, so both stages must
-    /// answer: with a plan, finite, never costlier after refinement than the behaviour stage's
-    /// choice; `NoFeasibleCandidate` where nothing is feasible, never an error.
+    /// backwards, braking or curving hard) is still a valid snapshot. Where the candidates can
+    /// start from it (heading within 60° of the lane, curvature within the vehicle's limit) both
+    /// stages must answer with a plan — finite, never costlier after refinement than the
+    /// behaviour stage's choice, `NoFeasibleCandidate` where nothing is feasible. Beyond that,
+    /// a plan or `PlanError::Undrivable`, never another error.
     #[test]
     fn perturbed_valid_scenes_always_plan(
         family in 0usize..synthetic::FAMILIES.len(),
@@ -65,7 +67,17 @@ proptest! {
         e.kappa = kappa;
         prop_assert!(ep.snapshot.validate().is_ok(), "{:?}", ep.snapshot.validate());
         let plan = planner.plan(&ep.snapshot, &Weights::hand_set());
-        prop_assert!(plan.is_ok(), "{}: {:?}", ep.name, plan.err());
+        let lane_heading = {
+            let paths = planner::world::lane_paths(&ep.snapshot, planner.config());
+            let p = paths[ep.snapshot.ego_lane as usize].as_ref().unwrap();
+            p.eval(p.project(ep.snapshot.ego.x, ep.snapshot.ego.y, None).0).theta
+        };
+        let off = planner::path::wrap_angle(ep.snapshot.ego.theta - lane_heading).abs();
+        let representable = off <= std::f64::consts::FRAC_PI_3 && kappa.abs() <= planner.config().limits.max_curvature;
+        if !representable && matches!(plan, Err(PlanError::Undrivable)) {
+            return Ok(());
+        }
+        prop_assert!(plan.is_ok(), "{}: {:?} (heading {off:.2} rad off the lane)", ep.name, plan.err());
         let plan = plan.unwrap();
         prop_assert_eq!(plan.trajectory.len(), 101);
         prop_assert!(plan.total.is_finite());

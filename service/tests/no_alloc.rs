@@ -74,8 +74,10 @@ fn bare_iceoryx2_allocations_per_request(snapshot: &Snapshot) -> f64 {
     let notifier = transport::notifier(&to_clients, &names.to_clients).unwrap();
     let n = 300u64;
     let client = {
-        let (name, snapshot) = (name.clone(), snapshot.clone());
+        let (name, sequence) = (name.clone(), snapshot.sequence);
         std::thread::spawn(move || {
+            let snapshot = scenarios::synthetic::family("cut_in", 0).unwrap().snapshot;
+            assert_eq!(snapshot.sequence, sequence);
             let c = client::PlannerClient::connect(&name).unwrap();
             for i in 0..n {
                 let mut r = c.request().unwrap();

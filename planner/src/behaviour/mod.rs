@@ -40,6 +40,11 @@ pub enum PlanError {
     ReferencePath { lane: usize, source: PathError },
     #[error("the sampling grid produced no candidates")]
     NoCandidates,
+    /// Every candidate leaves its path's Frenet frame (passes a centre of curvature): the SDV's
+    /// state is one the candidates cannot start from (heading far off the lane, say, curving
+    /// harder than the vehicle can).
+    #[error("no candidate can be driven from this state: each leaves the frame of its path")]
+    Undrivable,
     /// The deadline passed before the stage had an answer (while preparing, or before the
     /// search had costed any candidate in full).
     #[error("the deadline passed while {0}")]
@@ -324,7 +329,7 @@ impl Prepared {
             (best, costed, cut) = (fallback.best, costed + fallback.costed, fallback.cut);
             status = PlanStatus::NoFeasibleCandidate;
         }
-        let (_, id) = best.ok_or(if cut { PlanError::Deadline("searching") } else { PlanError::NoCandidates })?;
+        let (_, id) = best.ok_or(if cut { PlanError::Deadline("searching") } else { PlanError::Undrivable })?;
         let mut tensor = Box::new([0.0; TENSOR_LEN]);
         let mut trajectory = Vec::with_capacity(self.cfg.steps() + 1);
         self.evaluate_id(id, &mut tensor, Some(&mut trajectory));

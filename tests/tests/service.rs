@@ -1,0 +1,360 @@
+//! The real `planner-service` binary with real clients, each test under its own service name and
+//! scratch directories.
+
+use std::collections::BTreeSet;
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread;
+use std::time::Duration;
+
+use client::{ClientError, PlannerClient, WeightsClient};
+use ipc_types::{PlanStatus, SubCost};
+use planner::{Planner, PlannerConfig, RefineConfig, Weights};
+use scenarios::{commonroad, synthetic};
+use service::log::{LogReader, Position, segments};
+use tests::{Scratch, Service, bin, comparable, unique};
+
+const BUDGET: Duration = Duration::from_millis(200);
+
+/// Global weights of version `v`: the hand-set ones with a few scaled by the version, so that
+/// every version costs the same plan differently.
+fn versioned(v: u64) -> Weights {
+    let hand = Weights::hand_set();
+    let mut p = [0.0; 30];
+    for k in SubCost::ALL {
+        p[k.index()] = hand.get(0, k.index(), 0);
+    }
+    for k in [SubCost::DrivingPath, SubCost::Jerk, SubCost::Progress, SubCost::Acceleration, SubCost::Headway] {
+        p[k.index()] *= 1.0 + v as f64 / 50.0;
+    }
+    let mut w = Weights::global(&p).unwrap();
+    w.version = v;
+    w
+}
+
+/// `Σ_k w_k c_k` of a plan's sub-costs under global weights: its total, if `w` is what it used.
+fn total_under(w: &Weights, plan: &ipc_types::Plan) -> f64 {
+    plan.sub_costs.iter().enumerate().map(|(k, c)| w.get(0, k, 0) * c).sum()
+}
+
+#[test]
+fn plans_over_the_service_equal_plans_in_process() {
+    let name = unique("roundtrip");
+    let dir = Scratch::new(&name);
+    let _svc = Service::start(&name, &[], &dir.0.join("stderr"));
+    let c = PlannerClient::connect(&name).unwrap();
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let mut eps = synthetic::suite(0);
+    eps.extend(commonroad::load(&scenarios::ngsim_files()[3]).unwrap().into_iter().step_by(11).take(3));
+    for ep in &eps {
+        // A budget that cuts nothing: the service's plan is the planner's, bit for bit.
+        let a = c.plan_snapshot(&ep.snapshot, Duration::from_secs(3)).unwrap();
+        let local = planner.plan_joint(&ep.snapshot, &Weights::hand_set(), &RefineConfig::default()).unwrap();
+        let local = local.to_wire(ep.snapshot.sequence);
+        assert_eq!(a.plan().cut, 0, "{}", ep.name);
+        assert_eq!(comparable(a.plan().to_json()), comparable(local.to_json()), "{}", ep.name);
+    }
+    // planner-client prints the same JSON as planner.
+    let run = |exe: &str, args: &[&str]| {
+        let o = Command::new(bin(exe)).args(args).output().unwrap();
+        assert!(o.status.success(), "{exe}: {}", String::from_utf8_lossy(&o.stderr));
+        comparable(serde_json::from_slice(&o.stdout).unwrap())
+    };
+    let over = run(
+        "planner-client",
+        &["plan", "--service", &name, "--scenario", "overtake_slow", "--json", "--budget-ms", "3000"],
+    );
+    let local = run("planner", &["plan", "--scenario", "overtake_slow", "--json"]);
+    assert_eq!(over, local);
+}
+
+/// 100 weight versions pushed while two clients stream 2 000 requests: each plan's total is its
+/// sub-costs weighted by exactly the version it reports (and not by its neighbours), and no
+/// client ever sees the versions go backwards.
+#[test]
+fn weights_swapped_a_hundred_times_under_load_never_mix() {
+    let name = unique("swaps");
+    let dir = Scratch::new(&name);
+    let state = dir.0.join("state");
+    let _svc = Service::start(&name, &["--state-dir", state.to_str().unwrap()], &dir.0.join("stderr"));
+    let versions: Vec<Weights> = (0..=100).map(versioned).collect();
+    let versions = Arc::new(versions);
+    let done = Arc::new(AtomicBool::new(false));
+    let streams: Vec<_> = (0..2u64)
+        .map(|who| {
+            let (name, versions, done) = (name.clone(), versions.clone(), done.clone());
+            thread::spawn(move || {
+                let c = PlannerClient::connect(&name).unwrap();
+                let ep = synthetic::family(if who == 0 { "lead_vehicle" } else { "cyclist_nudge" }, who).unwrap();
+                let (mut last, mut seen) = (0u64, BTreeSet::new());
+                for i in 0..1000u64 {
+                    let mut r = c.request().unwrap();
+                    r.set_snapshot(&ep.snapshot);
+                    r.ids(i, who);
+                    let a = r.plan(BUDGET).unwrap();
+                    let p = a.plan();
+                    let v = p.weights_version;
+                    assert!(v >= last, "client {who}: version {v} after {last}");
+                    last = v;
+                    seen.insert(v);
+                    let want = total_under(&versions[v as usize], p);
+                    assert!(
+                        (want - p.total_cost).abs() <= 1e-9 * want.abs().max(1.0),
+                        "v{v}: {want} vs {}",
+                        p.total_cost
+                    );
+                    for other in [v.saturating_sub(1), (v + 1).min(100)].into_iter().filter(|o| *o != v) {
+                        let alt = total_under(&versions[other as usize], p);
+                        assert!((alt - p.total_cost).abs() > 1e-9 * alt.abs().max(1.0), "v{v} also fits v{other}");
+                    }
+                }
+                done.store(true, Ordering::Relaxed);
+                seen
+            })
+        })
+        .collect();
+    let w = WeightsClient::connect(&name).unwrap();
+    let mut pushed = 0;
+    for v in 1..=100 {
+        if done.load(Ordering::Relaxed) {
+            break;
+        }
+        assert_eq!(w.push(&versions[v as usize]).unwrap(), v);
+        pushed += 1;
+        thread::sleep(Duration::from_millis(20));
+    }
+    let seen: BTreeSet<u64> = streams.into_iter().flat_map(|t| t.join().unwrap()).collect();
+    eprintln!("{pushed} versions pushed; plans used {} of them", seen.len());
+    assert!(pushed >= 50, "only {pushed} pushes during the stream");
+    assert!(seen.len() >= 20, "the swaps happened during the stream: {} versions seen", seen.len());
+    // An older version is refused, the current one stays.
+    assert!(matches!(w.push(&versions[1]), Err(ClientError::Rejected(_))));
+    assert_eq!(w.current().unwrap().version, pushed);
+}
+
+/// The server killed with SIGKILL mid-stream: the client's waiting request ends in a typed
+/// `ServiceGone`, not a hang; restarted, the service plans again for the same client, with the
+/// weights it had persisted.
+#[test]
+fn a_killed_server_is_a_typed_error_and_a_restart_resumes_with_the_persisted_weights() {
+    let name = unique("kill");
+    let dir = Scratch::new(&name);
+    let state = dir.0.join("state");
+    let svc = Service::start(&name, &["--state-dir", state.to_str().unwrap()], &dir.0.join("stderr"));
+    assert_eq!(WeightsClient::connect(&name).unwrap().push(&versioned(7)).unwrap(), 7);
+    // The client streams on this thread (its ports cannot move); another kills the service
+    // once ten plans are through.
+    let planned = Arc::new(AtomicU64::new(0));
+    let killer = {
+        let planned = planned.clone();
+        thread::spawn(move || {
+            let mut svc = svc;
+            while planned.load(Ordering::Relaxed) < 10 {
+                thread::sleep(Duration::from_millis(2));
+            }
+            svc.kill9();
+            svc
+        })
+    };
+    let c = PlannerClient::connect(&name).unwrap();
+    let ep = synthetic::family("cut_in", 0).unwrap();
+    let err = loop {
+        match c.plan_snapshot(&ep.snapshot, BUDGET) {
+            Ok(a) => {
+                assert_eq!(a.plan().weights_version, 7);
+                assert!(planned.fetch_add(1, Ordering::Relaxed) < 100_000, "the stream never saw the kill");
+            }
+            Err(e) => break e,
+        }
+    };
+    assert!(matches!(err, ClientError::ServiceGone(_)), "{err}");
+    let mut svc = killer.join().unwrap();
+    svc.restart();
+    let a = c.plan_snapshot(&ep.snapshot, BUDGET).unwrap();
+    assert_eq!(a.plan().weights_version, 7, "resumed with the persisted weights");
+    assert_eq!(a.plan().status().unwrap(), PlanStatus::Ok);
+}
+
+/// Random bytes written over the snapshot in loaned shared memory (sent without the client's own
+/// checks): an answer every time — a plan, or a refusal with its reason — and the service goes
+/// on serving.
+#[test]
+fn random_bytes_in_the_request_get_answers_and_the_service_keeps_serving() {
+    let name = unique("bytes");
+    let dir = Scratch::new(&name);
+    let _svc = Service::start(&name, &[], &dir.0.join("stderr"));
+    let c = PlannerClient::connect(&name).unwrap();
+    let ep = synthetic::family("cut_in", 0).unwrap();
+    let mut rng = scenarios::Rng::new(5);
+    let (mut planned, mut refused) = (0, 0);
+    for case in 0..300 {
+        let mut r = c.request().unwrap();
+        r.set_snapshot(&ep.snapshot);
+        // The snapshot is `Pod`: any bytes are a value.
+        let bytes = bytemuck::bytes_of_mut(r.snapshot_mut());
+        // Mostly where the snapshot's data lies (its first 16 KiB), sometimes anywhere.
+        let span = if case % 4 == 0 { bytes.len() } else { 16 * 1024 };
+        for _ in 0..(1 + rng.next_u64() % 8) {
+            let at = (rng.next_u64() as usize) % (span - 8);
+            for b in &mut bytes[at..at + 1 + (rng.next_u64() % 8) as usize] {
+                *b = rng.next_u64() as u8;
+            }
+        }
+        match r.send_unchecked(BUDGET) {
+            Ok(a) => {
+                planned += 1;
+                let p = a.plan();
+                assert!(
+                    p.total_cost.is_finite()
+                        && p.trajectory.as_slice().iter().all(|s| s.x.is_finite() && s.v.is_finite())
+                );
+            }
+            Err(ClientError::Rejected(why) | ClientError::Failed(why) | ClientError::Late(why)) => {
+                refused += 1;
+                assert!(!why.is_empty());
+            }
+            Err(e) => panic!("case {case}: {e}"),
+        }
+    }
+    eprintln!("{planned} planned, {refused} refused");
+    assert!(refused > 0 && planned > 0, "both outcomes exercised");
+    assert!(c.plan_snapshot(&ep.snapshot, BUDGET).is_ok(), "still serving");
+}
+
+/// SIGTERM while a client streams: the service finishes the request in hand, flushes its log and
+/// exits 0, and every request it answered with a plan is in the log.
+#[test]
+fn sigterm_mid_stream_loses_no_accepted_log_record() {
+    let name = unique("term");
+    let dir = Scratch::new(&name);
+    let log = dir.0.join("log");
+    let mut svc = Service::start(&name, &["--log-dir", log.to_str().unwrap()], &dir.0.join("stderr"));
+    let planned = Arc::new(AtomicU64::new(0));
+    let stream = {
+        let (name, planned) = (name.clone(), planned.clone());
+        thread::spawn(move || {
+            let c = PlannerClient::connect(&name).unwrap();
+            let ep = synthetic::family("lead_vehicle", 0).unwrap();
+            let mut answered = Vec::new();
+            for i in 0..100_000u64 {
+                let mut r = c.request().unwrap();
+                r.set_snapshot(&ep.snapshot);
+                r.ids(i, 3);
+                match r.plan(BUDGET) {
+                    Ok(a) => {
+                        answered.push(a.plan().sequence);
+                        planned.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(_) => break,
+                }
+            }
+            answered
+        })
+    };
+    while planned.load(Ordering::Relaxed) < 50 {
+        thread::sleep(Duration::from_millis(5));
+    }
+    let status = svc.terminate();
+    assert!(status.success(), "exit status {status:?}: {}", svc.log_text());
+    let answered = stream.join().unwrap();
+    let text = svc.log_text();
+    assert!(text.contains("dropped 0") || text.contains("0 dropped"), "{text}");
+    let logged: BTreeSet<u64> = LogReader::new(&log, Position::default())
+        .read_to_end()
+        .unwrap()
+        .iter()
+        .filter(|r| r.header.outcome == ipc_types::PlanOutcome::Planned.code())
+        .map(|r| r.snapshot.sequence)
+        .collect();
+    let missing: Vec<u64> = answered.iter().filter(|s| !logged.contains(s)).copied().collect();
+    assert!(missing.is_empty(), "{} answered requests not in the log: {missing:?}", missing.len());
+    assert!(answered.len() >= 50);
+}
+
+/// A log whose last record was torn by a crash (the service killed, the segment cut mid-record):
+/// the reader yields every whole record and reports where the tail is; a restarted service
+/// writes a new segment, which the same reader goes on into.
+#[test]
+fn a_torn_log_tail_is_recovered() {
+    let name = unique("torn");
+    let dir = Scratch::new(&name);
+    let log = dir.0.join("log");
+    let mut svc = Service::start(&name, &["--log-dir", log.to_str().unwrap()], &dir.0.join("stderr"));
+    let c = PlannerClient::connect(&name).unwrap();
+    let ep = synthetic::family("lead_vehicle", 0).unwrap();
+    let plan_n = |c: &PlannerClient, from: u64, n: u64| {
+        for i in from..from + n {
+            let mut r = c.request().unwrap();
+            r.set_snapshot(&ep.snapshot);
+            r.ids(i, 9);
+            r.plan(BUDGET).unwrap();
+        }
+    };
+    plan_n(&c, 0, 10);
+    // The writer flushes soon after each burst.
+    thread::sleep(Duration::from_millis(300));
+    svc.kill9();
+    let (_, first) = segments(&log).unwrap().pop().unwrap();
+    let bytes = std::fs::read(&first).unwrap();
+    std::fs::write(&first, &bytes[..bytes.len() - 100]).unwrap();
+    let mut reader = LogReader::new(&log, Position::default());
+    let whole = reader.read_to_end().unwrap();
+    assert_eq!(whole.len(), 9, "the nine whole records");
+    assert_eq!(reader.tails.len(), 1);
+    assert_eq!(reader.tails[0].path, first);
+    svc.restart();
+    plan_n(&c, 10, 5);
+    thread::sleep(Duration::from_millis(300));
+    let more = reader.read_to_end().unwrap();
+    let seqs: Vec<u64> = more.iter().map(|r| r.snapshot.sequence).collect();
+    assert_eq!(seqs, (10..15).collect::<Vec<_>>(), "the new segment's records, after the torn one");
+    assert_eq!(segments(&log).unwrap().len(), 2);
+}
+
+/// A persisted weights file corrupted while the service was down: reported at start, and the
+/// last good version is used.
+#[test]
+fn a_corrupt_persisted_weights_file_is_survived() {
+    let name = unique("corrupt");
+    let dir = Scratch::new(&name);
+    let state = dir.0.join("state");
+    let stderr = dir.0.join("stderr");
+    let mut svc = Service::start(&name, &["--state-dir", state.to_str().unwrap()], &stderr);
+    let w = WeightsClient::connect(&name).unwrap();
+    assert_eq!(w.push(&versioned(3)).unwrap(), 3);
+    assert_eq!(w.push(&versioned(4)).unwrap(), 4);
+    assert!(svc.terminate().success());
+    let newest = state.join("weights-4.json");
+    let mut bytes = std::fs::read(&newest).unwrap();
+    let at = bytes.len() - 40;
+    bytes[at] ^= 0x04;
+    std::fs::write(&newest, bytes).unwrap();
+    svc.restart();
+    assert_eq!(w.current().unwrap().version, 3);
+    let c = PlannerClient::connect(&name).unwrap();
+    let a = c.plan_snapshot(&synthetic::family("lead_vehicle", 0).unwrap().snapshot, BUDGET).unwrap();
+    assert_eq!(a.plan().weights_version, 3);
+    let text = svc.log_text();
+    assert!(text.contains("weights-4.json not used") && text.contains("checksum"), "{text}");
+}
+
+/// `planner-client`'s exit codes: 0 ok, 1 bad input, 2 no service, 3 no plan in time.
+#[test]
+fn planner_client_exit_codes() {
+    let name = unique("exits");
+    let dir = Scratch::new(&name);
+    let code = |args: &[&str]| Command::new(bin("planner-client")).args(args).output().unwrap().status.code();
+    assert_eq!(code(&["plan", "--service", &unique("nobody"), "--scenario", "cut_in"]), Some(2));
+    let _svc = Service::start(&name, &[], &dir.0.join("stderr"));
+    assert_eq!(code(&["plan", "--service", &name, "--scenario", "cut_in"]), Some(0));
+    assert_eq!(code(&["plan", "--service", &name, "--scenario", "no_such_family"]), Some(1));
+    // 10 µs: no plan can be made in time.
+    assert_eq!(code(&["plan", "--service", &name, "--scenario", "cut_in", "--budget-ms", "0.01"]), Some(3));
+    let wfile = dir.0.join("w.json");
+    std::fs::write(&wfile, versioned(12).to_json()).unwrap();
+    assert_eq!(code(&["push", "--service", &name, "--weights", wfile.to_str().unwrap()]), Some(0));
+    let o = Command::new(bin("planner-client")).args(["weights", "--service", &name]).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).starts_with("version 12"), "{o:?}");
+    assert_eq!(code(&["push", "--service", &name, "--weights", wfile.to_str().unwrap()]), Some(1), "not newer");
+}
