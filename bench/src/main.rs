@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use bench::workloads;
+use bench::{latency, workloads};
 use clap::{Parser, Subcommand};
 use planner::{Planner, PlannerConfig, PruneMode, Weights};
 use serde::Serialize;
@@ -50,6 +50,22 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// The service: round trips with planner-service as a separate process, next to in-process
+    /// planning and iceoryx2's own floor.
+    Latency(LatencyArgs),
+    /// (for `latency`) an iceoryx2 echo server.
+    #[command(hide = true)]
+    Echo {
+        #[arg(long)]
+        name: String,
+        #[arg(long)]
+        spin: bool,
+        #[arg(long, default_value_t = 0)]
+        think_us: u64,
+    },
+    /// (for `latency --hog`) busy work.
+    #[command(hide = true)]
+    Hog,
     /// The trajectory stage: fit, refinement to convergence, and refinement under budgets.
     Trajectory {
         #[arg(long, default_value = "paper")]
@@ -66,6 +82,35 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+}
+
+#[derive(clap::Args)]
+struct LatencyArgs {
+    /// `empty` (refused at validation: the transport floor of the service), `peer`, `paper`.
+    #[arg(long, value_delimiter = ',', default_value = "empty,peer,paper")]
+    workloads: Vec<String>,
+    /// `event` (both sides sleep on iceoryx2 events) and/or `spin` (both busy-poll).
+    #[arg(long, value_delimiter = ',', default_value = "event,spin")]
+    modes: Vec<String>,
+    /// Budgets of the requests, ms.
+    #[arg(long, value_delimiter = ',', default_value = "5,10,20")]
+    budgets: Vec<f64>,
+    /// Weight swaps per second pushed while measuring (0: none).
+    #[arg(long, value_delimiter = ',', default_value = "0,100")]
+    swaps: Vec<f64>,
+    /// Requests per row (p99.9 needs a thousand or more).
+    #[arg(long, default_value_t = 2000)]
+    reps: usize,
+    /// Slow the service 2×: pinned to core 0 with one planning thread, beside a CPU hog pinned
+    /// there too; this process on core 1.
+    #[arg(long)]
+    hog: bool,
+    /// Instead of the table: the paper workload at 100 Hz with a 10 ms budget for this many
+    /// minutes, with the service's resident memory at start (after 30 s) and at the end.
+    #[arg(long)]
+    soak: Option<f64>,
+    #[arg(long)]
+    json: Option<PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -100,7 +145,162 @@ fn main() -> ExitCode {
         Command::Trajectory { workload, reps, budgets, budget_reps, json } => {
             trajectory(workload, reps, budgets, budget_reps, json)
         }
+        Command::Latency(args) => match latency_cmd(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
+        Command::Echo { name, spin, think_us } => {
+            match latency::echo(&name, spin, std::time::Duration::from_micros(think_us)) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Hog => latency::hog(),
     }
+}
+
+fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
+    if a.hog {
+        latency::pin_self(1);
+    }
+    if let Some(minutes) = a.soak {
+        return soak(minutes, a.hog, a.json.as_deref());
+    }
+    let mut rows = Vec::new();
+    let empty = latency::empty_world();
+    // iceoryx2's own floor, answering at once and after the think time of a plan.
+    for mode in &a.modes {
+        let spin = mode == "spin";
+        for think in [0u64, 5000] {
+            let row = latency::floor(spin, a.reps, &empty, std::time::Duration::from_micros(think))?;
+            say!(
+                "floor    {:<24} {:<5} p50 {:.3} ms p99 {:.3} ms p99.9 {:.3} ms max {:.3} ms | beyond the think time p50 {:.0} p99 {:.0} µs",
+                row.workload,
+                row.mode,
+                row.p50_ms,
+                row.p99_ms,
+                row.p999_ms,
+                row.max_ms,
+                row.overhead_p50_us,
+                row.overhead_p99_us
+            );
+            rows.push(row);
+        }
+    }
+    for w in &a.workloads {
+        let (snapshot, config) = match w.as_str() {
+            "empty" => (latency::empty_world(), PlannerConfig::default()),
+            other => workloads::by_name(other).ok_or_else(|| format!("unknown workload `{other}`"))?,
+        };
+        for &b in &a.budgets {
+            let budget = std::time::Duration::from_secs_f64(b / 1e3);
+            let inproc = if w == "empty" {
+                0.0
+            } else {
+                latency::in_process_p99(&snapshot, &config, budget, a.reps.min(500), 2)
+            };
+            for mode in &a.modes {
+                for &hz in &a.swaps {
+                    let case = latency::Case {
+                        workload: w,
+                        snapshot: &snapshot,
+                        config: &config,
+                        budget,
+                        spin: mode == "spin",
+                        swaps_hz: hz,
+                        hog: a.hog,
+                        reps: a.reps,
+                    };
+                    let r = latency::run_case(&case, inproc)?;
+                    say!(
+                        "latency  {:<6} {:<5} budget {:>4} ms swaps {:>3} Hz{}: p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms | in-process p99 {:.3} ms | transport p50 {:.0} p99 {:.0} µs | misses {} late {} cut {}",
+                        r.workload,
+                        r.mode,
+                        r.budget_ms,
+                        r.swaps_hz,
+                        if r.hog { " (hog)" } else { "" },
+                        r.p50_ms,
+                        r.p99_ms,
+                        r.p999_ms,
+                        r.max_ms,
+                        r.inprocess_p99_ms,
+                        r.overhead_p50_us,
+                        r.overhead_p99_us,
+                        r.misses,
+                        r.late_round_trips,
+                        r.cut
+                    );
+                    rows.push(r);
+                    latency::write_rows(a.json.as_deref(), &rows)?;
+                }
+            }
+        }
+    }
+    latency::write_rows(a.json.as_deref(), &rows)
+}
+
+/// The paper workload at 100 Hz for `minutes`: resident memory of the service after a 30 s
+/// warm-up and at the end, deadline misses, latency percentiles.
+fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), String> {
+    use client::PlannerClient;
+    let (snapshot, config) = workloads::paper();
+    let name = format!("bench-soak-{}", std::process::id());
+    let _hog = if hog { Some(latency::Hog::start()?) } else { None };
+    let svc = latency::ServiceProcess::start(&name, &config, false, hog)?;
+    let c = PlannerClient::connect(&name).map_err(|e| e.to_string())?;
+    let budget = std::time::Duration::from_millis(10);
+    let mut h = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).map_err(|e| e.to_string())?;
+    let (mut misses, mut n) = (0u64, 0u64);
+    let start = Instant::now();
+    let end = start + std::time::Duration::from_secs_f64(minutes * 60.0);
+    let mut next = start;
+    let mut rss_start = None;
+    while Instant::now() < end {
+        next += std::time::Duration::from_millis(10);
+        let mut r = c.request_with(&snapshot).map_err(|e| e.to_string())?;
+        r.ids(n, 1);
+        let t0 = Instant::now();
+        match r.send_unchecked(budget) {
+            Ok(a) => {
+                if a.service_us() > 10_000.0 {
+                    misses += 1;
+                }
+            }
+            Err(e) => return Err(format!("request {n}: {e}")),
+        }
+        let _ = h.record((t0.elapsed().as_micros() as u64).max(1));
+        n += 1;
+        if rss_start.is_none() && start.elapsed() >= std::time::Duration::from_secs(30) {
+            rss_start = svc.rss_kib();
+        }
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+    }
+    let rss_end = svc.rss_kib();
+    let q = |v: f64| h.value_at_quantile(v) as f64 / 1e3;
+    say!(
+        "soak {minutes} min at 100 Hz: {n} requests, misses {misses}, p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms, RSS {:?} → {:?} KiB",
+        q(0.5),
+        q(0.99),
+        q(0.999),
+        h.max() as f64 / 1e3,
+        rss_start,
+        rss_end
+    );
+    let row = serde_json::json!({
+        "stage": "soak", "workload": "paper", "minutes": minutes, "requests": n, "misses": misses, "hog": hog,
+        "p50_ms": q(0.5), "p99_ms": q(0.99), "p999_ms": q(0.999), "max_ms": h.max() as f64 / 1e3,
+        "rss_start_kib": rss_start, "rss_end_kib": rss_end,
+    });
+    if let Some(p) = json {
+        std::fs::write(p, serde_json::to_string_pretty(&row).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
+    }
+    Ok(())
 }
 
 fn write_json<T: Serialize>(path: Option<PathBuf>, rows: &[T]) -> ExitCode {

@@ -151,6 +151,11 @@ impl Endpoint {
             if now >= next_check {
                 transport::clean_up_dead_nodes(&self.node);
                 if !pending.is_connected() {
+                    // The server also drops its side right after answering: an answer may have
+                    // landed since the last look.
+                    if let Ok(Some(r)) = pending.receive() {
+                        return Ok(r);
+                    }
                     return Err(ClientError::ServiceGone(self.names.base.clone()));
                 }
                 next_check = now + Duration::from_millis(5);
@@ -168,6 +173,12 @@ impl Endpoint {
         }
     }
 }
+
+// `request_with` initialises the header fields one by one: all of `PlanRequest` but the snapshot.
+const _: () = assert!(
+    core::mem::size_of::<PlanRequest>() == 32 + core::mem::size_of::<Snapshot>(),
+    "PlanRequest gained a field: initialise it in PlannerClient::request_with"
+);
 
 /// A connection to the plan service of a running `planner-service`.
 pub struct PlannerClient {
@@ -206,11 +217,29 @@ impl PlannerClient {
         Ok(Request { sample, client: self })
     }
 
+    /// A request holding a copy of `snapshot`: one copy into the loaned memory (no zeroing
+    /// first), for a snapshot the caller already has.
+    pub fn request_with(&self, snapshot: &Snapshot) -> Result<Request<'_>, ClientError> {
+        let mut sample = self.port.loan_uninit().map_err(|e| ClientError::Transfer(format!("{e:?}")))?;
+        let slot = sample.payload_mut().as_mut_ptr();
+        // SAFETY: `slot` points to the loaned, writable payload. Writing the header fields and
+        // copying the whole snapshot (`Pod`, no padding) initialises every byte of it.
+        let mut sample = unsafe {
+            core::ptr::addr_of_mut!((*slot).layout_version).write(LAYOUT_VERSION);
+            core::ptr::addr_of_mut!((*slot)._pad).write(0);
+            core::ptr::addr_of_mut!((*slot).budget_us).write(0);
+            core::ptr::addr_of_mut!((*slot).deadline_ns).write(0);
+            core::ptr::addr_of_mut!((*slot).stream).write(0);
+            core::ptr::copy_nonoverlapping(snapshot, core::ptr::addr_of_mut!((*slot).snapshot), 1);
+            sample.assume_init()
+        };
+        *sample.user_header_mut() = self.endpoint.listener_id;
+        Ok(Request { sample, client: self })
+    }
+
     /// Plans `snapshot` (copied once into shared memory) within `budget`.
     pub fn plan_snapshot(&self, snapshot: &Snapshot, budget: Duration) -> Result<PlanAnswer, ClientError> {
-        let mut r = self.request()?;
-        r.set_snapshot(snapshot);
-        r.plan(budget)
+        self.request_with(snapshot)?.plan(budget)
     }
 }
 

@@ -190,8 +190,7 @@ fn replay(
                     std::thread::sleep(next.saturating_duration_since(Instant::now()));
                     next += p;
                 }
-                let mut r = c.request()?;
-                r.set_snapshot(&ep.snapshot);
+                let mut r = c.request_with(&ep.snapshot)?;
                 r.ids(ep.snapshot.sequence, stream);
                 let t0 = Instant::now();
                 match r.plan(b) {

@@ -65,6 +65,8 @@ pub struct FileConfig {
     pub log_segment_mb: Option<u64>,
     pub log_total_mb: Option<u64>,
     pub log_slots: Option<usize>,
+    /// The planner's configuration (`planner::PlannerConfig`, every field); the default if absent.
+    pub planner: Option<planner::PlannerConfig>,
 }
 
 /// Everything the service runs with.
@@ -78,6 +80,7 @@ pub struct Config {
     pub stats_every: f64,
     pub settings: Settings,
     pub log: Limits,
+    pub planner: planner::PlannerConfig,
 }
 
 /// A setting that cannot be used.
@@ -143,6 +146,7 @@ impl Config {
                 total_bytes: file.log_total_mb.map_or(limits.total_bytes, |m| m << 20),
                 slots: file.log_slots.unwrap_or(limits.slots).max(1),
             },
+            planner: file.planner.unwrap_or_default(),
         })
     }
 }
@@ -157,6 +161,11 @@ fn read_file(path: &Path) -> Result<FileConfig, ConfigError> {
 mod tests {
     use super::*;
 
+    #[derive(serde::Serialize)]
+    struct Wrapper {
+        planner: planner::PlannerConfig,
+    }
+
     #[test]
     fn flags_win_over_the_file_and_bad_values_are_errors() {
         let dir = std::env::temp_dir().join(format!("planner-config-{}", std::process::id()));
@@ -166,6 +175,14 @@ mod tests {
         let cli = Cli { config: Some(path.clone()), threads: Some(2), ..Cli::default() };
         let c = Config::from_cli(cli).unwrap();
         assert_eq!((c.name.as_str(), c.threads, c.settings.queue, c.log.total_bytes), ("from-file", 2, 3, 5 << 20));
+        let mut with_planner = String::from("name = \"p\"\n");
+        with_planner.push_str(
+            &toml::to_string(&Wrapper { planner: planner::PlannerConfig { horizon: 3.0, ..Default::default() } })
+                .unwrap(),
+        );
+        std::fs::write(&path, with_planner).unwrap();
+        let c = Config::from_cli(Cli { config: Some(path.clone()), ..Cli::default() }).unwrap();
+        assert_eq!(c.planner.horizon, 3.0);
         std::fs::write(&path, "nmae = \"typo\"\n").unwrap();
         let cli = Cli { config: Some(path.clone()), ..Cli::default() };
         assert!(matches!(Config::from_cli(cli), Err(ConfigError::File { .. })));

@@ -68,14 +68,43 @@ fn serve(cfg: Config) -> Result<(), String> {
             .map_err(|e| format!("weights thread: {e}"))?
     };
 
-    let planner = planner::Planner::new(planner::PlannerConfig::default()).map_err(|e| e.to_string())?;
+    let planner = planner::Planner::new(cfg.planner.clone()).map_err(|e| format!("planner configuration: {e}"))?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cfg.threads)
         .thread_name(|i| format!("plan-{i}"))
         .build()
         .map_err(|e| format!("thread pool: {e}"))?;
-    let mut step = PlannerStep { planner, pool, refine: planner::RefineConfig::default(), times: Default::default() };
-    let mut server = Server::new(&names, cfg.settings.clone(), store.clone(), log).map_err(|e| e.to_string())?;
+    let pool = Arc::new(pool);
+    let step = PlannerStep {
+        planner,
+        pool: pool.clone(),
+        refine: planner::RefineConfig::default(),
+        times: Default::default(),
+    };
+    // The serving loop runs on one of the planner's own threads: planning then starts there
+    // without handing the work to another thread and back (iceoryx2 ports stay on the thread
+    // that made them, so the server is made there too).
+    let outcome = pool.install(|| serve_requests(&cfg, &names, store.clone(), log, step, &stop));
+    // The weights thread stops on the same flag (set by the signal, or here on an error).
+    stop.store(true, Ordering::Relaxed);
+    match weights_thread.join() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => tracing::warn!("weights thread: {e}"),
+        Err(_) => tracing::warn!("weights thread panicked"),
+    }
+    outcome
+}
+
+/// The planning thread's loop: serve until `stop`, then answer what waits, flush the log.
+fn serve_requests(
+    cfg: &Config,
+    names: &transport::Names,
+    store: Arc<WeightsStore>,
+    log: Option<log::LogHandle>,
+    mut step: PlannerStep,
+    stop: &AtomicBool,
+) -> Result<(), String> {
+    let mut server = Server::new(names, cfg.settings.clone(), store.clone(), log).map_err(|e| e.to_string())?;
     tracing::info!(
         "serving `{}` ({} planning threads, {})",
         cfg.name,
@@ -107,11 +136,5 @@ fn serve(cfg: Config) -> Result<(), String> {
         tracing::info!("log closed: {w} records written, {d} dropped");
     }
     tracing::info!("served {} requests ({} planned, {} deadline misses)", t.requests, t.planned, t.misses);
-    match weights_thread.join() {
-        Ok(Ok(())) => {}
-        Ok(Err(e)) => tracing::warn!("weights thread: {e}"),
-        Err(_) => tracing::warn!("weights thread panicked"),
-    }
-    drop(server);
     Ok(())
 }

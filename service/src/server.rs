@@ -93,7 +93,7 @@ pub trait PlanStep {
 /// The planner on its own thread pool, with what it learned of the trajectory stage's cost.
 pub struct PlannerStep {
     pub planner: planner::Planner,
-    pub pool: rayon::ThreadPool,
+    pub pool: std::sync::Arc<rayon::ThreadPool>,
     pub refine: planner::RefineConfig,
     pub times: planner::joint::StageTimes,
 }
@@ -226,8 +226,11 @@ impl Server {
         if self.settings.spin || !self.queue.is_empty() {
             std::hint::spin_loop();
         } else if let Err(e) = self.listener.timed_wait(|_| {}, timeout) {
-            tracing::warn!("waiting on events: {e:?}");
-            std::thread::sleep(timeout.min(Duration::from_millis(10)));
+            // A signal (SIGTERM: the caller's loop sees its flag next) interrupts the wait.
+            if !matches!(e, iceoryx2::port::listener::ListenerWaitError::InterruptSignal) {
+                tracing::warn!("waiting on events: {e:?}");
+                std::thread::sleep(timeout.min(Duration::from_millis(10)));
+            }
         }
     }
 
@@ -319,6 +322,11 @@ impl Server {
                 PlanOutcome::Expired,
                 format_args!("the budget of {budget_us} µs was spent waiting ({waited} µs)"),
             );
+            return;
+        }
+        // Malformed input is refused here, without waking the planner's threads.
+        if let Err(e) = r.snapshot.validate() {
+            self.refuse(&w.request, w.received_ns, PlanOutcome::Invalid, format_args!("invalid snapshot: {e}"));
             return;
         }
         // One version of the weights for the whole plan.

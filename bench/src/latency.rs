@@ -1,0 +1,440 @@
+//! `bench latency`: `planner-service` and this process as its client, separate processes on the
+//! machine's cores; round trips of real requests, next to the in-process planning time of the
+//! same requests and iceoryx2's own request-response + event floor, all in one run.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread;
+use std::time::{Duration, Instant};
+
+use client::{ClientError, PlannerClient, WeightsClient};
+use hdrhistogram::Histogram;
+use ipc_types::{LAYOUT_VERSION, PlanOutcome, Snapshot};
+use planner::{Planner, PlannerConfig, RefineConfig, Weights};
+use serde::Serialize;
+
+/// One row of `bench latency`.
+#[derive(Debug, Serialize)]
+pub struct Row {
+    pub stage: &'static str,
+    pub workload: String,
+    /// `event` or `spin` (how the service and the client wait).
+    pub mode: &'static str,
+    pub budget_ms: f64,
+    pub swaps_hz: f64,
+    /// The service slowed by a CPU hog on its core.
+    pub hog: bool,
+    /// Planning threads of the service.
+    pub service_threads: usize,
+    pub reps: usize,
+    pub p50_ms: f64,
+    pub p90_ms: f64,
+    pub p99_ms: f64,
+    pub p999_ms: f64,
+    pub max_ms: f64,
+    /// The same requests planned in this process (the planner alone), p99.
+    pub inprocess_p99_ms: f64,
+    /// Round trip less the time inside the service (receipt to send, its clock): the transport.
+    pub overhead_p50_us: f64,
+    pub overhead_p99_us: f64,
+    /// Answers later than the budget on the service's clock.
+    pub misses: u64,
+    /// Round trips longer than the budget + 0.5 ms.
+    pub late_round_trips: u64,
+    /// Answers other than a plan (for `empty`: every one, it is refused at validation).
+    pub refused: u64,
+    /// Plans whose budget cut work (`Plan::cut` non-zero).
+    pub cut: u64,
+}
+
+/// What one latency row needs.
+pub struct Case<'a> {
+    pub workload: &'a str,
+    pub snapshot: &'a Snapshot,
+    pub config: &'a PlannerConfig,
+    pub budget: Duration,
+    pub spin: bool,
+    pub swaps_hz: f64,
+    pub hog: bool,
+    pub reps: usize,
+}
+
+fn hist() -> Histogram<u64> {
+    // 1 µs .. 60 s at three significant figures: valid bounds, cannot fail.
+    Histogram::new_with_bounds(1, 60_000_000, 3).unwrap_or_else(|_| unreachable!("valid histogram bounds"))
+}
+
+fn ms(h: &Histogram<u64>, q: f64) -> f64 {
+    h.value_at_quantile(q) as f64 / 1e3
+}
+
+/// A binary next to this one (the workspace's target directory).
+pub fn sibling(name: &str) -> Result<PathBuf, String> {
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let path = exe.parent().map(|d| d.join(name)).ok_or("no directory")?;
+    if path.exists() {
+        Ok(path)
+    } else {
+        Err(format!("{} not found: cargo build --release --workspace", path.display()))
+    }
+}
+
+/// A `planner-service` child, stopped with SIGTERM on drop.
+pub struct ServiceProcess {
+    pub child: Child,
+    pub name: String,
+    _dir: PathBuf,
+}
+
+impl ServiceProcess {
+    /// One planning thread when slowed (`hog`: its one core) or busy-polling (the client spins on
+    /// the other core); two otherwise.
+    pub fn threads(spin: bool, hog: bool) -> usize {
+        if spin || hog { 1 } else { 2 }
+    }
+
+    pub fn start(name: &str, config: &PlannerConfig, spin: bool, hog: bool) -> Result<Self, String> {
+        let dir = std::env::temp_dir().join(format!("bench-{name}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+        #[derive(Serialize)]
+        struct File<'a> {
+            planner: &'a PlannerConfig,
+        }
+        let cfg_path = dir.join("service.toml");
+        std::fs::write(&cfg_path, toml::to_string(&File { planner: config }).map_err(|e| e.to_string())?)
+            .map_err(|e| e.to_string())?;
+        let exe = sibling("planner-service")?;
+        let threads = Self::threads(spin, hog).to_string();
+        let mut cmd = if hog {
+            let mut c = Command::new("taskset");
+            c.arg("-c").arg("0").arg(&exe);
+            c
+        } else {
+            Command::new(&exe)
+        };
+        cmd.args(["--name", name, "--threads", &threads, "--stats-every", "3600", "--config"]).arg(&cfg_path);
+        if spin {
+            cmd.arg("--spin");
+        }
+        let mut child = cmd
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| format!("starting planner-service: {e}"))?;
+        let stdout = child.stdout.take().ok_or("no stdout")?;
+        let mut lines = BufReader::new(stdout).lines();
+        loop {
+            match lines.next() {
+                Some(Ok(l)) if l.starts_with("planner-service ready") => break,
+                Some(Ok(_)) => {}
+                _ => return Err("planner-service exited before it was ready".into()),
+            }
+        }
+        Ok(ServiceProcess { child, name: name.to_string(), _dir: dir })
+    }
+
+    /// Resident set size, KiB, from `/proc`.
+    pub fn rss_kib(&self) -> Option<u64> {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).ok()?;
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+    }
+}
+
+impl Drop for ServiceProcess {
+    fn drop(&mut self) {
+        let _ = Command::new("kill").arg("-TERM").arg(self.child.id().to_string()).status();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self._dir);
+    }
+}
+
+/// A CPU hog pinned to core 0 (this binary's hidden `hog` command), killed on drop.
+pub struct Hog(Child);
+
+impl Hog {
+    pub fn start() -> Result<Self, String> {
+        let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+        Command::new("taskset").arg("-c").arg("0").arg(exe).arg("hog").spawn().map(Hog).map_err(|e| format!("hog: {e}"))
+    }
+}
+
+impl Drop for Hog {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Pins this process (all its threads) to core `cpu`.
+pub fn pin_self(cpu: usize) {
+    let _ =
+        Command::new("taskset").args(["-a", "-p", "-c", &cpu.to_string(), &std::process::id().to_string()]).output();
+}
+
+/// Pushes a new weights version every `1/hz` s until told to stop.
+fn swapper(name: String, hz: f64, stop: Arc<AtomicBool>) -> thread::JoinHandle<u64> {
+    thread::spawn(move || {
+        let Ok(c) = WeightsClient::connect(&name) else { return 0 };
+        let base = c.current().map(|c| c.version).unwrap_or(0);
+        let mut w = Weights::hand_set();
+        let period = Duration::from_secs_f64(1.0 / hz);
+        let mut n = 0;
+        let mut next = Instant::now();
+        while !stop.load(Ordering::Relaxed) {
+            n += 1;
+            w.version = base + n;
+            if c.push(&w).is_err() {
+                break;
+            }
+            next += period;
+            thread::sleep(next.saturating_duration_since(Instant::now()));
+        }
+        n
+    })
+}
+
+/// The planner alone on the same requests: p99 of `plan_until` with the same budget, ms.
+pub fn in_process_p99(
+    snapshot: &Snapshot,
+    config: &PlannerConfig,
+    budget: Duration,
+    reps: usize,
+    threads: usize,
+) -> f64 {
+    let Ok(planner) = Planner::new(config.clone()) else { return f64::NAN };
+    let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(threads).build() else { return f64::NAN };
+    let w = Weights::hand_set();
+    let mut h = hist();
+    let mut times = planner::joint::StageTimes::default();
+    pool.install(|| {
+        for r in 0..reps + 10 {
+            let t0 = Instant::now();
+            let _ = planner.plan_until(snapshot, &w, &RefineConfig::default(), t0 + budget, &mut times);
+            if r >= 10 {
+                let _ = h.record((t0.elapsed().as_micros() as u64).max(1));
+            }
+        }
+    });
+    ms(&h, 0.99)
+}
+
+/// Runs one row against a fresh service.
+pub fn run_case(case: &Case, inprocess_p99_ms: f64) -> Result<Row, String> {
+    let name =
+        format!("bench-{}-{}-{}", case.workload, std::process::id(), Instant::now().elapsed().as_nanos() % 1_000_000);
+    let _hog = if case.hog { Some(Hog::start()?) } else { None };
+    let svc = ServiceProcess::start(&name, case.config, case.spin, case.hog)?;
+    let opts = client::Options {
+        wait: if case.spin { client::Wait::Spin } else { client::Wait::Events },
+        ..Default::default()
+    };
+    let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let swaps = (case.swaps_hz > 0.0).then(|| swapper(name.clone(), case.swaps_hz, stop.clone()));
+    let (mut rtt, mut over) = (hist(), hist());
+    let (mut misses, mut late, mut refused, mut cut) = (0, 0, 0, 0);
+    let budget_us = case.budget.as_micros() as u64;
+    for i in 0..case.reps + 20 {
+        let mut r = c.request_with(case.snapshot).map_err(|e| e.to_string())?;
+        r.ids(i as u64, 1);
+        let t0 = Instant::now();
+        let answer = r.send_unchecked(case.budget);
+        let round = t0.elapsed();
+        if i < 20 {
+            continue;
+        }
+        let service_us = match &answer {
+            Ok(a) => {
+                if a.plan().cut != 0 {
+                    cut += 1;
+                }
+                a.service_us()
+            }
+            Err(
+                ClientError::Rejected(_)
+                | ClientError::Busy(_)
+                | ClientError::Expired(_)
+                | ClientError::Late(_)
+                | ClientError::Failed(_),
+            ) => {
+                refused += 1;
+                f64::NAN
+            }
+            Err(e) => return Err(format!("request {i}: {e}")),
+        };
+        let round_us = round.as_micros() as u64;
+        let _ = rtt.record(round_us.max(1));
+        if service_us.is_finite() {
+            let _ = over.record(((round_us as f64 - service_us).max(1.0)) as u64);
+            if service_us > budget_us as f64 {
+                misses += 1;
+            }
+        }
+        if round_us > budget_us + 500 {
+            late += 1;
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    if let Some(s) = swaps {
+        let _ = s.join();
+    }
+    drop(svc);
+    Ok(Row {
+        stage: "latency",
+        workload: case.workload.to_string(),
+        mode: if case.spin { "spin" } else { "event" },
+        budget_ms: case.budget.as_secs_f64() * 1e3,
+        swaps_hz: case.swaps_hz,
+        hog: case.hog,
+        service_threads: ServiceProcess::threads(case.spin, case.hog),
+        reps: case.reps,
+        p50_ms: ms(&rtt, 0.5),
+        p90_ms: ms(&rtt, 0.9),
+        p99_ms: ms(&rtt, 0.99),
+        p999_ms: ms(&rtt, 0.999),
+        max_ms: rtt.max() as f64 / 1e3,
+        inprocess_p99_ms,
+        overhead_p50_us: if over.is_empty() { f64::NAN } else { over.value_at_quantile(0.5) as f64 },
+        overhead_p99_us: if over.is_empty() { f64::NAN } else { over.value_at_quantile(0.99) as f64 },
+        misses,
+        late_round_trips: late,
+        refused,
+        cut,
+    })
+}
+
+/// iceoryx2's own floor: the same request-response and event services, the same message types,
+/// a server that answers at once (this binary's hidden `echo` command). Returns the row.
+///
+/// With `think`, the echo server busy-waits that long before each answer, as the service plans:
+/// the floor of a round trip whose client sleeps as long as it does against the service.
+pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> Result<Row, String> {
+    let name =
+        format!("bench-floor-{}-{}-{}", std::process::id(), if spin { "spin" } else { "event" }, think.as_micros());
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let mut cmd = Command::new(exe);
+    cmd.args(["echo", "--name", &name, "--think-us", &think.as_micros().to_string()]);
+    if spin {
+        cmd.arg("--spin");
+    }
+    let mut child = cmd.stdout(Stdio::piped()).spawn().map_err(|e| e.to_string())?;
+    if let Some(out) = child.stdout.take() {
+        let _ = BufReader::new(out).lines().next();
+    }
+    let opts =
+        client::Options { wait: if spin { client::Wait::Spin } else { client::Wait::Events }, ..Default::default() };
+    let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
+    let (mut rtt, mut over) = (hist(), hist());
+    for i in 0..reps + 20 {
+        let r = c.request_with(snapshot).map_err(|e| e.to_string())?;
+        let t0 = Instant::now();
+        let answer = r.send_unchecked(think + Duration::from_millis(100));
+        let round = t0.elapsed().as_micros() as u64;
+        if i >= 20 {
+            let _ = rtt.record(round.max(1));
+            // The echo answers `Invalid`: the service time is in the error's response, which the
+            // client does not keep; the think time stands for it.
+            let _ = answer;
+            let _ = over.record(round.saturating_sub(think.as_micros() as u64).max(1));
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    Ok(Row {
+        stage: "floor",
+        workload: if think.is_zero() {
+            "iceoryx2".into()
+        } else {
+            format!("iceoryx2, {} µs think", think.as_micros())
+        },
+        mode: if spin { "spin" } else { "event" },
+        budget_ms: 0.0,
+        swaps_hz: 0.0,
+        hog: false,
+        service_threads: 0,
+        reps,
+        p50_ms: ms(&rtt, 0.5),
+        p90_ms: ms(&rtt, 0.9),
+        p99_ms: ms(&rtt, 0.99),
+        p999_ms: ms(&rtt, 0.999),
+        max_ms: rtt.max() as f64 / 1e3,
+        inprocess_p99_ms: 0.0,
+        overhead_p50_us: over.value_at_quantile(0.5) as f64,
+        overhead_p99_us: over.value_at_quantile(0.99) as f64,
+        misses: 0,
+        late_round_trips: 0,
+        refused: reps as u64,
+        cut: 0,
+    })
+}
+
+/// The echo server of [`floor`]: receive, answer `Invalid` at once (as the service answers an
+/// empty world, minus the validation), wake the client.
+pub fn echo(name: &str, spin: bool, think: Duration) -> Result<(), String> {
+    let names = transport::Names::new(name).map_err(|e| e.to_string())?;
+    let node = transport::node("bench-echo").map_err(|e| e.to_string())?;
+    let plan = transport::plan_service(&node, &names).map_err(|e| e.to_string())?;
+    let server = plan.server_builder().create().map_err(|e| format!("{e:?}"))?;
+    let to_server = transport::events(&node, &names.plan_to_server).map_err(|e| e.to_string())?;
+    let listener = transport::listener(&to_server, &names.plan_to_server).map_err(|e| e.to_string())?;
+    let to_clients = transport::events(&node, &names.to_clients).map_err(|e| e.to_string())?;
+    let notifier = transport::notifier(&to_clients, &names.to_clients).map_err(|e| e.to_string())?;
+    println!("echo ready");
+    loop {
+        match server.receive() {
+            Ok(Some(req)) => {
+                let t0 = Instant::now();
+                while t0.elapsed() < think {
+                    std::hint::spin_loop();
+                }
+                let Ok(mut resp) = req.loan_uninit() else { continue };
+                let p = ipc_types::zeroed_in_place(resp.payload_mut());
+                p.layout_version = LAYOUT_VERSION;
+                p.outcome = PlanOutcome::Invalid.code();
+                // SAFETY: zeroed in place.
+                let _ = unsafe { resp.assume_init() }.send();
+                transport::wake(&notifier, *req.user_header());
+            }
+            Ok(None) if spin => std::hint::spin_loop(),
+            Ok(None) => {
+                let _ = listener.timed_wait(|_| {}, Duration::from_millis(100));
+            }
+            Err(e) => return Err(format!("{e:?}")),
+        }
+    }
+}
+
+/// Busy work for [`Hog`].
+pub fn hog() -> ! {
+    let mut x = 0u64;
+    loop {
+        x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+    }
+}
+
+/// The snapshot refused at once (no lanes): the service's own path with no planning.
+pub fn empty_world() -> Box<Snapshot> {
+    let mut s = Snapshot::new_boxed();
+    s.ego_length = 4.5;
+    s.ego_width = 1.8;
+    s
+}
+
+pub fn write_rows(path: Option<&Path>, rows: &[Row]) -> Result<(), String> {
+    if let Some(p) = path {
+        if let Some(dir) = p.parent() {
+            let _ = std::fs::create_dir_all(dir);
+        }
+        let text = serde_json::to_string_pretty(rows).map_err(|e| e.to_string())?;
+        std::fs::write(p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+    }
+    Ok(())
+}
