@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread;
 use std::time::{Duration, Instant};
 
-use client::{ClientError, PlannerClient, WeightsClient};
+use client::{PlannerClient, WeightsClient};
 use hdrhistogram::Histogram;
 use ipc_types::{LAYOUT_VERSION, PlanOutcome, Snapshot};
 use planner::{Planner, PlannerConfig, RefineConfig, Weights};
@@ -35,8 +35,11 @@ pub struct Row {
     pub p99_ms: f64,
     pub p999_ms: f64,
     pub max_ms: f64,
-    /// The same requests planned in this process (the planner alone), p99.
+    /// The same requests planned in this process (the planner alone, as many threads as the
+    /// service, not slowed by the hog), ms.
+    pub inprocess_p50_ms: f64,
     pub inprocess_p99_ms: f64,
+    pub inprocess_max_ms: f64,
     /// Round trip less the time inside the service (receipt to send, its clock): the transport.
     pub overhead_p50_us: f64,
     pub overhead_p99_us: f64,
@@ -48,6 +51,79 @@ pub struct Row {
     pub refused: u64,
     /// Plans whose budget cut work (`Plan::cut` non-zero).
     pub cut: u64,
+    /// Time the hypervisor ran something else on this machine's vCPUs during the row (steal in
+    /// `/proc/stat`, summed over vCPUs), ms: stalls no program in the guest can prevent.
+    pub steal_ms: f64,
+}
+
+/// Steal time so far, summed over vCPUs, ms (`/proc/stat`, in USER_HZ = 100 ticks/s).
+pub fn steal_ms() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/stat") else { return f64::NAN };
+    stat.lines()
+        .next()
+        .and_then(|l| l.split_whitespace().nth(8))
+        .and_then(|v| v.parse::<f64>().ok())
+        .map_or(f64::NAN, |ticks| ticks * 10.0)
+}
+
+/// How often this machine stops a busy thread: one spinning thread per core for `secs`, each
+/// recording the gaps between consecutive clock reads.
+#[derive(Debug, Serialize)]
+pub struct Stalls {
+    pub stage: &'static str,
+    pub threads: usize,
+    pub seconds: f64,
+    /// Gaps longer than 0.5, 1, 2 and 4 ms, per minute per thread.
+    pub over_05ms_per_min: f64,
+    pub over_1ms_per_min: f64,
+    pub over_2ms_per_min: f64,
+    pub over_4ms_per_min: f64,
+    pub worst_ms: f64,
+    pub steal_ms: f64,
+}
+
+pub fn stall_probe(threads: usize, secs: f64) -> Stalls {
+    let steal0 = steal_ms();
+    let handles: Vec<_> = (0..threads)
+        .map(|_| {
+            thread::spawn(move || {
+                let start = Instant::now();
+                let mut last = start;
+                let (mut counts, mut worst) = ([0u64; 4], Duration::ZERO);
+                while start.elapsed().as_secs_f64() < secs {
+                    let now = Instant::now();
+                    let gap = now - last;
+                    last = now;
+                    for (c, limit_us) in counts.iter_mut().zip([500, 1000, 2000, 4000]) {
+                        *c += u64::from(gap > Duration::from_micros(limit_us));
+                    }
+                    worst = worst.max(gap);
+                }
+                (counts, worst)
+            })
+        })
+        .collect();
+    let (mut counts, mut worst) = ([0u64; 4], Duration::ZERO);
+    for h in handles {
+        if let Ok((c, w)) = h.join() {
+            for (a, b) in counts.iter_mut().zip(c) {
+                *a += b;
+            }
+            worst = worst.max(w);
+        }
+    }
+    let per_min = |c: u64| c as f64 / threads as f64 / (secs / 60.0);
+    Stalls {
+        stage: "stalls",
+        threads,
+        seconds: secs,
+        over_05ms_per_min: per_min(counts[0]),
+        over_1ms_per_min: per_min(counts[1]),
+        over_2ms_per_min: per_min(counts[2]),
+        over_4ms_per_min: per_min(counts[3]),
+        worst_ms: worst.as_secs_f64() * 1e3,
+        steal_ms: steal_ms() - steal0,
+    }
 }
 
 /// What one latency row needs.
@@ -60,6 +136,8 @@ pub struct Case<'a> {
     pub swaps_hz: f64,
     pub hog: bool,
     pub reps: usize,
+    /// Print each round trip later than budget + 0.5 ms with the plan's stage times.
+    pub show_late: bool,
 }
 
 fn hist() -> Histogram<u64> {
@@ -102,11 +180,18 @@ impl ServiceProcess {
         std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
         #[derive(Serialize)]
         struct File<'a> {
+            /// Segments of 16 MiB, 256 MiB in all: a soak rotates and drops the oldest.
+            log_segment_mb: u64,
+            log_total_mb: u64,
             planner: &'a PlannerConfig,
         }
         let cfg_path = dir.join("service.toml");
-        std::fs::write(&cfg_path, toml::to_string(&File { planner: config }).map_err(|e| e.to_string())?)
-            .map_err(|e| e.to_string())?;
+        std::fs::write(
+            &cfg_path,
+            toml::to_string(&File { log_segment_mb: 16, log_total_mb: 256, planner: config })
+                .map_err(|e| e.to_string())?,
+        )
+        .map_err(|e| e.to_string())?;
         let exe = sibling("planner-service")?;
         let threads = Self::threads(spin, hog).to_string();
         let mut cmd = if hog {
@@ -116,7 +201,13 @@ impl ServiceProcess {
         } else {
             Command::new(&exe)
         };
-        cmd.args(["--name", name, "--threads", &threads, "--stats-every", "3600", "--config"]).arg(&cfg_path);
+        // As deployed: accepted weights persisted (an fsync per swap), every request logged.
+        cmd.args(["--name", name, "--threads", &threads, "--stats-every", "3600", "--config"])
+            .arg(&cfg_path)
+            .arg("--state-dir")
+            .arg(dir.join("state"))
+            .arg("--log-dir")
+            .arg(dir.join("log"));
         if spin {
             cmd.arg("--spin");
         }
@@ -201,16 +292,29 @@ fn swapper(name: String, hz: f64, stop: Arc<AtomicBool>) -> thread::JoinHandle<u
     })
 }
 
-/// The planner alone on the same requests: p99 of `plan_until` with the same budget, ms.
-pub fn in_process_p99(
+/// `plan_until` of the planner alone, ms.
+#[derive(Debug, Clone, Copy)]
+pub struct InProcess {
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+impl InProcess {
+    /// No planning (the empty world is refused before it).
+    pub const NONE: InProcess = InProcess { p50_ms: 0.0, p99_ms: 0.0, max_ms: 0.0 };
+}
+
+/// The planner alone on the same requests with the same budget and thread count.
+pub fn in_process(
     snapshot: &Snapshot,
     config: &PlannerConfig,
     budget: Duration,
     reps: usize,
     threads: usize,
-) -> f64 {
-    let Ok(planner) = Planner::new(config.clone()) else { return f64::NAN };
-    let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(threads).build() else { return f64::NAN };
+) -> Result<InProcess, String> {
+    let planner = Planner::new(config.clone()).map_err(|e| e.to_string())?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
     let w = Weights::hand_set();
     let mut h = hist();
     let mut times = planner::joint::StageTimes::default();
@@ -223,11 +327,11 @@ pub fn in_process_p99(
             }
         }
     });
-    ms(&h, 0.99)
+    Ok(InProcess { p50_ms: ms(&h, 0.5), p99_ms: ms(&h, 0.99), max_ms: h.max() as f64 / 1e3 })
 }
 
 /// Runs one row against a fresh service.
-pub fn run_case(case: &Case, inprocess_p99_ms: f64) -> Result<Row, String> {
+pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     let name =
         format!("bench-{}-{}-{}", case.workload, std::process::id(), Instant::now().elapsed().as_nanos() % 1_000_000);
     let _hog = if case.hog { Some(Hog::start()?) } else { None };
@@ -241,45 +345,40 @@ pub fn run_case(case: &Case, inprocess_p99_ms: f64) -> Result<Row, String> {
     let swaps = (case.swaps_hz > 0.0).then(|| swapper(name.clone(), case.swaps_hz, stop.clone()));
     let (mut rtt, mut over) = (hist(), hist());
     let (mut misses, mut late, mut refused, mut cut) = (0, 0, 0, 0);
+    let steal0 = steal_ms();
     let budget_us = case.budget.as_micros() as u64;
     for i in 0..case.reps + 20 {
         let mut r = c.request_with(case.snapshot).map_err(|e| e.to_string())?;
         r.ids(i as u64, 1);
         let t0 = Instant::now();
-        let answer = r.send_unchecked(case.budget);
+        let answer = r.exchange(case.budget).map_err(|e| format!("request {i}: {e}"))?;
         let round = t0.elapsed();
         if i < 20 {
             continue;
         }
-        let service_us = match &answer {
-            Ok(a) => {
-                if a.plan().cut != 0 {
-                    cut += 1;
-                }
-                a.service_us()
-            }
-            Err(
-                ClientError::Rejected(_)
-                | ClientError::Busy(_)
-                | ClientError::Expired(_)
-                | ClientError::Late(_)
-                | ClientError::Failed(_),
-            ) => {
-                refused += 1;
-                f64::NAN
-            }
-            Err(e) => return Err(format!("request {i}: {e}")),
-        };
+        let service_us = answer.service_us();
+        let planned = answer.response().outcome == PlanOutcome::Planned.code();
+        let plan = &answer.response().plan;
+        if !planned {
+            refused += 1;
+        } else if plan.cut != 0 {
+            cut += 1;
+        }
         let round_us = round.as_micros() as u64;
         let _ = rtt.record(round_us.max(1));
-        if service_us.is_finite() {
-            let _ = over.record(((round_us as f64 - service_us).max(1.0)) as u64);
-            if service_us > budget_us as f64 {
-                misses += 1;
-            }
+        let _ = over.record(((round_us as f64 - service_us).max(1.0)) as u64);
+        if service_us > budget_us as f64 {
+            misses += 1;
         }
         if round_us > budget_us + 500 {
             late += 1;
+            if case.show_late {
+                let t = plan.timings;
+                eprintln!(
+                    "late: round trip {round_us} µs, in the service {service_us:.0} µs (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0} µs), cut {:#x}",
+                    t.prepare_us, t.behaviour_us, t.trajectory_us, t.total_us, plan.cut
+                );
+            }
         }
     }
     stop.store(true, Ordering::Relaxed);
@@ -301,13 +400,16 @@ pub fn run_case(case: &Case, inprocess_p99_ms: f64) -> Result<Row, String> {
         p99_ms: ms(&rtt, 0.99),
         p999_ms: ms(&rtt, 0.999),
         max_ms: rtt.max() as f64 / 1e3,
-        inprocess_p99_ms,
-        overhead_p50_us: if over.is_empty() { f64::NAN } else { over.value_at_quantile(0.5) as f64 },
-        overhead_p99_us: if over.is_empty() { f64::NAN } else { over.value_at_quantile(0.99) as f64 },
+        inprocess_p50_ms: inprocess.p50_ms,
+        inprocess_p99_ms: inprocess.p99_ms,
+        inprocess_max_ms: inprocess.max_ms,
+        overhead_p50_us: over.value_at_quantile(0.5) as f64,
+        overhead_p99_us: over.value_at_quantile(0.99) as f64,
         misses,
         late_round_trips: late,
         refused,
         cut,
+        steal_ms: steal_ms() - steal0,
     })
 }
 
@@ -333,17 +435,15 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         client::Options { wait: if spin { client::Wait::Spin } else { client::Wait::Events }, ..Default::default() };
     let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
     let (mut rtt, mut over) = (hist(), hist());
+    let steal0 = steal_ms();
     for i in 0..reps + 20 {
         let r = c.request_with(snapshot).map_err(|e| e.to_string())?;
         let t0 = Instant::now();
-        let answer = r.send_unchecked(think + Duration::from_millis(100));
+        let answer = r.exchange(think + Duration::from_millis(100)).map_err(|e| e.to_string())?;
         let round = t0.elapsed().as_micros() as u64;
         if i >= 20 {
             let _ = rtt.record(round.max(1));
-            // The echo answers `Invalid`: the service time is in the error's response, which the
-            // client does not keep; the think time stands for it.
-            let _ = answer;
-            let _ = over.record(round.saturating_sub(think.as_micros() as u64).max(1));
+            let _ = over.record(((round as f64 - answer.service_us()).max(1.0)) as u64);
         }
     }
     let _ = child.kill();
@@ -366,13 +466,16 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         p99_ms: ms(&rtt, 0.99),
         p999_ms: ms(&rtt, 0.999),
         max_ms: rtt.max() as f64 / 1e3,
+        inprocess_p50_ms: 0.0,
         inprocess_p99_ms: 0.0,
+        inprocess_max_ms: 0.0,
         overhead_p50_us: over.value_at_quantile(0.5) as f64,
         overhead_p99_us: over.value_at_quantile(0.99) as f64,
         misses: 0,
         late_round_trips: 0,
         refused: reps as u64,
         cut: 0,
+        steal_ms: steal_ms() - steal0,
     })
 }
 
@@ -391,6 +494,7 @@ pub fn echo(name: &str, spin: bool, think: Duration) -> Result<(), String> {
     loop {
         match server.receive() {
             Ok(Some(req)) => {
+                let received_ns = ipc_types::monotonic_ns();
                 let t0 = Instant::now();
                 while t0.elapsed() < think {
                     std::hint::spin_loop();
@@ -399,6 +503,8 @@ pub fn echo(name: &str, spin: bool, think: Duration) -> Result<(), String> {
                 let p = ipc_types::zeroed_in_place(resp.payload_mut());
                 p.layout_version = LAYOUT_VERSION;
                 p.outcome = PlanOutcome::Invalid.code();
+                p.received_ns = received_ns;
+                p.sent_ns = ipc_types::monotonic_ns();
                 // SAFETY: zeroed in place.
                 let _ = unsafe { resp.assume_init() }.send();
                 transport::wake(&notifier, *req.user_header());
@@ -428,7 +534,7 @@ pub fn empty_world() -> Box<Snapshot> {
     s
 }
 
-pub fn write_rows(path: Option<&Path>, rows: &[Row]) -> Result<(), String> {
+pub fn write_rows(path: Option<&Path>, rows: &[serde_json::Value]) -> Result<(), String> {
     if let Some(p) = path {
         if let Some(dir) = p.parent() {
             let _ = std::fs::create_dir_all(dir);

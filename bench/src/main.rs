@@ -109,6 +109,13 @@ struct LatencyArgs {
     /// minutes, with the service's resident memory at start (after 30 s) and at the end.
     #[arg(long)]
     soak: Option<f64>,
+    /// Seconds of the stall probe run first (one spinning thread per core, timing the gaps the
+    /// machine leaves between its clock reads); 0 skips it.
+    #[arg(long, default_value_t = 10.0)]
+    stall_probe: f64,
+    /// Print every round trip later than budget + 0.5 ms with the plan's stage times.
+    #[arg(long)]
+    show_late: bool,
     #[arg(long)]
     json: Option<PathBuf>,
 }
@@ -172,7 +179,24 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
     if let Some(minutes) = a.soak {
         return soak(minutes, a.hog, a.json.as_deref());
     }
-    let mut rows = Vec::new();
+    let mut rows: Vec<serde_json::Value> = Vec::new();
+    let to_value = |r: &latency::Row| serde_json::to_value(r).map_err(|e| e.to_string());
+    if a.stall_probe > 0.0 {
+        let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
+        let s = latency::stall_probe(threads, a.stall_probe);
+        say!(
+            "stalls   {} spinning threads, {:.0} s: gaps > 0.5 ms {:.1}/min, > 1 ms {:.1}/min, > 2 ms {:.1}/min, > 4 ms {:.1}/min per thread, worst {:.3} ms; steal {:.0} ms",
+            s.threads,
+            s.seconds,
+            s.over_05ms_per_min,
+            s.over_1ms_per_min,
+            s.over_2ms_per_min,
+            s.over_4ms_per_min,
+            s.worst_ms,
+            s.steal_ms
+        );
+        rows.push(serde_json::to_value(&s).map_err(|e| e.to_string())?);
+    }
     let empty = latency::empty_world();
     // iceoryx2's own floor, answering at once and after the think time of a plan.
     for mode in &a.modes {
@@ -190,7 +214,7 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                 row.overhead_p50_us,
                 row.overhead_p99_us
             );
-            rows.push(row);
+            rows.push(to_value(&row)?);
         }
     }
     for w in &a.workloads {
@@ -200,12 +224,13 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
         };
         for &b in &a.budgets {
             let budget = std::time::Duration::from_secs_f64(b / 1e3);
-            let inproc = if w == "empty" {
-                0.0
-            } else {
-                latency::in_process_p99(&snapshot, &config, budget, a.reps.min(500), 2)
-            };
             for mode in &a.modes {
+                let threads = latency::ServiceProcess::threads(mode == "spin", a.hog);
+                let inproc = if w == "empty" {
+                    latency::InProcess::NONE
+                } else {
+                    latency::in_process(&snapshot, &config, budget, a.reps.min(1000), threads)?
+                };
                 for &hz in &a.swaps {
                     let case = latency::Case {
                         workload: w,
@@ -216,10 +241,11 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         swaps_hz: hz,
                         hog: a.hog,
                         reps: a.reps,
+                        show_late: a.show_late,
                     };
                     let r = latency::run_case(&case, inproc)?;
                     say!(
-                        "latency  {:<6} {:<5} budget {:>4} ms swaps {:>3} Hz{}: p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms | in-process p99 {:.3} ms | transport p50 {:.0} p99 {:.0} µs | misses {} late {} cut {}",
+                        "latency  {:<6} {:<5} budget {:>4} ms swaps {:>3} Hz{}: p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms | in-process p50 {:.3} p99 {:.3} max {:.3} ms | transport p50 {:.0} p99 {:.0} µs | misses {} late {} cut {} | steal {:.0} ms",
                         r.workload,
                         r.mode,
                         r.budget_ms,
@@ -229,14 +255,17 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         r.p99_ms,
                         r.p999_ms,
                         r.max_ms,
+                        r.inprocess_p50_ms,
                         r.inprocess_p99_ms,
+                        r.inprocess_max_ms,
                         r.overhead_p50_us,
                         r.overhead_p99_us,
                         r.misses,
                         r.late_round_trips,
-                        r.cut
+                        r.cut,
+                        r.steal_ms
                     );
-                    rows.push(r);
+                    rows.push(to_value(&r)?);
                     latency::write_rows(a.json.as_deref(), &rows)?;
                 }
             }
@@ -261,6 +290,7 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
     let end = start + std::time::Duration::from_secs_f64(minutes * 60.0);
     let mut next = start;
     let mut rss_start = None;
+    let steal0 = latency::steal_ms();
     while Instant::now() < end {
         next += std::time::Duration::from_millis(10);
         let mut r = c.request_with(&snapshot).map_err(|e| e.to_string())?;
@@ -282,20 +312,28 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
         std::thread::sleep(next.saturating_duration_since(Instant::now()));
     }
     let rss_end = svc.rss_kib();
+    let steal = latency::steal_ms() - steal0;
     let q = |v: f64| h.value_at_quantile(v) as f64 / 1e3;
+    let growth = match (rss_start, rss_end) {
+        (Some(a), Some(b)) if a > 0 => Some((b as f64 / a as f64 - 1.0) * 100.0),
+        _ => None,
+    };
     say!(
-        "soak {minutes} min at 100 Hz: {n} requests, misses {misses}, p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms, RSS {:?} → {:?} KiB",
+        "soak {minutes} min at 100 Hz: {n} requests, misses {misses} ({:.3} %), round trip p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms, service RSS {:?} KiB at 30 s → {:?} KiB at the end ({}), steal {steal:.0} ms",
+        misses as f64 / n.max(1) as f64 * 100.0,
         q(0.5),
         q(0.99),
         q(0.999),
         h.max() as f64 / 1e3,
         rss_start,
-        rss_end
+        rss_end,
+        growth.map_or("growth unknown".to_string(), |g| format!("{g:+.2} %")),
     );
     let row = serde_json::json!({
         "stage": "soak", "workload": "paper", "minutes": minutes, "requests": n, "misses": misses, "hog": hog,
+        "budget_ms": 10.0,
         "p50_ms": q(0.5), "p99_ms": q(0.99), "p999_ms": q(0.999), "max_ms": h.max() as f64 / 1e3,
-        "rss_start_kib": rss_start, "rss_end_kib": rss_end,
+        "rss_start_kib": rss_start, "rss_end_kib": rss_end, "rss_growth_pct": growth, "steal_ms": steal,
     });
     if let Some(p) = json {
         std::fs::write(p, serde_json::to_string_pretty(&row).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;

@@ -22,6 +22,8 @@
 //! dead-node clean-up and reports [`ClientError::ServiceGone`]; once a new service is up under
 //! the same name, the same client plans again.
 
+#![warn(missing_docs)]
+
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
@@ -50,7 +52,12 @@ pub enum ClientError {
     Invalid(#[from] SnapshotError),
     /// More items than the snapshot holds.
     #[error("{what}: {source}")]
-    Capacity { what: &'static str, source: CapacityError },
+    Capacity {
+        /// Which list overflowed.
+        what: &'static str,
+        /// Its capacity.
+        source: CapacityError,
+    },
     /// The service refused the request as malformed.
     #[error("rejected by the service: {0}")]
     Rejected(String),
@@ -93,6 +100,7 @@ pub enum Wait {
 /// Options of a [`PlannerClient`] or [`WeightsClient`].
 #[derive(Debug, Clone)]
 pub struct Options {
+    /// Sleep on an event until the answer comes (the default), or busy-poll for it.
     pub wait: Wait,
     /// The client's own timeout on top of a request's budget: the answer is given up on after
     /// `2 × budget + slack`.
@@ -195,6 +203,7 @@ impl PlannerClient {
         Self::connect_with(name, &Options::default())
     }
 
+    /// [`connect`](Self::connect) with explicit [`Options`] (spin waiting, timeout slack, node name).
     pub fn connect_with(name: &str, opts: &Options) -> Result<Self, ClientError> {
         let endpoint = Endpoint::new(name, opts)?;
         let names = &endpoint.names;
@@ -270,6 +279,7 @@ impl Request<'_> {
         self
     }
 
+    /// A lane (index = order added; `ego`'s lane and neighbours refer to these indices).
     pub fn lane(&mut self, lane: &Lane) -> Result<&mut Self, ClientError> {
         self.snapshot_mut().lanes.push(*lane).map_err(|source| ClientError::Capacity { what: "lanes", source })?;
         Ok(self)
@@ -284,6 +294,7 @@ impl Request<'_> {
         Ok(self)
     }
 
+    /// A stop line (at a signal, or a stop sign when its `signal` is [`ipc_types::NO_SIGNAL`]).
     pub fn stop_line(&mut self, s: StopLine) -> Result<&mut Self, ClientError> {
         self.snapshot_mut()
             .stop_lines
@@ -292,11 +303,13 @@ impl Request<'_> {
         Ok(self)
     }
 
+    /// A traffic signal (stop lines refer to it by index).
     pub fn signal(&mut self, s: TrafficSignal) -> Result<&mut Self, ClientError> {
         self.snapshot_mut().signals.push(s).map_err(|source| ClientError::Capacity { what: "signals", source })?;
         Ok(self)
     }
 
+    /// A crosswalk.
     pub fn crosswalk(&mut self, c: Crosswalk) -> Result<&mut Self, ClientError> {
         self.snapshot_mut()
             .crosswalks
@@ -334,7 +347,14 @@ impl Request<'_> {
 
     /// [`Self::plan`] without validating the snapshot here first: what a client without this
     /// library may send, for testing the service's own checks.
-    pub fn send_unchecked(mut self, budget: Duration) -> Result<PlanAnswer, ClientError> {
+    pub fn send_unchecked(self, budget: Duration) -> Result<PlanAnswer, ClientError> {
+        self.exchange(budget)?.into_plan()
+    }
+
+    /// Sends without validating and returns the service's answer whatever its outcome (a
+    /// refusal too, with the service's receipt and send times): for tools that time the service.
+    /// Fails only when no answer came.
+    pub fn exchange(mut self, budget: Duration) -> Result<Answer, ClientError> {
         self.sample.payload_mut().budget_us = budget.as_micros().clamp(1, u64::MAX as u128) as u64;
         let c = self.client;
         let pending = self.sample.send().map_err(|e| ClientError::Transfer(format!("{e:?}")))?;
@@ -346,7 +366,30 @@ impl Request<'_> {
         }
         let timeout = budget * 2 + c.endpoint.slack;
         let response = c.endpoint.await_answer(&pending, budget + Duration::from_millis(1), timeout)?;
-        PlanAnswer::new(response)
+        Ok(Answer { response })
+    }
+}
+
+/// The service's answer to a request, any outcome, read where the service wrote it.
+pub struct Answer {
+    response: PlanResponseSample,
+}
+
+impl Answer {
+    /// The whole response (outcome, reason, receipt and send times on the service's clock).
+    pub fn response(&self) -> &PlanResponse {
+        self.response.payload()
+    }
+
+    /// Microseconds from receipt to answer, on the service's clock.
+    pub fn service_us(&self) -> f64 {
+        let r = self.response.payload();
+        r.sent_ns.saturating_sub(r.received_ns) as f64 / 1000.0
+    }
+
+    /// The plan, or the typed reason there is none.
+    pub fn into_plan(self) -> Result<PlanAnswer, ClientError> {
+        PlanAnswer::new(self.response)
     }
 }
 
@@ -376,6 +419,7 @@ impl PlanAnswer {
         }
     }
 
+    /// The plan, read where the service wrote it.
     pub fn plan(&self) -> &Plan {
         &self.response.payload().plan
     }
@@ -405,15 +449,19 @@ pub struct WeightsClient {
 /// A service's current weights.
 #[derive(Debug, Clone)]
 pub struct Current {
+    /// The version plans are being made with.
     pub version: u64,
+    /// The weights of that version.
     pub weights: Weights,
 }
 
 impl WeightsClient {
+    /// Connects to the weights service of the planner service named `name`.
     pub fn connect(name: &str) -> Result<Self, ClientError> {
         Self::connect_with(name, &Options { node_name: "planner-weights-client".into(), ..Options::default() })
     }
 
+    /// [`connect`](Self::connect) with explicit [`Options`].
     pub fn connect_with(name: &str, opts: &Options) -> Result<Self, ClientError> {
         let endpoint = Endpoint::new(name, opts)?;
         let names = &endpoint.names;
