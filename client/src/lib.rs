@@ -33,7 +33,7 @@ use iceoryx2::response::Response;
 use ipc_types::{
     CapacityError, Crosswalk, EgoState, LAYOUT_VERSION, Lane, Obstacle, Plan, PlanOutcome, PlanRequest, PlanResponse,
     Snapshot, SnapshotError, StopLine, TrafficSignal, WeightsOp, WeightsOutcome, WeightsRequest, WeightsResponse,
-    read_reason, zeroed_in_place,
+    monotonic_ns, read_reason, zeroed_in_place,
 };
 use planner::Weights;
 use transport::{
@@ -325,16 +325,18 @@ impl Request<'_> {
         self
     }
 
-    /// A deadline of the caller's on [`ipc_types::monotonic_ns`]: received later, the request is
-    /// refused as expired rather than planned.
+    /// A deadline of the caller's on [`ipc_types::monotonic_ns`] (the host's monotonic clock,
+    /// the same in every process): the service answers by then, and refuses the request as
+    /// expired if it gets to it later. Without one, the deadline is the moment of sending plus
+    /// the budget, so time spent waiting behind other clients' requests counts.
     pub fn deadline_ns(&mut self, at: u64) -> &mut Self {
         self.sample.payload_mut().deadline_ns = at;
         self
     }
 
     /// Validates the snapshot (the service's own rules), sends the request with `budget` (the
-    /// service answers within it, counted from receipt) and waits for the answer, at most
-    /// `2 × budget + slack`.
+    /// service answers within it, counted from now unless [`Self::deadline_ns`] set another
+    /// deadline) and waits for the answer, at most `2 × budget + slack`.
     pub fn plan(self, budget: Duration) -> Result<PlanAnswer, ClientError> {
         self.sample.payload().snapshot.validate()?;
         self.send_unchecked(budget)
@@ -355,7 +357,12 @@ impl Request<'_> {
     /// refusal too, with the service's receipt and send times): for tools that time the service.
     /// Fails only when no answer came.
     pub fn exchange(mut self, budget: Duration) -> Result<Answer, ClientError> {
-        self.sample.payload_mut().budget_us = budget.as_micros().clamp(1, u64::MAX as u128) as u64;
+        let budget_us = budget.as_micros().clamp(1, u64::MAX as u128) as u64;
+        let request = self.sample.payload_mut();
+        request.budget_us = budget_us;
+        if request.deadline_ns == 0 {
+            request.deadline_ns = monotonic_ns().saturating_add(budget_us.saturating_mul(1000));
+        }
         let c = self.client;
         let pending = self.sample.send().map_err(|e| ClientError::Transfer(format!("{e:?}")))?;
         if pending.number_of_server_connections() == 0 {

@@ -45,6 +45,23 @@ pub unsafe trait WireItem: Pod {}
 // any `u32` (readers clamp it), so every bit pattern is a valid value.
 unsafe impl<T: WireItem, const N: usize> Pod for Bounded<T, N> {}
 
+/// A copy of what readers see: for types holding [`Bounded`] vectors, only their items in use.
+pub trait CopyUsed {
+    fn copy_used_to(&self, out: &mut Self);
+}
+
+/// [`CopyUsed`] for types without vectors inside: a plain copy.
+macro_rules! copy_whole {
+    ($($t:ty),* $(,)?) => {
+        $(impl $crate::bounded::CopyUsed for $t {
+            fn copy_used_to(&self, out: &mut Self) {
+                *out = *self;
+            }
+        })*
+    };
+}
+pub(crate) use copy_whole;
+
 /// Marks types as [`WireItem`]s, checking their size and alignment at compile time.
 macro_rules! wire_item {
     ($($t:ty),* $(,)?) => {
@@ -115,6 +132,20 @@ impl<T, const N: usize> Bounded<T, N> {
     pub fn as_mut_slice(&mut self) -> &mut [T] {
         let len = self.len();
         &mut self.items[..len]
+    }
+
+    /// Copies the length and the items in use (each with [`CopyUsed`]) into `out`, leaving the
+    /// rest of `out` as it was: what a reader of `out` sees (`as_slice`, serde) then equals
+    /// `self`, at a fraction of the bytes of a whole copy.
+    pub fn copy_used_to(&self, out: &mut Self)
+    where
+        T: CopyUsed,
+    {
+        let len = self.len();
+        out.len = len as u32;
+        for (o, i) in out.items[..len].iter_mut().zip(self.as_slice()) {
+            i.copy_used_to(o);
+        }
     }
 
     /// Sets the raw length without touching items; for tests of malformed input.

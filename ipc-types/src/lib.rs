@@ -15,7 +15,7 @@ mod sub_cost;
 mod validate;
 mod weights;
 
-pub use bounded::{Bounded, CapacityError};
+pub use bounded::{Bounded, CapacityError, CopyUsed};
 pub use plan::*;
 pub use service::*;
 pub use snapshot::*;

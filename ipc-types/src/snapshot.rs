@@ -10,7 +10,7 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 use crate::Bounded;
-use crate::bounded::wire_item;
+use crate::bounded::{CopyUsed, wire_item};
 
 /// Version of the wire layout of [`Snapshot`], [`Plan`](crate::Plan) and
 /// [`WeightsMessage`](crate::WeightsMessage): the first field of each. A reader refuses a message
@@ -324,3 +324,79 @@ wire_item!(
     Crosswalk,
     EgoState
 );
+
+// Field by field, destructured: a field added to a type is a compile error here, not a field
+// silently left out of the log.
+crate::bounded::copy_whole!(Point2, SpeedZone, PredictedState, StopLine, TrafficSignal, Crosswalk);
+
+impl CopyUsed for Lane {
+    fn copy_used_to(&self, out: &mut Self) {
+        let Lane {
+            centre,
+            width,
+            speed_zones,
+            distance_to_end,
+            left,
+            right,
+            change_left_permitted,
+            change_right_permitted,
+            on_route,
+            route_changes,
+            ends,
+            _pad,
+        } = self;
+        centre.copy_used_to(&mut out.centre);
+        speed_zones.copy_used_to(&mut out.speed_zones);
+        (out.width, out.distance_to_end) = (*width, *distance_to_end);
+        (out.left, out.right, out.change_left_permitted, out.change_right_permitted) =
+            (*left, *right, *change_left_permitted, *change_right_permitted);
+        (out.on_route, out.route_changes, out.ends, out._pad) = (*on_route, *route_changes, *ends, *_pad);
+    }
+}
+
+impl CopyUsed for PredictionMode {
+    fn copy_used_to(&self, out: &mut Self) {
+        out.probability = self.probability;
+        self.states.copy_used_to(&mut out.states);
+    }
+}
+
+impl CopyUsed for Obstacle {
+    fn copy_used_to(&self, out: &mut Self) {
+        let Obstacle { id, class, _pad, length, width, modes } = self;
+        (out.id, out.class, out._pad, out.length, out.width) = (*id, *class, *_pad, *length, *width);
+        modes.copy_used_to(&mut out.modes);
+    }
+}
+
+impl CopyUsed for Snapshot {
+    /// Header fields and the items in use: a few KiB for a typical scene instead of the whole
+    /// ~340 KiB (what the service copies into its log per request).
+    fn copy_used_to(&self, out: &mut Self) {
+        let Snapshot {
+            layout_version,
+            _pad0,
+            sequence,
+            timestamp_ns,
+            ego,
+            ego_length,
+            ego_width,
+            ego_lane,
+            _pad,
+            lanes,
+            obstacles,
+            stop_lines,
+            signals,
+            crosswalks,
+        } = self;
+        (out.layout_version, out._pad0, out.sequence, out.timestamp_ns) =
+            (*layout_version, *_pad0, *sequence, *timestamp_ns);
+        (out.ego, out.ego_length, out.ego_width, out.ego_lane, out._pad) =
+            (*ego, *ego_length, *ego_width, *ego_lane, *_pad);
+        lanes.copy_used_to(&mut out.lanes);
+        obstacles.copy_used_to(&mut out.obstacles);
+        stop_lines.copy_used_to(&mut out.stop_lines);
+        signals.copy_used_to(&mut out.signals);
+        crosswalks.copy_used_to(&mut out.crosswalks);
+    }
+}

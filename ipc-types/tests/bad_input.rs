@@ -45,6 +45,26 @@ fn the_valid_snapshot_is_valid_and_survives_postcard() {
     assert_eq!(*back, *s);
 }
 
+#[test]
+fn copy_used_gives_what_readers_see_over_a_dirty_destination() {
+    let s = valid();
+    let mut out = Snapshot::new_boxed();
+    // A slot that held a bigger snapshot before: every byte set, lengths long.
+    bytemuck::bytes_of_mut(&mut *out).fill(0x5a);
+    s.copy_used_to(&mut out);
+    assert_eq!(postcard::to_allocvec(&*out).unwrap(), postcard::to_allocvec(&*s).unwrap());
+    assert_eq!(out.validate(), Ok(()));
+    // Read back (zeros beyond each length), it is the original bit for bit.
+    let bytes = postcard::to_allocvec(&*out).unwrap();
+    let back = Snapshot::decode_boxed(&mut postcard::Deserializer::from_bytes(&bytes)).unwrap();
+    assert_eq!(*back, *s);
+    // A garbage length is clamped, not followed past the capacity.
+    let mut bad = valid();
+    bad.obstacles.set_raw_len(u32::MAX);
+    bad.copy_used_to(&mut out);
+    assert_eq!(out.obstacles.len(), MAX_OBSTACLES);
+}
+
 fn bad_float() -> impl Strategy<Value = f64> {
     prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)]
 }

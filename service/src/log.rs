@@ -94,6 +94,9 @@ struct Shared {
     counters: LogCounters,
 }
 
+/// How often the writer looks for records when not woken.
+pub const WRITER_PERIOD: Duration = Duration::from_millis(10);
+
 /// The planning thread's end of the log.
 pub struct LogHandle {
     shared: Arc<Shared>,
@@ -135,6 +138,10 @@ impl LogHandle {
 
     /// Hands a record over: `fill` writes it into a free slot. `false` (and counted as dropped)
     /// if the writer is behind and no slot is free. Never waits, never allocates.
+    ///
+    /// The writer is woken only once half the slots are full; otherwise it wakes by itself every
+    /// [`WRITER_PERIOD`]. One wake-up per batch rather than per request keeps it from taking a
+    /// core from the planner (or a busy-polling client) after every answer.
     pub fn enqueue(&self, fill: impl FnOnce(&mut Slot)) -> bool {
         let Some(mut slot) = self.shared.free.pop() else {
             self.shared.counters.dropped.fetch_add(1, Ordering::Relaxed);
@@ -143,7 +150,9 @@ impl LogHandle {
         fill(&mut slot);
         // Cannot be full: as many slots as places.
         let _ = self.shared.full.push(slot);
-        self.writer.unpark();
+        if 2 * self.shared.full.len() >= self.shared.full.capacity() {
+            self.writer.unpark();
+        }
         true
     }
 
@@ -219,6 +228,8 @@ impl Writer {
     }
 
     fn run(&mut self, sh: &Shared) {
+        // Segments left by an earlier run count towards the cap.
+        self.enforce_total(sh);
         let mut last_flush = Instant::now();
         loop {
             let mut wrote = false;
@@ -240,13 +251,14 @@ impl Writer {
                 let _ = self.file.get_ref().sync_all();
                 return;
             }
-            if !wrote {
-                thread::park_timeout(Duration::from_millis(50));
+            if self.bytes >= self.limits.segment_bytes {
+                match self.rotate() {
+                    Ok(()) => self.enforce_total(sh),
+                    Err(_) => _ = sh.counters.write_errors.fetch_add(1, Ordering::Relaxed),
+                }
             }
-            if self.bytes >= self.limits.segment_bytes && self.rotate().is_err() {
-                sh.counters.write_errors.fetch_add(1, Ordering::Relaxed);
-            } else {
-                self.enforce_total(sh);
+            if sh.full.is_empty() {
+                thread::park_timeout(WRITER_PERIOD);
             }
         }
     }

@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 
 use hdrhistogram::Histogram;
 use ipc_types::{
-    LAYOUT_VERSION, Plan, PlanOutcome, PlanResponse, ReasonWriter, Snapshot, monotonic_ns, zeroed_in_place,
+    CopyUsed, LAYOUT_VERSION, Plan, PlanOutcome, PlanResponse, ReasonWriter, Snapshot, monotonic_ns, zeroed_in_place,
 };
 use planner::Weights;
 use transport::{
@@ -313,14 +313,23 @@ impl Server {
         let r = w.request.payload();
         let budget_us = self.budget(r);
         let _span = tracing::debug_span!("request", stream = r.stream, budget_us).entered();
-        let deadline = w.received + Duration::from_micros(budget_us.saturating_sub(self.settings.reserve_us));
+        // The budget from receipt, or the client's deadline if that is sooner (it counts the
+        // time the request spent in shared memory before this thread got to it).
+        let mut allowed_ns = budget_us.saturating_mul(1000);
+        if r.deadline_ns != 0 {
+            allowed_ns = allowed_ns.min(r.deadline_ns.saturating_sub(w.received_ns));
+        }
+        let end = w.received + Duration::from_nanos(allowed_ns);
+        let deadline = end.checked_sub(Duration::from_micros(self.settings.reserve_us)).unwrap_or(w.received);
         if Instant::now() >= deadline {
             let waited = w.received.elapsed().as_micros();
             self.refuse(
                 &w.request,
                 w.received_ns,
                 PlanOutcome::Expired,
-                format_args!("the budget of {budget_us} µs was spent waiting ({waited} µs)"),
+                format_args!(
+                    "no time left of the budget of {budget_us} µs or the client's deadline ({waited} µs waited)"
+                ),
             );
             return;
         }
@@ -350,7 +359,7 @@ impl Server {
         };
         let service_us = sent.saturating_sub(w.received_ns) / 1000;
         let _ = self.stats.latency.record(service_us.max(1));
-        if service_us > budget_us {
+        if sent.saturating_sub(w.received_ns) > allowed_ns {
             self.stats.counts.misses += 1;
         }
         if let Some(log) = &self.log {
@@ -363,7 +372,9 @@ impl Server {
                     outcome: outcome.code(),
                     service_us: service_us as f64,
                 };
-                slot.snapshot = r.snapshot;
+                // The items in use only (a few KiB, not the whole ~340 KiB): the next request
+                // is received that much sooner.
+                r.snapshot.copy_used_to(&mut slot.snapshot);
                 if outcome == PlanOutcome::Planned {
                     slot.plan = **scratch;
                 } else {
