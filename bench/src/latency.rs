@@ -27,6 +27,8 @@ pub struct Row {
     pub swaps_hz: f64,
     /// The service slowed by a CPU hog on its core.
     pub hog: bool,
+    /// The hog's turns of work and sleep, µs (0: it never sleeps; see [`hog`]).
+    pub hog_duty_us: u64,
     /// Planning threads of the service.
     pub service_threads: usize,
     pub reps: usize,
@@ -43,6 +45,10 @@ pub struct Row {
     /// Round trip less the time inside the service (receipt to send, its clock): the transport.
     pub overhead_p50_us: f64,
     pub overhead_p99_us: f64,
+    /// The two legs of it: from the client's send to the service's receipt, and from the
+    /// service's send to the client having the answer (the host's monotonic clock, shared).
+    pub to_service_p99_us: f64,
+    pub to_client_p99_us: f64,
     /// Answers later than the budget on the service's clock.
     pub misses: u64,
     /// Round trips longer than the budget + 0.5 ms.
@@ -138,6 +144,8 @@ pub struct Case<'a> {
     pub reps: usize,
     /// Print each round trip later than budget + 0.5 ms with the plan's stage times.
     pub show_late: bool,
+    /// The hog's turns, µs (see [`hog`]).
+    pub hog_duty_us: u64,
 }
 
 fn hist() -> Histogram<u64> {
@@ -212,7 +220,7 @@ impl ServiceProcess {
             cmd.arg("--spin");
         }
         let mut child = cmd
-            .env("RUST_LOG", "warn")
+            .env("RUST_LOG", std::env::var("BENCH_SERVICE_LOG").unwrap_or_else(|_| "warn".into()))
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
@@ -251,9 +259,19 @@ impl Drop for ServiceProcess {
 pub struct Hog(Child);
 
 impl Hog {
-    pub fn start() -> Result<Self, String> {
+    /// `duty_us`: see [`hog`].
+    pub fn start(duty_us: u64) -> Result<Self, String> {
         let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-        Command::new("taskset").arg("-c").arg("0").arg(exe).arg("hog").spawn().map(Hog).map_err(|e| format!("hog: {e}"))
+        Command::new("taskset")
+            .arg("-c")
+            .arg("0")
+            .arg(exe)
+            .arg("hog")
+            .arg("--duty-us")
+            .arg(duty_us.to_string())
+            .spawn()
+            .map(Hog)
+            .map_err(|e| format!("hog: {e}"))
     }
 }
 
@@ -334,7 +352,7 @@ pub fn in_process(
 pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     let name =
         format!("bench-{}-{}-{}", case.workload, std::process::id(), Instant::now().elapsed().as_nanos() % 1_000_000);
-    let _hog = if case.hog { Some(Hog::start()?) } else { None };
+    let _hog = if case.hog { Some(Hog::start(case.hog_duty_us)?) } else { None };
     let svc = ServiceProcess::start(&name, case.config, case.spin, case.hog)?;
     let opts = client::Options {
         wait: if case.spin { client::Wait::Spin } else { client::Wait::Events },
@@ -343,7 +361,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
     let stop = Arc::new(AtomicBool::new(false));
     let swaps = (case.swaps_hz > 0.0).then(|| swapper(name.clone(), case.swaps_hz, stop.clone()));
-    let (mut rtt, mut over) = (hist(), hist());
+    let (mut rtt, mut over, mut to_service, mut to_client) = (hist(), hist(), hist(), hist());
     let (mut misses, mut late, mut refused, mut cut) = (0, 0, 0, 0);
     let steal0 = steal_ms();
     let budget_us = case.budget.as_micros() as u64;
@@ -351,11 +369,20 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         let mut r = c.request_with(case.snapshot).map_err(|e| e.to_string())?;
         r.ids(i as u64, 1);
         let t0 = Instant::now();
+        let sent_ns = ipc_types::monotonic_ns();
         let answer = r.exchange(case.budget).map_err(|e| format!("request {i}: {e}"))?;
         let round = t0.elapsed();
+        let got_ns = ipc_types::monotonic_ns();
         if i < 20 {
             continue;
         }
+        // Both legs on the host's monotonic clock, which client and service share.
+        let (to_service_us, to_client_us) = (
+            answer.response().received_ns.saturating_sub(sent_ns) / 1000,
+            got_ns.saturating_sub(answer.response().sent_ns) / 1000,
+        );
+        let _ = to_service.record(to_service_us.max(1));
+        let _ = to_client.record(to_client_us.max(1));
         let service_us = answer.service_us();
         let planned = answer.response().outcome == PlanOutcome::Planned.code();
         let plan = &answer.response().plan;
@@ -375,7 +402,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
             if case.show_late {
                 let t = plan.timings;
                 eprintln!(
-                    "late: round trip {round_us} µs, in the service {service_us:.0} µs (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0} µs), cut {:#x}",
+                    "late: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}) + back {to_client_us} µs, cut {:#x}",
                     t.prepare_us, t.behaviour_us, t.trajectory_us, t.total_us, plan.cut
                 );
             }
@@ -393,6 +420,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         budget_ms: case.budget.as_secs_f64() * 1e3,
         swaps_hz: case.swaps_hz,
         hog: case.hog,
+        hog_duty_us: case.hog_duty_us,
         service_threads: ServiceProcess::threads(case.spin, case.hog),
         reps: case.reps,
         p50_ms: ms(&rtt, 0.5),
@@ -405,6 +433,8 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         inprocess_max_ms: inprocess.max_ms,
         overhead_p50_us: over.value_at_quantile(0.5) as f64,
         overhead_p99_us: over.value_at_quantile(0.99) as f64,
+        to_service_p99_us: to_service.value_at_quantile(0.99) as f64,
+        to_client_p99_us: to_client.value_at_quantile(0.99) as f64,
         misses,
         late_round_trips: late,
         refused,
@@ -459,6 +489,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         budget_ms: 0.0,
         swaps_hz: 0.0,
         hog: false,
+        hog_duty_us: 0,
         service_threads: 0,
         reps,
         p50_ms: ms(&rtt, 0.5),
@@ -471,6 +502,8 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         inprocess_max_ms: 0.0,
         overhead_p50_us: over.value_at_quantile(0.5) as f64,
         overhead_p99_us: over.value_at_quantile(0.99) as f64,
+        to_service_p99_us: f64::NAN,
+        to_client_p99_us: f64::NAN,
         misses: 0,
         late_round_trips: 0,
         refused: reps as u64,
@@ -518,11 +551,19 @@ pub fn echo(name: &str, spin: bool, think: Duration) -> Result<(), String> {
     }
 }
 
-/// Busy work for [`Hog`].
-pub fn hog() -> ! {
+/// Busy work for [`Hog`]. With `duty_us` > 0 it works that long, then sleeps that long, over
+/// and over: half of its core in turns of `duty_us`, so a neighbour runs about half as fast, as
+/// on a core half as fast. With 0 it never sleeps, and a neighbour loses the CPU for whole
+/// scheduler ticks (4 ms at HZ=250) at a time.
+pub fn hog(duty_us: u64) -> ! {
     let mut x = 0u64;
+    let duty = Duration::from_micros(duty_us);
     loop {
-        x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        let t0 = Instant::now();
+        while duty.is_zero() || t0.elapsed() < duty {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+        thread::sleep(duty);
     }
 }
 

@@ -64,8 +64,23 @@ enum Command {
         think_us: u64,
     },
     /// (for `latency --hog`) busy work.
+    /// The planner alone with a deadline, in this process (pin it with taskset to slow it).
     #[command(hide = true)]
-    Hog,
+    Inproc {
+        #[arg(long, default_value = "paper")]
+        workload: String,
+        #[arg(long, default_value_t = 10.0)]
+        budget_ms: f64,
+        #[arg(long, default_value_t = 500)]
+        reps: usize,
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+    },
+    #[command(hide = true)]
+    Hog {
+        #[arg(long, default_value_t = 0)]
+        duty_us: u64,
+    },
     /// The trajectory stage: fit, refinement to convergence, and refinement under budgets.
     Trajectory {
         #[arg(long, default_value = "paper")]
@@ -105,6 +120,11 @@ struct LatencyArgs {
     /// there too; this process on core 1.
     #[arg(long)]
     hog: bool,
+    /// The hog works and sleeps in turns of this many µs (half the core in fine turns: a core
+    /// about half as fast); 0: it never sleeps, and the service loses its core for whole
+    /// scheduler ticks at a time.
+    #[arg(long, default_value_t = 100)]
+    hog_duty_us: u64,
     /// Instead of the table: the paper workload at 100 Hz with a 10 ms budget for this many
     /// minutes, with the service's resident memory at start (after 30 s) and at the end.
     #[arg(long)]
@@ -168,7 +188,29 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Command::Hog => latency::hog(),
+        Command::Hog { duty_us } => latency::hog(duty_us),
+        Command::Inproc { workload, budget_ms, reps, threads } => {
+            let Some((snapshot, config)) = workloads::by_name(&workload) else {
+                eprintln!("unknown workload `{workload}`");
+                return ExitCode::FAILURE;
+            };
+            let budget = std::time::Duration::from_secs_f64(budget_ms / 1e3);
+            match latency::in_process(&snapshot, &config, budget, reps, threads) {
+                Ok(r) => {
+                    say!(
+                        "in-process {workload} budget {budget_ms} ms threads {threads}: p50 {:.3} p99 {:.3} max {:.3} ms",
+                        r.p50_ms,
+                        r.p99_ms,
+                        r.max_ms
+                    );
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
     }
 }
 
@@ -242,15 +284,16 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         hog: a.hog,
                         reps: a.reps,
                         show_late: a.show_late,
+                        hog_duty_us: a.hog_duty_us,
                     };
                     let r = latency::run_case(&case, inproc)?;
                     say!(
-                        "latency  {:<6} {:<5} budget {:>4} ms swaps {:>3} Hz{}: p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms | in-process p50 {:.3} p99 {:.3} max {:.3} ms | transport p50 {:.0} p99 {:.0} µs | misses {} late {} cut {} | steal {:.0} ms",
+                        "latency  {:<6} {:<5} budget {:>4} ms swaps {:>3} Hz{}: p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms | in-process p50 {:.3} p99 {:.3} max {:.3} ms | transport p50 {:.0} p99 {:.0} µs (p99 there {:.0}, back {:.0}) | misses {} late {} cut {} no plan {} | steal {:.0} ms",
                         r.workload,
                         r.mode,
                         r.budget_ms,
                         r.swaps_hz,
-                        if r.hog { " (hog)" } else { "" },
+                        if r.hog { format!(" (hog, turns of {} µs)", r.hog_duty_us) } else { String::new() },
                         r.p50_ms,
                         r.p99_ms,
                         r.p999_ms,
@@ -260,9 +303,12 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         r.inprocess_max_ms,
                         r.overhead_p50_us,
                         r.overhead_p99_us,
+                        r.to_service_p99_us,
+                        r.to_client_p99_us,
                         r.misses,
                         r.late_round_trips,
                         r.cut,
+                        r.refused,
                         r.steal_ms
                     );
                     rows.push(to_value(&r)?);
@@ -280,7 +326,7 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
     use client::PlannerClient;
     let (snapshot, config) = workloads::paper();
     let name = format!("bench-soak-{}", std::process::id());
-    let _hog = if hog { Some(latency::Hog::start()?) } else { None };
+    let _hog = if hog { Some(latency::Hog::start(100)?) } else { None };
     let svc = latency::ServiceProcess::start(&name, &config, false, hog)?;
     let c = PlannerClient::connect(&name).map_err(|e| e.to_string())?;
     let budget = std::time::Duration::from_millis(10);

@@ -2,7 +2,7 @@
 
 use std::time::{Duration, Instant};
 
-use ipc_types::{CUT_NO_REFINEMENT, CUT_REFINEMENT, Plan, PlanStatus, RefinementStatus, Snapshot};
+use ipc_types::{Behaviour, CUT_NO_REFINEMENT, CUT_REFINEMENT, Plan, PlanStatus, RefinementStatus, Snapshot};
 
 use crate::behaviour::{BehaviourPlan, ObstacleScope, PlanError, Planner, Prepared};
 use crate::costs::sum_over_time;
@@ -68,22 +68,41 @@ impl JointPlan {
     }
 }
 
-/// What the trajectory stage took in earlier cycles, to decide whether it fits what is left of
-/// a deadline: a stage that cannot finish its set-up and checks in time is not started.
+/// What the stages took in earlier cycles, to decide what fits what is left of a deadline: a
+/// trajectory stage that cannot finish its set-up and checks in time is not started, and when
+/// preparing every behaviour would not leave the search time, only keeping the lane is prepared.
 #[derive(Debug, Clone)]
 pub struct StageTimes {
     /// The longest set-up of recent cycles (decaying), µs.
     setup_us: f64,
+    /// The longest preparation of all behaviours in recent cycles (decaying), µs; 0 until seen.
+    prepare_us: f64,
 }
 
 impl Default for StageTimes {
-    /// Before any cycle, a cautious 1 ms set-up.
+    /// Before any cycle, a cautious 1 ms set-up; preparation unknown (everything is tried).
     fn default() -> Self {
-        StageTimes { setup_us: 1000.0 }
+        StageTimes { setup_us: 1000.0, prepare_us: 0.0 }
     }
 }
 
 impl StageTimes {
+    /// Whether preparing every behaviour fits `share` (the behaviour stage's time) with half
+    /// as much again left for the search.
+    pub fn prepare_all_fits(&self, share: Duration) -> bool {
+        share.as_secs_f64() * 1e6 >= 1.5 * self.prepare_us
+    }
+
+    /// Learns from a cycle's preparation of all behaviours (`None`: only the lane was kept, and
+    /// the estimate decays by 1 %, so a machine that got faster is tried with everything again
+    /// within a hundred cycles or so).
+    pub fn observe_prepare(&mut self, all: Option<Duration>) {
+        self.prepare_us = match all {
+            Some(d) => (d.as_secs_f64() * 1e6).max(self.prepare_us * 0.95),
+            None => self.prepare_us * 0.99,
+        };
+    }
+
     /// The least time worth starting the trajectory stage with: its set-up, a fallback check and
     /// the final check each cost about one set-up; with an iteration's worth on top.
     pub fn refine_floor(&self) -> Duration {
@@ -102,7 +121,9 @@ impl StageTimes {
 impl Planner {
     /// A full planning cycle that answers by `deadline`: the behaviour stage may use up to 75 %
     /// of the time (it is anytime: past its share it returns the best candidate so far, see
-    /// [`Prepared::argmin_until`]); the trajectory stage runs on what is left if that is at least
+    /// [`Prepared::argmin_until`]; when earlier cycles say that preparing every behaviour would
+    /// not leave the search time, only keeping the lane is prepared and searched); the
+    /// trajectory stage runs on what is left if that is at least
     /// [`StageTimes::refine_floor`], with the rest as its budget, and otherwise `τ*` is the
     /// answer (`RefinementStatus::NoTime`). [`PlanError::Deadline`] if the behaviour stage had no
     /// candidate by its share.
@@ -115,9 +136,17 @@ impl Planner {
         times: &mut StageTimes,
     ) -> Result<JointPlan, PlanError> {
         let start = Instant::now();
-        let behaviour_deadline = start + deadline.saturating_duration_since(start).mul_f64(0.75);
-        let prepared = self.prepare_until(snap, ObstacleScope::Candidates, Some(behaviour_deadline))?;
-        let behaviour = prepared.argmin_until(weights, Some(behaviour_deadline))?;
+        let share = deadline.saturating_duration_since(start).mul_f64(0.75);
+        let behaviour_deadline = start + share;
+        let all = times.prepare_all_fits(share);
+        let only: &[Behaviour] = if all { Behaviour::ALL } else { &[Behaviour::KeepLane] };
+        let prepared = self.prepare_only_until(snap, ObstacleScope::Candidates, Some(behaviour_deadline), only);
+        // Learnt also when it ran out of time (it then took at least the whole share).
+        times.observe_prepare(all.then(|| start.elapsed()));
+        let prepared = prepared?;
+        let mut behaviour = prepared.argmin_until(weights, Some(behaviour_deadline))?;
+        // Leaving behaviours out is cutting the search.
+        behaviour.cut |= !all;
         let left = deadline.saturating_duration_since(Instant::now());
         let trajectory = if left >= times.refine_floor() {
             let t = refine(&prepared, &behaviour, weights, &RefineConfig { budget: Some(left), ..cfg.clone() });

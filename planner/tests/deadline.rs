@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 
-use ipc_types::{CUT_NO_REFINEMENT, CUT_SEARCH, RefinementStatus};
+use ipc_types::{Behaviour, CUT_NO_REFINEMENT, CUT_SEARCH, RefinementStatus};
 use planner::joint::StageTimes;
 use planner::{ObstacleScope, PlanError, Planner, PlannerConfig, RefineConfig, Weights};
 use scenarios::synthetic;
@@ -124,4 +124,46 @@ fn no_time_left_for_the_refinement_sends_tau_star_and_says_so() {
         .unwrap();
     assert!(j.trajectory.status.refined(), "{:?}", j.trajectory.status);
     assert_eq!(j.to_wire(3).cut, 0);
+}
+
+#[test]
+fn with_no_time_to_prepare_every_behaviour_the_lane_is_kept_and_the_cut_said() {
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let w = Weights::hand_set();
+    let ep = paper_like();
+    let only_lane = planner.prepare_only_until(&ep.snapshot, ObstacleScope::Candidates, None, &[Behaviour::KeepLane]);
+    let only_lane = only_lane.unwrap().argmin(&w).unwrap();
+    let everything = planner.plan(&ep.snapshot, &w).unwrap();
+    assert!(everything.candidates > only_lane.candidates, "the family must allow a lane change");
+    // A preparation learned as taking far longer than any share: only the lane is prepared.
+    let mut times = StageTimes::default();
+    times.observe_prepare(Some(Duration::from_secs(100)));
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let j = planner.plan_until(&ep.snapshot, &w, &RefineConfig::default(), deadline, &mut times).unwrap();
+    assert_eq!(j.behaviour.id.behaviour, Behaviour::KeepLane);
+    assert_eq!((j.behaviour.candidates, j.behaviour.total), (only_lane.candidates, only_lane.total));
+    assert!(j.behaviour.cut);
+    assert_ne!(j.to_wire(0).cut & CUT_SEARCH, 0);
+}
+
+#[test]
+fn the_preparation_estimate_follows_the_machine() {
+    let mut times = StageTimes::default();
+    let share = Duration::from_millis(3);
+    assert!(times.prepare_all_fits(share), "unknown: everything is tried");
+    times.observe_prepare(Some(Duration::from_millis(4)));
+    assert!(!times.prepare_all_fits(share));
+    // Cycles that keep the lane only let the estimate decay until everything is tried again.
+    let mut cycles = 0;
+    while !times.prepare_all_fits(share) {
+        times.observe_prepare(None);
+        cycles += 1;
+        assert!(cycles < 1000);
+    }
+    // 4 ms × 1.5 must decay below 3 ms: 0.99^k < 0.5, k = 69.
+    assert_eq!(cycles, 69);
+    // A faster observation does not lower the peak at once (a slow spell is remembered).
+    times.observe_prepare(Some(Duration::from_millis(4)));
+    times.observe_prepare(Some(Duration::from_millis(1)));
+    assert!(!times.prepare_all_fits(share));
 }

@@ -312,13 +312,14 @@ impl Server {
     fn serve(&mut self, w: Waiting, step: &mut impl PlanStep) {
         let r = w.request.payload();
         let budget_us = self.budget(r);
-        let _span = tracing::debug_span!("request", stream = r.stream, budget_us).entered();
         // The budget from receipt, or the client's deadline if that is sooner (it counts the
         // time the request spent in shared memory before this thread got to it).
         let mut allowed_ns = budget_us.saturating_mul(1000);
         if r.deadline_ns != 0 {
             allowed_ns = allowed_ns.min(r.deadline_ns.saturating_sub(w.received_ns));
         }
+        let _span =
+            tracing::debug_span!("request", stream = r.stream, budget_us, allowed_us = allowed_ns / 1000).entered();
         let end = w.received + Duration::from_nanos(allowed_ns);
         let deadline = end.checked_sub(Duration::from_micros(self.settings.reserve_us)).unwrap_or(w.received);
         if Instant::now() >= deadline {
@@ -362,6 +363,7 @@ impl Server {
         if sent.saturating_sub(w.received_ns) > allowed_ns {
             self.stats.counts.misses += 1;
         }
+        tracing::debug!(outcome = outcome.name(), service_us, "answered");
         if let Some(log) = &self.log {
             let (scratch, stream) = (&self.scratch, r.stream);
             log.enqueue(|slot| {

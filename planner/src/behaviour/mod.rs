@@ -194,6 +194,18 @@ impl Planner {
         scope: ObstacleScope,
         deadline: Option<Instant>,
     ) -> Result<Prepared, PlanError> {
+        self.prepare_only_until(snap, scope, deadline, Behaviour::ALL)
+    }
+
+    /// As [`Self::prepare_until`] for the behaviours in `only` (those of them the snapshot
+    /// allows): when there is no time for all three, keeping the lane alone still gives a plan.
+    pub fn prepare_only_until(
+        &self,
+        snap: &Snapshot,
+        scope: ObstacleScope,
+        deadline: Option<Instant>,
+        only: &[Behaviour],
+    ) -> Result<Prepared, PlanError> {
         let t0 = Instant::now();
         snap.validate()?;
         let cfg = &self.cfg;
@@ -212,7 +224,7 @@ impl Planner {
         let origin = path_of(ego_lane)?;
         check(deadline, "preparing the paths")?;
         let mut worlds = Vec::new();
-        for &b in Behaviour::ALL {
+        for &b in Behaviour::ALL.iter().filter(|b| only.contains(b)) {
             if let Some(t) = world::target_lane(snap, b) {
                 worlds.push(world::frame(snap, cfg, b, (t, path_of(t)?), origin, poses.clone()));
             }
