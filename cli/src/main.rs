@@ -1,4 +1,5 @@
-//! `planner`: a thin command line over the `planner` and `scenarios` crates.
+//! `planner`: a thin command line over the `planner` and `scenarios` crates, and the
+//! planning service's demo (`service` and `client`).
 
 mod svg;
 
@@ -20,6 +21,9 @@ macro_rules! say {
         }
     }};
 }
+
+// After `say!`, which it uses.
+mod service_demo;
 
 #[derive(Parser)]
 #[command(name = "planner", about = "Jointly learnable behaviour and trajectory planner")]
@@ -56,8 +60,18 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Plan every built-in scenario and a sample of NGSIM episodes; one table row each, and pictures.
+    /// Start the planning service, plan every built-in scenario and a sample of NGSIM episodes
+    /// through it (one row each, checked against the same plan made here), hot-swap the weights
+    /// halfway, print the latency summary, stop the service; pictures of each episode.
+    /// `--in-process`: plan here without the service, with the comfort of τ* and the refined
+    /// trajectory side by side and a per-family summary.
     Demo {
+        /// Plan in this process only (no service).
+        #[arg(long)]
+        in_process: bool,
+        /// Each request's budget, ms (the service's answer is due within it).
+        #[arg(long, default_value_t = 50.0)]
+        budget_ms: f64,
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
         #[arg(long, default_value_t = 0)]
@@ -78,6 +92,8 @@ enum Command {
         #[arg(long)]
         weights: Option<PathBuf>,
     },
+    /// Run the planning service (the same as `planner-service`, with its flags).
+    Serve(service::Cli),
     /// Print the hand-set weights as a JSON weight file, keyed by sub-cost name.
     Weights,
     /// List the built-in scenario families.
@@ -93,10 +109,28 @@ fn main() -> ExitCode {
             let which = vehicle.map_or(episode, |v| format!("vehicle-{v}"));
             load_weights(weights.as_deref()).and_then(|w| plan(&scenario, seed, &which, svg.as_deref(), &w, json))
         }
-        Command::Demo { out, seed, seeds, ngsim_files, per_file, no_pictures, weights } => {
+        Command::Demo { in_process, budget_ms, out, seed, seeds, ngsim_files, per_file, no_pictures, weights } => {
             let sample = Sample { seeds: seed..seed + seeds.max(1), ngsim_files, per_file };
-            load_weights(weights.as_deref()).and_then(|w| demo((!no_pictures).then_some(out.as_path()), &sample, &w))
+            let pictures = (!no_pictures).then_some(out.as_path());
+            load_weights(weights.as_deref()).and_then(|w| {
+                if in_process {
+                    demo(pictures, &sample, &w)
+                } else if !(budget_ms.is_finite() && budget_ms > 0.0) {
+                    Err(format!("--budget-ms {budget_ms} must be positive"))
+                } else {
+                    let episodes = sample.episodes();
+                    service_demo::run(&service_demo::Settings {
+                        episodes: &episodes,
+                        weights: &w,
+                        weights_file: weights.as_deref(),
+                        dir: &service_demo::dir(&out),
+                        pictures,
+                        budget: std::time::Duration::from_secs_f64(budget_ms / 1e3),
+                    })
+                }
+            })
         }
+        Command::Serve(cli) => return service_demo::serve(cli),
         Command::Weights => {
             say!("{}", Weights::hand_set().to_json());
             Ok(())
@@ -325,19 +359,26 @@ struct Sample {
     per_file: usize,
 }
 
+impl Sample {
+    fn episodes(&self) -> Vec<Episode> {
+        let mut episodes: Vec<Episode> = self.seeds.clone().flat_map(synthetic::suite).collect();
+        for f in scenarios::ngsim_files().iter().take(self.ngsim_files) {
+            match commonroad::load(f) {
+                Ok(eps) => {
+                    let take = if self.per_file == 0 { eps.len() } else { self.per_file };
+                    let step = (eps.len() / take.max(1)).max(1);
+                    episodes.extend(eps.into_iter().step_by(step).take(take));
+                }
+                Err(e) => eprintln!("skipping {}: {e}", f.display()),
+            }
+        }
+        episodes
+    }
+}
+
 fn demo(out: Option<&Path>, sample: &Sample, weights: &Weights) -> Result<(), String> {
     let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
-    let mut episodes: Vec<Episode> = sample.seeds.clone().flat_map(synthetic::suite).collect();
-    for f in scenarios::ngsim_files().iter().take(sample.ngsim_files) {
-        match commonroad::load(f) {
-            Ok(eps) => {
-                let take = if sample.per_file == 0 { eps.len() } else { sample.per_file };
-                let step = (eps.len() / take.max(1)).max(1);
-                episodes.extend(eps.into_iter().step_by(step).take(take));
-            }
-            Err(e) => eprintln!("skipping {}: {e}", f.display()),
-        }
-    }
+    let episodes = sample.episodes();
     say!(
         "{:<34} {:<12} {:<12} {:>17} {:>7} {:>13} {:>13} {:>5} {:>5} {:>5} {:<17} {:>6} {:>6}",
         "scenario",

@@ -34,21 +34,41 @@ impl Drop for Scratch {
 }
 
 #[test]
-fn the_demo_plans_every_family_and_draws_each() {
+fn the_demo_plans_every_family_through_the_service_and_draws_each() {
     let out = Scratch::new("demo");
     let o = planner(&["demo", "--ngsim-files", "1", "--out", out.0.to_str().unwrap()]);
     let (stdout, stderr) = text(&o);
-    assert!(o.status.success(), "{stderr}");
+    assert!(o.status.success(), "{stderr}\n{stdout}");
     for family in scenarios::synthetic::FAMILIES {
         assert!(stdout.lines().any(|l| l.starts_with(&format!("{family}/0"))), "no row for {family}:\n{stdout}");
     }
-    assert!(stdout.contains("per family") && stdout.contains("synthetic, all"), "{stdout}");
+    // Ten families plus two NGSIM episodes, each a row, a picture and a log record.
+    let episodes = scenarios::synthetic::FAMILIES.len() + 2;
+    let rows: Vec<&str> =
+        stdout.lines().filter(|l| l.contains("/0 ") || l.starts_with("USA_")).collect();
+    assert_eq!(rows.len(), episodes, "{stdout}");
     let svgs = std::fs::read_dir(&out.0)
         .unwrap()
         .filter(|e| e.as_ref().is_ok_and(|e| e.path().extension().is_some_and(|x| x == "svg")))
         .count();
-    // Ten families plus two NGSIM episodes.
-    assert_eq!(svgs, scenarios::synthetic::FAMILIES.len() + 2, "{stdout}");
+    assert_eq!(svgs, episodes, "{stdout}");
+    // The weights were swapped once, halfway: rows before say v0, after v1.
+    let swap = stdout.lines().position(|l| l.starts_with("-- weights v1 pushed")).expect("no swap");
+    let versions: Vec<bool> = stdout
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| l.contains("/0 ") || l.starts_with("USA_"))
+        .map(|(i, l)| (i > swap) == l.contains(" v1 "))
+        .collect();
+    assert!(versions.iter().all(|&ok| ok), "a row's version does not match its side of the swap:\n{stdout}");
+    // Every row's plan equal to this process's plan, and the service stopped cleanly.
+    assert!(rows.iter().all(|r| r.trim_end().ends_with("yes")), "{stdout}");
+    assert!(stdout.contains(&format!("{episodes} plans, 0 without a plan; {episodes} equal bit for bit")), "{stdout}");
+    assert!(stdout.contains("service stopped with SIGTERM: exit status: 0"), "{stdout}");
+    let log = service::log::LogReader::new(&out.0.join("service").join("log"), Default::default())
+        .read_to_end()
+        .unwrap();
+    assert_eq!(log.len(), episodes);
 }
 
 #[test]
@@ -59,6 +79,7 @@ fn the_demo_takes_as_many_episodes_per_file_as_asked_and_can_skip_pictures() {
     for (per_file, rows) in [("3", 3.min(all)), ("0", all)] {
         let o = planner(&[
             "demo",
+            "--in-process",
             "--ngsim-files",
             "1",
             "--per-file",

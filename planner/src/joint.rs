@@ -75,14 +75,20 @@ impl JointPlan {
 pub struct StageTimes {
     /// The longest set-up of recent cycles (decaying), µs.
     setup_us: f64,
-    /// The longest preparation of all behaviours in recent cycles (decaying), µs; 0 until seen.
+    /// The estimated preparation of every behaviour, µs (0 until seen): the longest of recent
+    /// cycles that prepared them all, or, in cycles that kept the lane only, that preparation's
+    /// time scaled by `ratio`.
     prepare_us: f64,
+    /// The longest preparation of the lane alone in recent cycles (decaying), µs.
+    lane_us: f64,
+    /// Preparing every behaviour over preparing the lane alone (3 until both were seen).
+    ratio: f64,
 }
 
 impl Default for StageTimes {
     /// Before any cycle, a cautious 1 ms set-up; preparation unknown (everything is tried).
     fn default() -> Self {
-        StageTimes { setup_us: 1000.0, prepare_us: 0.0 }
+        StageTimes { setup_us: 1000.0, prepare_us: 0.0, lane_us: 0.0, ratio: 3.0 }
     }
 }
 
@@ -93,14 +99,22 @@ impl StageTimes {
         share.as_secs_f64() * 1e6 >= 1.5 * self.prepare_us
     }
 
-    /// Learns from a cycle's preparation of all behaviours (`None`: only the lane was kept, and
-    /// the estimate decays by 1 %, so a machine that got faster is tried with everything again
-    /// within a hundred cycles or so).
-    pub fn observe_prepare(&mut self, all: Option<Duration>) {
-        self.prepare_us = match all {
-            Some(d) => (d.as_secs_f64() * 1e6).max(self.prepare_us * 0.95),
-            None => self.prepare_us * 0.99,
-        };
+    /// Learns from a cycle's preparation (`all`: of every behaviour, else of the lane alone),
+    /// also one that ran out of time (it then took at least the whole share). Peaks decay by
+    /// 5 % a cycle. While only the lane is prepared, the estimate for all of them follows the
+    /// lane's own time, so a machine that got faster is tried with everything again soon, and
+    /// one that did not is not (a failed try costs a cycle its plan).
+    pub fn observe_prepare(&mut self, all: bool, took: Duration) {
+        let us = took.as_secs_f64() * 1e6;
+        if all {
+            if self.lane_us > 0.0 {
+                self.ratio = (us / self.lane_us).max(1.0);
+            }
+            self.prepare_us = us.max(self.prepare_us * 0.95);
+        } else {
+            self.lane_us = us.max(self.lane_us * 0.95);
+            self.prepare_us = self.lane_us * self.ratio;
+        }
     }
 
     /// The least time worth starting the trajectory stage with: its set-up, a fallback check and
@@ -142,7 +156,7 @@ impl Planner {
         let only: &[Behaviour] = if all { Behaviour::ALL } else { &[Behaviour::KeepLane] };
         let prepared = self.prepare_only_until(snap, ObstacleScope::Candidates, Some(behaviour_deadline), only);
         // Learnt also when it ran out of time (it then took at least the whole share).
-        times.observe_prepare(all.then(|| start.elapsed()));
+        times.observe_prepare(all, start.elapsed());
         let prepared = prepared?;
         let mut behaviour = prepared.argmin_until(weights, Some(behaviour_deadline))?;
         // Leaving behaviours out is cutting the search.

@@ -137,7 +137,7 @@ fn with_no_time_to_prepare_every_behaviour_the_lane_is_kept_and_the_cut_said() {
     assert!(everything.candidates > only_lane.candidates, "the family must allow a lane change");
     // A preparation learned as taking far longer than any share: only the lane is prepared.
     let mut times = StageTimes::default();
-    times.observe_prepare(Some(Duration::from_secs(100)));
+    times.observe_prepare(true, Duration::from_secs(100));
     let deadline = Instant::now() + Duration::from_secs(5);
     let j = planner.plan_until(&ep.snapshot, &w, &RefineConfig::default(), deadline, &mut times).unwrap();
     assert_eq!(j.behaviour.id.behaviour, Behaviour::KeepLane);
@@ -148,22 +148,34 @@ fn with_no_time_to_prepare_every_behaviour_the_lane_is_kept_and_the_cut_said() {
 
 #[test]
 fn the_preparation_estimate_follows_the_machine() {
+    let ms = |v: f64| Duration::from_secs_f64(v / 1e3);
     let mut times = StageTimes::default();
-    let share = Duration::from_millis(3);
+    let share = ms(3.0);
     assert!(times.prepare_all_fits(share), "unknown: everything is tried");
-    times.observe_prepare(Some(Duration::from_millis(4)));
+    times.observe_prepare(true, ms(4.0));
     assert!(!times.prepare_all_fits(share));
-    // Cycles that keep the lane only let the estimate decay until everything is tried again.
+    // The lane alone takes 1 ms: everything is estimated at 3 ms (the default ratio), which
+    // does not fit 3 ms with room for the search, however long this goes on.
+    for _ in 0..500 {
+        times.observe_prepare(false, ms(1.0));
+        assert!(!times.prepare_all_fits(share));
+    }
+    // The machine gets faster (the lane in 0.4 ms): the lane's peak decays 5 % a cycle and
+    // everything is tried again once 1.5 × 3 × peak ≤ 3 ms, i.e. peak ≤ 0.667 ms: 0.95^8.
     let mut cycles = 0;
     while !times.prepare_all_fits(share) {
-        times.observe_prepare(None);
+        times.observe_prepare(false, ms(0.4));
         cycles += 1;
-        assert!(cycles < 1000);
+        assert!(cycles < 100);
     }
-    // 4 ms × 1.5 must decay below 3 ms: 0.99^k < 0.5, k = 69.
-    assert_eq!(cycles, 69);
-    // A faster observation does not lower the peak at once (a slow spell is remembered).
-    times.observe_prepare(Some(Duration::from_millis(4)));
-    times.observe_prepare(Some(Duration::from_millis(1)));
+    assert_eq!(cycles, 8);
+    // Everything then took 2.6 ms: the ratio is learnt (2.6 / 0.663), and the next lane-only
+    // cycle estimates everything from it, not from the default.
+    times.observe_prepare(true, ms(2.6));
     assert!(!times.prepare_all_fits(share));
+    times.observe_prepare(false, ms(0.5));
+    let lane_peak = 1.0 * 0.95f64.powi(8) * 0.95; // 0.630 ms, above the 0.5 ms observed
+    let estimate = lane_peak * (2.6 / (1.0 * 0.95f64.powi(8)));
+    assert!(times.prepare_all_fits(ms(1.5 * estimate + 1e-4)));
+    assert!(!times.prepare_all_fits(ms(1.5 * estimate - 1e-4)));
 }

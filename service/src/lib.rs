@@ -24,6 +24,22 @@ pub use config::{Cli, Config, ConfigError};
 use server::{PlannerStep, Server};
 use store::WeightsStore;
 
+/// What a `planner-service` binary does with its parsed flags: logging to stderr (`RUST_LOG`,
+/// `info` by default), then [`run`]. Exit code 2 for settings that cannot be used.
+pub fn main_with(cli: Cli) -> ExitCode {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(ansi).init();
+    match Config::from_cli(cli) {
+        Ok(cfg) => run(cfg),
+        Err(e) => {
+            eprintln!("planner-service: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
 /// Runs the service until SIGINT or SIGTERM. Exit codes: 0 after a clean stop, 1 if it could
 /// not start (the reason is printed).
 pub fn run(cfg: Config) -> ExitCode {
