@@ -44,8 +44,7 @@ fn the_demo_plans_every_family_through_the_service_and_draws_each() {
     }
     // Ten families plus two NGSIM episodes, each a row, a picture and a log record.
     let episodes = scenarios::synthetic::FAMILIES.len() + 2;
-    let rows: Vec<&str> =
-        stdout.lines().filter(|l| l.contains("/0 ") || l.starts_with("USA_")).collect();
+    let rows: Vec<&str> = stdout.lines().filter(|l| l.contains("/0 ") || l.starts_with("USA_")).collect();
     assert_eq!(rows.len(), episodes, "{stdout}");
     let svgs = std::fs::read_dir(&out.0)
         .unwrap()
@@ -65,9 +64,8 @@ fn the_demo_plans_every_family_through_the_service_and_draws_each() {
     assert!(rows.iter().all(|r| r.trim_end().ends_with("yes")), "{stdout}");
     assert!(stdout.contains(&format!("{episodes} plans, 0 without a plan; {episodes} equal bit for bit")), "{stdout}");
     assert!(stdout.contains("service stopped with SIGTERM: exit status: 0"), "{stdout}");
-    let log = service::log::LogReader::new(&out.0.join("service").join("log"), Default::default())
-        .read_to_end()
-        .unwrap();
+    let log =
+        service::log::LogReader::new(&out.0.join("service").join("log"), Default::default()).read_to_end().unwrap();
     assert_eq!(log.len(), episodes);
 }
 

@@ -71,25 +71,36 @@ impl JointPlan {
 /// What the stages took in earlier cycles, to decide what fits what is left of a deadline: a
 /// trajectory stage that cannot finish its set-up and checks in time is not started, and when
 /// preparing every behaviour would not leave the search time, only keeping the lane is prepared.
+///
+/// Every estimate keeps moving whichever way a cycle goes, so that one slow cycle (a stall of
+/// the machine) cannot lock a stage out for good: a stage that is not run still lets its
+/// estimate decay, or follows it from what was run.
 #[derive(Debug, Clone)]
 pub struct StageTimes {
-    /// The longest set-up of recent cycles (decaying), µs.
+    /// The longest set-up of recent cycles (decaying 5 % a cycle, run or not), µs.
     setup_us: f64,
-    /// The estimated preparation of every behaviour, µs (0 until seen): the longest of recent
-    /// cycles that prepared them all, or, in cycles that kept the lane only, that preparation's
-    /// time scaled by `ratio`.
+    /// Preparing every behaviour, µs (0 until seen): a moving average of completed
+    /// preparations; at least the time an unfinished one took; while only the lane is
+    /// prepared, the lane's time scaled by `ratio`.
     prepare_us: f64,
-    /// The longest preparation of the lane alone in recent cycles (decaying), µs.
+    /// Preparing the lane alone, µs (moving average).
     lane_us: f64,
-    /// Preparing every behaviour over preparing the lane alone (3 until both were seen).
+    /// Preparing every behaviour over preparing the lane alone (moving average; 3 until seen).
     ratio: f64,
 }
+
+/// Weight of the newest cycle in the moving averages.
+const AVERAGE: f64 = 0.2;
 
 impl Default for StageTimes {
     /// Before any cycle, a cautious 1 ms set-up; preparation unknown (everything is tried).
     fn default() -> Self {
         StageTimes { setup_us: 1000.0, prepare_us: 0.0, lane_us: 0.0, ratio: 3.0 }
     }
+}
+
+fn average(old: f64, new: f64) -> f64 {
+    if old > 0.0 { old + AVERAGE * (new - old) } else { new }
 }
 
 impl StageTimes {
@@ -99,21 +110,23 @@ impl StageTimes {
         share.as_secs_f64() * 1e6 >= 1.5 * self.prepare_us
     }
 
-    /// Learns from a cycle's preparation (`all`: of every behaviour, else of the lane alone),
-    /// also one that ran out of time (it then took at least the whole share). Peaks decay by
-    /// 5 % a cycle. While only the lane is prepared, the estimate for all of them follows the
-    /// lane's own time, so a machine that got faster is tried with everything again soon, and
-    /// one that did not is not (a failed try costs a cycle its plan).
-    pub fn observe_prepare(&mut self, all: bool, took: Duration) {
+    /// Learns from a cycle's preparation: of every behaviour (`all`) or of the lane alone,
+    /// `completed` or given up at the deadline after `took`.
+    pub fn observe_prepare(&mut self, all: bool, took: Duration, completed: bool) {
         let us = took.as_secs_f64() * 1e6;
-        if all {
-            if self.lane_us > 0.0 {
-                self.ratio = (us / self.lane_us).max(1.0);
+        match (all, completed) {
+            (true, true) => {
+                if self.lane_us > 0.0 {
+                    self.ratio = average(self.ratio, (us / self.lane_us).max(1.0));
+                }
+                self.prepare_us = average(self.prepare_us, us);
             }
-            self.prepare_us = us.max(self.prepare_us * 0.95);
-        } else {
-            self.lane_us = us.max(self.lane_us * 0.95);
-            self.prepare_us = self.lane_us * self.ratio;
+            // It takes longer than that: not worth trying while the lane alone says so.
+            (true, false) => self.prepare_us = self.prepare_us.max(us),
+            (false, _) => {
+                self.lane_us = average(self.lane_us, us);
+                self.prepare_us = self.lane_us * self.ratio;
+            }
         }
     }
 
@@ -123,12 +136,11 @@ impl StageTimes {
         Duration::from_secs_f64(self.setup_us * 4.0 / 1e6)
     }
 
-    /// Learns from a cycle: the peak decays by 5 % a cycle, so a slower spell is remembered for a
-    /// while and a faster machine is trusted soon.
-    pub fn observe(&mut self, t: &TrajectoryPlan) {
-        if t.setup_us > 0.0 {
-            self.setup_us = t.setup_us.max(self.setup_us * 0.95);
-        }
+    /// Learns from a cycle (`None`: the stage was not run): the peak decays by 5 % a cycle, so a
+    /// slower spell is remembered for a while and a faster machine is trusted soon.
+    pub fn observe(&mut self, t: Option<&TrajectoryPlan>) {
+        let seen = t.map_or(0.0, |t| t.setup_us);
+        self.setup_us = seen.max(self.setup_us * 0.95);
     }
 }
 
@@ -155,8 +167,7 @@ impl Planner {
         let all = times.prepare_all_fits(share);
         let only: &[Behaviour] = if all { Behaviour::ALL } else { &[Behaviour::KeepLane] };
         let prepared = self.prepare_only_until(snap, ObstacleScope::Candidates, Some(behaviour_deadline), only);
-        // Learnt also when it ran out of time (it then took at least the whole share).
-        times.observe_prepare(all, start.elapsed());
+        times.observe_prepare(all, start.elapsed(), prepared.is_ok());
         let prepared = prepared?;
         let mut behaviour = prepared.argmin_until(weights, Some(behaviour_deadline))?;
         // Leaving behaviours out is cutting the search.
@@ -164,9 +175,10 @@ impl Planner {
         let left = deadline.saturating_duration_since(Instant::now());
         let trajectory = if left >= times.refine_floor() {
             let t = refine(&prepared, &behaviour, weights, &RefineConfig { budget: Some(left), ..cfg.clone() });
-            times.observe(&t);
+            times.observe(Some(&t));
             t
         } else {
+            times.observe(None);
             TrajectoryPlan::unrefined(&behaviour, prepared.config().dt, RefinementStatus::NoTime)
         };
         Ok(JointPlan { behaviour, trajectory })

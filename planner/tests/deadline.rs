@@ -102,7 +102,7 @@ fn no_time_left_for_the_refinement_sends_tau_star_and_says_so() {
             RefinementStatus::NotRun,
         )
     };
-    times.observe(&slow);
+    times.observe(Some(&slow));
     let j = planner
         .plan_until(&ep.snapshot, &w, &RefineConfig::default(), Instant::now() + Duration::from_secs(5), &mut times)
         .unwrap();
@@ -137,7 +137,7 @@ fn with_no_time_to_prepare_every_behaviour_the_lane_is_kept_and_the_cut_said() {
     assert!(everything.candidates > only_lane.candidates, "the family must allow a lane change");
     // A preparation learned as taking far longer than any share: only the lane is prepared.
     let mut times = StageTimes::default();
-    times.observe_prepare(true, Duration::from_secs(100));
+    times.observe_prepare(true, Duration::from_secs(100), true);
     let deadline = Instant::now() + Duration::from_secs(5);
     let j = planner.plan_until(&ep.snapshot, &w, &RefineConfig::default(), deadline, &mut times).unwrap();
     assert_eq!(j.behaviour.id.behaviour, Behaviour::KeepLane);
@@ -152,30 +152,67 @@ fn the_preparation_estimate_follows_the_machine() {
     let mut times = StageTimes::default();
     let share = ms(3.0);
     assert!(times.prepare_all_fits(share), "unknown: everything is tried");
-    times.observe_prepare(true, ms(4.0));
+    times.observe_prepare(true, ms(1.0), true);
+    assert!(times.prepare_all_fits(share));
+    // One stalled preparation (7 ms) moves the average to 2.2 ms: 3.3 ms with the search's
+    // room does not fit 3 ms, but it does not lock everything out for good.
+    times.observe_prepare(true, ms(7.0), true);
     assert!(!times.prepare_all_fits(share));
-    // The lane alone takes 1 ms: everything is estimated at 3 ms (the default ratio), which
-    // does not fit 3 ms with room for the search, however long this goes on.
-    for _ in 0..500 {
-        times.observe_prepare(false, ms(1.0));
+    // The lane alone in 0.5 ms: everything estimated at 3 × 0.5 (the default ratio) fits.
+    times.observe_prepare(false, ms(0.5), true);
+    assert!(times.prepare_all_fits(share));
+    // Everything in 1.2 ms learns the ratio: 3 + 0.2 × (1.2 / 0.5 − 3) = 2.88.
+    times.observe_prepare(true, ms(1.2), true);
+    assert!(times.prepare_all_fits(share));
+    // The machine gets 4× slower: a preparation of everything is given up at the share.
+    times.observe_prepare(true, ms(3.0), false);
+    assert!(!times.prepare_all_fits(share));
+    // The lane alone now takes 2 ms: everything stays out however long this goes on.
+    for _ in 0..200 {
+        times.observe_prepare(false, ms(2.0), true);
         assert!(!times.prepare_all_fits(share));
     }
-    // The machine gets faster (the lane in 0.4 ms): the lane's peak decays 5 % a cycle and
-    // everything is tried again once 1.5 × 3 × peak ≤ 3 ms, i.e. peak ≤ 0.667 ms: 0.95^8.
+    // The machine recovers (the lane in 0.5 ms again): the lane's average falls as
+    // 0.5 + 1.5 × 0.8^k, and everything is tried again once 1.5 × 2.88 × that ≤ 3 ms, i.e.
+    // 0.8^k ≤ 0.1296: k = 10.
     let mut cycles = 0;
     while !times.prepare_all_fits(share) {
-        times.observe_prepare(false, ms(0.4));
+        times.observe_prepare(false, ms(0.5), true);
         cycles += 1;
         assert!(cycles < 100);
     }
-    assert_eq!(cycles, 8);
-    // Everything then took 2.6 ms: the ratio is learnt (2.6 / 0.663), and the next lane-only
-    // cycle estimates everything from it, not from the default.
-    times.observe_prepare(true, ms(2.6));
-    assert!(!times.prepare_all_fits(share));
-    times.observe_prepare(false, ms(0.5));
-    let lane_peak = 1.0 * 0.95f64.powi(8) * 0.95; // 0.630 ms, above the 0.5 ms observed
-    let estimate = lane_peak * (2.6 / (1.0 * 0.95f64.powi(8)));
-    assert!(times.prepare_all_fits(ms(1.5 * estimate + 1e-4)));
-    assert!(!times.prepare_all_fits(ms(1.5 * estimate - 1e-4)));
+    assert_eq!(cycles, 10);
+}
+
+#[test]
+fn a_refinement_set_up_seen_as_slow_once_is_tried_again_later() {
+    let ms = |v: f64| Duration::from_secs_f64(v / 1e3);
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let w = Weights::hand_set();
+    let ep = paper_like();
+    let mut times = StageTimes::default();
+    let slow = planner::trajectory::TrajectoryPlan {
+        setup_us: 200_000.0, // a stall: 800 ms before it is worth starting
+        ..planner::trajectory::TrajectoryPlan::unrefined(
+            &planner.plan(&ep.snapshot, &w).unwrap(),
+            0.1,
+            RefinementStatus::NotRun,
+        )
+    };
+    times.observe(Some(&slow));
+    // With 200 ms per cycle the stage is skipped while the estimate decays by 5 % a cycle, and
+    // run again once 4 × 200 ms × 0.95^k ≤ what is left: at least 50 ms (the behaviour stage
+    // takes at most 75 %), at most 200 ms: after 27 to 54 cycles.
+    let mut skipped = 0;
+    loop {
+        let j = planner
+            .plan_until(&ep.snapshot, &w, &RefineConfig::default(), Instant::now() + ms(200.0), &mut times)
+            .unwrap();
+        if j.trajectory.status != RefinementStatus::NoTime {
+            break;
+        }
+        skipped += 1;
+        assert!(skipped <= 54, "the trajectory stage was not tried again");
+    }
+    assert!(skipped >= 27, "skipped only {skipped} cycles: the slow set-up was forgotten at once");
 }
