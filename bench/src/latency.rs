@@ -585,3 +585,79 @@ pub fn write_rows(path: Option<&Path>, rows: &[serde_json::Value]) -> Result<(),
     }
     Ok(())
 }
+
+/// The service against iceoryx2's own floor, interleaved so that both see the same machine:
+/// `planner-service` and the echo server run side by side, and requests alternate between them
+/// in blocks of 50 until each has had `reps`. The machine's wake-up latency drifts between runs
+/// (on the KVM guest of `bench/README.md` the event floor's median is 5 µs in some minutes and
+/// 75 µs in others), so only an interleaved ratio says what the service adds.
+#[derive(Debug, Serialize)]
+pub struct Paired {
+    pub stage: &'static str,
+    pub workload: String,
+    pub mode: &'static str,
+    pub reps: usize,
+    pub floor_p50_us: f64,
+    pub floor_p99_us: f64,
+    pub service_p50_us: f64,
+    pub service_p99_us: f64,
+    /// Service over floor, at p50 and p99.
+    pub ratio_p50: f64,
+    pub ratio_p99: f64,
+}
+
+pub fn paired_floor(spin: bool, reps: usize, snapshot: &Snapshot, config: &PlannerConfig) -> Result<Paired, String> {
+    let name = format!("bench-paired-{}-{}", std::process::id(), if spin { "spin" } else { "event" });
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let mut cmd = Command::new(exe);
+    cmd.args(["echo", "--name", &format!("{name}-echo")]);
+    if spin {
+        cmd.arg("--spin");
+    }
+    let mut echo = cmd.stdout(Stdio::piped()).spawn().map_err(|e| e.to_string())?;
+    if let Some(out) = echo.stdout.take() {
+        let _ = BufReader::new(out).lines().next();
+    }
+    let svc = ServiceProcess::start(&format!("{name}-svc"), config, spin, false)?;
+    let opts =
+        client::Options { wait: if spin { client::Wait::Spin } else { client::Wait::Events }, ..Default::default() };
+    let to_echo = PlannerClient::connect_with(&format!("{name}-echo"), &opts).map_err(|e| e.to_string())?;
+    let to_svc = PlannerClient::connect_with(&svc.name, &opts).map_err(|e| e.to_string())?;
+    let (mut floor, mut service) = (hist(), hist());
+    let budget = Duration::from_millis(100);
+    let mut done = 0;
+    let mut warm = true;
+    while done < reps {
+        for (c, h) in [(&to_echo, &mut floor), (&to_svc, &mut service)] {
+            for _ in 0..50 {
+                let r = c.request_with(snapshot).map_err(|e| e.to_string())?;
+                let t0 = Instant::now();
+                r.exchange(budget).map_err(|e| e.to_string())?;
+                if !warm {
+                    let _ = h.record((t0.elapsed().as_micros() as u64).max(1));
+                }
+            }
+        }
+        if warm {
+            warm = false;
+        } else {
+            done += 50;
+        }
+    }
+    let _ = echo.kill();
+    let _ = echo.wait();
+    drop(svc);
+    let q = |h: &Histogram<u64>, v: f64| h.value_at_quantile(v) as f64;
+    Ok(Paired {
+        stage: "paired",
+        workload: "empty".into(),
+        mode: if spin { "spin" } else { "event" },
+        reps,
+        floor_p50_us: q(&floor, 0.5),
+        floor_p99_us: q(&floor, 0.99),
+        service_p50_us: q(&service, 0.5),
+        service_p99_us: q(&service, 0.99),
+        ratio_p50: q(&service, 0.5) / q(&floor, 0.5),
+        ratio_p99: q(&service, 0.99) / q(&floor, 0.99),
+    })
+}

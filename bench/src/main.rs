@@ -259,6 +259,26 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
             rows.push(to_value(&row)?);
         }
     }
+    // The service's own path against the floor, interleaved (the empty world is refused at
+    // validation: receive, check, answer, log).
+    // Event mode only: in spin mode two busy-polling servers and a busy-polling client would be
+    // three spinners on two cores.
+    if a.workloads.iter().any(|w| w == "empty") && !a.hog {
+        for mode in a.modes.iter().filter(|m| *m == "event") {
+            let p = latency::paired_floor(mode == "spin", a.reps, &empty, &PlannerConfig::default())?;
+            say!(
+                "paired   empty vs iceoryx2 {:<5} floor p50 {:.0} p99 {:.0} µs | service p50 {:.0} p99 {:.0} µs | ratio p50 {:.2} p99 {:.2}",
+                p.mode,
+                p.floor_p50_us,
+                p.floor_p99_us,
+                p.service_p50_us,
+                p.service_p99_us,
+                p.ratio_p50,
+                p.ratio_p99
+            );
+            rows.push(serde_json::to_value(&p).map_err(|e| e.to_string())?);
+        }
+    }
     for w in &a.workloads {
         let (snapshot, config) = match w.as_str() {
             "empty" => (latency::empty_world(), PlannerConfig::default()),
@@ -331,29 +351,42 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
     let c = PlannerClient::connect(&name).map_err(|e| e.to_string())?;
     let budget = std::time::Duration::from_millis(10);
     let mut h = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).map_err(|e| e.to_string())?;
-    let (mut misses, mut n) = (0u64, 0u64);
+    let (mut misses, mut no_plan, mut unanswered, mut n) = (0u64, 0u64, 0u64, 0u64);
     let start = Instant::now();
     let end = start + std::time::Duration::from_secs_f64(minutes * 60.0);
     let mut next = start;
     let mut rss_start = None;
+    let mut rss_samples: Vec<(f64, u64)> = Vec::new();
     let steal0 = latency::steal_ms();
     while Instant::now() < end {
         next += std::time::Duration::from_millis(10);
         let mut r = c.request_with(&snapshot).map_err(|e| e.to_string())?;
         r.ids(n, 1);
         let t0 = Instant::now();
-        match r.send_unchecked(budget) {
+        // Any answer counts (a `Late` one too); no answer within the client's timeout is counted
+        // and the soak goes on; a service that is gone ends it.
+        match r.exchange(budget) {
             Ok(a) => {
                 if a.service_us() > 10_000.0 {
                     misses += 1;
                 }
+                if a.response().outcome != ipc_types::PlanOutcome::Planned.code() {
+                    no_plan += 1;
+                }
             }
+            Err(client::ClientError::Timeout(_)) => unanswered += 1,
             Err(e) => return Err(format!("request {n}: {e}")),
         }
         let _ = h.record((t0.elapsed().as_micros() as u64).max(1));
         n += 1;
         if rss_start.is_none() && start.elapsed() >= std::time::Duration::from_secs(30) {
             rss_start = svc.rss_kib();
+        }
+        // Resident memory every 30 s, to tell growth from the allocator's ups and downs.
+        if n % 3000 == 0
+            && let Some(kib) = svc.rss_kib()
+        {
+            rss_samples.push((start.elapsed().as_secs_f64(), kib));
         }
         std::thread::sleep(next.saturating_duration_since(Instant::now()));
     }
@@ -365,7 +398,7 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
         _ => None,
     };
     say!(
-        "soak {minutes} min at 100 Hz: {n} requests, misses {misses} ({:.3} %), round trip p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms, service RSS {:?} KiB at 30 s → {:?} KiB at the end ({}), steal {steal:.0} ms",
+        "soak {minutes} min at 100 Hz: {n} requests, misses {misses} ({:.3} %), {no_plan} without a plan, {unanswered} unanswered, round trip p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms, service RSS {:?} KiB at 30 s → {:?} KiB at the end ({}), steal {steal:.0} ms",
         misses as f64 / n.max(1) as f64 * 100.0,
         q(0.5),
         q(0.99),
@@ -375,11 +408,20 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
         rss_end,
         growth.map_or("growth unknown".to_string(), |g| format!("{g:+.2} %")),
     );
+    let after: Vec<u64> = rss_samples.iter().filter(|s| s.0 >= 30.0).map(|s| s.1).collect();
+    if let (Some(lo), Some(hi)) = (after.iter().min(), after.iter().max()) {
+        say!(
+            "service RSS after 30 s, sampled every 30 s: {} samples between {lo} and {hi} KiB ({:+.2} % of the first)",
+            after.len(),
+            (*hi as f64 / after[0].max(1) as f64 - 1.0) * 100.0
+        );
+    }
     let row = serde_json::json!({
         "stage": "soak", "workload": "paper", "minutes": minutes, "requests": n, "misses": misses, "hog": hog,
         "budget_ms": 10.0,
+        "no_plan": no_plan, "unanswered": unanswered,
         "p50_ms": q(0.5), "p99_ms": q(0.99), "p999_ms": q(0.999), "max_ms": h.max() as f64 / 1e3,
-        "rss_start_kib": rss_start, "rss_end_kib": rss_end, "rss_growth_pct": growth, "steal_ms": steal,
+        "rss_start_kib": rss_start, "rss_end_kib": rss_end, "rss_samples_kib": rss_samples, "rss_growth_pct": growth, "steal_ms": steal,
     });
     if let Some(p) = json {
         std::fs::write(p, serde_json::to_string_pretty(&row).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;

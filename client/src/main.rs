@@ -1,7 +1,8 @@
 //! `planner-client`: the client library from the command line, for people and scripts.
 //!
-//! Exit codes: 0 ok, 1 bad input (with the reason), 2 service not there or died, 3 deadline
-//! missed (no plan within the budget: busy, expired, late, or no answer in time).
+//! Exit codes: 0 ok, 1 bad input (with the reason; usage errors too, not clap's usual 2), 2
+//! service not there or died, 3 deadline missed (no plan within the budget: busy, expired,
+//! late, or no answer in time).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -111,7 +112,15 @@ fn budget(ms: f64) -> Result<Duration, Failure> {
 }
 
 fn main() -> ExitCode {
-    let result = match Cli::parse().command {
+    // Usage errors are bad input (1): clap's own exit code 2 would read as "no service".
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(u8::from(e.use_stderr()));
+        }
+    };
+    let result = match cli.command {
         Command::Plan { service, scenario, seed, episode, budget_ms, json } => {
             plan(&service, &scenario, seed, &episode, budget_ms, json)
         }
