@@ -121,17 +121,21 @@ fn the_wire_plan_carries_behaviour_costs_and_trajectory() {
     assert!((summed - plan.total).abs() <= 1e-9 * summed.abs().max(1.0), "global weights: Σ_k w_k c_k = f");
 }
 
-/// Where no candidate is feasible (two recorded NGSIM states whose every continuation breaks a
-/// limit), the plan is the least-cost candidate of all, says so, and is the same with or without
-/// the bounds and on any thread count.
+/// Where no candidate is feasible (recorded NGSIM states whose every continuation breaks a
+/// limit: a vehicle's first recorded step, where its state is estimated from one side only), the
+/// plan is the least-cost candidate of all, says so, and is the same with or without the bounds
+/// and on any thread count.
 #[test]
 fn with_nothing_feasible_the_least_cost_candidate_is_returned() {
     let weights = Weights::hand_set();
-    let wanted = ["USA_US101-10_1_T-1/vehicle-598", "USA_US101-15_1_T-1/vehicle-451"];
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
     let mut found = 0;
-    for f in scenarios::ngsim_files() {
-        for ep in scenarios::commonroad::load(&f).unwrap() {
-            if !wanted.contains(&ep.name.as_str()) {
+    for f in scenarios::ngsim_files().iter().take(8) {
+        let rec = scenarios::commonroad::Recording::load(f).unwrap();
+        for (id, _) in rec.vehicles() {
+            let Some(ep) = rec.episode(id, 0) else { continue };
+            let Ok(p) = planner.plan(&ep.snapshot, &weights) else { continue };
+            if p.status != PlanStatus::NoFeasibleCandidate || found >= 3 {
                 continue;
             }
             found += 1;
@@ -164,5 +168,5 @@ fn with_nothing_feasible_the_least_cost_candidate_is_returned() {
             }
         }
     }
-    assert_eq!(found, wanted.len());
+    assert!(found > 0, "no episode without a feasible candidate: the test tests nothing");
 }

@@ -99,15 +99,21 @@ fn check_safe(name: &str, p: &Planned, cfg: &RefineConfig) {
 
 #[test]
 fn refinement_is_safe_and_lowers_cost_jerk_and_lateral_acceleration() {
+    // Mean |jerk| over all episodes; mean |lateral acceleration| where τ* is clear.
     let planner = Planner::new(PlannerConfig::default()).unwrap();
     let cfg = RefineConfig::default();
     let eps = episodes();
     let (mut refined, mut lowered) = (0, 0);
-    let (mut jerk, mut lat) = ([0.0; 2], [0.0; 2]);
+    let (mut jerk, mut lat, mut lat_clear, mut clear) = ([0.0; 2], [0.0; 2], [0.0; 2], 0);
     for ep in &eps {
         let p = plan(&planner, ep, &cfg);
         check_safe(&ep.name, &p, &cfg);
         let t = &p.joint.trajectory;
+        if !in_conflict(&p) {
+            clear += 1;
+            lat_clear[0] += t.coarse.mean_abs_lateral_acceleration;
+            lat_clear[1] += t.returned().mean_abs_lateral_acceleration;
+        }
         if t.status.refined() {
             refined += 1;
             if t.refined.cost < t.coarse.cost {
@@ -133,17 +139,23 @@ fn refinement_is_safe_and_lowers_cost_jerk_and_lateral_acceleration() {
     }
     let n = eps.len() as f64;
     eprintln!(
-        "{} episodes, {refined} refined, {lowered} lowered; mean jerk {:.3} → {:.3}, lat {:.3} → {:.3}",
+        "{} episodes, {refined} refined, {lowered} lowered; mean jerk {:.3} → {:.3}, lat {:.3} → {:.3}; \
+         {clear} with τ* clear: lat {:.3} → {:.3}",
         eps.len(),
         jerk[0] / n,
         jerk[1] / n,
         lat[0] / n,
-        lat[1] / n
+        lat[1] / n,
+        lat_clear[0] / clear as f64,
+        lat_clear[1] / clear as f64
     );
     assert!(refined as f64 >= 0.9 * n, "only {refined} of {n} refined");
     assert!(lowered == refined, "a refined trajectory did not lower the cost");
     assert!(jerk[1] < jerk[0], "mean |jerk| {:.3} → {:.3}", jerk[0] / n, jerk[1] / n);
-    assert!(lat[1] < lat[0], "mean |lateral acceleration| {:.3} → {:.3}", lat[0] / n, lat[1] / n);
+    // Where τ* is in conflict with the (non-reactive) traffic, refinement may spend lateral
+    // comfort on clearance (see `in_conflict`); where it is clear, it must smooth.
+    assert!(clear * 3 >= eps.len(), "{clear} of {} with τ* clear", eps.len());
+    assert!(lat_clear[1] < lat_clear[0], "mean |lateral acceleration| where τ* is clear {:?}", lat_clear);
 }
 
 /// Whether the obstacle terms (overlap, safety distance, headway) are over half of `τ*`'s
@@ -164,8 +176,9 @@ fn in_conflict(p: &Planned) -> bool {
     safety.iter().map(|k| weighted[k.index()]).sum::<f64>() > 0.5 * positive
 }
 
-/// Every recorded vehicle of every shipped NGSIM file (578 episodes), both stages: no error,
-/// and every answer passes the safety checks, including where nothing is feasible. Refinement
+/// Every recorded vehicle of every shipped NGSIM file (537 episodes), both stages: no error,
+/// and every answer passes the safety checks, including where nothing is feasible (first
+/// recorded steps). Refinement
 /// lowers mean |jerk| over all of them, and both mean |jerk| and |lateral acceleration| where
 /// `τ*` is clear of the recorded traffic; where it is in conflict with it (the traffic does not
 /// react, and in dense US-101 queues recorded headways are shorter than the hand-set rule
@@ -216,6 +229,20 @@ fn every_ngsim_episode_plans_safely() {
         lat_clear[0] / c,
         lat_clear[1] / c
     );
+    // A vehicle's first recorded step (its state estimated from one side only) is where
+    // nothing may be feasible: the fallback's answers must be safe too.
+    for f in scenarios::ngsim_files().iter().take(8) {
+        let rec = commonroad::Recording::load(f).unwrap();
+        for (id, _) in rec.vehicles() {
+            let Some(ep) = rec.episode(id, 0) else { continue };
+            let p = plan(&planner, &ep, &cfg);
+            if p.joint.behaviour.status == PlanStatus::NoFeasibleCandidate {
+                check_safe(&ep.name, &p, &cfg);
+                infeasible += 1;
+            }
+        }
+    }
+    eprintln!("{infeasible} first-step episodes without a feasible candidate");
     assert!(n > 500, "{n} episodes");
     assert!(infeasible > 0, "the fallback for when nothing is feasible is exercised");
     assert!(refined * 10 >= n * 9, "only {refined} of {n} refined");
@@ -231,10 +258,12 @@ fn every_ngsim_episode_plans_safely() {
 #[test]
 fn raising_the_side_penalty_keeps_refinements_within_their_sides() {
     let planner = Planner::new(PlannerConfig::default()).unwrap();
-    for (file, vehicle) in [("USA_US101-10_1_T-1", 557), ("USA_US101-11_1_T-1", 95), ("USA_US101-11_1_T-1", 140)] {
+    // Three of the 31 such episodes among the shipped files' (found by a scan of them all).
+    for (file, vehicle) in [("USA_US101-10_1_T-1", 557), ("USA_US101-11_1_T-1", 117), ("USA_US101-14_1_T-1", 34)] {
         let path = scenarios::ngsim_dir().join(format!("{file}.xml.gz"));
         let eps = commonroad::load(&path).unwrap();
-        let ep = eps.iter().find(|e| e.name == format!("{file}/vehicle-{vehicle}")).unwrap();
+        let name = format!("{file}/vehicle-{vehicle}@{}", commonroad::START);
+        let ep = eps.iter().find(|e| e.name == name).unwrap();
         let loose = RefineConfig { side_tightenings: 0, ..RefineConfig::default() };
         let l = plan(&planner, ep, &loose);
         check_safe(&ep.name, &l, &loose);

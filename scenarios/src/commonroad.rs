@@ -4,7 +4,10 @@
 //! driving direction) make them neighbours. Every dynamic obstacle with at least 3 s of recorded
 //! future becomes the SDV of one episode, at its first recorded step: the other vehicles present
 //! then become obstacles whose single prediction mode is their recorded future (an oracle
-//! prediction), and its own future becomes the human trajectory.
+//! prediction), and its own future becomes the human trajectory. Every track's positions are
+//! smoothed and its speed, acceleration, curvature and curvature rate estimated from them
+//! ([`crate::smooth`]): the recordings' own speeds are differenced noise and they store no
+//! curvature at all.
 
 use std::collections::HashMap;
 use std::io::Read;
@@ -17,6 +20,7 @@ use ipc_types::{
 use serde::Deserialize;
 
 use crate::Episode;
+use crate::smooth::{self, Smoothed};
 
 /// US-101 is posted at 65 mph.
 pub const US101_SPEED_LIMIT: f64 = 65.0 * 0.44704;
@@ -24,6 +28,9 @@ pub const US101_SPEED_LIMIT: f64 = 65.0 * 0.44704;
 pub const MIN_FUTURE_STEPS: usize = 30;
 /// Lane centres start this far behind the SDV.
 const LANE_BEHIND: f64 = 30.0;
+/// The step `load` takes each vehicle at: a full smoothing window behind it, so its state is
+/// estimated from both sides ([`crate::smooth::HALF_WINDOW`]).
+pub const START: usize = smooth::HALF_WINDOW;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ImportError {
@@ -138,8 +145,9 @@ struct XTrajectory {
     states: Vec<XState>,
 }
 
-/// A recorded state: x, y, heading, speed, acceleration.
-type Recorded = (f64, f64, f64, f64, f64);
+/// A recorded state, smoothed, with its curvature, curvature rate and acceleration estimated
+/// ([`crate::smooth`]).
+type Recorded = Smoothed;
 
 /// A recorded vehicle: states at consecutive steps from `t0`.
 struct Track {
@@ -239,10 +247,10 @@ pub fn parse(xml: &str, name: &str) -> Result<Vec<Episode>, ImportError> {
     let rec = Recording::parse(xml, name)?;
     let mut out = Vec::new();
     for ego in &rec.tracks {
-        if ego.states.len() < MIN_FUTURE_STEPS + 1 {
+        if ego.states.len() < START + MIN_FUTURE_STEPS + 1 {
             continue;
         }
-        if let Some(ep) = episode_at(&rec.name, ego, 0, &rec.tracks, &rec.chains, &rec.lanelets) {
+        if let Some(ep) = episode_at(&rec.name, ego, START, &rec.tracks, &rec.chains, &rec.lanelets) {
             out.push(ep);
         }
     }
@@ -260,28 +268,25 @@ fn track(o: &XObstacle) -> Option<Track> {
         Some("bicycle" | "motorcycle") => ObstacleClass::Cyclist,
         _ => ObstacleClass::Unknown,
     };
-    let conv = |s: &XState| -> Option<(i64, Recorded)> {
+    // Position and heading as recorded (speed and acceleration are estimated from the
+    // positions, as are curvature and its rate, which CommonRoad does not store).
+    let conv = |s: &XState| -> Option<(i64, [f64; 3])> {
         let p = s.position.point?;
-        let vals = (
-            p.x,
-            p.y,
-            s.orientation.exact?,
-            s.velocity.exact?,
-            s.acceleration.as_ref().and_then(|a| a.exact).unwrap_or(0.0),
-        );
-        let ok = [vals.0, vals.1, vals.2, vals.3, vals.4].iter().all(|v| v.is_finite());
-        ok.then_some((s.time.exact? as i64, vals))
+        let vals = [p.x, p.y, s.orientation.exact?];
+        vals.iter().all(|v| v.is_finite()).then_some((s.time.exact? as i64, vals))
     };
     let (t0, first) = conv(&o.initial)?;
-    let mut states = vec![first];
+    let mut raw = vec![first];
     for s in o.trajectory.iter().flat_map(|t| &t.states) {
-        let (t, v) = conv(s)?;
+        let Some((t, v)) = conv(s) else { break };
         // Keep only the consecutive run from t0: a gap ends the track.
-        if t != t0 + states.len() as i64 {
+        if t != t0 + raw.len() as i64 {
             break;
         }
-        states.push(v);
+        raw.push(v);
     }
+    let column = |k: usize| raw.iter().map(|r| r[k]).collect::<Vec<f64>>();
+    let states = smooth::smooth(&column(0), &column(1), &column(2), STEP);
     Some(Track { id: u32::try_from(o.id).unwrap_or(0), class, length: rect.length, width: rect.width, t0, states })
 }
 
@@ -406,6 +411,13 @@ fn trimmed(poly: &[Point2], from: f64) -> Vec<Point2> {
         .collect()
 }
 
+/// The recordings' step, s.
+const STEP: f64 = 0.1;
+
+fn state(s: &Recorded) -> EgoState {
+    EgoState { x: s.x, y: s.y, theta: s.theta, kappa: s.kappa, v: s.v, a: s.a, kappa_dot: s.kappa_dot }
+}
+
 /// The episode of `ego` at its recorded step `start`.
 fn episode_at(
     name: &str,
@@ -415,7 +427,8 @@ fn episode_at(
     chains: &[Chain],
     lanelets: &[XLanelet],
 ) -> Option<Episode> {
-    let &(x, y, theta, v, a) = ego.states.get(start)?;
+    let me = *ego.states.get(start)?;
+    let (x, y, theta) = (me.x, me.y, me.theta);
     let t_now = ego.t0 + start as i64;
     let lane_idx = lane_of(chains, x, y)?;
     // Keep at most MAX_LANES chains: the ego's and the nearest others.
@@ -467,7 +480,7 @@ fn episode_at(
         let _ = snap.lanes.push(lane);
     }
     snap.ego_lane = index_of(lane_idx)? as u8;
-    snap.ego = EgoState { x, y, theta, kappa: 0.0, v, a, kappa_dot: 0.0 };
+    snap.ego = state(&me);
     snap.ego_length = ego.length;
     snap.ego_width = ego.width;
     snap.sequence = t_now as u64;
@@ -475,14 +488,14 @@ fn episode_at(
     let mut others: Vec<(f64, &Track)> = tracks
         .iter()
         .filter(|t| t.id != ego.id)
-        .filter_map(|t| t.at(t_now).map(|s| ((s.0 - x).hypot(s.1 - y), t)))
+        .filter_map(|t| t.at(t_now).map(|s| ((s.x - x).hypot(s.y - y), t)))
         .collect();
     others.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.id.cmp(&b.1.id)));
     for (_, t) in others.into_iter().take(MAX_OBSTACLES) {
         let mut mode = PredictionMode { probability: 1.0, ..PredictionMode::default() };
         for k in 0..MAX_PREDICTION_STEPS as i64 {
-            let Some(&(ox, oy, oth, ov, _)) = t.at(t_now + k) else { break };
-            let _ = mode.states.push(PredictedState { x: ox, y: oy, theta: oth, v: ov });
+            let Some(o) = t.at(t_now + k) else { break };
+            let _ = mode.states.push(PredictedState { x: o.x, y: o.y, theta: o.theta, v: o.v });
         }
         let mut ob =
             Obstacle { id: t.id, class: t.class.code(), length: t.length, width: t.width, ..Obstacle::default() };
@@ -490,11 +503,7 @@ fn episode_at(
         let _ = snap.obstacles.push(ob);
     }
 
-    let human: Vec<EgoState> = ego.states[start..]
-        .iter()
-        .take(MAX_PREDICTION_STEPS)
-        .map(|&(x, y, theta, v, a)| EgoState { x, y, theta, kappa: 0.0, v, a, kappa_dot: 0.0 })
-        .collect();
+    let human: Vec<EgoState> = ego.states[start..].iter().take(MAX_PREDICTION_STEPS).map(state).collect();
     let behaviour = human.last().and_then(|h| {
         let end = lane_of(chains, h.x, h.y)?;
         let end = index_of(end)?;

@@ -6,6 +6,7 @@
 
 pub mod commonroad;
 pub mod road;
+pub mod smooth;
 pub mod synthetic;
 
 use std::path::PathBuf;

@@ -1,0 +1,206 @@
+//! `planner-learner`: train the planner's weights on recorded driving, and evaluate them.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use learner::data::{self, Demonstration, Split};
+use learner::metrics::{self, Summary};
+use planner::{Planner, WeightLayout, Weights};
+use rayon::prelude::*;
+
+#[derive(Parser)]
+#[command(name = "planner-learner", about = "Learn the planner's weights from human driving")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Variant {
+    /// `w`: 30 weights.
+    W,
+    /// `w_b`: 30 per behaviour.
+    Wb,
+    /// `w_b^t`: 30 per behaviour and time bucket.
+    Wbt,
+}
+
+impl Variant {
+    fn layout(self) -> WeightLayout {
+        match self {
+            Variant::W => WeightLayout::Global,
+            Variant::Wb => WeightLayout::PerBehaviour,
+            Variant::Wbt => WeightLayout::PerBehaviourTime,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Baseline {
+    /// Constant velocity along the current heading.
+    Cv,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train on the train split of the episodes, validating each epoch on the validation split.
+    Train {
+        /// Directories of CommonRoad files (with a MANIFEST.csv saying each file's overlap group).
+        #[arg(long, num_args = 1.., default_value = "data/ngsim")]
+        episodes: Vec<PathBuf>,
+        #[arg(long, value_enum, default_value = "w")]
+        variant: Variant,
+        #[arg(long, default_value_t = 10)]
+        epochs: usize,
+        /// Use at most this many training demonstrations (0: all).
+        #[arg(long, default_value_t = 0)]
+        limit: usize,
+        /// Where the learned weights go (a weight file `planner --weights` reads).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Evaluate weights (the behaviour planner's plans) or a baseline on a split.
+    Eval {
+        #[arg(long, num_args = 1.., default_value = "data/ngsim")]
+        episodes: Vec<PathBuf>,
+        #[arg(long, conflicts_with = "baseline")]
+        weights: Option<PathBuf>,
+        #[arg(long, value_enum)]
+        baseline: Option<Baseline>,
+        #[arg(long, default_value = "test")]
+        split: String,
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+fn load(dirs: &[PathBuf], min_future_s: f64) -> Result<Vec<Demonstration>, String> {
+    let mut out = Vec::new();
+    for d in dirs {
+        out.extend(data::load_dir(d, Split::Test, min_future_s)?);
+    }
+    Ok(out)
+}
+
+fn split_named(name: &str) -> Result<Split, String> {
+    match name {
+        "train" => Ok(Split::Train),
+        "validation" => Ok(Split::Validation),
+        "test" => Ok(Split::Test),
+        other => Err(format!("unknown split `{other}` (train, validation, test)")),
+    }
+}
+
+fn print(s: &Summary) {
+    println!(
+        "{:<24} {:>5} episodes  L2 {:.2} / {:.2} / {:.2} m (median at 3 s {:.2})  jerk {:.3}  lat acc {:.3}  speed over {:.2} km/h  progress {:.1} m  behaviour differs {:.1} %  overlap {:.1} / {:.1} / {:.1} %",
+        s.method,
+        s.episodes,
+        s.l2_1s,
+        s.l2_2s,
+        s.l2_3s,
+        s.l2_3s_median,
+        s.jerk,
+        s.lateral_acceleration,
+        s.speed_violation_kmh,
+        s.progress,
+        s.behaviour_differs,
+        s.overlap_1s,
+        s.overlap_2s,
+        s.overlap_3s
+    );
+}
+
+fn run(cli: Cli) -> Result<(), String> {
+    match cli.command {
+        Command::Train { episodes, variant, epochs, limit, out } => {
+            let all = load(&episodes, data::HORIZON_S)?;
+            let mut train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
+            if limit > 0 {
+                train.truncate(limit);
+            }
+            let validation: Vec<Demonstration> = all.into_iter().filter(|d| d.split == Split::Validation).collect();
+            println!("{} training and {} validation demonstrations", train.len(), validation.len());
+            let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
+            let w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
+            let (before, _) = learner::train::evaluate(&planner, &validation, &w0, "hand-set");
+            print(&before);
+            let s = learner::train::Settings { epochs, ..Default::default() };
+            let w = learner::train::train(&planner, &train, &validation, &w0, &s, |e, _| {
+                println!(
+                    "epoch {:>3}: loss {:.3} ({} used, {} skipped) in {:.1} s ({:.0} examples/s); validation L2 {:.2} / {:.2} / {:.2} m",
+                    e.epoch,
+                    e.loss,
+                    e.used,
+                    e.skipped,
+                    e.seconds,
+                    e.examples_per_s,
+                    e.validation.l2_1s,
+                    e.validation.l2_2s,
+                    e.validation.l2_3s
+                );
+            });
+            std::fs::write(&out, w.to_json()).map_err(|e| format!("{}: {e}", out.display()))?;
+            println!("weights v{} written to {}", w.version, out.display());
+            Ok(())
+        }
+        Command::Eval { episodes, weights, baseline, split, json } => {
+            let split = split_named(&split)?;
+            let demos: Vec<Demonstration> =
+                load(&episodes, data::MIN_FUTURE_S)?.into_iter().filter(|d| d.split == split).collect();
+            let summary = match (weights, baseline) {
+                (_, Some(Baseline::Cv)) => {
+                    let ms: Vec<metrics::Metrics> = demos
+                        .par_iter()
+                        .filter_map(|d| {
+                            let ep = &d.episode;
+                            let human = ep.human.as_deref()?;
+                            let cv = metrics::constant_velocity(&ep.snapshot.ego, 30);
+                            Some(metrics::of(
+                                &cv,
+                                ipc_types::Behaviour::KeepLane,
+                                &ep.snapshot,
+                                human,
+                                ep.human_behaviour,
+                            ))
+                        })
+                        .collect();
+                    metrics::summarise("constant velocity", &ms)
+                }
+                (path, None) => {
+                    let w = match &path {
+                        Some(p) => {
+                            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+                            Weights::from_json(&text).map_err(|e| format!("{}: {e}", p.display()))?
+                        }
+                        None => Weights::hand_set(),
+                    };
+                    let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
+                    let name = path.map_or("hand-set".to_string(), |p| p.display().to_string());
+                    let (s, failed) = learner::train::evaluate(&planner, &demos, &w, &name);
+                    if failed > 0 {
+                        eprintln!("{failed} episodes could not be planned");
+                    }
+                    s
+                }
+            };
+            print(&summary);
+            if let Some(p) = json {
+                let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+                std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("planner-learner: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,213 @@
+//! Max-margin on the behaviour planner: the structured hinge with loss-augmented inference over
+//! every sampled candidate of every behaviour and the top-K violators (paper Section V).
+//!
+//! For a demonstration with human trajectory `τ_h` in behaviour `b_h` and candidates `τ_k`:
+//!
+//! ```text
+//! hinge_k = max(0, wᵀc(τ_h) − (wᵀc(τ_k) − Δ(τ_k, τ_h)))
+//! ```
+//!
+//! over the K candidates with the lowest `wᵀc − Δ` (the most violating), and its subgradient
+//! `∂(wᵀc(τ_h)) − ∂(wᵀc(τ_k))` averaged over the K (each `∂` the weights' layout's parameter
+//! gradient of that candidate's behaviour). `Δ` is the task loss: the mean L1 distance between
+//! the two trajectories' positions plus constant offsets for a different behaviour and for an
+//! overlap.
+
+use ipc_types::{Behaviour, EgoState, SubCost};
+use planner::{ObstacleScope, Planner, TENSOR_LEN, Weights};
+use rayon::prelude::*;
+
+use crate::data::Demonstration;
+
+/// The hinge's settings.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Settings {
+    /// Violators averaged over.
+    pub top_k: usize,
+    /// Added to `Δ` for a candidate of another behaviour than the human's, m.
+    pub behaviour_offset: f64,
+    /// Added to `Δ` for a candidate that overlaps a road user, m.
+    pub overlap_offset: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings { top_k: 8, behaviour_offset: 2.0, overlap_offset: 5.0 }
+    }
+}
+
+/// What one demonstration contributes under some weights.
+#[derive(Debug, Clone)]
+pub struct Term {
+    /// The mean hinge over the top K.
+    pub loss: f64,
+    /// Its subgradient with respect to the weights' parameters.
+    pub grad: Vec<f64>,
+}
+
+/// The human's tensor and every feasible candidate's, with their task losses: what the hinge
+/// needs, none of it dependent on the weights.
+pub struct Costed {
+    pub human_behaviour: Behaviour,
+    pub human: Box<[f64; TENSOR_LEN]>,
+    /// (behaviour, tensor, Δ) of every feasible candidate.
+    pub candidates: Vec<(Behaviour, Box<[f64; TENSOR_LEN]>, f64)>,
+}
+
+/// Why a demonstration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum Unusable {
+    #[error("the human's behaviour is unknown")]
+    NoBehaviour,
+    #[error("the human's recorded future is shorter than the horizon ({have} of {need} steps)")]
+    ShortFuture { have: usize, need: usize },
+    #[error("planning: {0}")]
+    Plan(#[from] planner::PlanError),
+    #[error("the human's trajectory: {0}")]
+    Human(#[from] planner::CostStatesError),
+    #[error("no feasible candidate")]
+    NoCandidate,
+}
+
+fn overlaps(t: &[f64; TENSOR_LEN]) -> bool {
+    let k = [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist];
+    (0..ipc_types::NUM_TIME_BUCKETS).any(|b| k.iter().any(|s| t[planner::weights::tensor_index(s.index(), b)] > 0.0))
+}
+
+/// Mean L1 distance between positions, over steps 1..=n.
+pub fn l1(a: &[EgoState], b: &[EgoState], n: usize) -> f64 {
+    let n = n.min(a.len().saturating_sub(1)).min(b.len().saturating_sub(1)).max(1);
+    (1..=n).map(|i| (a[i].x - b[i].x).abs() + (a[i].y - b[i].y).abs()).sum::<f64>() / n as f64
+}
+
+/// Costs the human and every candidate of a demonstration (the weights do not enter).
+pub fn cost(planner: &Planner, demo: &Demonstration, s: &Settings) -> Result<Costed, Unusable> {
+    let ep = &demo.episode;
+    let hb = ep.human_behaviour.ok_or(Unusable::NoBehaviour)?;
+    let human = ep.human.as_deref().unwrap_or(&[]);
+    let n = planner.config().steps();
+    if human.len() < n + 1 {
+        return Err(Unusable::ShortFuture { have: human.len(), need: n + 1 });
+    }
+    let prepared = planner.prepare_with(&ep.snapshot, ObstacleScope::All)?;
+    let (human_tensor, _) = prepared.cost_states(hb, human)?;
+    let ids: Vec<_> = prepared
+        .sets
+        .iter()
+        .flat_map(|set| {
+            let b = set.world.behaviour;
+            (0..set.lon.len()).flat_map(move |li| {
+                (0..set.lat.params.len()).map(move |lj| planner::CandidateId {
+                    behaviour: b,
+                    lon: li as u32,
+                    lat: lj as u32,
+                })
+            })
+        })
+        .collect();
+    let candidates: Vec<_> = ids
+        .par_iter()
+        .filter_map(|id| {
+            let mut t = Box::new([0.0; TENSOR_LEN]);
+            let mut traj = Vec::with_capacity(n + 1);
+            if !prepared.evaluate_id(*id, &mut t, Some(&mut traj)) {
+                return None;
+            }
+            let mut delta = l1(&traj, human, n);
+            if id.behaviour != hb {
+                delta += s.behaviour_offset;
+            }
+            if overlaps(&t) {
+                delta += s.overlap_offset;
+            }
+            Some((id.behaviour, t, delta))
+        })
+        .collect();
+    if candidates.is_empty() {
+        return Err(Unusable::NoCandidate);
+    }
+    Ok(Costed { human_behaviour: hb, human: human_tensor, candidates })
+}
+
+/// The hinge and its subgradient under `w`.
+pub fn term(c: &Costed, w: &Weights, s: &Settings) -> Term {
+    let human_cost = w.dot(c.human_behaviour.index(), &c.human);
+    // The K lowest `wᵀc − Δ`; ties by index, so the choice does not depend on anything else.
+    let mut scored: Vec<(f64, usize)> =
+        c.candidates.iter().enumerate().map(|(i, (b, t, d))| (w.dot(b.index(), t) - d, i)).collect();
+    let k = s.top_k.max(1).min(scored.len());
+    scored.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut top: Vec<(f64, usize)> = scored[..k].to_vec();
+    top.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut grad = vec![0.0; w.layout().parameter_count()];
+    let mut loss = 0.0;
+    let gh = w.parameter_gradient(c.human_behaviour.index(), &c.human);
+    for &(score, i) in &top {
+        let hinge = human_cost - score;
+        if hinge > 0.0 {
+            loss += hinge;
+            let (b, t, _) = &c.candidates[i];
+            let gk = w.parameter_gradient(b.index(), t);
+            for ((g, h), k) in grad.iter_mut().zip(&gh).zip(&gk) {
+                *g += h - k;
+            }
+        }
+    }
+    let kf = k as f64;
+    grad.iter_mut().for_each(|g| *g /= kf);
+    Term { loss: loss / kf, grad }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tiny problem: two candidates' tensors and a human's, by hand.
+    fn toy() -> Costed {
+        let mut h = Box::new([0.0; TENSOR_LEN]);
+        h[planner::weights::tensor_index(SubCost::Jerk.index(), 0)] = 1.0;
+        let mut a = Box::new([0.0; TENSOR_LEN]);
+        a[planner::weights::tensor_index(SubCost::Jerk.index(), 0)] = 3.0;
+        let mut b = Box::new([0.0; TENSOR_LEN]);
+        b[planner::weights::tensor_index(SubCost::Acceleration.index(), 0)] = 1.0;
+        Costed {
+            human_behaviour: Behaviour::KeepLane,
+            human: h,
+            candidates: vec![(Behaviour::KeepLane, a, 0.5), (Behaviour::ChangeLeft, b, 4.0)],
+        }
+    }
+
+    #[test]
+    fn the_subgradient_is_the_hinges_against_brute_force_and_finite_differences() {
+        let c = toy();
+        let s = Settings { top_k: 2, ..Settings::default() };
+        for layout in [
+            planner::WeightLayout::Global,
+            planner::WeightLayout::PerBehaviour,
+            planner::WeightLayout::PerBehaviourTime,
+        ] {
+            let w = Weights::hand_set().expand_to(layout).unwrap();
+            let t = term(&c, &w, &s);
+            // Brute force: every candidate's hinge, the two lowest `wᵀc − Δ` averaged.
+            let hc = w.dot(0, &c.human);
+            let mut hinges: Vec<(f64, f64)> = c
+                .candidates
+                .iter()
+                .map(|(b, t, d)| (w.dot(b.index(), t) - d, (hc - (w.dot(b.index(), t) - d)).max(0.0)))
+                .collect();
+            hinges.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let expect = hinges.iter().take(2).map(|h| h.1).sum::<f64>() / 2.0;
+            assert!((t.loss - expect).abs() < 1e-12, "{layout:?}: {} vs {expect}", t.loss);
+            // Finite differences of the loss, parameter by parameter (it is piecewise linear;
+            // steps small enough not to cross a kink here).
+            let p = w.parameters().to_vec();
+            for i in 0..p.len() {
+                let mut q = p.clone();
+                q[i] += 1e-6;
+                let wq = Weights::from_parameters(layout, &q).unwrap();
+                let fd = (term(&c, &wq, &s).loss - t.loss) / 1e-6;
+                assert!((fd - t.grad[i]).abs() < 1e-6, "{layout:?} parameter {i}: {fd} vs {}", t.grad[i]);
+            }
+        }
+    }
+}
