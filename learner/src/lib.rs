@@ -8,8 +8,11 @@
 //! weights, evaluated with the paper's metrics ([`metrics`]).
 
 pub mod data;
+pub mod file;
+pub mod imitation;
 pub mod maxmargin;
 pub mod metrics;
+pub mod reach;
 pub mod train;
 
 /// The planner configuration learning and evaluation use: the default one over the learning

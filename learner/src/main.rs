@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use learner::data::{self, Demonstration, Split};
 use learner::metrics::{self, Summary};
+use learner::train::{Objective, Stages};
 use planner::{Planner, WeightLayout, Weights};
 use rayon::prelude::*;
 
@@ -37,9 +38,21 @@ impl Variant {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum ObjectiveArg {
+    /// Max-margin on the behaviour planner (B+M).
+    Bm,
+    /// Max-margin pre-training, then max-margin and imitation through the trajectory planner
+    /// (B+M+J+I).
+    Bmi,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum Baseline {
     /// Constant velocity along the current heading.
     Cv,
+    /// The sampled candidate nearest to the human at 3 s: the best any weights can reach with
+    /// the behaviour stage alone.
+    Nearest,
 }
 
 #[derive(Subcommand)]
@@ -51,14 +64,23 @@ enum Command {
         episodes: Vec<PathBuf>,
         #[arg(long, value_enum, default_value = "w")]
         variant: Variant,
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, value_enum, default_value = "bm")]
+        objective: ObjectiveArg,
+        #[arg(long, default_value_t = 6)]
         epochs: usize,
+        /// Epochs of max-margin alone before joint training (bmi).
+        #[arg(long, default_value_t = 3)]
+        pretrain: usize,
         /// Use at most this many training demonstrations (0: all).
         #[arg(long, default_value_t = 0)]
         limit: usize,
-        /// Where the learned weights go (a weight file `planner --weights` reads).
+        /// Where the learned weights go (a weight file `planner --weights` reads). Written after
+        /// every epoch (atomically), with the epoch it was written after.
         #[arg(long)]
         out: PathBuf,
+        /// Continue from `--out` if it is a checkpoint of this run (same variant and objective).
+        #[arg(long)]
+        resume: bool,
     },
     /// Evaluate weights (the behaviour planner's plans) or a baseline on a split.
     Eval {
@@ -70,6 +92,10 @@ enum Command {
         baseline: Option<Baseline>,
         #[arg(long, default_value = "test")]
         split: String,
+        /// Evaluate both stages (the trajectory planner's answer) rather than the behaviour
+        /// planner's `τ*`.
+        #[arg(long)]
+        joint: bool,
         #[arg(long)]
         json: Option<PathBuf>,
     },
@@ -114,7 +140,7 @@ fn print(s: &Summary) {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Train { episodes, variant, epochs, limit, out } => {
+        Command::Train { episodes, variant, objective, epochs, pretrain, limit, out, resume } => {
             let all = load(&episodes, data::HORIZON_S)?;
             let mut train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
             if limit > 0 {
@@ -123,29 +149,54 @@ fn run(cli: Cli) -> Result<(), String> {
             let validation: Vec<Demonstration> = all.into_iter().filter(|d| d.split == Split::Validation).collect();
             println!("{} training and {} validation demonstrations", train.len(), validation.len());
             let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
-            let w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
-            let (before, _) = learner::train::evaluate(&planner, &validation, &w0, "hand-set");
+            let objective = match objective {
+                ObjectiveArg::Bm => Objective::MaxMargin,
+                ObjectiveArg::Bmi => Objective::Joint,
+            };
+            let s = learner::train::Settings { objective, epochs, pretrain_epochs: pretrain, ..Default::default() };
+            let stages = if objective == Objective::Joint { Stages::Joint } else { Stages::Behaviour };
+            let mut w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
+            let mut first = 1;
+            if resume && let Ok(text) = std::fs::read_to_string(&out) {
+                let c = learner::file::checkpoint(&text).map_err(|e| format!("{}: {e}", out.display()))?;
+                if c.weights.layout() != variant.layout() || c.objective != objective {
+                    return Err(format!("{}: a checkpoint of another run", out.display()));
+                }
+                println!("resuming after epoch {} from {}", c.epoch, out.display());
+                (w0, first) = (c.weights, c.epoch + 1);
+            }
+            let (before, _) = learner::train::evaluate(&planner, &validation, &w0, stages, "start");
             print(&before);
-            let s = learner::train::Settings { epochs, ..Default::default() };
-            let w = learner::train::train(&planner, &train, &validation, &w0, &s, |e, _| {
+            let sources: Vec<String> = episodes.iter().map(|p| p.display().to_string()).collect();
+            let mut failed = None;
+            let t0 = std::time::Instant::now();
+            let w = learner::train::train(&planner, &train, &validation, &w0, first, &s, |e, w| {
                 println!(
-                    "epoch {:>3}: loss {:.3} ({} used, {} skipped) in {:.1} s ({:.0} examples/s); validation L2 {:.2} / {:.2} / {:.2} m",
+                    "epoch {:>3}: hinge {:.3}, imitation {:.4} m² ({} used, {} skipped) in {:.1} s ({:.1} examples/s); validation L2 {:.2} / {:.2} / {:.2} m, overlap at 3 s {:.1} %",
                     e.epoch,
                     e.loss,
+                    e.imitation_loss,
                     e.used,
                     e.skipped,
                     e.seconds,
                     e.examples_per_s,
                     e.validation.l2_1s,
                     e.validation.l2_2s,
-                    e.validation.l2_3s
+                    e.validation.l2_3s,
+                    e.validation.overlap_3s
                 );
+                let text = learner::file::to_json(w, &s, e, &sources, train.len());
+                if let Err(err) = learner::file::write_atomic(&out, &text) {
+                    failed = Some(format!("{}: {err}", out.display()));
+                }
             });
-            std::fs::write(&out, w.to_json()).map_err(|e| format!("{}: {e}", out.display()))?;
-            println!("weights v{} written to {}", w.version, out.display());
+            if let Some(e) = failed {
+                return Err(e);
+            }
+            println!("weights v{} written to {} ({:.0} s)", w.version, out.display(), t0.elapsed().as_secs_f64());
             Ok(())
         }
-        Command::Eval { episodes, weights, baseline, split, json } => {
+        Command::Eval { episodes, weights, baseline, split, joint, json } => {
             let split = split_named(&split)?;
             let demos: Vec<Demonstration> =
                 load(&episodes, data::MIN_FUTURE_S)?.into_iter().filter(|d| d.split == split).collect();
@@ -168,6 +219,19 @@ fn run(cli: Cli) -> Result<(), String> {
                         .collect();
                     metrics::summarise("constant velocity", &ms)
                 }
+                (_, Some(Baseline::Nearest)) => {
+                    let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
+                    let reach = learner::reach::all(&planner, &demos);
+                    let r: Vec<&learner::reach::Reach> = reach.iter().flatten().collect();
+                    let human_clear = r.iter().filter(|r| !r.human_overlaps).count();
+                    let clear_too = r.iter().filter(|r| !r.human_overlaps && r.clear_candidate).count();
+                    println!(
+                        "{} episodes; the human clear of the recorded traffic in {human_clear}, and a clear candidate in {clear_too} of those",
+                        r.len()
+                    );
+                    let ms: Vec<metrics::Metrics> = r.iter().filter_map(|r| r.nearest.clone()).collect();
+                    metrics::summarise("nearest candidate", &ms)
+                }
                 (path, None) => {
                     let w = match &path {
                         Some(p) => {
@@ -178,7 +242,9 @@ fn run(cli: Cli) -> Result<(), String> {
                     };
                     let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
                     let name = path.map_or("hand-set".to_string(), |p| p.display().to_string());
-                    let (s, failed) = learner::train::evaluate(&planner, &demos, &w, &name);
+                    let stages = if joint { Stages::Joint } else { Stages::Behaviour };
+                    let name = if joint { format!("{name} (joint)") } else { name };
+                    let (s, failed) = learner::train::evaluate(&planner, &demos, &w, stages, &name);
                     if failed > 0 {
                         eprintln!("{failed} episodes could not be planned");
                     }

@@ -69,7 +69,8 @@ pub enum Unusable {
     NoCandidate,
 }
 
-fn overlaps(t: &[f64; TENSOR_LEN]) -> bool {
+/// Whether a tensor has an overlap in any bucket.
+pub fn overlaps(t: &[f64; TENSOR_LEN]) -> bool {
     let k = [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist];
     (0..ipc_types::NUM_TIME_BUCKETS).any(|b| k.iter().any(|s| t[planner::weights::tensor_index(s.index(), b)] > 0.0))
 }
@@ -82,29 +83,21 @@ pub fn l1(a: &[EgoState], b: &[EgoState], n: usize) -> f64 {
 
 /// Costs the human and every candidate of a demonstration (the weights do not enter).
 pub fn cost(planner: &Planner, demo: &Demonstration, s: &Settings) -> Result<Costed, Unusable> {
+    let prepared = planner.prepare_with(&demo.episode.snapshot, ObstacleScope::All)?;
+    cost_prepared(&prepared, demo, s)
+}
+
+/// [`cost`] from a preparation of the demonstration's snapshot (with every obstacle).
+pub fn cost_prepared(prepared: &planner::Prepared, demo: &Demonstration, s: &Settings) -> Result<Costed, Unusable> {
     let ep = &demo.episode;
     let hb = ep.human_behaviour.ok_or(Unusable::NoBehaviour)?;
     let human = ep.human.as_deref().unwrap_or(&[]);
-    let n = planner.config().steps();
+    let n = prepared.config().steps();
     if human.len() < n + 1 {
         return Err(Unusable::ShortFuture { have: human.len(), need: n + 1 });
     }
-    let prepared = planner.prepare_with(&ep.snapshot, ObstacleScope::All)?;
     let (human_tensor, _) = prepared.cost_states(hb, human)?;
-    let ids: Vec<_> = prepared
-        .sets
-        .iter()
-        .flat_map(|set| {
-            let b = set.world.behaviour;
-            (0..set.lon.len()).flat_map(move |li| {
-                (0..set.lat.params.len()).map(move |lj| planner::CandidateId {
-                    behaviour: b,
-                    lon: li as u32,
-                    lat: lj as u32,
-                })
-            })
-        })
-        .collect();
+    let ids = crate::reach::all_ids(prepared);
     let candidates: Vec<_> = ids
         .par_iter()
         .filter_map(|id| {

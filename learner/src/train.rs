@@ -1,6 +1,8 @@
-//! The training loop: minibatches of demonstrations, the max-margin subgradient averaged over
-//! each (computed in parallel, summed in order: the same result on any number of threads), and
-//! exponentiated-gradient steps that keep every weight positive.
+//! The training loop (paper Algorithm 2): minibatches of demonstrations; per demonstration the
+//! max-margin subgradient and, in joint training, the imitation gradient through the unrolled
+//! trajectory planner (computed in parallel, summed in order: the same result on any number of
+//! threads); exponentiated-gradient steps that keep every weight positive. Max-margin alone for
+//! the first `pretrain_epochs`, then both.
 
 use std::time::Instant;
 
@@ -8,13 +10,29 @@ use planner::{Planner, Weights};
 use rayon::prelude::*;
 
 use crate::data::Demonstration;
+use crate::imitation::{self, Settings as Unrolled};
 use crate::maxmargin::{self, Settings as Hinge};
 use crate::metrics::{self, Summary};
+
+/// What is optimised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Objective {
+    /// Max-margin on the behaviour planner alone (B+M).
+    MaxMargin,
+    /// Max-margin, then max-margin and imitation through the trajectory planner (B+M+J+I).
+    Joint,
+}
 
 /// How to train.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Settings {
+    pub objective: Objective,
     pub epochs: usize,
+    /// Epochs of max-margin alone before joint training (ignored for [`Objective::MaxMargin`]).
+    pub pretrain_epochs: usize,
+    /// Weight of the imitation direction against the max-margin one (each is scaled to unit
+    /// norm per minibatch: their raw scales differ by orders of magnitude).
+    pub imitation_weight: f64,
     pub batch: usize,
     /// Step size of the exponentiated-gradient update (on RMS-normalised gradients).
     pub rate: f64,
@@ -23,11 +41,23 @@ pub struct Settings {
     /// Shuffles the demonstrations each epoch.
     pub seed: u64,
     pub hinge: Hinge,
+    pub unrolled: Unrolled,
 }
 
 impl Default for Settings {
     fn default() -> Self {
-        Settings { epochs: 10, batch: 32, rate: 0.05, l2: 1e-4, seed: 1, hinge: Hinge::default() }
+        Settings {
+            objective: Objective::MaxMargin,
+            epochs: 10,
+            pretrain_epochs: 3,
+            imitation_weight: 1.0,
+            batch: 32,
+            rate: 0.05,
+            l2: 1e-4,
+            seed: 1,
+            hinge: Hinge::default(),
+            unrolled: Unrolled::default(),
+        }
     }
 }
 
@@ -35,7 +65,10 @@ impl Default for Settings {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Epoch {
     pub epoch: usize,
+    /// Mean hinge.
     pub loss: f64,
+    /// Mean imitation loss, m² (0 while max-margin alone).
+    pub imitation_loss: f64,
     pub used: usize,
     pub skipped: usize,
     pub seconds: f64,
@@ -43,16 +76,41 @@ pub struct Epoch {
     pub validation: Summary,
 }
 
-/// The behaviour planner's plan under `w` for every demonstration, and its metrics (those it
-/// cannot plan are left out and counted).
-pub fn evaluate(planner: &Planner, demos: &[Demonstration], w: &Weights, method: &str) -> (Summary, usize) {
+/// Which planner is evaluated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stages {
+    /// The behaviour planner's `τ*`.
+    Behaviour,
+    /// Both stages: the trajectory planner's answer.
+    Joint,
+}
+
+/// The plan under `w` for every demonstration, and its metrics (those it cannot plan are left
+/// out and counted).
+pub fn evaluate(
+    planner: &Planner,
+    demos: &[Demonstration],
+    w: &Weights,
+    stages: Stages,
+    method: &str,
+) -> (Summary, usize) {
+    let refine = planner::RefineConfig::default();
     let ms: Vec<Option<metrics::Metrics>> = demos
         .par_iter()
         .map(|d| {
             let ep = &d.episode;
             let human = ep.human.as_deref()?;
-            let plan = planner.plan(&ep.snapshot, w).ok()?;
-            Some(metrics::of(&plan.trajectory, plan.id.behaviour, &ep.snapshot, human, ep.human_behaviour))
+            let (traj, b) = match stages {
+                Stages::Behaviour => {
+                    let plan = planner.plan(&ep.snapshot, w).ok()?;
+                    (plan.trajectory, plan.id.behaviour)
+                }
+                Stages::Joint => {
+                    let j = planner.plan_joint(&ep.snapshot, w, &refine).ok()?;
+                    (j.trajectory.trajectory, j.behaviour.id.behaviour)
+                }
+            };
+            Some(metrics::of(&traj, b, &ep.snapshot, human, ep.human_behaviour))
         })
         .collect();
     let failed = ms.iter().filter(|m| m.is_none()).count();
@@ -71,12 +129,16 @@ fn shuffled(n: usize, seed: u64) -> Vec<usize> {
     v
 }
 
-/// Trains from `w0`; `on_epoch` sees each epoch's figures and weights (to checkpoint or push).
+/// Trains from `w0` for epochs `first..=s.epochs` (`first` > 1 resumes a checkpoint made after
+/// epoch `first − 1`: the shuffles are per epoch, so a resumed run is the uninterrupted one
+/// except for the optimiser's running RMS, which starts afresh); `on_epoch` sees each epoch's
+/// figures and weights (to checkpoint or push).
 pub fn train(
     planner: &Planner,
     train: &[Demonstration],
     validation: &[Demonstration],
     w0: &Weights,
+    first: usize,
     s: &Settings,
     mut on_epoch: impl FnMut(&Epoch, &Weights),
 ) -> Weights {
@@ -88,27 +150,46 @@ pub fn train(
         *p = p.max(1e-3);
     }
     let mut rms = vec![0.0; params.len()];
-    for epoch in 1..=s.epochs {
+    for epoch in first.max(1)..=s.epochs {
         let t0 = Instant::now();
         let order = shuffled(train.len(), s.seed.wrapping_add(epoch as u64));
-        let (mut loss, mut used, mut skipped) = (0.0, 0usize, 0usize);
+        let joint = s.objective == Objective::Joint && epoch > s.pretrain_epochs;
+        let (mut loss, mut im_loss, mut used, mut skipped) = (0.0, 0.0, 0usize, 0usize);
         for batch in order.chunks(s.batch.max(1)) {
             let current = Weights::from_parameters(layout, &params).unwrap_or_else(|_| w.clone());
-            let terms: Vec<Option<maxmargin::Term>> = batch
+            type Both = (maxmargin::Term, Option<maxmargin::Term>);
+            let terms: Vec<Option<Both>> = batch
                 .par_iter()
                 .map(|&i| {
-                    maxmargin::cost(planner, &train[i], &s.hinge).ok().map(|c| maxmargin::term(&c, &current, &s.hinge))
+                    let d = &train[i];
+                    let prepared = planner.prepare_with(&d.episode.snapshot, planner::ObstacleScope::All).ok()?;
+                    let c = maxmargin::cost_prepared(&prepared, d, &s.hinge).ok()?;
+                    let mm = maxmargin::term(&c, &current, &s.hinge);
+                    let im = if joint {
+                        imitation::setup_from(prepared, d).ok().and_then(|st| st.term(&current, &s.unrolled))
+                    } else {
+                        None
+                    };
+                    Some((mm, im))
                 })
                 .collect();
-            let mut g = vec![0.0; params.len()];
-            let mut n = 0usize;
+            let mut g_mm = vec![0.0; params.len()];
+            let mut g_im = vec![0.0; params.len()];
+            let (mut n, mut n_im) = (0usize, 0usize);
             for t in terms.iter() {
                 match t {
-                    Some(t) => {
-                        loss += t.loss;
+                    Some((mm, im)) => {
+                        loss += mm.loss;
                         n += 1;
-                        for (a, b) in g.iter_mut().zip(&t.grad) {
+                        for (a, b) in g_mm.iter_mut().zip(&mm.grad) {
                             *a += b;
+                        }
+                        if let Some(im) = im {
+                            im_loss += im.loss;
+                            n_im += 1;
+                            for (a, b) in g_im.iter_mut().zip(&im.grad) {
+                                *a += b;
+                            }
                         }
                     }
                     None => skipped += 1,
@@ -118,8 +199,16 @@ pub fn train(
             if n == 0 {
                 continue;
             }
+            let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let (a, b) = (norm(&g_mm), norm(&g_im));
+            let g: Vec<f64> = if n_im > 0 && b > 0.0 {
+                let scale = if a > 0.0 { a / n as f64 } else { 1.0 };
+                g_mm.iter().zip(&g_im).map(|(m, i)| m / n as f64 + s.imitation_weight * scale * i / b).collect()
+            } else {
+                g_mm.iter().map(|m| m / n as f64).collect()
+            };
             for ((p, gi), r) in params.iter_mut().zip(&g).zip(rms.iter_mut()) {
-                let gi = gi / n as f64 + s.l2 * *p;
+                let gi = gi + s.l2 * *p;
                 *r = 0.9 * *r + 0.1 * gi * gi;
                 *p *= (-s.rate * gi / (r.sqrt() + 1e-12)).exp();
             }
@@ -129,10 +218,12 @@ pub fn train(
             w = next;
         }
         let seconds = t0.elapsed().as_secs_f64();
-        let (validation, _) = evaluate(planner, validation, &w, "validation");
+        let stages = if s.objective == Objective::Joint { Stages::Joint } else { Stages::Behaviour };
+        let (validation, _) = evaluate(planner, validation, &w, stages, "validation");
         let e = Epoch {
             epoch,
             loss: loss / used.max(1) as f64,
+            imitation_loss: im_loss / used.max(1) as f64,
             used,
             skipped,
             seconds,
