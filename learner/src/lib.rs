@@ -13,6 +13,7 @@ pub mod imitation;
 pub mod maxmargin;
 pub mod metrics;
 pub mod reach;
+pub mod report;
 pub mod train;
 
 /// The planner configuration learning and evaluation use: the default one over the learning

@@ -82,6 +82,22 @@ enum Command {
         #[arg(long)]
         resume: bool,
     },
+    /// The paper's tables (Table I/III: L2, comfort, progress, behaviour; Table II/IV: overlap)
+    /// on a split: the baselines, the hand-set weights, and for each variant B+M (the
+    /// behaviour planner with max-margin weights), B+M+J (both stages, the same weights) and
+    /// B+M+J+I (both stages, jointly learned weights), from the files `ngsim-{variant}-bm.json`
+    /// and `ngsim-{variant}-bmi.json` of `--weights-dir` (a missing file is a missing row).
+    Report {
+        #[arg(long, num_args = 1.., default_value = "data/ngsim")]
+        episodes: Vec<PathBuf>,
+        #[arg(long, default_value = "learner/weights")]
+        weights_dir: PathBuf,
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Also write the tables as Markdown here.
+        #[arg(long)]
+        markdown: Option<PathBuf>,
+    },
     /// Evaluate weights (the behaviour planner's plans) or a baseline on a split.
     Eval {
         #[arg(long, num_args = 1.., default_value = "data/ngsim")]
@@ -136,6 +152,34 @@ fn print(s: &Summary) {
         s.overlap_2s,
         s.overlap_3s
     );
+}
+
+/// Constant velocity along the recorded heading at the recorded speed.
+fn cv(demos: &[Demonstration]) -> Summary {
+    let ms: Vec<metrics::Metrics> = demos
+        .par_iter()
+        .filter_map(|d| {
+            let ep = &d.episode;
+            let human = ep.human.as_deref()?;
+            let cv = metrics::constant_velocity(&ep.snapshot.ego, 30);
+            Some(metrics::of(&cv, ipc_types::Behaviour::KeepLane, &ep.snapshot, human, ep.human_behaviour))
+        })
+        .collect();
+    metrics::summarise("constant velocity", &ms)
+}
+
+/// The sampled candidate nearest to the human at 3 s (what the candidate set can represent).
+fn nearest(planner: &Planner, demos: &[Demonstration]) -> Summary {
+    let reach = learner::reach::all(planner, demos);
+    let r: Vec<&learner::reach::Reach> = reach.iter().flatten().collect();
+    let human_clear = r.iter().filter(|r| !r.human_overlaps).count();
+    let clear_too = r.iter().filter(|r| !r.human_overlaps && r.clear_candidate).count();
+    println!(
+        "{} episodes; the human clear of the recorded traffic in {human_clear}, and a clear candidate in {clear_too} of those",
+        r.len()
+    );
+    let ms: Vec<metrics::Metrics> = r.iter().filter_map(|r| r.nearest.clone()).collect();
+    metrics::summarise("nearest candidate (reach)", &ms)
 }
 
 fn run(cli: Cli) -> Result<(), String> {
@@ -196,41 +240,46 @@ fn run(cli: Cli) -> Result<(), String> {
             println!("weights v{} written to {} ({:.0} s)", w.version, out.display(), t0.elapsed().as_secs_f64());
             Ok(())
         }
+        Command::Report { episodes, weights_dir, split, markdown } => {
+            let split = split_named(&split)?;
+            let demos: Vec<Demonstration> =
+                load(&episodes, data::MIN_FUTURE_S)?.into_iter().filter(|d| d.split == split).collect();
+            let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
+            let mut rows = vec![cv(&demos), nearest(&planner, &demos)];
+            let hand = Weights::hand_set();
+            rows.push(learner::train::evaluate(&planner, &demos, &hand, Stages::Behaviour, "hand-set B").0);
+            rows.push(learner::train::evaluate(&planner, &demos, &hand, Stages::Joint, "hand-set B+J").0);
+            for v in ["w", "wb", "wbt"] {
+                for (file, stages, name) in [
+                    ("bm", Stages::Behaviour, "B+M"),
+                    ("bm", Stages::Joint, "B+M+J"),
+                    ("bmi", Stages::Joint, "B+M+J+I"),
+                ] {
+                    let path = weights_dir.join(format!("ngsim-{v}-{file}.json"));
+                    let Ok(text) = std::fs::read_to_string(&path) else { continue };
+                    let w = Weights::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+                    rows.push(learner::train::evaluate(&planner, &demos, &w, stages, &format!("{name} {v}")).0);
+                }
+            }
+            for r in &rows {
+                print(r);
+            }
+            let md = learner::report::markdown(&rows, split.name());
+            println!("\n{md}");
+            if let Some(p) = markdown {
+                std::fs::write(&p, md).map_err(|e| format!("{}: {e}", p.display()))?;
+            }
+            Ok(())
+        }
         Command::Eval { episodes, weights, baseline, split, joint, json } => {
             let split = split_named(&split)?;
             let demos: Vec<Demonstration> =
                 load(&episodes, data::MIN_FUTURE_S)?.into_iter().filter(|d| d.split == split).collect();
             let summary = match (weights, baseline) {
-                (_, Some(Baseline::Cv)) => {
-                    let ms: Vec<metrics::Metrics> = demos
-                        .par_iter()
-                        .filter_map(|d| {
-                            let ep = &d.episode;
-                            let human = ep.human.as_deref()?;
-                            let cv = metrics::constant_velocity(&ep.snapshot.ego, 30);
-                            Some(metrics::of(
-                                &cv,
-                                ipc_types::Behaviour::KeepLane,
-                                &ep.snapshot,
-                                human,
-                                ep.human_behaviour,
-                            ))
-                        })
-                        .collect();
-                    metrics::summarise("constant velocity", &ms)
-                }
+                (_, Some(Baseline::Cv)) => cv(&demos),
                 (_, Some(Baseline::Nearest)) => {
                     let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
-                    let reach = learner::reach::all(&planner, &demos);
-                    let r: Vec<&learner::reach::Reach> = reach.iter().flatten().collect();
-                    let human_clear = r.iter().filter(|r| !r.human_overlaps).count();
-                    let clear_too = r.iter().filter(|r| !r.human_overlaps && r.clear_candidate).count();
-                    println!(
-                        "{} episodes; the human clear of the recorded traffic in {human_clear}, and a clear candidate in {clear_too} of those",
-                        r.len()
-                    );
-                    let ms: Vec<metrics::Metrics> = r.iter().filter_map(|r| r.nearest.clone()).collect();
-                    metrics::summarise("nearest candidate", &ms)
+                    nearest(&planner, &demos)
                 }
                 (path, None) => {
                     let w = match &path {

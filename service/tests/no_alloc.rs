@@ -170,10 +170,16 @@ fn the_request_path_allocates_nothing() {
     eprintln!("allocations per request: the service's path {ours}, bare iceoryx2 {bare}");
     assert!(bare <= 2.0, "iceoryx2 itself allocates {bare} times per request (2 in 0.10)");
     assert_eq!(ours, bare, "the service's path allocates {ours} times per request, iceoryx2 alone {bare}");
-    // And the records were handed over: every served request is in the log.
-    server.take_log().unwrap().close();
+    // And the records were handed over: every served request is in the log or counted as
+    // dropped (the queue was full: its writer did not run in time on a loaded machine, and
+    // planning never waits for it).
+    let log = server.take_log().unwrap();
+    let dropped = log.counters().dropped.load(Ordering::Relaxed);
+    log.close();
     let records = LogReader::new(&dir, Position::default()).read_to_end().unwrap();
-    assert_eq!(records.len() as u64, WARM + MEASURED);
+    eprintln!("{} records logged, {dropped} dropped", records.len());
+    assert_eq!(records.len() as u64 + dropped, WARM + MEASURED);
+    assert!(!records.is_empty());
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,0 +1,37 @@
+//! The paper's tables as Markdown: Table I/III (L2 to the human, comfort, progress, behaviour)
+//! and Table II/IV (overlap with the recorded traffic).
+
+use crate::metrics::Summary;
+
+pub fn markdown(rows: &[Summary], split: &str) -> String {
+    let mut s = format!(
+        "Table I — {split} split: mean L2 to the human (m), mean |jerk| (m/s³), mean |lateral acceleration| \
+         (m/s²), speed over the limit (km/h), progress in 3 s (m), behaviour differing from the human's (%)\n\n\
+         | method | episodes | L2 1 s | L2 2 s | L2 3 s | L2 3 s median | jerk | lat. acc. | speed over | progress | behaviour differs |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n"
+    );
+    for r in rows {
+        s += &format!(
+            "| {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.3} | {:.3} | {:.2} | {:.1} | {:.1} |\n",
+            r.method,
+            r.episodes,
+            r.l2_1s,
+            r.l2_2s,
+            r.l2_3s,
+            r.l2_3s_median,
+            r.jerk,
+            r.lateral_acceleration,
+            r.speed_violation_kmh,
+            r.progress,
+            r.behaviour_differs
+        );
+    }
+    s += &format!(
+        "\nTable II — {split} split: episodes whose plan overlaps another road user's recorded footprint within \
+         1, 2, 3 s (%)\n\n| method | 1 s | 2 s | 3 s |\n|---|---|---|---|\n"
+    );
+    for r in rows {
+        s += &format!("| {} | {:.1} | {:.1} | {:.1} |\n", r.method, r.overlap_1s, r.overlap_2s, r.overlap_3s);
+    }
+    s
+}
