@@ -123,9 +123,13 @@ fn stem(path: &Path) -> String {
     path.file_name().map(|n| n.to_string_lossy().replace(".xml.gz", "").replace(".xml", "")).unwrap_or_default()
 }
 
-/// Every demonstration in `dir` with its split (from the directory's `MANIFEST.csv`, or every
-/// file in `default` when there is none: a directory of other recordings to evaluate on).
+/// Every demonstration in `dir`: a service's episode log ([`crate::logs`]: all of it train),
+/// or CommonRoad files with their split (from the directory's `MANIFEST.csv`, or every file in
+/// `default` when there is none: a directory of other recordings to evaluate on).
 pub fn load_dir(dir: &Path, default: Split, min_future_s: f64) -> Result<Vec<Demonstration>, String> {
+    if crate::logs::is_log(dir) {
+        return crate::logs::load(dir, min_future_s).map(|(d, _)| d);
+    }
     let groups = groups(dir).ok();
     let mut out = Vec::new();
     for f in files(dir)? {

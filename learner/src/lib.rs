@@ -7,9 +7,11 @@
 //! the current weights ([`maxmargin::term`]) → exponentiated-gradient steps ([`train`]) →
 //! weights, evaluated with the paper's metrics ([`metrics`]).
 
+pub mod baselines;
 pub mod data;
 pub mod file;
 pub mod imitation;
+pub mod logs;
 pub mod maxmargin;
 pub mod metrics;
 pub mod reach;

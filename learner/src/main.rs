@@ -53,6 +53,34 @@ enum Baseline {
     /// The sampled candidate nearest to the human at 3 s: the best any weights can reach with
     /// the behaviour stage alone.
     Nearest,
+    /// Oracle ACC: the lane the human ends in, IDM behind its leader (fitted on the train split).
+    Acc,
+}
+
+/// Training settings a user may want to change (the rest: `learner::train::Settings`).
+#[derive(clap::Args)]
+struct Knobs {
+    /// Step size of the exponentiated-gradient update.
+    #[arg(long, default_value_t = learner::train::Settings::default().rate)]
+    rate: f64,
+    /// Demonstrations per minibatch.
+    #[arg(long, default_value_t = learner::train::Settings::default().batch)]
+    batch: usize,
+    /// What the hinge holds up as the demonstration.
+    #[arg(long, value_enum, default_value = "human")]
+    target: learner::maxmargin::Target,
+    /// Violators the hinge averages over.
+    #[arg(long, default_value_t = learner::maxmargin::Settings::default().top_k)]
+    top_k: usize,
+    /// Task-loss offset for a candidate of another behaviour than the human's, m.
+    #[arg(long, default_value_t = learner::maxmargin::Settings::default().behaviour_offset)]
+    behaviour_offset: f64,
+    /// Task-loss offset for a candidate that overlaps a road user, m.
+    #[arg(long, default_value_t = learner::maxmargin::Settings::default().overlap_offset)]
+    overlap_offset: f64,
+    /// Weight of the imitation direction against the max-margin one.
+    #[arg(long, default_value_t = learner::train::Settings::default().imitation_weight)]
+    imitation_weight: f64,
 }
 
 #[derive(Subcommand)]
@@ -81,6 +109,12 @@ enum Command {
         /// Continue from `--out` if it is a checkpoint of this run (same variant and objective).
         #[arg(long)]
         resume: bool,
+        /// The PT baseline: the planner restricted to its lane's path (no lane changes), the
+        /// human's trajectory costed along it.
+        #[arg(long)]
+        path_only: bool,
+        #[command(flatten)]
+        knobs: Knobs,
     },
     /// The paper's tables (Table I/III: L2, comfort, progress, behaviour; Table II/IV: overlap)
     /// on a split: the baselines, the hand-set weights, and for each variant B+M (the
@@ -112,6 +146,9 @@ enum Command {
         /// planner's `τ*`.
         #[arg(long)]
         joint: bool,
+        /// Plan along the lane's path only (PT: weights trained with `train --path-only`).
+        #[arg(long)]
+        path_only: bool,
         #[arg(long)]
         json: Option<PathBuf>,
     },
@@ -154,6 +191,35 @@ fn print(s: &Summary) {
     );
 }
 
+/// A demonstration for training the PT baseline: no lane changes, the human costed along the
+/// lane.
+fn to_path_only(d: &mut Demonstration) {
+    plan_path_only(d);
+    d.episode.human_behaviour = Some(ipc_types::Behaviour::KeepLane);
+}
+
+/// A demonstration for evaluating the PT baseline: no lane changes (the human's behaviour kept,
+/// for the metrics).
+fn plan_path_only(d: &mut Demonstration) {
+    d.episode.snapshot = learner::baselines::path_only(&d.episode.snapshot);
+}
+
+/// Oracle ACC with IDM fitted on `train`, evaluated on `demos`.
+fn acc(train: &[Demonstration], demos: &[Demonstration]) -> Summary {
+    let (idm, fit) = learner::baselines::fit_idm(train);
+    println!("Oracle ACC: IDM fitted on {} train episodes (mean L2 at 3 s {fit:.2} m): {idm:?}", train.len());
+    let ms: Vec<metrics::Metrics> = demos
+        .par_iter()
+        .filter_map(|d| {
+            let ep = &d.episode;
+            let t = learner::baselines::acc(d, &idm)?;
+            let b = ep.human_behaviour.unwrap_or(ipc_types::Behaviour::KeepLane);
+            Some(metrics::of(&t, b, &ep.snapshot, ep.human.as_deref()?, ep.human_behaviour))
+        })
+        .collect();
+    metrics::summarise("Oracle ACC", &ms)
+}
+
 /// Constant velocity along the recorded heading at the recorded speed.
 fn cv(demos: &[Demonstration]) -> Summary {
     let ms: Vec<metrics::Metrics> = demos
@@ -184,8 +250,11 @@ fn nearest(planner: &Planner, demos: &[Demonstration]) -> Summary {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Train { episodes, variant, objective, epochs, pretrain, limit, out, resume } => {
-            let all = load(&episodes, data::HORIZON_S)?;
+        Command::Train { episodes, variant, objective, epochs, pretrain, limit, out, resume, path_only, knobs } => {
+            let mut all = load(&episodes, data::HORIZON_S)?;
+            if path_only {
+                all.iter_mut().for_each(to_path_only);
+            }
             let mut train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
             if limit > 0 {
                 train.truncate(limit);
@@ -197,7 +266,22 @@ fn run(cli: Cli) -> Result<(), String> {
                 ObjectiveArg::Bm => Objective::MaxMargin,
                 ObjectiveArg::Bmi => Objective::Joint,
             };
-            let s = learner::train::Settings { objective, epochs, pretrain_epochs: pretrain, ..Default::default() };
+            let hinge = learner::maxmargin::Settings {
+                target: knobs.target,
+                top_k: knobs.top_k,
+                behaviour_offset: knobs.behaviour_offset,
+                overlap_offset: knobs.overlap_offset,
+            };
+            let s = learner::train::Settings {
+                objective,
+                epochs,
+                pretrain_epochs: pretrain,
+                rate: knobs.rate,
+                batch: knobs.batch,
+                imitation_weight: knobs.imitation_weight,
+                hinge,
+                ..Default::default()
+            };
             let stages = if objective == Objective::Joint { Stages::Joint } else { Stages::Behaviour };
             let mut w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
             let mut first = 1;
@@ -242,10 +326,19 @@ fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Report { episodes, weights_dir, split, markdown } => {
             let split = split_named(&split)?;
-            let demos: Vec<Demonstration> =
-                load(&episodes, data::MIN_FUTURE_S)?.into_iter().filter(|d| d.split == split).collect();
+            let all = load(&episodes, data::MIN_FUTURE_S)?;
+            let train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
+            let demos: Vec<Demonstration> = all.into_iter().filter(|d| d.split == split).collect();
             let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
-            let mut rows = vec![cv(&demos), nearest(&planner, &demos)];
+            let mut rows = vec![cv(&demos), acc(&train, &demos)];
+            let pt_path = weights_dir.join("ngsim-pt-bm.json");
+            if let Ok(text) = std::fs::read_to_string(&pt_path) {
+                let w = Weights::from_json(&text).map_err(|e| format!("{}: {e}", pt_path.display()))?;
+                let mut pt = demos.clone();
+                pt.iter_mut().for_each(plan_path_only);
+                rows.push(learner::train::evaluate(&planner, &pt, &w, Stages::Behaviour, "PT (lane path only)").0);
+            }
+            rows.push(nearest(&planner, &demos));
             let hand = Weights::hand_set();
             rows.push(learner::train::evaluate(&planner, &demos, &hand, Stages::Behaviour, "hand-set B").0);
             rows.push(learner::train::evaluate(&planner, &demos, &hand, Stages::Joint, "hand-set B+J").0);
@@ -271,12 +364,18 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Eval { episodes, weights, baseline, split, joint, json } => {
+        Command::Eval { episodes, weights, baseline, split, joint, path_only, json } => {
             let split = split_named(&split)?;
-            let demos: Vec<Demonstration> =
-                load(&episodes, data::MIN_FUTURE_S)?.into_iter().filter(|d| d.split == split).collect();
+            let all = load(&episodes, data::MIN_FUTURE_S)?;
+            let train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
+            let mut demos: Vec<Demonstration> = all.into_iter().filter(|d| d.split == split).collect();
+            if path_only {
+                demos.iter_mut().for_each(plan_path_only);
+            }
+            let mut per_episode: Vec<serde_json::Value> = Vec::new();
             let summary = match (weights, baseline) {
                 (_, Some(Baseline::Cv)) => cv(&demos),
+                (_, Some(Baseline::Acc)) => acc(&train, &demos),
                 (_, Some(Baseline::Nearest)) => {
                     let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
                     nearest(&planner, &demos)
@@ -293,16 +392,27 @@ fn run(cli: Cli) -> Result<(), String> {
                     let name = path.map_or("hand-set".to_string(), |p| p.display().to_string());
                     let stages = if joint { Stages::Joint } else { Stages::Behaviour };
                     let name = if joint { format!("{name} (joint)") } else { name };
-                    let (s, failed) = learner::train::evaluate(&planner, &demos, &w, stages, &name);
+                    let each = learner::train::evaluate_each(&planner, &demos, &w, stages);
+                    per_episode = demos
+                        .iter()
+                        .zip(&each)
+                        .map(|(d, m)| serde_json::json!({ "episode": d.episode.name, "metrics": m }))
+                        .collect();
+                    let failed = each.iter().filter(|m| m.is_none()).count();
                     if failed > 0 {
                         eprintln!("{failed} episodes could not be planned");
                     }
-                    s
+                    let ms: Vec<metrics::Metrics> = each.into_iter().flatten().collect();
+                    metrics::summarise(&name, &ms)
                 }
             };
             print(&summary);
             if let Some(p) = json {
-                let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+                let mut doc = serde_json::to_value(&summary).map_err(|e| e.to_string())?;
+                if let serde_json::Value::Object(m) = &mut doc {
+                    m.insert("per_episode".into(), serde_json::Value::from(per_episode));
+                }
+                let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
                 std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
             }
             Ok(())

@@ -19,9 +19,24 @@ use rayon::prelude::*;
 
 use crate::data::Demonstration;
 
+/// What the hinge holds up as the demonstration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+pub enum Target {
+    /// The human's own trajectory (the paper's hinge).
+    Human,
+    /// The sampled candidate nearest to the human (least task loss): the best the behaviour
+    /// planner can output. Where the human is cheaper than every candidate under the current
+    /// weights (its lane offset or speed wiggle is not in the grid), the human's hinge is
+    /// satisfied while the plan is still far off; this one is not.
+    Nearest,
+    /// Both hinges, averaged.
+    Both,
+}
+
 /// The hinge's settings.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Settings {
+    pub target: Target,
     /// Violators averaged over.
     pub top_k: usize,
     /// Added to `Δ` for a candidate of another behaviour than the human's, m.
@@ -32,7 +47,7 @@ pub struct Settings {
 
 impl Default for Settings {
     fn default() -> Self {
-        Settings { top_k: 8, behaviour_offset: 2.0, overlap_offset: 5.0 }
+        Settings { target: Target::Human, top_k: 8, behaviour_offset: 2.0, overlap_offset: 5.0 }
     }
 }
 
@@ -52,6 +67,8 @@ pub struct Costed {
     pub human: Box<[f64; TENSOR_LEN]>,
     /// (behaviour, tensor, Δ) of every feasible candidate.
     pub candidates: Vec<(Behaviour, Box<[f64; TENSOR_LEN]>, f64)>,
+    /// The index in `candidates` of the one with the least Δ (ties: the lowest index).
+    pub nearest: usize,
 }
 
 /// Why a demonstration cannot be used.
@@ -116,15 +133,31 @@ pub fn cost_prepared(prepared: &planner::Prepared, demo: &Demonstration, s: &Set
             Some((id.behaviour, t, delta))
         })
         .collect();
-    if candidates.is_empty() {
-        return Err(Unusable::NoCandidate);
-    }
-    Ok(Costed { human_behaviour: hb, human: human_tensor, candidates })
+    let nearest = (0..candidates.len())
+        .min_by(|&a, &b| candidates[a].2.total_cmp(&candidates[b].2).then(a.cmp(&b)))
+        .ok_or(Unusable::NoCandidate)?;
+    Ok(Costed { human_behaviour: hb, human: human_tensor, candidates, nearest })
 }
 
-/// The hinge and its subgradient under `w`.
+/// The hinge (of [`Settings::target`]) and its subgradient under `w`.
 pub fn term(c: &Costed, w: &Weights, s: &Settings) -> Term {
-    let human_cost = w.dot(c.human_behaviour.index(), &c.human);
+    let (nb, nt, _) = &c.candidates[c.nearest];
+    match s.target {
+        Target::Human => hinge(c, c.human_behaviour, &c.human, w, s),
+        Target::Nearest => hinge(c, *nb, nt, w, s),
+        Target::Both => {
+            let (a, b) = (hinge(c, c.human_behaviour, &c.human, w, s), hinge(c, *nb, nt, w, s));
+            Term {
+                loss: 0.5 * (a.loss + b.loss),
+                grad: a.grad.iter().zip(&b.grad).map(|(x, y)| 0.5 * (x + y)).collect(),
+            }
+        }
+    }
+}
+
+/// The top-K hinge with `target` (a behaviour and its tensor) as the demonstration.
+fn hinge(c: &Costed, tb: Behaviour, target: &[f64; TENSOR_LEN], w: &Weights, s: &Settings) -> Term {
+    let human_cost = w.dot(tb.index(), target);
     // The K lowest `wᵀc − Δ`; ties by index, so the choice does not depend on anything else.
     let mut scored: Vec<(f64, usize)> =
         c.candidates.iter().enumerate().map(|(i, (b, t, d))| (w.dot(b.index(), t) - d, i)).collect();
@@ -134,7 +167,7 @@ pub fn term(c: &Costed, w: &Weights, s: &Settings) -> Term {
     top.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let mut grad = vec![0.0; w.layout().parameter_count()];
     let mut loss = 0.0;
-    let gh = w.parameter_gradient(c.human_behaviour.index(), &c.human);
+    let gh = w.parameter_gradient(tb.index(), target);
     for &(score, i) in &top {
         let hinge = human_cost - score;
         if hinge > 0.0 {
@@ -167,6 +200,7 @@ mod tests {
             human_behaviour: Behaviour::KeepLane,
             human: h,
             candidates: vec![(Behaviour::KeepLane, a, 0.5), (Behaviour::ChangeLeft, b, 4.0)],
+            nearest: 0,
         }
     }
 

@@ -94,6 +94,19 @@ pub fn evaluate(
     stages: Stages,
     method: &str,
 ) -> (Summary, usize) {
+    let ms = evaluate_each(planner, demos, w, stages);
+    let failed = ms.iter().filter(|m| m.is_none()).count();
+    let ms: Vec<metrics::Metrics> = ms.into_iter().flatten().collect();
+    (metrics::summarise(method, &ms), failed)
+}
+
+/// Each demonstration's metrics under `w` (None: it could not be planned), in order.
+pub fn evaluate_each(
+    planner: &Planner,
+    demos: &[Demonstration],
+    w: &Weights,
+    stages: Stages,
+) -> Vec<Option<metrics::Metrics>> {
     let refine = planner::RefineConfig::default();
     let ms: Vec<Option<metrics::Metrics>> = demos
         .par_iter()
@@ -113,9 +126,7 @@ pub fn evaluate(
             Some(metrics::of(&traj, b, &ep.snapshot, human, ep.human_behaviour))
         })
         .collect();
-    let failed = ms.iter().filter(|m| m.is_none()).count();
-    let ms: Vec<metrics::Metrics> = ms.into_iter().flatten().collect();
-    (metrics::summarise(method, &ms), failed)
+    ms
 }
 
 /// A deterministic shuffle.

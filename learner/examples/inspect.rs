@@ -1,0 +1,55 @@
+//! Prints one demonstration's human and planned speeds and lateral offsets under a weight file:
+//! `cargo run --release -p learner --example inspect -- FILE.xml.gz VEHICLE STEP WEIGHTS.json`.
+
+fn main() -> Result<(), String> {
+    let a: Vec<String> = std::env::args().collect();
+    let [_, file, vehicle, step, weights] = &a[..] else {
+        return Err("usage: inspect FILE VEHICLE STEP WEIGHTS".into());
+    };
+    let rec = scenarios::commonroad::Recording::load(std::path::Path::new(file)).map_err(|e| e.to_string())?;
+    let ep = rec
+        .episode(vehicle.parse().map_err(|_| "vehicle")?, step.parse().map_err(|_| "step")?)
+        .ok_or("no such episode")?;
+    let text = std::fs::read_to_string(weights).map_err(|e| e.to_string())?;
+    let w = planner::Weights::from_json(&text).map_err(|e| e.to_string())?;
+    let planner = planner::Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
+    let plan = planner.plan(&ep.snapshot, &w).map_err(|e| e.to_string())?;
+    let human = ep.human.as_deref().unwrap_or(&[]);
+    println!(
+        "{} human {:?} plan {:?} limit {:.1}",
+        ep.name,
+        ep.human_behaviour,
+        plan.id,
+        ep.snapshot.lanes.as_slice()[ep.snapshot.ego_lane as usize].speed_limit_at(0.0)
+    );
+    for k in (0..=50).step_by(5) {
+        let (Some(h), Some(p)) = (human.get(k), plan.trajectory.get(k)) else { break };
+        println!(
+            "t {:.1}: human v {:5.2} a {:5.2} κ {:+.4}  plan v {:5.2} a {:5.2} κ {:+.4}  gap {:5.2} m",
+            k as f64 * 0.1,
+            h.v,
+            h.a,
+            h.kappa,
+            p.v,
+            p.a,
+            p.kappa,
+            (h.x - p.x).hypot(h.y - p.y)
+        );
+    }
+    let ws = w.weighted_sub_costs(plan.id.behaviour.index(), &plan.tensor);
+    let prepared = planner.prepare_with(&ep.snapshot, planner::ObstacleScope::All).map_err(|e| e.to_string())?;
+    if let (Some(hb), Ok((ht, _))) = (
+        ep.human_behaviour,
+        prepared
+            .cost_states(ep.human_behaviour.unwrap_or(ipc_types::Behaviour::KeepLane), &human[..human.len().min(51)]),
+    ) {
+        let hw = w.weighted_sub_costs(hb.index(), &ht);
+        println!("total plan {:.1} human {:.1}", ws.iter().sum::<f64>(), hw.iter().sum::<f64>());
+        for k in ipc_types::SubCost::ALL {
+            if (ws[k.index()] - hw[k.index()]).abs() > 0.5 {
+                println!("  {:24} plan {:10.2} human {:10.2}", k.name(), ws[k.index()], hw[k.index()]);
+            }
+        }
+    }
+    Ok(())
+}
