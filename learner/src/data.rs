@@ -127,13 +127,28 @@ fn stem(path: &Path) -> String {
 /// or CommonRoad files with their split (from the directory's `MANIFEST.csv`, or every file in
 /// `default` when there is none: a directory of other recordings to evaluate on).
 pub fn load_dir(dir: &Path, default: Split, min_future_s: f64) -> Result<Vec<Demonstration>, String> {
+    load_dir_only(dir, default, min_future_s, None)
+}
+
+/// [`load_dir`], reading only the files of split `only` (when given): a validation set without
+/// parsing the training files.
+pub fn load_dir_only(
+    dir: &Path,
+    default: Split,
+    min_future_s: f64,
+    only: Option<Split>,
+) -> Result<Vec<Demonstration>, String> {
     if crate::logs::is_log(dir) {
-        return crate::logs::load(dir, min_future_s).map(|(d, _)| d);
+        let (demos, _) = crate::logs::load(dir, min_future_s)?;
+        return Ok(demos.into_iter().filter(|d| only.is_none_or(|s| s == d.split)).collect());
     }
     let groups = groups(dir).ok();
     let mut out = Vec::new();
     for f in files(dir)? {
         let split = groups.as_ref().and_then(|g| g.get(&stem(&f))).map_or(default, |g| split_of_group(g));
+        if only.is_some_and(|s| s != split) {
+            continue;
+        }
         let rec = Recording::load(&f).map_err(|e| format!("{}: {e}", f.display()))?;
         out.extend(demonstrations(&rec, split, min_future_s));
     }

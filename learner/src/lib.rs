@@ -10,6 +10,7 @@
 pub mod baselines;
 pub mod data;
 pub mod file;
+pub mod follow;
 pub mod imitation;
 pub mod logs;
 pub mod maxmargin;

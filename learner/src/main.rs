@@ -132,6 +132,33 @@ enum Command {
         #[arg(long)]
         markdown: Option<PathBuf>,
     },
+    /// The learner process: tail a running service's episode log, train on the drives it logs
+    /// (from the service's current weights), and push a new version whenever it is no worse on
+    /// the validation split of `--validate`.
+    Follow {
+        /// The service's `--log-dir`.
+        #[arg(long)]
+        logs: PathBuf,
+        #[arg(long)]
+        service: String,
+        /// Directories whose validation split gates every push (all of a directory without a
+        /// MANIFEST.csv).
+        #[arg(long, num_args = 1.., default_value = "data/ngsim")]
+        validate: Vec<PathBuf>,
+        /// Where the learner keeps what it has used, to resume after a restart.
+        #[arg(long, default_value = "planner-learner-follow.json")]
+        checkpoint: PathBuf,
+        /// Demonstrations to wait for before each round of training.
+        #[arg(long, default_value_t = 32)]
+        min_batch: usize,
+        #[arg(long, default_value_t = 500)]
+        poll_ms: u64,
+        /// Stop after this many rounds (0: until SIGINT/SIGTERM).
+        #[arg(long, default_value_t = 0)]
+        rounds: usize,
+        #[command(flatten)]
+        knobs: Knobs,
+    },
     /// Evaluate weights (the behaviour planner's plans) or a baseline on a split.
     Eval {
         #[arg(long, num_args = 1.., default_value = "data/ngsim")]
@@ -248,6 +275,25 @@ fn nearest(planner: &Planner, demos: &[Demonstration]) -> Summary {
     metrics::summarise("nearest candidate (reach)", &ms)
 }
 
+fn settings(knobs: &Knobs, objective: Objective, epochs: usize, pretrain: usize) -> learner::train::Settings {
+    let hinge = learner::maxmargin::Settings {
+        target: knobs.target,
+        top_k: knobs.top_k,
+        behaviour_offset: knobs.behaviour_offset,
+        overlap_offset: knobs.overlap_offset,
+    };
+    learner::train::Settings {
+        objective,
+        epochs,
+        pretrain_epochs: pretrain,
+        rate: knobs.rate,
+        batch: knobs.batch,
+        imitation_weight: knobs.imitation_weight,
+        hinge,
+        ..Default::default()
+    }
+}
+
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::Train { episodes, variant, objective, epochs, pretrain, limit, out, resume, path_only, knobs } => {
@@ -266,22 +312,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 ObjectiveArg::Bm => Objective::MaxMargin,
                 ObjectiveArg::Bmi => Objective::Joint,
             };
-            let hinge = learner::maxmargin::Settings {
-                target: knobs.target,
-                top_k: knobs.top_k,
-                behaviour_offset: knobs.behaviour_offset,
-                overlap_offset: knobs.overlap_offset,
-            };
-            let s = learner::train::Settings {
-                objective,
-                epochs,
-                pretrain_epochs: pretrain,
-                rate: knobs.rate,
-                batch: knobs.batch,
-                imitation_weight: knobs.imitation_weight,
-                hinge,
-                ..Default::default()
-            };
+            let s = settings(&knobs, objective, epochs, pretrain);
             let stages = if objective == Objective::Joint { Stages::Joint } else { Stages::Behaviour };
             let mut w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
             let mut first = 1;
@@ -322,6 +353,51 @@ fn run(cli: Cli) -> Result<(), String> {
                 return Err(e);
             }
             println!("weights v{} written to {} ({:.0} s)", w.version, out.display(), t0.elapsed().as_secs_f64());
+            Ok(())
+        }
+        Command::Follow { logs, service, validate, checkpoint, min_batch, poll_ms, rounds, knobs } => {
+            let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+            let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
+            tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(ansi).init();
+            let mut validation = Vec::new();
+            for d in &validate {
+                validation.extend(data::load_dir_only(
+                    d,
+                    Split::Validation,
+                    data::MIN_FUTURE_S,
+                    Some(Split::Validation),
+                )?);
+            }
+            if validation.is_empty() {
+                return Err("no validation demonstrations: the gate would have nothing to decide by".into());
+            }
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                signal_hook::flag::register(sig, stop.clone()).map_err(|e| format!("signal handler: {e}"))?;
+            }
+            let o = learner::follow::Options {
+                logs,
+                service,
+                checkpoint,
+                min_batch,
+                poll: std::time::Duration::from_millis(poll_ms),
+                rounds,
+                train: settings(&knobs, Objective::MaxMargin, 1, 0),
+            };
+            tracing::info!(
+                "following {} for `{}`; {} validation demonstrations",
+                o.logs.display(),
+                o.service,
+                validation.len()
+            );
+            let gates = learner::follow::run(&o, &validation, &stop)?;
+            let accepted = gates.iter().filter(|g| g.accepted).count();
+            tracing::info!(
+                "stopped after {} rounds: {accepted} pushed, {} refused",
+                gates.len(),
+                gates.len() - accepted
+            );
             Ok(())
         }
         Command::Report { episodes, weights_dir, split, markdown } => {

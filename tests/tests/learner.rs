@@ -1,0 +1,105 @@
+//! The product's two processes together: `planner-service` logging the drives that
+//! `planner-client replay` sends through it (shadow mode, train-split files), and
+//! `planner-learner follow` training on that log and pushing gated versions into the service.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use tests::{Scratch, Service, bin, unique};
+
+/// One round of `planner-learner follow` (it waits for demonstrations: killed after 10 min).
+fn follow(name: &str, dir: &Scratch, extra: &[&str]) -> (bool, String) {
+    let err = dir.0.join(format!("follow-{}.err", extra.len()));
+    let mut child = Command::new(bin("planner-learner"))
+        .args(["follow", "--service", name, "--min-batch", "8", "--rounds", "1"])
+        .arg("--logs")
+        .arg(dir.0.join("log"))
+        .arg("--checkpoint")
+        .arg(dir.0.join("follow.json"))
+        .arg("--validate")
+        .arg(scenarios::ngsim_dir())
+        .args(extra)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(600);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break Some(s);
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let text = std::fs::read_to_string(&err).unwrap_or_default();
+    (status.is_some_and(|s| s.success()), text)
+}
+
+fn replay(name: &str, file: &str) {
+    let out = Command::new(bin("planner-client"))
+        .args(["replay", "--service", name, "--budget-ms", "100", "--scenario"])
+        .arg(scenarios::ngsim_dir().join(file))
+        .output()
+        .unwrap();
+    // Misses are allowed (a slow machine); the log holds every request either way.
+    assert!(matches!(out.status.code(), Some(0 | 3)), "{out:?}");
+}
+
+fn version(name: &str) -> String {
+    let out = Command::new(bin("planner-client")).args(["weights", "--service", name]).output().unwrap();
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// A round on replayed human driving is pushed once the gate finds it no worse, and the service
+/// plans with it; a round whose steps are far too long (a wrecked candidate) is refused, and
+/// the service keeps the version it had; the second learner run resumes from the first's
+/// checkpoint (it does not train on the first file's drives again).
+#[test]
+fn follow_pushes_gated_versions_into_the_running_service() {
+    let name = unique("follow");
+    let dir = Scratch::new(&name);
+    let (state, log) = (dir.0.join("state"), dir.0.join("log"));
+    let _svc = Service::start(
+        &name,
+        &["--state-dir", state.to_str().unwrap(), "--log-dir", log.to_str().unwrap()],
+        &dir.0.join("stderr"),
+    );
+    assert!(version(&name).starts_with("version 0"), "{}", version(&name));
+    replay(&name, "USA_US101-3_1_T-1.xml.gz");
+    let (ok, first) = follow(&name, &dir, &[]);
+    assert!(ok, "{first}");
+    assert!(first.contains("gate: accepted"), "{first}");
+    assert!(first.contains("the service took v1"), "{first}");
+    assert!(version(&name).starts_with("version 1"), "{}", version(&name));
+    // The service plans with it.
+    let out = Command::new(bin("planner-client"))
+        .args(["plan", "--service", &name, "--scenario", "cut_in", "--json"])
+        .output()
+        .unwrap();
+    let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(plan["weights_version"], 1, "{plan}");
+
+    replay(&name, "USA_US101-6_1_T-1.xml.gz");
+    let (ok, text) = follow(&name, &dir, &["--rate", "40"]);
+    assert!(ok, "{text}");
+    assert!(text.contains("gate: refused"), "{text}");
+    assert!(version(&name).starts_with("version 1"), "{}", version(&name));
+    let ck: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.0.join("follow.json")).unwrap()).unwrap();
+    assert_eq!(ck["rounds"], 2, "{ck}");
+    assert_eq!(ck["pushed"], serde_json::json!([1]), "{ck}");
+    // Each demonstration once: the second round trained on the second file's drives alone.
+    let rounds: Vec<usize> = [first.as_str(), text.as_str()]
+        .iter()
+        .map(|t| {
+            let at = t.find(" demonstrations): ").unwrap();
+            t[..at].rsplit('(').next().unwrap().parse().unwrap()
+        })
+        .collect();
+    assert_eq!(ck["used"].as_array().unwrap().len(), rounds[0] + rounds[1], "{rounds:?}");
+}
