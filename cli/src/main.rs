@@ -23,6 +23,7 @@ macro_rules! say {
 }
 
 // After `say!`, which it uses.
+mod learn_demo;
 mod service_demo;
 
 #[derive(Parser)]
@@ -42,8 +43,9 @@ enum Command {
         /// Seed of a built-in family.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Which episode of a CommonRoad file (one per recorded vehicle): its index, or the
-        /// vehicle as the demo names it (`vehicle-476`).
+        /// Which episode of a CommonRoad file: its index, a vehicle (`vehicle-476`: from 1 s
+        /// into its recorded drive, as the demo names it `vehicle-476@10`), or a vehicle at
+        /// any recorded step (`vehicle-476@30`).
         #[arg(long, default_value = "0")]
         episode: String,
         /// The same as `--episode`, by vehicle id.
@@ -62,7 +64,9 @@ enum Command {
     },
     /// Start the planning service, plan every built-in scenario and a sample of NGSIM episodes
     /// through it (one row each, checked against the same plan made here), hot-swap the weights
-    /// halfway, print the latency summary, stop the service; pictures of each episode.
+    /// halfway, print the latency summary, learn weights from NGSIM drives with a short
+    /// schedule and push them into the service (the test split before and after), stop the
+    /// service; pictures of each episode.
     /// `--in-process`: plan here without the service, with the comfort of τ* and the refined
     /// trajectory side by side and a per-family summary.
     Demo {
@@ -91,6 +95,12 @@ enum Command {
         /// A JSON weight file (see `planner weights`); the hand-set weights otherwise.
         #[arg(long)]
         weights: Option<PathBuf>,
+        /// NGSIM training drives for the learning step (0: no learning step).
+        #[arg(long, default_value_t = 256)]
+        learn: usize,
+        /// Epochs of the learning step.
+        #[arg(long, default_value_t = 2)]
+        learn_epochs: usize,
     },
     /// Run the planning service (the same as `planner-service`, with its flags).
     Serve(service::Cli),
@@ -109,7 +119,19 @@ fn main() -> ExitCode {
             let which = vehicle.map_or(episode, |v| format!("vehicle-{v}"));
             load_weights(weights.as_deref()).and_then(|w| plan(&scenario, seed, &which, svg.as_deref(), &w, json))
         }
-        Command::Demo { in_process, budget_ms, out, seed, seeds, ngsim_files, per_file, no_pictures, weights } => {
+        Command::Demo {
+            in_process,
+            budget_ms,
+            out,
+            seed,
+            seeds,
+            ngsim_files,
+            per_file,
+            no_pictures,
+            weights,
+            learn,
+            learn_epochs,
+        } => {
             let sample = Sample { seeds: seed..seed + seeds.max(1), ngsim_files, per_file };
             let pictures = (!no_pictures).then_some(out.as_path());
             load_weights(weights.as_deref()).and_then(|w| {
@@ -126,6 +148,7 @@ fn main() -> ExitCode {
                         dir: &service_demo::dir(&out),
                         pictures,
                         budget: std::time::Duration::from_secs_f64(budget_ms / 1e3),
+                        learn: (learn > 0).then_some((learn, learn_epochs.max(1))),
                     })
                 }
             })

@@ -1,7 +1,9 @@
 //! `planner demo`: the planner as a service, end to end. Starts `planner serve` (the service,
 //! in a process of its own), plans every episode through the client library with a deadline,
 //! pushes new weights halfway, checks each plan against the same plan made in this process,
-//! prints one row per episode and a latency summary, then stops the service with SIGTERM.
+//! prints one row per episode and a latency summary, learns weights from NGSIM drives with a
+//! short schedule and pushes them into the service (before/after on the test split), then
+//! stops the service with SIGTERM.
 
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -25,6 +27,8 @@ pub struct Settings<'a> {
     /// Where to draw a picture of each episode (from the same plan made in this process).
     pub pictures: Option<&'a Path>,
     pub budget: Duration,
+    /// The learning step: (training drives, epochs), or none.
+    pub learn: Option<(usize, usize)>,
 }
 
 /// The service child, stopped with SIGTERM (and waited for) on drop.
@@ -261,6 +265,11 @@ pub fn run(s: &Settings) -> Result<(), String> {
             over.value_at_quantile(0.5) as f64,
             over.value_at_quantile(0.99) as f64
         );
+    }
+    if let Some((examples, epochs)) = s.learn {
+        let learned = crate::learn_demo::run(&client, &weights_client, &current, examples, epochs)?;
+        let serving = weights_client.current().map_err(|e| e.to_string())?.version;
+        say!("the service plans with v{serving} (the learned weights: v{})", learned.version);
     }
     drop(client);
     drop(weights_client);

@@ -36,7 +36,17 @@ impl Drop for Scratch {
 #[test]
 fn the_demo_plans_every_family_through_the_service_and_draws_each() {
     let out = Scratch::new("demo");
-    let o = planner(&["demo", "--ngsim-files", "1", "--out", out.0.to_str().unwrap()]);
+    let o = planner(&[
+        "demo",
+        "--ngsim-files",
+        "1",
+        "--learn",
+        "64",
+        "--learn-epochs",
+        "1",
+        "--out",
+        out.0.to_str().unwrap(),
+    ]);
     let (stdout, stderr) = text(&o);
     assert!(o.status.success(), "{stderr}\n{stdout}");
     for family in scenarios::synthetic::FAMILIES {
@@ -64,9 +74,21 @@ fn the_demo_plans_every_family_through_the_service_and_draws_each() {
     assert!(rows.iter().all(|r| r.trim_end().ends_with("yes")), "{stdout}");
     assert!(stdout.contains(&format!("{episodes} plans, 0 without a plan; {episodes} equal bit for bit")), "{stdout}");
     assert!(stdout.contains("service stopped with SIGTERM: exit status: 0"), "{stdout}");
+    // The learning step: weights learned from 64 drives pushed, a test drive planned with them
+    // by the service as in this process, the test split before and after.
+    assert!(stdout.contains("-- learned weights v2 pushed into the running service"), "{stdout}");
+    assert!(
+        stdout.lines().any(|l| l.starts_with("-- the service planned test drive")
+            && l.contains("with v2: ")
+            && (l.ends_with("the same plan as in this process") || l.ends_with("cut by the budget"))),
+        "{stdout}"
+    );
+    assert!(stdout.lines().any(|l| l.starts_with("before: the service's weights (v1)")), "{stdout}");
+    assert!(stdout.lines().any(|l| l.starts_with("after: learned")), "{stdout}");
+    assert!(stdout.contains("the service plans with v2"), "{stdout}");
     let log =
         service::log::LogReader::new(&out.0.join("service").join("log"), Default::default()).read_to_end().unwrap();
-    assert_eq!(log.len(), episodes);
+    assert_eq!(log.len(), episodes + 1, "every request logged, the learning step's too");
 }
 
 #[test]
@@ -101,9 +123,11 @@ fn an_episode_is_found_by_index_or_by_vehicle() {
     let file = ngsim("USA_US101-20_1_T-1.xml.gz");
     let by_index = text(&planner(&["plan", "--scenario", &file, "--episode", "16"])).0;
     let name = by_index.lines().next().unwrap().split_whitespace().last().unwrap().to_string();
-    let vehicle = name.rsplit('/').next().unwrap();
+    // The demo's name (`vehicle-ID@10`), the vehicle alone (`vehicle-ID`), its id.
+    let full = name.rsplit('/').next().unwrap();
+    let vehicle = full.split('@').next().unwrap();
     let id = vehicle.strip_prefix("vehicle-").unwrap();
-    for args in [["--episode", vehicle], ["--vehicle", id]] {
+    for args in [["--episode", full], ["--episode", vehicle], ["--vehicle", id]] {
         let o = planner(&["plan", "--scenario", &file, args[0], args[1]]);
         assert!(o.status.success());
         assert_eq!(text(&o).0.lines().next(), by_index.lines().next(), "{args:?}");

@@ -36,6 +36,20 @@ fn main() -> Result<(), String> {
             (h.x - p.x).hypot(h.y - p.y)
         );
     }
+    let ego = ep.snapshot.ego;
+    for o in ep.snapshot.obstacles.as_slice() {
+        let Some(m) = o.modes.as_slice().first() else { continue };
+        let (Some(p0), Some(p3)) = (m.state_at(0), m.state_at(30)) else { continue };
+        let (dx, dy) = (p0.x - ego.x, p0.y - ego.y);
+        let (s, c) = ego.theta.sin_cos();
+        let (ahead, left) = (dx * c + dy * s, -dx * s + dy * c);
+        if ahead.abs() < 40.0 && left.abs() < 6.0 {
+            println!(
+                "  obstacle {} ahead {ahead:6.1} left {left:5.1} v {:5.2} → {:5.2} (len {:.1})",
+                o.id, p0.v, p3.v, o.length
+            );
+        }
+    }
     let ws = w.weighted_sub_costs(plan.id.behaviour.index(), &plan.tensor);
     let prepared = planner.prepare_with(&ep.snapshot, planner::ObstacleScope::All).map_err(|e| e.to_string())?;
     if let (Some(hb), Ok((ht, _))) = (
@@ -44,10 +58,25 @@ fn main() -> Result<(), String> {
             .cost_states(ep.human_behaviour.unwrap_or(ipc_types::Behaviour::KeepLane), &human[..human.len().min(51)]),
     ) {
         let hw = w.weighted_sub_costs(hb.index(), &ht);
-        println!("total plan {:.1} human {:.1}", ws.iter().sum::<f64>(), hw.iter().sum::<f64>());
+        let demo = learner::data::Demonstration {
+            episode: ep.clone(),
+            split: learner::data::Split::Test,
+            vehicle: 0,
+            step: 0,
+        };
+        let c = learner::maxmargin::cost_prepared(&prepared, &demo, &Default::default()).map_err(|e| e.to_string())?;
+        let (nb, nt, nd) = &c.candidates[c.nearest];
+        let nw = w.weighted_sub_costs(nb.index(), nt);
+        println!(
+            "total plan {:.1} human {:.1} nearest ({nb:?}, Δ {nd:.2}) {:.1}",
+            ws.iter().sum::<f64>(),
+            hw.iter().sum::<f64>(),
+            nw.iter().sum::<f64>()
+        );
         for k in ipc_types::SubCost::ALL {
-            if (ws[k.index()] - hw[k.index()]).abs() > 0.5 {
-                println!("  {:24} plan {:10.2} human {:10.2}", k.name(), ws[k.index()], hw[k.index()]);
+            let i = k.index();
+            if (ws[i] - hw[i]).abs() > 0.5 || (nw[i] - hw[i]).abs() > 0.5 {
+                println!("  {:24} plan {:10.2} human {:10.2} nearest {:10.2}", k.name(), ws[i], hw[i], nw[i]);
             }
         }
     }

@@ -95,3 +95,29 @@ fn a_recording_gives_each_vehicle_at_every_step() {
     let (_, steps) = rec.vehicles().into_iter().find(|v| v.0 == id).unwrap();
     assert!(rec.episode(id, steps).is_none(), "no step past the recording");
 }
+
+/// Smoothing moves the recorded positions by centimetres to decimetres (the video tracker's
+/// noise), never by metres, and gives the humans the curvature the recordings lack.
+#[test]
+fn smoothing_changes_positions_little_and_estimates_curvature() {
+    let (mut all, mut curved, mut states) = (Vec::new(), 0usize, 0usize);
+    for f in scenarios::ngsim_files() {
+        let rec = commonroad::Recording::load(&f).unwrap();
+        all.extend(rec.smoothing_residuals());
+        for ep in commonroad::load(&f).unwrap() {
+            for s in ep.human.as_deref().unwrap_or(&[]) {
+                states += 1;
+                curved += usize::from(s.kappa.abs() > 1e-4);
+            }
+        }
+    }
+    let r = commonroad::Residuals::of(all);
+    eprintln!(
+        "smoothing residuals over {} states: rms {:.3} m, p99 {:.3} m, max {:.3} m; {curved} of {states} human states with |κ| > 1e-4",
+        r.states, r.rms, r.p99, r.max
+    );
+    assert!(r.states > 40_000, "{r:?}");
+    assert!(r.rms > 0.005 && r.rms < 0.3, "{r:?}");
+    assert!(r.max < 3.0, "{r:?}");
+    assert!(curved * 2 > states, "{curved} of {states} states curved");
+}

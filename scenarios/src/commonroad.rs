@@ -157,6 +157,8 @@ struct Track {
     width: f64,
     t0: i64,
     states: Vec<Recorded>,
+    /// Distances between the smoothed and the recorded positions, m.
+    residuals: Vec<f64>,
 }
 
 impl Track {
@@ -182,7 +184,34 @@ pub struct Recording {
     tracks: Vec<Track>,
 }
 
+/// How far smoothing moved the recorded positions ([`Recording::smoothing_residuals`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Residuals {
+    pub states: usize,
+    /// Root mean square distance, m.
+    pub rms: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Residuals {
+    /// Of a set of distances.
+    pub fn of(mut d: Vec<f64>) -> Self {
+        d.sort_by(f64::total_cmp);
+        let n = d.len();
+        let rms = (d.iter().map(|x| x * x).sum::<f64>() / n.max(1) as f64).sqrt();
+        let p99 = d.get((n * 99 / 100).min(n.saturating_sub(1))).copied().unwrap_or(0.0);
+        Residuals { states: n, rms, p99, max: d.last().copied().unwrap_or(0.0) }
+    }
+}
+
 impl Recording {
+    /// The distance between each smoothed position and the recorded one, every state of every
+    /// track: what smoothing changed (for the docs and the tests).
+    pub fn smoothing_residuals(&self) -> Vec<f64> {
+        self.tracks.iter().flat_map(|t| t.residuals.iter().copied()).collect()
+    }
+
     /// Reads a `.xml` or `.xml.gz` file.
     pub fn load(path: &Path) -> Result<Self, ImportError> {
         let (text, stem) = read(path)?;
@@ -287,7 +316,16 @@ fn track(o: &XObstacle) -> Option<Track> {
     }
     let column = |k: usize| raw.iter().map(|r| r[k]).collect::<Vec<f64>>();
     let states = smooth::smooth(&column(0), &column(1), &column(2), STEP);
-    Some(Track { id: u32::try_from(o.id).unwrap_or(0), class, length: rect.length, width: rect.width, t0, states })
+    let residuals = states.iter().zip(&raw).map(|(s, r)| (s.x - r[0]).hypot(s.y - r[1])).collect();
+    Some(Track {
+        id: u32::try_from(o.id).unwrap_or(0),
+        class,
+        length: rect.length,
+        width: rect.width,
+        t0,
+        states,
+        residuals,
+    })
 }
 
 fn build_chains(lanelets: &[XLanelet]) -> Vec<Chain> {

@@ -40,14 +40,20 @@ pub fn find(scenario: &str, seed: u64, episode: &str) -> Result<Episode, String>
             synthetic::FAMILIES.join(", ")
         ));
     }
+    if let Some(rest) = episode.strip_prefix("vehicle-") {
+        // `vehicle-ID` (at the step `load` takes it, `commonroad::START`) or `vehicle-ID@STEP`.
+        let (id, step) = rest.split_once('@').map_or((rest, None), |(i, s)| (i, Some(s)));
+        let bad = || format!("--episode {episode}: `vehicle-ID` or `vehicle-ID@STEP`");
+        let id: u32 = id.parse().map_err(|_| bad())?;
+        let step = match step {
+            Some(s) => s.parse::<usize>().map_err(|_| bad())?,
+            None => commonroad::START,
+        };
+        let rec = commonroad::Recording::load(path).map_err(|e| e.to_string())?;
+        return rec.episode(id, step).ok_or_else(|| format!("{scenario} has no episode for {episode}"));
+    }
     let eps = commonroad::load(path).map_err(|e| e.to_string())?;
     let n = eps.len();
-    if episode.starts_with("vehicle-") {
-        return eps
-            .into_iter()
-            .find(|ep| ep.name.rsplit('/').next() == Some(episode))
-            .ok_or_else(|| format!("{scenario} has no episode for {episode}"));
-    }
     match episode.parse::<usize>() {
         Ok(i) => {
             eps.into_iter().nth(i).ok_or_else(|| format!("{scenario} has {n} episodes; --episode {i} is out of range"))

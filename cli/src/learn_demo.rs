@@ -1,0 +1,90 @@
+//! The demo's learning step: a short max-margin schedule on NGSIM training drives, the new
+//! weights pushed into the running service, and the test split before and after.
+
+use client::{PlannerClient, WeightsClient};
+use learner::data::{self, Demonstration, Split};
+use learner::metrics::Summary;
+use learner::train::{self, Objective, Stages};
+use planner::{Planner, PlannerConfig, Weights};
+
+fn row(s: &Summary) {
+    say!(
+        "{:<40} {:>5} {:>6.2} {:>6.2} {:>6.2} {:>9.1} {:>9.1}",
+        s.method,
+        s.episodes,
+        s.l2_1s,
+        s.l2_2s,
+        s.l2_3s,
+        s.overlap_3s,
+        s.behaviour_differs
+    );
+}
+
+/// Trains `w` (30 weights, B+M) from `current` on `examples` training demonstrations for
+/// `epochs`, pushes the result, and plans one test episode through the service with it.
+/// Returns the new weights.
+pub fn run(
+    client: &PlannerClient,
+    weights_client: &WeightsClient,
+    current: &Weights,
+    examples: usize,
+    epochs: usize,
+) -> Result<Weights, String> {
+    let dir = scenarios::ngsim_dir();
+    let mut train_set: Vec<Demonstration> =
+        data::load_dir_only(&dir, Split::Train, data::HORIZON_S, Some(Split::Train))?;
+    // Spread over the files, not the first file's vehicles alone.
+    let every = (train_set.len() / examples.max(1)).max(1);
+    train_set = train_set.into_iter().step_by(every).take(examples).collect();
+    let test: Vec<Demonstration> = data::load_dir_only(&dir, Split::Test, data::MIN_FUTURE_S, Some(Split::Test))?;
+    let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
+    say!("");
+    say!(
+        "learning: max-margin on {} NGSIM training drives for {epochs} epochs (planner-learner train does the full schedule)",
+        train_set.len()
+    );
+    // Larger and more frequent steps than the full schedule's: a few dozen steps must show.
+    let s = train::Settings { objective: Objective::MaxMargin, epochs, rate: 0.15, batch: 16, ..Default::default() };
+    let start = current.expand_to(planner::WeightLayout::Global).map_err(|e| e.to_string())?;
+    let t0 = std::time::Instant::now();
+    let mut learned = train::train(&planner, &train_set, &[], &start, 1, &s, |e, _| {
+        say!("  epoch {}: hinge {:.1} ({:.0} examples/s)", e.epoch, e.loss, e.examples_per_s);
+    });
+    learned.version = current.version + 1;
+    say!("  trained in {:.1} s", t0.elapsed().as_secs_f64());
+    let v = weights_client.push(&learned).map_err(|e| format!("pushing the learned weights: {e}"))?;
+    say!("-- learned weights v{v} pushed into the running service");
+    // One test drive through the service with them, checked against this process.
+    if let Some(d) = test.first() {
+        let a = client
+            .plan_snapshot(&d.episode.snapshot, std::time::Duration::from_millis(200))
+            .map_err(|e| e.to_string())?;
+        let here = Planner::new(PlannerConfig::default())
+            .map_err(|e| e.to_string())?
+            .plan_joint(&d.episode.snapshot, &learned, &planner::RefineConfig::default())
+            .map_err(|e| e.to_string())?
+            .to_wire(a.plan().sequence);
+        let same = here.trajectory.as_slice() == a.plan().trajectory.as_slice();
+        say!(
+            "-- the service planned test drive {} with v{}: {}",
+            d.episode.name,
+            a.plan().weights_version,
+            if a.plan().cut != 0 {
+                "cut by the budget"
+            } else if same {
+                "the same plan as in this process"
+            } else {
+                "DIFFERENT from this process"
+            }
+        );
+    }
+    say!("");
+    say!("test split (overlap group G6, {} drives), behaviour planner over a 5 s horizon:", test.len());
+    say!("{:<40} {:>5} {:>6} {:>6} {:>6} {:>9} {:>9}", "method", "n", "L2@1s", "L2@2s", "L2@3s", "overlap%", "behav≠%");
+    let name = format!("before: the service's weights (v{})", current.version);
+    let (before, _) = train::evaluate(&planner, &test, &start, Stages::Behaviour, &name);
+    let (after, _) = train::evaluate(&planner, &test, &learned, Stages::Behaviour, "after: learned (short schedule)");
+    row(&before);
+    row(&after);
+    Ok(learned)
+}

@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Trains every variant and objective the tables need (resumable with --resume).
+cd /work/main
+t() { echo "=== $* $(date -u +%H:%M:%S)"; /usr/bin/time -f "%e s wall, %M KiB max RSS" ./target/release/planner-learner train --epochs 6 --pretrain 3 --resume "$@"; }
+t --variant w --objective bm --out learner/weights/ngsim-w-bm.json
+t --variant w --objective bmi --out learner/weights/ngsim-w-bmi.json
+t --variant w --objective bm --path-only --out learner/weights/ngsim-pt-bm.json
+t --variant wb --objective bm --out learner/weights/ngsim-wb-bm.json
+t --variant wbt --objective bm --out learner/weights/ngsim-wbt-bm.json
+t --variant wb --objective bmi --out learner/weights/ngsim-wb-bmi.json
+t --variant wbt --objective bmi --out learner/weights/ngsim-wbt-bmi.json
+echo "=== done $(date -u +%H:%M:%S)"
