@@ -47,7 +47,7 @@ pub fn run(
     let s = train::Settings { objective: Objective::MaxMargin, epochs, rate: 0.15, batch: 16, ..Default::default() };
     let start = current.expand_to(planner::WeightLayout::Global).map_err(|e| e.to_string())?;
     let t0 = std::time::Instant::now();
-    let mut learned = train::train(&planner, &train_set, &[], &start, 1, &s, |e, _| {
+    let mut learned = train::train(&planner, &train_set, &[], &start, None, &s, |e, _, _| {
         say!("  epoch {}: hinge {:.1} ({:.0} examples/s)", e.epoch, e.loss, e.examples_per_s);
     });
     learned.version = current.version + 1;

@@ -9,7 +9,7 @@ use std::path::Path;
 use planner::Weights;
 use serde_json::{Value, json};
 
-use crate::train::{Epoch, Objective, Settings};
+use crate::train::{Epoch, Objective, Resume, Settings};
 
 /// Why a file is not a usable checkpoint.
 #[derive(Debug, thiserror::Error)]
@@ -27,7 +27,7 @@ pub enum CheckpointError {
 /// A checkpoint read back.
 pub struct Checkpoint {
     pub weights: Weights,
-    pub epoch: usize,
+    pub resume: Resume,
     pub objective: Objective,
 }
 
@@ -35,8 +35,8 @@ fn checksum(weights_json: &str) -> String {
     format!("{:08x}", crc32fast::hash(weights_json.as_bytes()))
 }
 
-/// The file for `w` after epoch `e`.
-pub fn to_json(w: &Weights, s: &Settings, e: &Epoch, sources: &[String], train_examples: usize) -> String {
+/// The file for `w` after epoch `e` (with the optimiser's state `r`, to resume from).
+pub fn to_json(w: &Weights, s: &Settings, e: &Epoch, r: &Resume, sources: &[String], train_examples: usize) -> String {
     let base = w.to_json();
     let mut doc: Value = serde_json::from_str(&base).unwrap_or(Value::Null);
     if let Value::Object(m) = &mut doc {
@@ -49,6 +49,7 @@ pub fn to_json(w: &Weights, s: &Settings, e: &Epoch, sources: &[String], train_e
                 "settings": s,
                 "epoch": e.epoch,
                 "validation": e.validation,
+                "optimiser_rms": r.rms,
             }),
         );
         m.insert("checksum".into(), Value::from(checksum(&base)));
@@ -66,7 +67,8 @@ pub fn checkpoint(text: &str) -> Result<Checkpoint, CheckpointError> {
     }
     let epoch = learned.get("epoch").and_then(Value::as_u64).ok_or(CheckpointError::NotLearned)? as usize;
     let s: Settings = serde_json::from_value(learned.get("settings").cloned().unwrap_or(Value::Null))?;
-    Ok(Checkpoint { weights, epoch, objective: s.objective })
+    let rms: Vec<f64> = serde_json::from_value(learned.get("optimiser_rms").cloned().unwrap_or(Value::Null))?;
+    Ok(Checkpoint { weights, resume: Resume { epoch, rms }, objective: s.objective })
 }
 
 /// Writes `text` to `path` so that a reader sees the old file or the new one, never half.

@@ -315,21 +315,22 @@ fn run(cli: Cli) -> Result<(), String> {
             let s = settings(&knobs, objective, epochs, pretrain);
             let stages = if objective == Objective::Joint { Stages::Joint } else { Stages::Behaviour };
             let mut w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
-            let mut first = 1;
+            let mut from = None;
             if resume && let Ok(text) = std::fs::read_to_string(&out) {
                 let c = learner::file::checkpoint(&text).map_err(|e| format!("{}: {e}", out.display()))?;
                 if c.weights.layout() != variant.layout() || c.objective != objective {
                     return Err(format!("{}: a checkpoint of another run", out.display()));
                 }
-                println!("resuming after epoch {} from {}", c.epoch, out.display());
-                (w0, first) = (c.weights, c.epoch + 1);
+                println!("resuming after epoch {} from {}", c.resume.epoch, out.display());
+                w0 = c.weights;
+                from = Some(c.resume);
             }
             let (before, _) = learner::train::evaluate(&planner, &validation, &w0, stages, "start");
             print(&before);
             let sources: Vec<String> = episodes.iter().map(|p| p.display().to_string()).collect();
             let mut failed = None;
             let t0 = std::time::Instant::now();
-            let w = learner::train::train(&planner, &train, &validation, &w0, first, &s, |e, w| {
+            let w = learner::train::train(&planner, &train, &validation, &w0, from.as_ref(), &s, |e, w, r| {
                 println!(
                     "epoch {:>3}: hinge {:.3}, imitation {:.4} m² ({} used, {} skipped) in {:.1} s ({:.1} examples/s); validation L2 {:.2} / {:.2} / {:.2} m, overlap at 3 s {:.1} %",
                     e.epoch,
@@ -344,7 +345,7 @@ fn run(cli: Cli) -> Result<(), String> {
                     e.validation.l2_3s,
                     e.validation.overlap_3s
                 );
-                let text = learner::file::to_json(w, &s, e, &sources, train.len());
+                let text = learner::file::to_json(w, &s, e, r, &sources, train.len());
                 if let Err(err) = learner::file::write_atomic(&out, &text) {
                     failed = Some(format!("{}: {err}", out.display()));
                 }

@@ -140,28 +140,41 @@ fn shuffled(n: usize, seed: u64) -> Vec<usize> {
     v
 }
 
-/// Trains from `w0` for epochs `first..=s.epochs` (`first` > 1 resumes a checkpoint made after
-/// epoch `first − 1`: the shuffles are per epoch, so a resumed run is the uninterrupted one
-/// except for the optimiser's running RMS, which starts afresh); `on_epoch` sees each epoch's
-/// figures and weights (to checkpoint or push).
+/// Where an interrupted run stopped: the epoch its weights were written after and the
+/// optimiser's running RMS then.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Resume {
+    pub epoch: usize,
+    pub rms: Vec<f64>,
+}
+
+/// Trains from `w0` for `s.epochs` epochs, or, from a checkpoint (`w0` written after
+/// `resume.epoch`), for the epochs after it: the shuffles are per epoch and the optimiser's
+/// state is restored, so a resumed run ends with the uninterrupted run's weights, bit for bit.
+/// `on_epoch` sees each epoch's figures, weights and optimiser state (to checkpoint or push).
 pub fn train(
     planner: &Planner,
     train: &[Demonstration],
     validation: &[Demonstration],
     w0: &Weights,
-    first: usize,
+    resume: Option<&Resume>,
     s: &Settings,
-    mut on_epoch: impl FnMut(&Epoch, &Weights),
+    mut on_epoch: impl FnMut(&Epoch, &Weights, &Resume),
 ) -> Weights {
     let mut w = w0.clone();
     let layout = w.layout();
     let mut params = w.parameters().to_vec();
-    // A zero weight would stay zero under multiplicative steps.
-    for p in &mut params {
-        *p = p.max(1e-3);
-    }
-    let mut rms = vec![0.0; params.len()];
-    for epoch in first.max(1)..=s.epochs {
+    let (first, mut rms) = match resume {
+        Some(r) if r.rms.len() == params.len() => (r.epoch + 1, r.rms.clone()),
+        _ => {
+            // A zero weight would stay zero under multiplicative steps.
+            for p in &mut params {
+                *p = p.max(1e-3);
+            }
+            (1, vec![0.0; params.len()])
+        }
+    };
+    for epoch in first..=s.epochs {
         let t0 = Instant::now();
         let order = shuffled(train.len(), s.seed.wrapping_add(epoch as u64));
         let joint = s.objective == Objective::Joint && epoch > s.pretrain_epochs;
@@ -225,7 +238,7 @@ pub fn train(
             }
         }
         if let Ok(mut next) = Weights::from_parameters(layout, &params) {
-            next.version = w0.version + epoch as u64;
+            next.version = w0.version + (epoch + 1 - first) as u64;
             w = next;
         }
         let seconds = t0.elapsed().as_secs_f64();
@@ -241,7 +254,7 @@ pub fn train(
             examples_per_s: (used + skipped) as f64 / seconds,
             validation,
         };
-        on_epoch(&e, &w);
+        on_epoch(&e, &w, &Resume { epoch, rms: rms.clone() });
     }
     w
 }

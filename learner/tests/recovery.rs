@@ -60,7 +60,7 @@ fn learning_recovers_hidden_weights_from_the_planners_own_demonstrations() {
     let (exact, _) = train::evaluate(&planner, &held_out, &w_star, Stages::Behaviour, "hidden");
     assert!(exact.l2_3s < 1e-9, "the hidden weights reproduce their own demonstrations: {}", exact.l2_3s);
     let s = Settings { objective: Objective::MaxMargin, epochs: 8, batch: 8, rate: 0.1, ..Settings::default() };
-    let w = train::train(&planner, &train_set, &held_out, &w0, 1, &s, |e, _| {
+    let w = train::train(&planner, &train_set, &held_out, &w0, None, &s, |e, _, _| {
         eprintln!("epoch {}: hinge {:.3}, held-out L2 at 3 s {:.3} m", e.epoch, e.loss, e.validation.l2_3s);
     });
     let (after, _) = train::evaluate(&planner, &held_out, &w, Stages::Behaviour, "learned");
@@ -75,4 +75,30 @@ fn learning_recovers_hidden_weights_from_the_planners_own_demonstrations() {
     assert!(before.l2_3s > 0.5, "the hidden weights must plan differently: {:.3} m", before.l2_3s);
     assert!(after.l2_3s <= 0.5 * before.l2_3s, "L2 {:.3} → {:.3} m", before.l2_3s, after.l2_3s);
     assert!(c1 > c0 + 0.1, "cosine to w* {c0:.3} → {c1:.3}");
+}
+
+/// An interrupted run resumed from its checkpoint file ends with the uninterrupted run's
+/// weights, bit for bit (the file carries the optimiser's state; its checksum is checked).
+#[test]
+fn a_resumed_run_ends_where_the_uninterrupted_one_does() {
+    let planner = Planner::new(learner::planner_config()).unwrap();
+    let demos = demonstrations(&planner, &hidden(), 0..2);
+    let s = Settings { objective: Objective::MaxMargin, epochs: 3, batch: 8, rate: 0.1, ..Settings::default() };
+    let w0 = Weights::hand_set();
+    let whole = train::train(&planner, &demos, &[], &w0, None, &s, |_, _, _| {});
+    let mut file = None;
+    let two = Settings { epochs: 2, ..s.clone() };
+    train::train(&planner, &demos, &[], &w0, None, &two, |e, w, r| {
+        file = Some(learner::file::to_json(w, &two, e, r, &["synthetic".into()], demos.len()));
+    });
+    let text = file.unwrap();
+    let c = learner::file::checkpoint(&text).unwrap();
+    assert_eq!(c.resume.epoch, 2);
+    let resumed = train::train(&planner, &demos, &[], &c.weights, Some(&c.resume), &s, |_, _, _| {});
+    assert_eq!(resumed.parameters(), whole.parameters());
+    assert_eq!(resumed.version, whole.version);
+    assert_ne!(whole.parameters(), w0.parameters());
+    // A changed number is caught by the checksum.
+    let tampered = text.replacen("\"progress\": ", "\"progress\": 1", 1);
+    assert!(matches!(learner::file::checkpoint(&tampered), Err(learner::file::CheckpointError::Checksum)));
 }

@@ -146,6 +146,29 @@ mod tests {
         assert!(w.to_json().contains("\"overlap_vehicle\": 10000.0"));
     }
 
+    /// Learned weights have all 53 bits of their mantissas: a file must give back the very
+    /// same numbers (serde_json's `float_roundtrip`; without it some come back one ulp off and
+    /// plans made from a saved file differ from those made before saving).
+    #[test]
+    fn arbitrary_weights_round_trip_bit_for_bit() {
+        let mut x = 0x9e37_79b9_7f4a_7c15_u64;
+        let layout = WeightLayout::PerBehaviourTime;
+        let p: Vec<f64> = (0..layout.parameter_count())
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                // Positive values over twelve orders of magnitude, every mantissa bit used.
+                let m = (x >> 11) as f64 / (1u64 << 53) as f64;
+                (m * 27.6 - 13.8).exp()
+            })
+            .collect();
+        let w = Weights::from_parameters(layout, &p).unwrap();
+        let back = Weights::from_json(&w.to_json()).unwrap();
+        let bits = |w: &Weights| w.parameters().iter().map(|v| v.to_bits()).collect::<Vec<u64>>();
+        assert_eq!(bits(&back), bits(&w));
+    }
+
     #[test]
     fn bad_files_are_typed_errors() {
         let good = Weights::hand_set().to_json();
