@@ -47,9 +47,17 @@ pub fn run(
     let s = train::Settings { objective: Objective::MaxMargin, epochs, rate: 0.15, batch: 16, ..Default::default() };
     let start = current.expand_to(planner::WeightLayout::Global).map_err(|e| e.to_string())?;
     let t0 = std::time::Instant::now();
-    let mut learned = train::train(&planner, &train_set, &[], &start, None, &s, |e, _, _| {
-        say!("  epoch {}: hinge {:.1} ({:.0} examples/s)", e.epoch, e.loss, e.examples_per_s);
-    });
+    let mut learned = train::train(
+        &planner,
+        &train_set,
+        &[],
+        &start,
+        None,
+        &s,
+        train::each_epoch(|e, _, _| {
+            say!("  epoch {}: hinge {:.1} ({:.0} examples/s)", e.epoch, e.loss, e.examples_per_s);
+        }),
+    );
     learned.version = current.version + 1;
     say!("  trained in {:.1} s", t0.elapsed().as_secs_f64());
     let v = weights_client.push(&learned).map_err(|e| format!("pushing the learned weights: {e}"))?;

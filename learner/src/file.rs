@@ -29,14 +29,24 @@ pub struct Checkpoint {
     pub weights: Weights,
     pub resume: Resume,
     pub objective: Objective,
+    /// Every epoch's figures so far (for the training curve).
+    pub history: Vec<Epoch>,
 }
 
 fn checksum(weights_json: &str) -> String {
     format!("{:08x}", crc32fast::hash(weights_json.as_bytes()))
 }
 
-/// The file for `w` after epoch `e` (with the optimiser's state `r`, to resume from).
-pub fn to_json(w: &Weights, s: &Settings, e: &Epoch, r: &Resume, sources: &[String], train_examples: usize) -> String {
+/// The file for `w` after the last epoch of `history` (with the optimiser's state `r`, to
+/// resume from).
+pub fn to_json(
+    w: &Weights,
+    s: &Settings,
+    history: &[Epoch],
+    r: &Resume,
+    sources: &[String],
+    train_examples: usize,
+) -> String {
     let base = w.to_json();
     let mut doc: Value = serde_json::from_str(&base).unwrap_or(Value::Null);
     if let Value::Object(m) = &mut doc {
@@ -47,8 +57,9 @@ pub fn to_json(w: &Weights, s: &Settings, e: &Epoch, r: &Resume, sources: &[Stri
                 "data": sources,
                 "train_examples": train_examples,
                 "settings": s,
-                "epoch": e.epoch,
-                "validation": e.validation,
+                "epoch": r.epoch,
+                "validation": history.last().map(|e| &e.validation),
+                "history": history,
                 "optimiser_rms": r.rms,
             }),
         );
@@ -68,7 +79,8 @@ pub fn checkpoint(text: &str) -> Result<Checkpoint, CheckpointError> {
     let epoch = learned.get("epoch").and_then(Value::as_u64).ok_or(CheckpointError::NotLearned)? as usize;
     let s: Settings = serde_json::from_value(learned.get("settings").cloned().unwrap_or(Value::Null))?;
     let rms: Vec<f64> = serde_json::from_value(learned.get("optimiser_rms").cloned().unwrap_or(Value::Null))?;
-    Ok(Checkpoint { weights, resume: Resume { epoch, rms }, objective: s.objective })
+    let history: Vec<Epoch> = serde_json::from_value(learned.get("history").cloned().unwrap_or(Value::Null))?;
+    Ok(Checkpoint { weights, resume: Resume { epoch, rms }, objective: s.objective, history })
 }
 
 /// Writes `text` to `path` so that a reader sees the old file or the new one, never half.

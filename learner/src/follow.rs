@@ -139,7 +139,7 @@ pub fn run(o: &Options, validation: &[Demonstration], stop: &Arc<AtomicBool>) ->
         };
         let batch = std::mem::take(&mut pending);
         let s = Settings { epochs: 1, ..o.train.clone() };
-        let candidate = train::train(&planner, &batch, &[], &current, None, &s, |_, _, _| {});
+        let candidate = train::train(&planner, &batch, &[], &current, None, &s, train::Quiet);
         let g = gate(&planner, validation, &current, &candidate);
         let names: Vec<String> = batch.iter().map(|d| d.episode.name.clone()).collect();
         if g.accepted {

@@ -8,6 +8,7 @@
 //! weights, evaluated with the paper's metrics ([`metrics`]).
 
 pub mod baselines;
+pub mod curve;
 pub mod data;
 pub mod file;
 pub mod follow;

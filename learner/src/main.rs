@@ -28,6 +28,14 @@ enum Variant {
 }
 
 impl Variant {
+    fn name(self) -> &'static str {
+        match self {
+            Variant::W => "w",
+            Variant::Wb => "w_b",
+            Variant::Wbt => "w_b^t",
+        }
+    }
+
     fn layout(self) -> WeightLayout {
         match self {
             Variant::W => WeightLayout::Global,
@@ -99,6 +107,10 @@ enum Command {
         /// Epochs of max-margin alone before joint training (bmi).
         #[arg(long, default_value_t = 3)]
         pretrain: usize,
+        /// Where the validation split comes from (default: the `--episodes` directories). A
+        /// service log is all training data, so training on one needs this.
+        #[arg(long, num_args = 1..)]
+        validate: Vec<PathBuf>,
         /// Use at most this many training demonstrations (0: all).
         #[arg(long, default_value_t = 0)]
         limit: usize,
@@ -109,6 +121,10 @@ enum Command {
         /// Continue from `--out` if it is a checkpoint of this run (same variant and objective).
         #[arg(long)]
         resume: bool,
+        /// After each epoch, push the weights into this running service (each a version newer
+        /// than the service's when training started); prints the version it accepted.
+        #[arg(long)]
+        push: Option<String>,
         /// The PT baseline: the planner restricted to its lane's path (no lane changes), the
         /// human's trajectory costed along it.
         #[arg(long)]
@@ -218,6 +234,67 @@ fn print(s: &Summary) {
     );
 }
 
+/// The training command's observer: progress bar, per-epoch line, checkpoint, curve, push.
+struct Progress<'a> {
+    bar: indicatif::ProgressBar,
+    history: Vec<learner::train::Epoch>,
+    settings: &'a learner::train::Settings,
+    sources: &'a [String],
+    train_examples: usize,
+    out: &'a std::path::Path,
+    curve: PathBuf,
+    title: String,
+    push: Option<&'a (client::WeightsClient, u64)>,
+    failed: Option<String>,
+}
+
+impl learner::train::Observer for &mut Progress<'_> {
+    fn batch(&mut self, epoch: usize, done: usize, total: usize, hinge: f64) {
+        if done <= self.settings.batch {
+            self.bar.reset();
+            self.bar.set_length(total as u64);
+            self.bar.set_prefix(epoch.to_string());
+        }
+        self.bar.set_position(done as u64);
+        self.bar.set_message(format!("{hinge:.3}"));
+    }
+
+    fn epoch(&mut self, e: &learner::train::Epoch, w: &Weights, r: &learner::train::Resume) {
+        self.bar.suspend(|| {
+            println!(
+                "epoch {:>3}: hinge {:.3}, imitation {:.4} m² ({} used, {} skipped) in {:.1} s ({:.1} examples/s); validation L2 {:.2} / {:.2} / {:.2} m, overlap at 3 s {:.1} %",
+                e.epoch,
+                e.loss,
+                e.imitation_loss,
+                e.used,
+                e.skipped,
+                e.seconds,
+                e.examples_per_s,
+                e.validation.l2_1s,
+                e.validation.l2_2s,
+                e.validation.l2_3s,
+                e.validation.overlap_3s
+            )
+        });
+        self.history.push(e.clone());
+        let text = learner::file::to_json(w, self.settings, &self.history, r, self.sources, self.train_examples);
+        if let Err(err) = learner::file::write_atomic(self.out, &text) {
+            self.failed = Some(format!("{}: {err}", self.out.display()));
+        }
+        if let Err(err) = learner::curve::write(&self.curve, &self.title, &self.history) {
+            self.bar.suspend(|| eprintln!("training curve: {err}"));
+        }
+        if let Some((c, base)) = self.push {
+            let mut pushed = w.clone();
+            pushed.version = base + e.epoch as u64;
+            match c.push(&pushed) {
+                Ok(v) => self.bar.suspend(|| println!("  pushed: the service accepted v{v}")),
+                Err(err) => self.bar.suspend(|| println!("  pushed: refused ({err})")),
+            }
+        }
+    }
+}
+
 /// A demonstration for training the PT baseline: no lane changes, the human costed along the
 /// lane.
 fn to_path_only(d: &mut Demonstration) {
@@ -296,16 +373,35 @@ fn settings(knobs: &Knobs, objective: Objective, epochs: usize, pretrain: usize)
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Train { episodes, variant, objective, epochs, pretrain, limit, out, resume, path_only, knobs } => {
-            let mut all = load(&episodes, data::HORIZON_S)?;
-            if path_only {
-                all.iter_mut().for_each(to_path_only);
+        Command::Train {
+            episodes,
+            validate,
+            variant,
+            objective,
+            epochs,
+            pretrain,
+            limit,
+            out,
+            resume,
+            push,
+            path_only,
+            knobs,
+        } => {
+            let mut train = Vec::new();
+            for d in &episodes {
+                train.extend(data::load_dir_only(d, Split::Test, data::HORIZON_S, Some(Split::Train))?);
             }
-            let mut train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
+            let mut validation = Vec::new();
+            for d in if validate.is_empty() { &episodes } else { &validate } {
+                validation.extend(data::load_dir_only(d, Split::Test, data::HORIZON_S, Some(Split::Validation))?);
+            }
+            if path_only {
+                train.iter_mut().for_each(to_path_only);
+                validation.iter_mut().for_each(to_path_only);
+            }
             if limit > 0 {
                 train.truncate(limit);
             }
-            let validation: Vec<Demonstration> = all.into_iter().filter(|d| d.split == Split::Validation).collect();
             println!("{} training and {} validation demonstrations", train.len(), validation.len());
             let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
             let objective = match objective {
@@ -316,6 +412,7 @@ fn run(cli: Cli) -> Result<(), String> {
             let stages = if objective == Objective::Joint { Stages::Joint } else { Stages::Behaviour };
             let mut w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
             let mut from = None;
+            let mut history = Vec::new();
             if resume && let Ok(text) = std::fs::read_to_string(&out) {
                 let c = learner::file::checkpoint(&text).map_err(|e| format!("{}: {e}", out.display()))?;
                 if c.weights.layout() != variant.layout() || c.objective != objective {
@@ -324,33 +421,42 @@ fn run(cli: Cli) -> Result<(), String> {
                 println!("resuming after epoch {} from {}", c.resume.epoch, out.display());
                 w0 = c.weights;
                 from = Some(c.resume);
+                history = c.history;
             }
             let (before, _) = learner::train::evaluate(&planner, &validation, &w0, stages, "start");
             print(&before);
             let sources: Vec<String> = episodes.iter().map(|p| p.display().to_string()).collect();
-            let mut failed = None;
-            let t0 = std::time::Instant::now();
-            let w = learner::train::train(&planner, &train, &validation, &w0, from.as_ref(), &s, |e, w, r| {
-                println!(
-                    "epoch {:>3}: hinge {:.3}, imitation {:.4} m² ({} used, {} skipped) in {:.1} s ({:.1} examples/s); validation L2 {:.2} / {:.2} / {:.2} m, overlap at 3 s {:.1} %",
-                    e.epoch,
-                    e.loss,
-                    e.imitation_loss,
-                    e.used,
-                    e.skipped,
-                    e.seconds,
-                    e.examples_per_s,
-                    e.validation.l2_1s,
-                    e.validation.l2_2s,
-                    e.validation.l2_3s,
-                    e.validation.overlap_3s
-                );
-                let text = learner::file::to_json(w, &s, e, r, &sources, train.len());
-                if let Err(err) = learner::file::write_atomic(&out, &text) {
-                    failed = Some(format!("{}: {err}", out.display()));
+            let pusher = match &push {
+                Some(name) => {
+                    let c = client::WeightsClient::connect(name).map_err(|e| format!("--push {name}: {e}"))?;
+                    let v = c.current().map_err(|e| format!("--push {name}: {e}"))?.version;
+                    Some((c, v))
                 }
-            });
-            if let Some(e) = failed {
+                None => None,
+            };
+            let mut obs = Progress {
+                bar: indicatif::ProgressBar::new(train.len() as u64),
+                history,
+                settings: &s,
+                sources: &sources,
+                train_examples: train.len(),
+                out: &out,
+                curve: out.with_extension("curve"),
+                title: format!("{} {}", variant.name(), if objective == Objective::Joint { "B+M+J+I" } else { "B+M" }),
+                push: pusher.as_ref(),
+                failed: None,
+            };
+            obs.bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "epoch {prefix} [{bar:30}] {pos}/{len} {per_sec} (eta {eta}) hinge {msg}",
+                )
+                .map_err(|e| e.to_string())?
+                .progress_chars("=> "),
+            );
+            let t0 = std::time::Instant::now();
+            let w = learner::train::train(&planner, &train, &validation, &w0, from.as_ref(), &s, &mut obs);
+            obs.bar.finish_and_clear();
+            if let Some(e) = obs.failed {
                 return Err(e);
             }
             println!("weights v{} written to {} ({:.0} s)", w.version, out.display(), t0.elapsed().as_secs_f64());

@@ -109,7 +109,7 @@ pub fn of(
 }
 
 /// Means (and medians of L2) over episodes.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct Summary {
     pub method: String,
     pub episodes: usize,
@@ -142,7 +142,8 @@ pub fn summarise(method: &str, ms: &[Metrics]) -> Summary {
         l2_1s: mean(&|m| m.l2[0]),
         l2_2s: mean(&|m| m.l2[1]),
         l2_3s: mean(&|m| m.l2[2]),
-        l2_3s_median: l2_3.get(l2_3.len() / 2).copied().unwrap_or(f64::NAN),
+        // 0 like the means when there are no episodes (`episodes` says so; JSON has no NaN).
+        l2_3s_median: l2_3.get(l2_3.len() / 2).copied().unwrap_or(0.0),
         jerk: mean(&|m| m.jerk),
         lateral_acceleration: mean(&|m| m.lateral_acceleration),
         speed_violation_kmh: mean(&|m| m.speed_violation_kmh),

@@ -62,7 +62,7 @@ impl Default for Settings {
 }
 
 /// One epoch's figures.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Epoch {
     pub epoch: usize,
     /// Mean hinge.
@@ -148,10 +148,38 @@ pub struct Resume {
     pub rms: Vec<f64>,
 }
 
+/// What a training run reports as it goes: each minibatch (for a progress bar) and each epoch
+/// (to print, checkpoint or push). [`each_epoch`] makes one of a closure, [`Quiet`] reports
+/// nothing.
+pub trait Observer {
+    /// After each minibatch: demonstrations done of `total` in `epoch`, mean hinge so far.
+    fn batch(&mut self, _epoch: usize, _done: usize, _total: usize, _mean_hinge: f64) {}
+    fn epoch(&mut self, _e: &Epoch, _w: &Weights, _r: &Resume) {}
+}
+
+/// An observer that reports nothing.
+pub struct Quiet;
+
+impl Observer for Quiet {}
+
+/// An observer of epochs alone.
+pub struct EachEpoch<F>(F);
+
+/// `f(epoch, weights, optimiser state)` after each epoch.
+pub fn each_epoch<F: FnMut(&Epoch, &Weights, &Resume)>(f: F) -> EachEpoch<F> {
+    EachEpoch(f)
+}
+
+impl<F: FnMut(&Epoch, &Weights, &Resume)> Observer for EachEpoch<F> {
+    fn epoch(&mut self, e: &Epoch, w: &Weights, r: &Resume) {
+        (self.0)(e, w, r)
+    }
+}
+
 /// Trains from `w0` for `s.epochs` epochs, or, from a checkpoint (`w0` written after
 /// `resume.epoch`), for the epochs after it: the shuffles are per epoch and the optimiser's
 /// state is restored, so a resumed run ends with the uninterrupted run's weights, bit for bit.
-/// `on_epoch` sees each epoch's figures, weights and optimiser state (to checkpoint or push).
+/// `obs` sees each minibatch and each epoch's figures, weights and optimiser state.
 pub fn train(
     planner: &Planner,
     train: &[Demonstration],
@@ -159,7 +187,7 @@ pub fn train(
     w0: &Weights,
     resume: Option<&Resume>,
     s: &Settings,
-    mut on_epoch: impl FnMut(&Epoch, &Weights, &Resume),
+    mut obs: impl Observer,
 ) -> Weights {
     let mut w = w0.clone();
     let layout = w.layout();
@@ -220,6 +248,7 @@ pub fn train(
                 }
             }
             used += n;
+            obs.batch(epoch, used + skipped, train.len(), loss / used.max(1) as f64);
             if n == 0 {
                 continue;
             }
@@ -254,7 +283,7 @@ pub fn train(
             examples_per_s: (used + skipped) as f64 / seconds,
             validation,
         };
-        on_epoch(&e, &w, &Resume { epoch, rms: rms.clone() });
+        obs.epoch(&e, &w, &Resume { epoch, rms: rms.clone() });
     }
     w
 }

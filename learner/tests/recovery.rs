@@ -60,9 +60,17 @@ fn learning_recovers_hidden_weights_from_the_planners_own_demonstrations() {
     let (exact, _) = train::evaluate(&planner, &held_out, &w_star, Stages::Behaviour, "hidden");
     assert!(exact.l2_3s < 1e-9, "the hidden weights reproduce their own demonstrations: {}", exact.l2_3s);
     let s = Settings { objective: Objective::MaxMargin, epochs: 8, batch: 8, rate: 0.1, ..Settings::default() };
-    let w = train::train(&planner, &train_set, &held_out, &w0, None, &s, |e, _, _| {
-        eprintln!("epoch {}: hinge {:.3}, held-out L2 at 3 s {:.3} m", e.epoch, e.loss, e.validation.l2_3s);
-    });
+    let w = train::train(
+        &planner,
+        &train_set,
+        &held_out,
+        &w0,
+        None,
+        &s,
+        train::each_epoch(|e, _, _| {
+            eprintln!("epoch {}: hinge {:.3}, held-out L2 at 3 s {:.3} m", e.epoch, e.loss, e.validation.l2_3s);
+        }),
+    );
     let (after, _) = train::evaluate(&planner, &held_out, &w, Stages::Behaviour, "learned");
     let (c0, c1) = (cosine(&w0, &w_star), cosine(&w, &w_star));
     eprintln!(
@@ -85,16 +93,27 @@ fn a_resumed_run_ends_where_the_uninterrupted_one_does() {
     let demos = demonstrations(&planner, &hidden(), 0..2);
     let s = Settings { objective: Objective::MaxMargin, epochs: 3, batch: 8, rate: 0.1, ..Settings::default() };
     let w0 = Weights::hand_set();
-    let whole = train::train(&planner, &demos, &[], &w0, None, &s, |_, _, _| {});
+    let whole = train::train(&planner, &demos, &[], &w0, None, &s, train::Quiet);
     let mut file = None;
     let two = Settings { epochs: 2, ..s.clone() };
-    train::train(&planner, &demos, &[], &w0, None, &two, |e, w, r| {
-        file = Some(learner::file::to_json(w, &two, e, r, &["synthetic".into()], demos.len()));
-    });
+    let mut history = Vec::new();
+    train::train(
+        &planner,
+        &demos,
+        &[],
+        &w0,
+        None,
+        &two,
+        train::each_epoch(|e, w, r| {
+            history.push(e.clone());
+            file = Some(learner::file::to_json(w, &two, &history, r, &["synthetic".into()], demos.len()));
+        }),
+    );
     let text = file.unwrap();
     let c = learner::file::checkpoint(&text).unwrap();
     assert_eq!(c.resume.epoch, 2);
-    let resumed = train::train(&planner, &demos, &[], &c.weights, Some(&c.resume), &s, |_, _, _| {});
+    assert_eq!(c.history.iter().map(|e| e.epoch).collect::<Vec<_>>(), [1, 2]);
+    let resumed = train::train(&planner, &demos, &[], &c.weights, Some(&c.resume), &s, train::Quiet);
     assert_eq!(resumed.parameters(), whole.parameters());
     assert_eq!(resumed.version, whole.version);
     assert_ne!(whole.parameters(), w0.parameters());

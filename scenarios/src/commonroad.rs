@@ -452,10 +452,6 @@ fn trimmed(poly: &[Point2], from: f64) -> Vec<Point2> {
 /// The recordings' step, s.
 const STEP: f64 = 0.1;
 
-fn state(s: &Recorded) -> EgoState {
-    EgoState { x: s.x, y: s.y, theta: s.theta, kappa: s.kappa, v: s.v, a: s.a, kappa_dot: s.kappa_dot }
-}
-
 /// The episode of `ego` at its recorded step `start`.
 fn episode_at(
     name: &str,
@@ -518,7 +514,7 @@ fn episode_at(
         let _ = snap.lanes.push(lane);
     }
     snap.ego_lane = index_of(lane_idx)? as u8;
-    snap.ego = state(&me);
+    snap.ego = me;
     snap.ego_length = ego.length;
     snap.ego_width = ego.width;
     snap.sequence = t_now as u64;
@@ -541,7 +537,7 @@ fn episode_at(
         let _ = snap.obstacles.push(ob);
     }
 
-    let human: Vec<EgoState> = ego.states[start..].iter().take(MAX_PREDICTION_STEPS).map(state).collect();
+    let human: Vec<EgoState> = ego.states[start..].iter().take(MAX_PREDICTION_STEPS).copied().collect();
     let behaviour = human.last().and_then(|h| {
         let end = lane_of(chains, h.x, h.y)?;
         let end = index_of(end)?;

@@ -23,18 +23,9 @@ pub const SLOW: f64 = 1.0;
 /// Curvatures beyond this (a radius under 5 m) are clamped: a highway vehicle does not turn so.
 pub const MAX_CURVATURE: f64 = 0.2;
 
-/// One smoothed state: x, y, heading, curvature, speed, acceleration, curvature rate (the
-/// planner's `EgoState` order).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Smoothed {
-    pub x: f64,
-    pub y: f64,
-    pub theta: f64,
-    pub kappa: f64,
-    pub v: f64,
-    pub a: f64,
-    pub kappa_dot: f64,
-}
+/// A smoothed state is the planner's own state type (x, y, heading, curvature, speed,
+/// acceleration, curvature rate).
+pub use ipc_types::EgoState as Smoothed;
 
 /// Value and first three derivatives at `t = 0` of the least-squares cubic through
 /// `(t_i, z_i)`; a lower degree when there are too few points.

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 /// A binary of this workspace, built next to the test executable (`cargo test --workspace`
-/// builds the binaries of `service`, `client` and `cli` because each has integration tests).
+/// builds the binaries of `service`, `client`, `cli` and `learner`: each has integration tests).
 pub fn bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap_or_default();
     let dir = exe.parent().and_then(Path::parent).map(Path::to_path_buf).unwrap_or_default();
