@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Trains every variant and objective the tables need (resumable with --resume).
-cd /work/main
-t() { echo "=== $* $(date -u +%H:%M:%S)"; /usr/bin/time -f "%e s wall, %M KiB max RSS" ./target/release/planner-learner train --epochs 6 --pretrain 3 --resume "$@"; }
+cd "$(dirname "$0")/.." && cargo build --release -p learner
+t() { echo "=== $* $(date -u +%H:%M:%S)"; ./target/release/planner-learner train --epochs 6 --pretrain 3 --resume "$@"; }
 t --variant w --objective bm --out learner/weights/ngsim-w-bm.json
 t --variant w --objective bmi --out learner/weights/ngsim-w-bmi.json
 t --variant w --objective bm --path-only --out learner/weights/ngsim-pt-bm.json

@@ -10,6 +10,16 @@ use learner::train::{Objective, Stages};
 use planner::{Planner, WeightLayout, Weights};
 use rayon::prelude::*;
 
+/// Writes a line to stdout; a closed pipe ends the command quietly.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if writeln!(std::io::stdout(), $($t)*).is_err() {
+            std::process::exit(0);
+        }
+    }};
+}
+
 #[derive(Parser)]
 #[command(name = "planner-learner", about = "Learn the planner's weights from human driving")]
 struct Cli {
@@ -215,7 +225,7 @@ fn split_named(name: &str) -> Result<Split, String> {
 }
 
 fn print(s: &Summary) {
-    println!(
+    say!(
         "{:<24} {:>5} episodes  L2 {:.2} / {:.2} / {:.2} m (median at 3 s {:.2})  jerk {:.3}  lat acc {:.3}  speed over {:.2} km/h  progress {:.1} m  behaviour differs {:.1} %  overlap {:.1} / {:.1} / {:.1} %",
         s.method,
         s.episodes,
@@ -261,7 +271,7 @@ impl learner::train::Observer for &mut Progress<'_> {
 
     fn epoch(&mut self, e: &learner::train::Epoch, w: &Weights, r: &learner::train::Resume) {
         self.bar.suspend(|| {
-            println!(
+            say!(
                 "epoch {:>3}: hinge {:.3}, imitation {:.4} m² ({} used, {} skipped) in {:.1} s ({:.1} examples/s); validation L2 {:.2} / {:.2} / {:.2} m, overlap at 3 s {:.1} %",
                 e.epoch,
                 e.loss,
@@ -288,8 +298,8 @@ impl learner::train::Observer for &mut Progress<'_> {
             let mut pushed = w.clone();
             pushed.version = base + e.epoch as u64;
             match c.push(&pushed) {
-                Ok(v) => self.bar.suspend(|| println!("  pushed: the service accepted v{v}")),
-                Err(err) => self.bar.suspend(|| println!("  pushed: refused ({err})")),
+                Ok(v) => self.bar.suspend(|| say!("  pushed: the service accepted v{v}")),
+                Err(err) => self.bar.suspend(|| say!("  pushed: refused ({err})")),
             }
         }
     }
@@ -311,7 +321,7 @@ fn plan_path_only(d: &mut Demonstration) {
 /// Oracle ACC with IDM fitted on `train`, evaluated on `demos`.
 fn acc(train: &[Demonstration], demos: &[Demonstration]) -> Summary {
     let (idm, fit) = learner::baselines::fit_idm(train);
-    println!("Oracle ACC: IDM fitted on {} train episodes (mean L2 at 3 s {fit:.2} m): {idm:?}", train.len());
+    say!("Oracle ACC: IDM fitted on {} train episodes (mean L2 at 3 s {fit:.2} m): {idm:?}", train.len());
     let ms: Vec<metrics::Metrics> = demos
         .par_iter()
         .filter_map(|d| {
@@ -344,7 +354,7 @@ fn nearest(planner: &Planner, demos: &[Demonstration]) -> Summary {
     let r: Vec<&learner::reach::Reach> = reach.iter().flatten().collect();
     let human_clear = r.iter().filter(|r| !r.human_overlaps).count();
     let clear_too = r.iter().filter(|r| !r.human_overlaps && r.clear_candidate).count();
-    println!(
+    say!(
         "{} episodes; the human clear of the recorded traffic in {human_clear}, and a clear candidate in {clear_too} of those",
         r.len()
     );
@@ -402,7 +412,7 @@ fn run(cli: Cli) -> Result<(), String> {
             if limit > 0 {
                 train.truncate(limit);
             }
-            println!("{} training and {} validation demonstrations", train.len(), validation.len());
+            say!("{} training and {} validation demonstrations", train.len(), validation.len());
             let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
             let objective = match objective {
                 ObjectiveArg::Bm => Objective::MaxMargin,
@@ -418,7 +428,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 if c.weights.layout() != variant.layout() || c.objective != objective {
                     return Err(format!("{}: a checkpoint of another run", out.display()));
                 }
-                println!("resuming after epoch {} from {}", c.resume.epoch, out.display());
+                say!("resuming after epoch {} from {}", c.resume.epoch, out.display());
                 w0 = c.weights;
                 from = Some(c.resume);
                 history = c.history;
@@ -459,7 +469,7 @@ fn run(cli: Cli) -> Result<(), String> {
             if let Some(e) = obs.failed {
                 return Err(e);
             }
-            println!("weights v{} written to {} ({:.0} s)", w.version, out.display(), t0.elapsed().as_secs_f64());
+            say!("weights v{} written to {} ({:.0} s)", w.version, out.display(), t0.elapsed().as_secs_f64());
             Ok(())
         }
         Command::Follow { logs, service, validate, checkpoint, min_batch, poll_ms, rounds, knobs } => {
@@ -541,7 +551,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 print(r);
             }
             let md = learner::report::markdown(&rows, split.name());
-            println!("\n{md}");
+            say!("\n{md}");
             if let Some(p) = markdown {
                 std::fs::write(&p, md).map_err(|e| format!("{}: {e}", p.display()))?;
             }

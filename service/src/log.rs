@@ -240,6 +240,9 @@ impl Writer {
                 };
                 let _ = sh.free.push(slot);
                 wrote = true;
+                // Checked after every record, not every burst: a writer that fell behind would
+                // otherwise put a whole queue of records past the segment's size.
+                self.rotate_if_full(sh);
             }
             // Flushed soon after each burst, so a reader of the growing log sees whole records.
             if wrote || last_flush.elapsed() > Duration::from_millis(100) {
@@ -250,12 +253,6 @@ impl Writer {
                 let _ = self.file.flush();
                 let _ = self.file.get_ref().sync_all();
                 return;
-            }
-            if self.bytes >= self.limits.segment_bytes {
-                match self.rotate() {
-                    Ok(()) => self.enforce_total(sh),
-                    Err(_) => _ = sh.counters.write_errors.fetch_add(1, Ordering::Relaxed),
-                }
             }
             if sh.full.is_empty() {
                 thread::park_timeout(WRITER_PERIOD);
@@ -272,6 +269,17 @@ impl Writer {
         self.file.write_all(&self.buf)?;
         self.bytes += 8 + self.buf.len() as u64;
         Ok(())
+    }
+
+    /// A segment holds at most `segment_bytes` plus one record; the log at most `total_bytes`
+    /// plus the segment being written.
+    fn rotate_if_full(&mut self, sh: &Shared) {
+        if self.bytes >= self.limits.segment_bytes {
+            match self.rotate() {
+                Ok(()) => self.enforce_total(sh),
+                Err(_) => _ = sh.counters.write_errors.fetch_add(1, Ordering::Relaxed),
+            }
+        }
     }
 
     fn rotate(&mut self) -> io::Result<()> {
@@ -565,9 +573,18 @@ mod tests {
             log.close();
             segments(&dir).unwrap()
         };
-        let total: u64 = removed.iter().map(|(_, p)| fs::metadata(p).unwrap().len()).sum();
+        let sizes: Vec<u64> = removed.iter().map(|(_, p)| fs::metadata(p).unwrap().len()).collect();
+        let total: u64 = sizes.iter().sum();
         assert!(removed.len() >= 2, "rotated: {removed:?}");
-        assert!(total <= 6_000 + 2_500, "{total} bytes left");
+        // Each segment past its size by less than one record, however far the writer fell
+        // behind; the whole log past the cap by less than one segment.
+        let mut buf = Vec::new();
+        let mut slot: Box<Slot> = bytemuck::zeroed_box();
+        fill(&mut slot, 0);
+        encode(&slot, &mut buf).unwrap();
+        let record = 8 + buf.len() as u64;
+        assert!(sizes.iter().all(|&n| n < 2_000 + record), "{sizes:?}, records of {record} bytes");
+        assert!(total < 6_000 + 2_000 + record, "{total} bytes left");
         // The newest records survive, in order.
         let records = LogReader::new(&dir, Position::default()).read_to_end().unwrap();
         assert_eq!(records.last().unwrap().snapshot.sequence, 59);
