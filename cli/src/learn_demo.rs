@@ -32,11 +32,12 @@ pub fn run(
 ) -> Result<Weights, String> {
     let dir = scenarios::ngsim_dir();
     let mut train_set: Vec<Demonstration> =
-        data::load_dir_only(&dir, Split::Train, data::HORIZON_S, Some(Split::Train))?;
+        learner::sources::load_dir_only(&dir, Split::Train, data::HORIZON_S, Some(Split::Train))?;
     // Spread over the files, not the first file's vehicles alone.
     let every = (train_set.len() / examples.max(1)).max(1);
     train_set = train_set.into_iter().step_by(every).take(examples).collect();
-    let test: Vec<Demonstration> = data::load_dir_only(&dir, Split::Test, data::MIN_FUTURE_S, Some(Split::Test))?;
+    let test: Vec<Demonstration> =
+        learner::sources::load_dir_only(&dir, Split::Test, data::MIN_FUTURE_S, Some(Split::Test))?;
     let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
     say!("");
     say!(

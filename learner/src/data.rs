@@ -123,25 +123,15 @@ fn stem(path: &Path) -> String {
     path.file_name().map(|n| n.to_string_lossy().replace(".xml.gz", "").replace(".xml", "")).unwrap_or_default()
 }
 
-/// Every demonstration in `dir`: a service's episode log ([`crate::logs`]: all of it train),
-/// or CommonRoad files with their split (from the directory's `MANIFEST.csv`, or every file in
-/// `default` when there is none: a directory of other recordings to evaluate on).
-pub fn load_dir(dir: &Path, default: Split, min_future_s: f64) -> Result<Vec<Demonstration>, String> {
-    load_dir_only(dir, default, min_future_s, None)
-}
-
-/// [`load_dir`], reading only the files of split `only` (when given): a validation set without
-/// parsing the training files.
-pub fn load_dir_only(
+/// Every demonstration of the CommonRoad files in `dir` with their split (from the directory's
+/// `MANIFEST.csv`, or `default` for every file when there is none: a directory of other
+/// recordings to evaluate on), reading only the files of split `only` when given.
+pub fn load_recordings(
     dir: &Path,
     default: Split,
     min_future_s: f64,
     only: Option<Split>,
 ) -> Result<Vec<Demonstration>, String> {
-    if crate::logs::is_log(dir) {
-        let (demos, _) = crate::logs::load(dir, min_future_s)?;
-        return Ok(demos.into_iter().filter(|d| only.is_none_or(|s| s == d.split)).collect());
-    }
     let groups = groups(dir).ok();
     let mut out = Vec::new();
     for f in files(dir)? {

@@ -211,12 +211,16 @@ mod tests {
     #[test]
     fn the_gate_refuses_worse_weights_and_takes_no_worse_ones() {
         let dir = scenarios::ngsim_dir();
-        let validation: Vec<Demonstration> =
-            data::load_dir_only(&dir, data::Split::Validation, data::MIN_FUTURE_S, Some(data::Split::Validation))
-                .unwrap()
-                .into_iter()
-                .step_by(4)
-                .collect();
+        let validation: Vec<Demonstration> = crate::sources::load_dir_only(
+            &dir,
+            data::Split::Validation,
+            data::MIN_FUTURE_S,
+            Some(data::Split::Validation),
+        )
+        .unwrap()
+        .into_iter()
+        .step_by(4)
+        .collect();
         assert!(validation.len() >= 20);
         let planner = Planner::new(crate::planner_config()).unwrap();
         let current = Weights::hand_set();

@@ -8,6 +8,7 @@
 //! weights, evaluated with the paper's metrics ([`metrics`]).
 
 pub mod baselines;
+pub mod candidates;
 pub mod curve;
 pub mod data;
 pub mod file;
@@ -18,6 +19,7 @@ pub mod maxmargin;
 pub mod metrics;
 pub mod reach;
 pub mod report;
+pub mod sources;
 pub mod train;
 
 /// The planner configuration learning and evaluation use: the default one over the learning

@@ -210,7 +210,7 @@ enum Command {
 fn load(dirs: &[PathBuf], min_future_s: f64) -> Result<Vec<Demonstration>, String> {
     let mut out = Vec::new();
     for d in dirs {
-        out.extend(data::load_dir(d, Split::Test, min_future_s)?);
+        out.extend(learner::sources::load_dir(d, Split::Test, min_future_s)?);
     }
     Ok(out)
 }
@@ -399,11 +399,16 @@ fn run(cli: Cli) -> Result<(), String> {
         } => {
             let mut train = Vec::new();
             for d in &episodes {
-                train.extend(data::load_dir_only(d, Split::Test, data::HORIZON_S, Some(Split::Train))?);
+                train.extend(learner::sources::load_dir_only(d, Split::Test, data::HORIZON_S, Some(Split::Train))?);
             }
             let mut validation = Vec::new();
             for d in if validate.is_empty() { &episodes } else { &validate } {
-                validation.extend(data::load_dir_only(d, Split::Test, data::HORIZON_S, Some(Split::Validation))?);
+                validation.extend(learner::sources::load_dir_only(
+                    d,
+                    Split::Test,
+                    data::HORIZON_S,
+                    Some(Split::Validation),
+                )?);
             }
             if path_only {
                 train.iter_mut().for_each(to_path_only);
@@ -479,7 +484,7 @@ fn run(cli: Cli) -> Result<(), String> {
             tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(ansi).init();
             let mut validation = Vec::new();
             for d in &validate {
-                validation.extend(data::load_dir_only(
+                validation.extend(learner::sources::load_dir_only(
                     d,
                     Split::Validation,
                     data::MIN_FUTURE_S,

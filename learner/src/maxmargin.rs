@@ -13,7 +13,7 @@
 //! the two trajectories' positions plus constant offsets for a different behaviour and for an
 //! overlap.
 
-use ipc_types::{Behaviour, EgoState, SubCost};
+use ipc_types::{Behaviour, EgoState};
 use planner::{ObstacleScope, Planner, TENSOR_LEN, Weights};
 use rayon::prelude::*;
 
@@ -86,12 +86,6 @@ pub enum Unusable {
     NoCandidate,
 }
 
-/// Whether a tensor has an overlap in any bucket.
-pub fn overlaps(t: &[f64; TENSOR_LEN]) -> bool {
-    let k = [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist];
-    (0..ipc_types::NUM_TIME_BUCKETS).any(|b| k.iter().any(|s| t[planner::weights::tensor_index(s.index(), b)] > 0.0))
-}
-
 /// Mean L1 distance between positions, over steps 1..=n.
 pub fn l1(a: &[EgoState], b: &[EgoState], n: usize) -> f64 {
     let n = n.min(a.len().saturating_sub(1)).min(b.len().saturating_sub(1)).max(1);
@@ -114,7 +108,7 @@ pub fn cost_prepared(prepared: &planner::Prepared, demo: &Demonstration, s: &Set
         return Err(Unusable::ShortFuture { have: human.len(), need: n + 1 });
     }
     let (human_tensor, _) = prepared.cost_states(hb, human)?;
-    let ids = crate::reach::all_ids(prepared);
+    let ids = crate::candidates::all_ids(prepared);
     let candidates: Vec<_> = ids
         .par_iter()
         .filter_map(|id| {
@@ -127,7 +121,7 @@ pub fn cost_prepared(prepared: &planner::Prepared, demo: &Demonstration, s: &Set
             if id.behaviour != hb {
                 delta += s.behaviour_offset;
             }
-            if overlaps(&t) {
+            if crate::candidates::overlaps(&t) {
                 delta += s.overlap_offset;
             }
             Some((id.behaviour, t, delta))
@@ -187,6 +181,7 @@ fn hinge(c: &Costed, tb: Behaviour, target: &[f64; TENSOR_LEN], w: &Weights, s: 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ipc_types::SubCost;
 
     /// A tiny problem: two candidates' tensors and a human's, by hand.
     fn toy() -> Costed {

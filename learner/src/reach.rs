@@ -3,11 +3,11 @@
 //! whether, where the human is clear of the recorded traffic, some candidate is clear too.
 
 use ipc_types::{Behaviour, EgoState};
-use planner::{CandidateId, ObstacleScope, Planner, TENSOR_LEN};
+use planner::{ObstacleScope, Planner, TENSOR_LEN};
 use rayon::prelude::*;
 
+use crate::candidates::{all_ids, overlaps};
 use crate::data::Demonstration;
-use crate::maxmargin::overlaps;
 use crate::metrics::{self, Metrics};
 
 /// One demonstration's reach.
@@ -18,20 +18,6 @@ pub struct Reach {
     pub human_overlaps: bool,
     /// Whether some feasible candidate is clear of the traffic over the horizon.
     pub clear_candidate: bool,
-}
-
-/// Every candidate of every behaviour of `prepared`.
-pub fn all_ids(prepared: &planner::Prepared) -> Vec<CandidateId> {
-    prepared
-        .sets
-        .iter()
-        .flat_map(|set| {
-            let b = set.world.behaviour;
-            (0..set.lon.len()).flat_map(move |li| {
-                (0..set.lat.params.len()).map(move |lj| CandidateId { behaviour: b, lon: li as u32, lat: lj as u32 })
-            })
-        })
-        .collect()
 }
 
 fn l2_3s(a: &[EgoState], b: &[EgoState]) -> f64 {

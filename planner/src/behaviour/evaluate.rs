@@ -12,8 +12,8 @@ use crate::path::{CartesianState, FrenetState, PathPoint, frenet_to_cartesian};
 use crate::state::{TH, X, Y, state_of};
 use crate::weights::{TENSOR_LEN, tensor_index};
 
+use super::best::exceeds_best;
 use super::profiles::LON_ONLY;
-use super::search::exceeds_best;
 use super::{BehaviourSet, CostStatesError, Near, Prepared};
 
 /// What costing the candidates of one behaviour reads: the behaviour's set, the configuration,

@@ -7,6 +7,7 @@
 //! per-candidate cost tensors ([`evaluate`], after [`screen`]ing) → argmin ([`search`]) →
 //! trajectory → wire form ([`wire`]).
 
+mod best;
 mod evaluate;
 pub mod pools;
 pub mod profiles;

@@ -11,8 +11,8 @@ use crate::path::{FrenetState, frenet_to_cartesian};
 use crate::weights::tensor_index;
 
 use super::Near;
+use super::best::exceeds_best;
 use super::evaluate::{Costing, breaks_limits, candidate_step};
-use super::search::exceeds_best;
 
 /// A lower bound on the weighted stepped sub-costs of candidate `(li, lj)`: the sub-costs that
 /// need only the state at each given step — obstacle overlap (at the step; the between-steps
