@@ -37,37 +37,29 @@ where
     let (lo, hi) = hinge.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
     let pad = ((hi - lo) * 0.1).max(0.1);
     let epochs_axis = |x: &f64| if (x - x.round()).abs() < 1e-9 { format!("{x:.0}") } else { String::new() };
-    let mut c = ChartBuilder::on(&top)
-        .caption(format!("{title}: log10 of the mean hinge per demonstration"), (FAMILY, 16))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(60)
-        .build_cartesian_2d(first..last + 0.5, lo - pad..hi + pad)
-        .map_err(e)?;
-    c.configure_mesh()
-        .x_desc("epoch")
-        .x_label_formatter(&epochs_axis)
-        .light_line_style(WHITE)
-        .label_style((FAMILY, 12))
-        .draw()
-        .map_err(e)?;
+    // One panel: a caption, epochs across, `y` up, the same mesh.
+    let panel = |area: &DrawingArea<DB, plotters::coord::Shift>, caption: String, y: std::ops::Range<f64>| {
+        let mut c = ChartBuilder::on(area)
+            .caption(caption, (FAMILY, 16))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(first..last + 0.5, y)
+            .map_err(e)?;
+        c.configure_mesh()
+            .x_desc("epoch")
+            .x_label_formatter(&epochs_axis)
+            .light_line_style(WHITE)
+            .label_style((FAMILY, 12))
+            .draw()
+            .map_err(e)?;
+        Ok::<_, String>(c)
+    };
+    let mut c = panel(&top, format!("{title}: log10 of the mean hinge per demonstration"), lo - pad..hi + pad)?;
     c.draw_series(LineSeries::new(hinge.clone(), &BLACK)).map_err(e)?;
     c.draw_series(hinge.iter().map(|p| Circle::new(*p, 3, BLACK.filled()))).map_err(e)?;
     let max_l2 = epochs.iter().map(|x| x.validation.l2_3s).fold(0.0f64, f64::max).max(0.5);
-    let mut c = ChartBuilder::on(&bottom)
-        .caption("validation L2 to the human (m)", (FAMILY, 16))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(60)
-        .build_cartesian_2d(first..last + 0.5, 0.0..max_l2 * 1.15)
-        .map_err(e)?;
-    c.configure_mesh()
-        .x_desc("epoch")
-        .x_label_formatter(&epochs_axis)
-        .light_line_style(WHITE)
-        .label_style((FAMILY, 12))
-        .draw()
-        .map_err(e)?;
+    let mut c = panel(&bottom, "validation L2 to the human (m)".into(), 0.0..max_l2 * 1.15)?;
     type Series = (&'static str, RGBColor, fn(&Epoch) -> f64);
     let series: [Series; 3] = [
         ("1 s", BLUE, |x| x.validation.l2_1s),
