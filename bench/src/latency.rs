@@ -336,10 +336,12 @@ pub fn in_process(
     let w = Weights::hand_set();
     let mut h = hist();
     let mut times = planner::joint::StageTimes::default();
+    // As the service plans: with a workspace kept from request to request.
+    let mut ws = planner::Workspace::new();
     pool.install(|| {
         for r in 0..reps + 10 {
             let t0 = Instant::now();
-            let _ = planner.plan_until(snapshot, &w, &RefineConfig::default(), t0 + budget, &mut times);
+            let _ = planner.plan_until_in(snapshot, &w, &RefineConfig::default(), t0 + budget, &mut times, &mut ws);
             if r >= 10 {
                 let _ = h.record((t0.elapsed().as_micros() as u64).max(1));
             }

@@ -146,6 +146,9 @@ struct Row {
     workload: String,
     mode: &'static str,
     threads: usize,
+    /// Whether the cycles refilled a workspace kept from cycle to cycle (as the service's do)
+    /// rather than allocating their buffers afresh.
+    workspace: bool,
     candidates: usize,
     reps: usize,
     median_ms: f64,
@@ -159,6 +162,15 @@ struct Row {
     /// horizon): every one in `full` mode, the few the bounds could not rule out in `bounded`.
     fully_costed_median: f64,
     behaviour: String,
+}
+
+/// One way of running the behaviour stage's cycles: their times and the last plan.
+#[derive(Default)]
+struct Run {
+    times: Vec<f64>,
+    prep: Vec<f64>,
+    costed: Vec<f64>,
+    last: Option<planner::BehaviourPlan>,
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -661,21 +673,27 @@ fn behaviour(
                     return ExitCode::FAILURE;
                 }
             };
-            let mut times = Vec::with_capacity(reps);
-            let mut prep = Vec::with_capacity(reps);
-            let mut costed = Vec::with_capacity(reps);
-            let mut last = None;
+            // Each cycle twice, alternately: from nothing, and in a workspace kept from cycle to
+            // cycle (as the service plans), so that both see the same machine at the same time.
+            let mut runs: [Run; 2] = Default::default();
+            let mut ws = planner::Workspace::new();
             let result = pool.install(|| {
                 for r in 0..reps + 10 {
-                    let t0 = Instant::now();
-                    let p = planner.plan(&snap, &weights)?;
-                    let dt = t0.elapsed().as_secs_f64() * 1e3;
-                    if r >= 10 {
-                        times.push(dt);
-                        prep.push(p.timings.prepare_us / 1e3);
-                        costed.push(p.fully_costed as f64);
+                    for (k, run) in runs.iter_mut().enumerate() {
+                        let t0 = Instant::now();
+                        let p = if k == 0 {
+                            planner.plan(&snap, &weights)?
+                        } else {
+                            planner.plan_in(&snap, &weights, &mut ws)?
+                        };
+                        let dt = t0.elapsed().as_secs_f64() * 1e3;
+                        if r >= 10 {
+                            run.times.push(dt);
+                            run.prep.push(p.timings.prepare_us / 1e3);
+                            run.costed.push(p.fully_costed as f64);
+                        }
+                        run.last = Some(p);
                     }
-                    last = Some(p);
                 }
                 Ok::<(), planner::PlanError>(())
             });
@@ -683,41 +701,46 @@ fn behaviour(
                 eprintln!("error: {e}");
                 return ExitCode::FAILURE;
             }
-            times.sort_by(f64::total_cmp);
-            prep.sort_by(f64::total_cmp);
-            costed.sort_by(f64::total_cmp);
-            let Some(plan) = last else { continue };
-            let median = percentile(&times, 0.5);
-            let row = Row {
-                stage: "behaviour",
-                workload: workload.clone(),
-                mode,
-                threads: n,
-                candidates: plan.candidates,
-                reps,
-                median_ms: median,
-                p99_ms: percentile(&times, 0.99),
-                mean_ms: times.iter().sum::<f64>() / times.len() as f64,
-                min_ms: times[0],
-                prepare_median_ms: percentile(&prep, 0.5),
-                considered_per_s: plan.candidates as f64 / (median / 1e3),
-                fully_costed_median: percentile(&costed, 0.5),
-                behaviour: plan.id.behaviour.name().to_string(),
-            };
-            say!(
-                "behaviour {:<6} {:<8} threads={} candidates={:5} fully costed={:5.0} median={:8.3} ms p99={:8.3} ms (prepare {:.3} ms) considered/s={:>10.0} -> {}",
-                row.workload,
-                row.mode,
-                n,
-                row.candidates,
-                row.fully_costed_median,
-                row.median_ms,
-                row.p99_ms,
-                row.prepare_median_ms,
-                row.considered_per_s,
-                row.behaviour
-            );
-            rows.push(row);
+            for (k, run) in runs.iter_mut().enumerate() {
+                let (times, prep, costed) = (&mut run.times, &mut run.prep, &mut run.costed);
+                times.sort_by(f64::total_cmp);
+                prep.sort_by(f64::total_cmp);
+                costed.sort_by(f64::total_cmp);
+                let Some(plan) = run.last.as_ref() else { continue };
+                let median = percentile(times, 0.5);
+                let row = Row {
+                    stage: "behaviour",
+                    workload: workload.clone(),
+                    mode,
+                    threads: n,
+                    workspace: k == 1,
+                    candidates: plan.candidates,
+                    reps,
+                    median_ms: median,
+                    p99_ms: percentile(times, 0.99),
+                    mean_ms: times.iter().sum::<f64>() / times.len() as f64,
+                    min_ms: times[0],
+                    prepare_median_ms: percentile(prep, 0.5),
+                    considered_per_s: plan.candidates as f64 / (median / 1e3),
+                    fully_costed_median: percentile(costed, 0.5),
+                    behaviour: plan.id.behaviour.name().to_string(),
+                };
+                say!(
+                    "behaviour {:<6} {:<8} threads={} {:<9} candidates={:5} fully costed={:5.0} median={:8.3} ms p99={:8.3} ms (prepare {:.3} ms) considered/s={:>10.0} -> {}",
+                    row.workload,
+                    row.mode,
+                    n,
+                    if row.workspace { "workspace" } else { "cold" },
+                    row.candidates,
+                    row.fully_costed_median,
+                    row.median_ms,
+                    row.p99_ms,
+                    row.prepare_median_ms,
+                    row.considered_per_s,
+                    row.behaviour
+                );
+                rows.push(row);
+            }
         }
     }
     write_json(json, &rows)

@@ -8,6 +8,7 @@ use crate::behaviour::{BehaviourPlan, ObstacleScope, PlanError, Planner, Prepare
 use crate::costs::sum_over_time;
 use crate::trajectory::{RefineConfig, TrajectoryPlan, refine};
 use crate::weights::Weights;
+use crate::workspace::Workspace;
 
 /// The answer of a full planning cycle.
 #[derive(Debug, Clone)]
@@ -161,12 +162,26 @@ impl Planner {
         deadline: Instant,
         times: &mut StageTimes,
     ) -> Result<JointPlan, PlanError> {
+        self.plan_until_in(snap, weights, cfg, deadline, times, &mut Workspace::new())
+    }
+
+    /// As [`Self::plan_until`], in the buffers of the planning thread's workspace `ws` (the same
+    /// plan, without allocating the cycle's buffers again).
+    pub fn plan_until_in(
+        &self,
+        snap: &Snapshot,
+        weights: &Weights,
+        cfg: &RefineConfig,
+        deadline: Instant,
+        times: &mut StageTimes,
+        ws: &mut Workspace,
+    ) -> Result<JointPlan, PlanError> {
         let start = Instant::now();
         let share = deadline.saturating_duration_since(start).mul_f64(0.75);
         let behaviour_deadline = start + share;
         let all = times.prepare_all_fits(share);
         let only: &[Behaviour] = if all { Behaviour::ALL } else { &[Behaviour::KeepLane] };
-        let prepared = self.prepare_only_until(snap, ObstacleScope::Candidates, Some(behaviour_deadline), only);
+        let prepared = self.prepare_in(snap, ObstacleScope::Candidates, Some(behaviour_deadline), only, ws);
         times.observe_prepare(all, start.elapsed(), prepared.is_ok());
         let prepared = prepared?;
         let mut behaviour = prepared.argmin_until(weights, Some(behaviour_deadline))?;
@@ -181,6 +196,7 @@ impl Planner {
             times.observe(None);
             TrajectoryPlan::unrefined(&behaviour, prepared.config().dt, RefinementStatus::NoTime)
         };
+        ws.recycle(prepared);
         Ok(JointPlan { behaviour, trajectory })
     }
 }

@@ -21,6 +21,7 @@ pub mod state;
 pub mod trajectory;
 pub mod weights;
 pub mod weights_file;
+pub mod workspace;
 pub mod world;
 
 pub use behaviour::{
@@ -30,3 +31,4 @@ pub use config::{PlannerConfig, PruneMode};
 pub use joint::JointPlan;
 pub use trajectory::{RefineConfig, TrajectoryPlan};
 pub use weights::{TENSOR_LEN, WeightLayout, Weights, WeightsError};
+pub use workspace::Workspace;

@@ -108,10 +108,19 @@ pub struct ObstaclePoses {
 impl ObstaclePoses {
     /// The poses of the snapshot's obstacles up to step `n`, one task per obstacle.
     pub fn of(snapshot: &Snapshot, n: usize) -> Self {
+        let mut poses = ObstaclePoses::default();
+        poses.fill(snapshot, n);
+        poses
+    }
+
+    /// As [`Self::of`], into this value's buffers (a [`crate::Workspace`] keeps them from cycle
+    /// to cycle).
+    pub fn fill(&mut self, snapshot: &Snapshot, n: usize) {
         let obstacles = snapshot.obstacles.as_slice();
-        let tracks = obstacles.par_iter().with_max_len(1).map(|ob| track(ob, n)).collect();
-        let max_reach = obstacles.iter().map(|ob| (ob.length / 2.0).hypot(ob.width / 2.0)).fold(0.0, f64::max);
-        ObstaclePoses { tracks, max_reach }
+        self.tracks.truncate(obstacles.len());
+        self.tracks.resize_with(obstacles.len(), ObstacleTrack::default);
+        self.tracks.par_iter_mut().zip(obstacles).with_max_len(1).for_each(|(t, ob)| track(ob, n, t));
+        self.max_reach = obstacles.iter().map(|ob| (ob.length / 2.0).hypot(ob.width / 2.0)).fold(0.0, f64::max);
     }
 
     /// The pose an entry stands for. Entries index the poses they were projected from.
@@ -121,9 +130,10 @@ impl ObstaclePoses {
     }
 }
 
-fn track(ob: &ipc_types::Obstacle, n: usize) -> ObstacleTrack {
-    let mut t = ObstacleTrack::default();
-    let Ok(class) = ob.class() else { return t };
+fn track(ob: &ipc_types::Obstacle, n: usize, t: &mut ObstacleTrack) {
+    t.modes.clear();
+    t.poses.clear();
+    let Ok(class) = ob.class() else { return };
     let (hl, hw) = (ob.length / 2.0, ob.width / 2.0);
     let reach = hl.hypot(hw);
     t.poses.reserve(ob.modes.len() * (n + 1));
@@ -160,7 +170,6 @@ fn track(ob: &ipc_types::Obstacle, n: usize) -> ObstacleTrack {
         }
         t.modes.push((start as u16, (t.poses.len() - start) as u16));
     }
-    t
 }
 
 /// An obstacle pose in one behaviour's path frame: what the costs filter on, and which pose
@@ -197,7 +206,8 @@ pub struct YieldPoint {
 #[derive(Debug, Clone)]
 pub struct BehaviourWorld {
     pub behaviour: Behaviour,
-    pub path: ReferencePath,
+    /// The target lane's path, shared with the cycle's other worlds on that lane.
+    pub path: Arc<ReferencePath>,
     /// The SDV now, in this path's frame.
     pub start: FrenetState,
     /// Corridor boundaries in `d` (left > right).
@@ -230,9 +240,38 @@ pub struct BehaviourWorld {
     pub max_safety: f64,
     /// Largest per-step sweep of any obstacle entry.
     pub max_sweep: f64,
+    /// [`populate`]'s sort keys, kept for the next cycle's world.
+    keyed: Vec<(f64, u32, u32)>,
+}
+
+/// The buffers of a world that the next cycle's world of the same behaviour refills
+/// ([`BehaviourWorld::into_buffers`]); empty ones for a first cycle.
+#[derive(Debug, Default)]
+pub struct WorldBuffers {
+    entries: Vec<ObstacleEntry>,
+    order: Vec<u32>,
+    offsets: Vec<usize>,
+    coverage: Coverage,
+    yields: Vec<YieldPoint>,
+    keyed: Vec<(f64, u32, u32)>,
 }
 
 impl BehaviourWorld {
+    /// This world's buffers for the next cycle's, emptied; its shares of the paths and poses are
+    /// given up, so that their owner can refill those in place.
+    pub fn into_buffers(self) -> WorldBuffers {
+        let BehaviourWorld { mut entries, mut order, mut offsets, mut coverage, mut yields, mut keyed, .. } = self;
+        entries.clear();
+        order.clear();
+        offsets.clear();
+        coverage.lo.clear();
+        coverage.hi.clear();
+        coverage.v_hi.clear();
+        yields.clear();
+        keyed.clear();
+        WorldBuffers { entries, order, offsets, coverage, yields, keyed }
+    }
+
     /// The pose an entry stands for.
     #[inline(always)]
     pub fn pose(&self, e: &ObstacleEntry) -> &ObstaclePose {
@@ -269,14 +308,72 @@ impl BehaviourWorld {
     }
 }
 
+/// A lane's reference path, or why it has none.
+pub type LanePath = Result<Arc<ReferencePath>, PathError>;
+
 /// Reference paths of every lane, built once per cycle.
-pub fn lane_paths(snapshot: &Snapshot, cfg: &PlannerConfig) -> Vec<Result<ReferencePath, PathError>> {
-    snapshot
-        .lanes
-        .as_slice()
-        .par_iter()
-        .map(|l| ReferencePath::from_polyline(l.centre.as_slice(), cfg.path_spacing, cfg.path_smoothing))
-        .collect()
+pub fn lane_paths(snapshot: &Snapshot, cfg: &PlannerConfig) -> Vec<LanePath> {
+    let mut cache = PathCache::default();
+    cache.update(snapshot, cfg);
+    cache.paths
+}
+
+/// The lanes' reference paths of the last cycle with the polylines they were fitted to: a lane
+/// whose centre line and spacing are unchanged keeps its path (a map's lanes change far less
+/// often than the planner cycles), any other is fitted again. The path is a function of the
+/// polyline and the settings alone, so the plans are the same either way.
+#[derive(Debug, Default)]
+pub struct PathCache {
+    paths: Vec<LanePath>,
+    /// Per lane: the centre line, spacing and smoothing the path was fitted with.
+    keys: Vec<(Vec<ipc_types::Point2>, f64, f64)>,
+}
+
+impl PathCache {
+    /// Brings the paths up to date with `snapshot`'s lanes.
+    pub fn update(&mut self, snapshot: &Snapshot, cfg: &PlannerConfig) {
+        let lanes = snapshot.lanes.as_slice();
+        let (h, smoothing) = (cfg.path_spacing, cfg.path_smoothing);
+        self.paths.truncate(lanes.len());
+        self.keys.truncate(lanes.len());
+        // Bit for bit: 0.0 and -0.0 compare equal but may fit different paths.
+        let bits = |p: &ipc_types::Point2| (p.x.to_bits(), p.y.to_bits());
+        let same = |key: &(Vec<ipc_types::Point2>, f64, f64), l: &ipc_types::Lane| {
+            let centre = l.centre.as_slice();
+            key.0.len() == centre.len()
+                && key.0.iter().zip(centre).all(|(a, b)| bits(a) == bits(b))
+                && key.1.to_bits() == h.to_bits()
+                && key.2.to_bits() == smoothing.to_bits()
+        };
+        let mut stale: Vec<usize> = Vec::new();
+        for (i, l) in lanes.iter().enumerate() {
+            if self.keys.get(i).is_none_or(|k| !same(k, l)) {
+                stale.push(i);
+            }
+        }
+        if stale.is_empty() {
+            return;
+        }
+        let fitted: Vec<LanePath> = stale
+            .par_iter()
+            .map(|&i| ReferencePath::from_polyline(lanes[i].centre.as_slice(), h, smoothing).map(Arc::new))
+            .collect();
+        for (i, path) in stale.into_iter().zip(fitted) {
+            let key = (lanes[i].centre.as_slice().to_vec(), h, smoothing);
+            if i < self.paths.len() {
+                self.paths[i] = path;
+                self.keys[i] = key;
+            } else {
+                self.paths.push(path);
+                self.keys.push(key);
+            }
+        }
+    }
+
+    /// Lane `i`'s path (`i` below the lane count of the last [`Self::update`]).
+    pub fn get(&self, i: usize) -> Option<&LanePath> {
+        self.paths.get(i)
+    }
 }
 
 /// The lane a behaviour drives to, if the behaviour is allowed in this snapshot.
@@ -293,7 +390,7 @@ pub fn target_lane(snapshot: &Snapshot, b: Behaviour) -> Option<usize> {
 /// crowd or lead an SDV whose path arc length at step `k` is within `[lo[k], hi[k]]`, at a speed
 /// of at most `v_hi[k]`, is kept; the others are dropped when the world is populated (on the
 /// paper workload more than a third lie beyond every candidate's reach).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Coverage {
     pub lo: Vec<f64>,
     pub hi: Vec<f64>,
@@ -314,21 +411,43 @@ const COVERAGE_MARGIN: f64 = 10.0;
 impl Coverage {
     /// No limits: every entry within the lateral reach is kept, whatever the trajectory.
     pub fn everything(steps: usize) -> Self {
-        Coverage {
-            lo: vec![f64::NEG_INFINITY; steps + 1],
-            hi: vec![f64::INFINITY; steps + 1],
-            v_hi: vec![f64::INFINITY; steps + 1],
+        let mut c = Coverage::default();
+        c.set_everything(steps);
+        c
+    }
+
+    /// Makes this [`Self::everything`], in place.
+    pub fn set_everything(&mut self, steps: usize) {
+        for (v, x) in
+            [(&mut self.lo, f64::NEG_INFINITY), (&mut self.hi, f64::INFINITY), (&mut self.v_hi, f64::INFINITY)]
+        {
+            v.clear();
+            v.resize(steps + 1, x);
         }
+    }
+
+    /// Makes this a copy of `other`, in place.
+    pub fn copy_from(&mut self, other: &Coverage) {
+        self.lo.clone_from(&other.lo);
+        self.hi.clone_from(&other.hi);
+        self.v_hi.clone_from(&other.v_hi);
     }
 
     /// The band of profiles of `stride` states each (`s` and `v` at `i * stride + k`), widened
     /// by the slack.
     pub fn of_profiles(s: &[f64], v: &[f64], stride: usize) -> Self {
-        let mut c = Coverage {
-            lo: vec![f64::INFINITY; stride],
-            hi: vec![f64::NEG_INFINITY; stride],
-            v_hi: vec![f64::NEG_INFINITY; stride],
-        };
+        let mut c = Coverage::default();
+        c.set_profiles(s, v, stride);
+        c
+    }
+
+    /// Makes this [`Self::of_profiles`], in place.
+    pub fn set_profiles(&mut self, s: &[f64], v: &[f64], stride: usize) {
+        let c = self;
+        for (v, x) in [(&mut c.lo, f64::INFINITY), (&mut c.hi, f64::NEG_INFINITY), (&mut c.v_hi, f64::NEG_INFINITY)] {
+            v.clear();
+            v.resize(stride, x);
+        }
         for (ps, pv) in s.chunks_exact(stride).zip(v.chunks_exact(stride)) {
             for k in 0..stride {
                 c.lo[k] = c.lo[k].min(ps[k]);
@@ -343,7 +462,6 @@ impl Coverage {
             // padded as the costs' own windows pad it.
             c.v_hi[k] = c.v_hi[k].max(0.0) * 1.2 + 1.0 + COVERAGE_SLACK_V;
         }
-        c
     }
 
     /// Whether a state at step `k` with path arc length `s` and speed `v` is costed exactly.
@@ -381,9 +499,10 @@ pub fn frame(
     snapshot: &Snapshot,
     cfg: &PlannerConfig,
     behaviour: Behaviour,
-    (target_idx, target_path): (usize, &ReferencePath),
+    (target_idx, target_path): (usize, &Arc<ReferencePath>),
     origin_path: &ReferencePath,
     poses: Arc<ObstaclePoses>,
+    spare: WorldBuffers,
 ) -> BehaviourWorld {
     let lanes = snapshot.lanes.as_slice();
     let origin_idx = snapshot.ego_lane as usize;
@@ -404,6 +523,9 @@ pub fn frame(
     let target = LaneView::new(target_lane, 0.0, start.s);
     let origin = LaneView::new(origin_lane, origin_offset, start.s);
     let ego_half_length = snapshot.ego_length / 2.0;
+    let mut spare = spare;
+    spare.offsets.resize(cfg.steps() + 2, 0);
+    spare.coverage.set_everything(cfg.steps());
     BehaviourWorld {
         behaviour,
         path,
@@ -417,11 +539,12 @@ pub fn frame(
         origin_offset,
         max_reach: poses.max_reach,
         poses,
-        entries: Vec::new(),
-        order: Vec::new(),
-        offsets: vec![0; cfg.steps() + 2],
-        coverage: Coverage::everything(cfg.steps()),
-        yields: Vec::new(),
+        entries: spare.entries,
+        order: spare.order,
+        offsets: spare.offsets,
+        coverage: spare.coverage,
+        yields: spare.yields,
+        keyed: spare.keyed,
         ego_half_length,
         ego_half_width: snapshot.ego_width / 2.0,
         ego_reach: ego_half_length.hypot(snapshot.ego_width / 2.0),
@@ -549,13 +672,22 @@ impl ProjectionCut {
 /// out the poses `cut` rules out. Independent per obstacle and behaviour: callers run them in
 /// parallel.
 pub fn project(w: &BehaviourWorld, cfg: &PlannerConfig, oi: usize, cut: &ProjectionCut) -> Projected {
-    let Some(track) = w.poses.tracks.get(oi) else { return (Vec::new(), Vec::new()) };
+    let mut out = Projected::default();
+    project_into(w, cfg, oi, cut, &mut out);
+    out
+}
+
+/// As [`project`], into `out`'s buffers.
+pub fn project_into(w: &BehaviourWorld, cfg: &PlannerConfig, oi: usize, cut: &ProjectionCut, out: &mut Projected) {
+    let (out, yields) = (&mut out.0, &mut out.1);
+    out.clear();
+    yields.clear();
+    let Some(track) = w.poses.tracks.get(oi) else { return };
     let path = &w.path;
     let lateral_reach = lateral_reach(w);
     let (corridor_left, corridor_right) = (w.corridor_left, w.corridor_right);
     let ego_front0 = w.start.s + w.ego_half_length;
-    let mut out = Vec::with_capacity(track.poses.len());
-    let mut yields = Vec::new();
+    out.reserve(track.poses.len());
     let crossing_cos = cfg.costs.crossing_heading.cos();
     // The obstacle's first projection: every mode starts where the obstacle is now, so it
     // starts each later mode's projections instead of a search along the whole path.
@@ -619,7 +751,6 @@ pub fn project(w: &BehaviourWorld, cfg: &PlannerConfig, oi: usize, cut: &Project
             });
         }
     }
-    (out, yields)
 }
 
 /// The last part: every obstacle's [`project`]ion, in obstacle order, merged and sorted by step
@@ -631,8 +762,8 @@ pub fn populate(
     w: &mut BehaviourWorld,
     snapshot: &Snapshot,
     cfg: &PlannerConfig,
-    projected: Vec<Projected>,
-    coverage: Coverage,
+    projected: &[Projected],
+    coverage: &Coverage,
     cut: &ProjectionCut,
 ) {
     let n = cfg.steps();
@@ -642,32 +773,34 @@ pub fn populate(
         let (lo, hi) = cuts.get(e.step as usize).copied().unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
         e.fs + e.sweep >= lo && e.fs - e.sweep <= hi
     };
-    let mut yields = Vec::new();
-    let lists: Vec<Vec<ObstacleEntry>> = projected
-        .into_iter()
-        .map(|(list, ys)| {
-            yields.extend(ys);
-            list
-        })
-        .collect();
-    w.coverage = coverage;
+    let mut yields = std::mem::take(&mut w.yields);
+    yields.clear();
+    for (_, ys) in projected {
+        yields.extend_from_slice(ys);
+    }
+    let lists = projected;
+    w.coverage.copy_from(coverage);
     // Bucket the kept entries by step (counting sort), sort each step's by `fs`, and gather them
     // in that order: each step's entries are then contiguous and sorted, so `order` is the
     // identity and the costs read them front to back. The input order is fixed (obstacle, mode,
     // step) and the unstable sort is deterministic for a given input, so ties need no further
     // keys, whatever the thread count.
-    let mut offsets = vec![0usize; n + 2];
-    for e in lists.iter().flatten().filter(|e| keep(e)) {
+    let mut offsets = std::mem::take(&mut w.offsets);
+    offsets.clear();
+    offsets.resize(n + 2, 0);
+    for e in lists.iter().flat_map(|l| &l.0).filter(|e| keep(e)) {
         offsets[e.step as usize + 1] += 1;
     }
     for i in 0..=n {
         offsets[i + 1] += offsets[i];
     }
     let total = offsets[n + 1];
-    let mut keyed: Vec<(f64, u32, u32)> = vec![(0.0, 0, 0); total];
+    let mut keyed = std::mem::take(&mut w.keyed);
+    keyed.clear();
+    keyed.resize(total, (0.0, 0, 0));
     let mut fill = offsets.clone();
     for (l, list) in lists.iter().enumerate() {
-        for (j, e) in list.iter().enumerate().filter(|(_, e)| keep(e)) {
+        for (j, e) in list.0.iter().enumerate().filter(|(_, e)| keep(e)) {
             let k = e.step as usize;
             keyed[fill[k]] = (e.fs, l as u32, j as u32);
             fill[k] += 1;
@@ -682,11 +815,15 @@ pub fn populate(
         rest = tail;
     }
     steps.par_iter_mut().with_min_len(8).for_each(|s| s.sort_unstable_by(|a, b| a.0.total_cmp(&b.0)));
-    let entries: Vec<ObstacleEntry> = keyed.iter().map(|&(_, l, j)| lists[l as usize][j as usize]).collect();
-    w.order = (0..total as u32).collect();
+    let mut entries = std::mem::take(&mut w.entries);
+    entries.clear();
+    entries.extend(keyed.iter().map(|&(_, l, j)| lists[l as usize].0[j as usize]));
+    w.order.clear();
+    w.order.extend(0..total as u32);
     w.max_sweep = entries.iter().map(|e| e.sweep).fold(0.0, f64::max);
     w.entries = entries;
     w.offsets = offsets;
+    w.keyed = keyed;
 
     crosswalk_yields(snapshot, cfg, w, &mut yields);
     let lanes = [(w.target_idx, 0.0), (w.origin_idx, w.origin_offset)];
@@ -699,14 +836,15 @@ pub fn prepare(
     snapshot: &Snapshot,
     cfg: &PlannerConfig,
     behaviour: Behaviour,
-    target: (usize, &ReferencePath),
+    target: (usize, &Arc<ReferencePath>),
     origin_path: &ReferencePath,
     poses: Arc<ObstaclePoses>,
 ) -> BehaviourWorld {
-    let mut w = frame(snapshot, cfg, behaviour, target, origin_path, poses);
+    let mut w = frame(snapshot, cfg, behaviour, target, origin_path, poses, WorldBuffers::default());
     let cut = ProjectionCut::none(cfg.steps());
-    let projected = (0..w.poses.tracks.len()).into_par_iter().map(|oi| project(&w, cfg, oi, &cut)).collect();
-    populate(&mut w, snapshot, cfg, projected, Coverage::everything(cfg.steps()), &cut);
+    let projected: Vec<Projected> =
+        (0..w.poses.tracks.len()).into_par_iter().map(|oi| project(&w, cfg, oi, &cut)).collect();
+    populate(&mut w, snapshot, cfg, &projected, &Coverage::everything(cfg.steps()), &cut);
     w
 }
 

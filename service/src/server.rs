@@ -90,12 +90,14 @@ pub trait PlanStep {
     ) -> Result<(), PlanFailure>;
 }
 
-/// The planner on its own thread pool, with what it learned of the trajectory stage's cost.
+/// The planner on its own thread pool, with what it learned of the trajectory stage's cost and
+/// the planning thread's workspace (the cycle's buffers, refilled request after request).
 pub struct PlannerStep {
     pub planner: planner::Planner,
     pub pool: std::sync::Arc<rayon::ThreadPool>,
     pub refine: planner::RefineConfig,
     pub times: planner::joint::StageTimes,
+    pub workspace: planner::Workspace,
 }
 
 impl PlanStep for PlannerStep {
@@ -106,8 +108,8 @@ impl PlanStep for PlannerStep {
         deadline: Instant,
         out: &mut Plan,
     ) -> Result<(), PlanFailure> {
-        let (planner, refine, times) = (&self.planner, &self.refine, &mut self.times);
-        let joint = self.pool.install(|| planner.plan_until(snapshot, weights, refine, deadline, times));
+        let (planner, refine, times, ws) = (&self.planner, &self.refine, &mut self.times, &mut self.workspace);
+        let joint = self.pool.install(|| planner.plan_until_in(snapshot, weights, refine, deadline, times, ws));
         match joint {
             Ok(j) => {
                 let _span = tracing::debug_span!("wire").entered();

@@ -15,7 +15,6 @@ mod screen;
 mod search;
 mod wire;
 
-use std::sync::Arc;
 use std::time::Instant;
 
 use ipc_types::{Behaviour, EgoState, NUM_SUB_COSTS, PlanStatus, Snapshot, SnapshotError, StageTimings, SubCost};
@@ -28,7 +27,8 @@ use crate::config::{ConfigError, PlannerConfig, PruneMode};
 use crate::costs::{self, Discs};
 use crate::path::PathError;
 use crate::weights::{TENSOR_LEN, Weights};
-use crate::world::{self, BehaviourWorld, Coverage, ObstaclePoses, ProjectionCut};
+use crate::workspace::{SpareSet, Workspace, refill_poses};
+use crate::world::{self, BehaviourWorld, Coverage, ProjectionCut};
 use evaluate::Costing;
 use profiles::{lateral_profiles, longitudinal_profiles, longitudinal_rows};
 
@@ -207,74 +207,116 @@ impl Planner {
         deadline: Option<Instant>,
         only: &[Behaviour],
     ) -> Result<Prepared, PlanError> {
+        self.prepare_in(snap, scope, deadline, only, &mut Workspace::new())
+    }
+
+    /// As [`Self::prepare_only_until`], in the buffers of `ws` (the last cycle's, handed back
+    /// with [`Workspace::recycle`]): the same result, without allocating them again.
+    pub fn prepare_in(
+        &self,
+        snap: &Snapshot,
+        scope: ObstacleScope,
+        deadline: Option<Instant>,
+        only: &[Behaviour],
+        ws: &mut Workspace,
+    ) -> Result<Prepared, PlanError> {
         let t0 = Instant::now();
         snap.validate()?;
         let cfg = &self.cfg;
+        // The last cycle's worlds give up their shares of the paths and poses first, so that
+        // those can be refilled in place.
+        let mut spare = ws.take_spare();
         // In phases, each parallel over everything of its kind (the behaviours' tails being
         // short), so that two threads share three behaviours evenly: the lanes' paths with the
         // obstacles' poses; every behaviour's longitudinal profiles, which fix its coverage;
         // every (behaviour, obstacle) projection, leaving out what the coverage cannot use;
         // then each behaviour's merge, stopping points and pools.
-        let (paths, poses) =
-            rayon::join(|| world::lane_paths(snap, cfg), || Arc::new(ObstaclePoses::of(snap, cfg.steps())));
+        let (_, poses) = {
+            let (paths, poses) = (&mut ws.paths, &mut ws.poses);
+            rayon::join(|| paths.update(snap, cfg), || refill_poses(poses, snap, cfg.steps()))
+        };
+        let paths = &ws.paths;
         let ego_lane = snap.ego_lane as usize;
-        let path_of = |lane: usize| match &paths[lane] {
-            Ok(p) => Ok(p),
-            Err(e) => Err(PlanError::ReferencePath { lane, source: e.clone() }),
+        let path_of = |lane: usize| match paths.get(lane) {
+            Some(Ok(p)) => Ok(p),
+            Some(Err(e)) => Err(PlanError::ReferencePath { lane, source: e.clone() }),
+            // Validation keeps the lane indices within the lanes.
+            None => Err(PlanError::ReferencePath { lane, source: PathError::TooShort }),
         };
         let origin = path_of(ego_lane)?;
         check(deadline, "preparing the paths")?;
-        let mut worlds = Vec::new();
+        let mut worlds = Vec::with_capacity(Behaviour::ALL.len());
+        let mut spares = Vec::with_capacity(Behaviour::ALL.len());
         for &b in Behaviour::ALL.iter().filter(|b| only.contains(b)) {
             if let Some(t) = world::target_lane(snap, b) {
-                worlds.push(world::frame(snap, cfg, b, (t, path_of(t)?), origin, poses.clone()));
+                let SpareSet { world: buffers, lon, pools } = spare.next().unwrap_or_default();
+                worlds.push(world::frame(snap, cfg, b, (t, path_of(t)?), origin, poses.clone(), buffers));
+                spares.push((lon, pools));
             }
         }
+        drop(spare);
         let discs = Discs::cover(snap.ego_length, snap.ego_width, cfg.costs.ego_circles);
         let obstacles = poses.tracks.len();
-        let jobs: Vec<(usize, usize)> =
-            (0..worlds.len()).flat_map(|wi| (0..obstacles).map(move |oi| (wi, oi))).collect();
-        let lons: Vec<LonProfiles> = worlds.par_iter().map(|w| longitudinal_profiles(w, cfg)).collect();
+        let (spare_lons, spare_pools): (Vec<LonProfiles>, Vec<Pools>) = spares.into_iter().unzip();
+        let mut lons: Vec<LonProfiles> = Vec::with_capacity(worlds.len());
+        worlds
+            .par_iter()
+            .zip(spare_lons)
+            .map(|(w, spare)| longitudinal_profiles(w, cfg, spare))
+            .collect_into_vec(&mut lons);
         check(deadline, "sampling the profiles")?;
-        let (coverages, cuts): (Vec<Coverage>, Vec<ProjectionCut>) = worlds
+        let cuts: Vec<ProjectionCut> = worlds
             .iter()
             .zip(&lons)
             .map(|(w, lon)| match scope {
-                ObstacleScope::Candidates => (lon.band.clone(), ProjectionCut::new(w, cfg, &lon.band)),
-                ObstacleScope::All => (Coverage::everything(cfg.steps()), ProjectionCut::none(cfg.steps())),
-            })
-            .unzip();
-        let projected: Vec<world::Projected> = jobs
-            .par_iter()
-            .map(|&(wi, oi)| {
-                if passed(deadline) {
-                    (Vec::new(), Vec::new())
-                } else {
-                    world::project(&worlds[wi], cfg, oi, &cuts[wi])
-                }
+                ObstacleScope::Candidates => ProjectionCut::new(w, cfg, &lon.band),
+                ObstacleScope::All => ProjectionCut::none(cfg.steps()),
             })
             .collect();
+        let everything = Coverage::everything(cfg.steps());
+        let projected = &mut ws.projected;
+        projected.resize_with(worlds.len() * obstacles, Default::default);
+        projected.par_iter_mut().enumerate().for_each(|(job, out)| {
+            let (wi, oi) = (job / obstacles.max(1), job % obstacles.max(1));
+            if passed(deadline) {
+                out.0.clear();
+                out.1.clear();
+            } else {
+                world::project_into(&worlds[wi], cfg, oi, &cuts[wi], out);
+            }
+        });
         check(deadline, "projecting the obstacles")?;
-        let mut projected = projected.into_iter();
-        let per_world: Vec<Vec<world::Projected>> =
-            (0..worlds.len()).map(|_| projected.by_ref().take(obstacles).collect()).collect();
-        worlds.par_iter_mut().zip(coverages).zip(per_world.into_par_iter().zip(&cuts)).for_each(
-            |((w, coverage), (projected, cut))| {
+        // Every world's run of projections (empty when there are no obstacles: each world is
+        // still populated, with its stopping points).
+        let per_world: Vec<&[world::Projected]> =
+            (0..worlds.len()).map(|wi| &projected[wi * obstacles..(wi + 1) * obstacles]).collect();
+        worlds.par_iter_mut().zip(&lons).zip(per_world.into_par_iter().zip(&cuts)).for_each(
+            |((w, lon), (projected, cut))| {
+                let coverage = match scope {
+                    ObstacleScope::Candidates => &lon.band,
+                    ObstacleScope::All => &everything,
+                };
                 world::populate(w, snap, cfg, projected, coverage, cut);
             },
         );
         check(deadline, "merging the obstacles")?;
         // Rows and pools of every behaviour as six tasks rather than three: three behaviours'
         // tails on two threads would leave one idle.
-        let (rows, tails): (Vec<_>, Vec<_>) = rayon::join(
-            || worlds.par_iter().zip(&lons).map(|(w, lon)| longitudinal_rows(w, cfg, lon)).collect(),
+        let mut bases: Vec<Vec<profiles::LonRows>> = lons.iter_mut().map(|l| std::mem::take(&mut l.base)).collect();
+        let (_, tails): ((), Vec<_>) = rayon::join(
+            || {
+                worlds.par_iter().zip(&lons).zip(&mut bases).for_each(|((w, lon), base)| {
+                    longitudinal_rows(w, cfg, lon, base);
+                })
+            },
             || {
                 worlds
                     .par_iter()
                     .zip(&lons)
-                    .map(|(w, lon)| {
+                    .zip(spare_pools)
+                    .map(|((w, lon), spare)| {
                         let lat = lateral_profiles(w, cfg);
-                        let pools = Pools::build(w, lon, &lat, cfg, &discs);
+                        let pools = Pools::build(w, lon, &lat, cfg, &discs, spare);
                         (lat, pools)
                     })
                     .collect()
@@ -283,7 +325,7 @@ impl Planner {
         let sets: Vec<BehaviourSet> = worlds
             .into_iter()
             .zip(lons)
-            .zip(rows.into_iter().zip(tails))
+            .zip(bases.into_iter().zip(tails))
             .map(|((world, mut lon), (base, (lat, pools)))| {
                 lon.base = base;
                 BehaviourSet { world, lon, lat, pools }
@@ -306,6 +348,14 @@ impl Planner {
     /// Prepares the snapshot and returns the argmin candidate with its trajectory.
     pub fn plan(&self, snap: &Snapshot, weights: &Weights) -> Result<BehaviourPlan, PlanError> {
         self.prepare(snap)?.argmin(weights)
+    }
+
+    /// As [`Self::plan`], in the buffers of the planning thread's workspace `ws`.
+    pub fn plan_in(&self, snap: &Snapshot, weights: &Weights, ws: &mut Workspace) -> Result<BehaviourPlan, PlanError> {
+        let prepared = self.prepare_in(snap, ObstacleScope::Candidates, None, Behaviour::ALL, ws)?;
+        let plan = prepared.argmin(weights);
+        ws.recycle(prepared);
+        plan
     }
 }
 

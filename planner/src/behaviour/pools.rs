@@ -31,6 +31,7 @@ impl Pools {
         lat: &LatProfiles,
         cfg: &PlannerConfig,
         discs: &Discs,
+        spare: Pools,
     ) -> Self {
         let p = &cfg.costs;
         let (d_lo, d_hi) = (lat.d_lo, lat.d_hi);
@@ -44,16 +45,14 @@ impl Pools {
         let max_turn = (cfg.limits.max_curvature * cfg.limits.max_lateral_acceleration).sqrt() * cfg.dt;
         let ego_sweep = v_max * cfg.dt + reach_e * max_turn;
         let back = reach_e + discs.radius + w.max_reach + w.max_safety.max(w.max_sweep + ego_sweep) + 4.0;
-        let n = w.entries.len();
-        let mut pools = Pools {
-            back,
-            prox: Vec::with_capacity(n),
-            prox_fs: Vec::with_capacity(n),
-            prox_off: Vec::with_capacity(lon.stride + 1),
-            lead: Vec::with_capacity(n),
-            lead_fs: Vec::with_capacity(n),
-            lead_off: Vec::with_capacity(lon.stride + 1),
-        };
+        // The last cycle's buffers, emptied (a `Workspace` hands them over).
+        let mut pools = Pools { back, ..spare };
+        pools.prox.clear();
+        pools.prox_fs.clear();
+        pools.prox_off.clear();
+        pools.lead.clear();
+        pools.lead_fs.clear();
+        pools.lead_off.clear();
         for k in 0..lon.stride {
             pools.prox_off.push(pools.prox.len() as u32);
             pools.lead_off.push(pools.lead.len() as u32);

@@ -40,7 +40,7 @@ pub struct LatParams {
 
 /// Longitudinal profiles of one behaviour as struct-of-arrays: profile `i`, state `k` at
 /// `i * stride + k` (k = 0..=n).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct LonProfiles {
     pub stride: usize,
     pub params: Vec<LonParams>,
@@ -104,7 +104,23 @@ impl Sink<f64> for LonRow {
     }
 }
 
-pub(super) fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LonProfiles {
+/// The longitudinal profiles of world `w`, in `spare`'s buffers (a [`crate::Workspace`] hands
+/// over the last cycle's; their contents are not read).
+pub(super) fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig, spare: LonProfiles) -> LonProfiles {
+    let LonProfiles {
+        mut params,
+        mut s,
+        mut v,
+        mut a,
+        mut feasible,
+        mut band,
+        mut base,
+        mut buckets,
+        mut screen_order,
+        ..
+    } = spare;
+    params.clear();
+    base.clear();
     let n = cfg.steps();
     let stride = n + 1;
     let st = &w.start;
@@ -112,7 +128,6 @@ pub(super) fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> 
     let limit = if limit.is_finite() { limit } else { 30.0 };
     let ends = &cfg.longitudinal;
     let end_speeds = ends.end_speeds.resolve(limit);
-    let mut params = Vec::new();
     for &te in &ends.end_times {
         for &ve in &end_speeds {
             match &ends.mid {
@@ -135,12 +150,15 @@ pub(super) fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> 
             }
         }
     }
-    let mut s = vec![0.0; params.len() * stride];
-    let mut v = vec![0.0; params.len() * stride];
-    let mut a = vec![0.0; params.len() * stride];
-    let mut feasible = vec![true; params.len()];
+    for x in [&mut s, &mut v, &mut a] {
+        x.clear();
+        x.resize(params.len() * stride, 0.0);
+    }
+    feasible.clear();
+    feasible.resize(params.len(), true);
     let lim = &cfg.limits;
-    let buckets: Vec<u8> = (0..stride).map(|k| if k == 0 { 0 } else { bucket_of(k, n) as u8 }).collect();
+    buckets.clear();
+    buckets.extend((0..stride).map(|k| if k == 0 { 0 } else { bucket_of(k, n) as u8 }));
     // Each profile is independent: fill them in parallel, each into its own slices.
     s.par_chunks_mut(stride)
         .zip(v.par_chunks_mut(stride))
@@ -166,7 +184,7 @@ pub(super) fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> 
                 }
             }
         });
-    let mut screen_order = Vec::with_capacity(n);
+    screen_order.clear();
     for stride in [16, 8, 4, 2, 1] {
         for i in (stride..n + 1).step_by(stride).rev() {
             if !screen_order.contains(&i) {
@@ -174,15 +192,16 @@ pub(super) fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> 
             }
         }
     }
-    let band = Coverage::of_profiles(&s, &v, stride);
-    LonProfiles { stride, params, s, v, a, feasible, band, base: Vec::new(), buckets, screen_order }
+    band.set_profiles(&s, &v, stride);
+    LonProfiles { stride, params, s, v, a, feasible, band, base, buckets, screen_order }
 }
 
 /// The [`LON_ONLY`] rows of every profile: progress and the yield stopping points (which need
-/// the populated world).
-pub(super) fn longitudinal_rows(w: &BehaviourWorld, cfg: &PlannerConfig, lon: &LonProfiles) -> Vec<LonRows> {
+/// the populated world), into `base`.
+pub(super) fn longitudinal_rows(w: &BehaviourWorld, cfg: &PlannerConfig, lon: &LonProfiles, base: &mut Vec<LonRows>) {
     let (n, stride) = (cfg.steps(), lon.stride);
-    let mut base: Vec<LonRows> = vec![[[0.0; NUM_TIME_BUCKETS]; LON_ONLY.len()]; lon.len()];
+    base.clear();
+    base.resize(lon.len(), [[0.0; NUM_TIME_BUCKETS]; LON_ONLY.len()]);
     base.par_iter_mut().zip(lon.s.par_chunks(stride)).for_each(|(base, s)| {
         let mut row = LonRow { row: [0.0; LON_ONLY.len()] };
         for k in 1..=n {
@@ -194,7 +213,6 @@ pub(super) fn longitudinal_rows(w: &BehaviourWorld, cfg: &PlannerConfig, lon: &L
             }
         }
     });
-    base
 }
 
 pub(super) fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LatProfiles {

@@ -1,0 +1,65 @@
+//! The buffers one planning thread keeps from cycle to cycle.
+
+use std::sync::Arc;
+
+use ipc_types::Snapshot;
+
+use crate::behaviour::{LonProfiles, Pools, Prepared};
+use crate::world::{ObstaclePoses, PathCache, Projected, WorldBuffers};
+
+/// What a planning thread keeps from one cycle to the next, so that a cycle refills the last
+/// one's buffers instead of allocating its own (a planning cycle otherwise allocates several
+/// megabytes on the paper workload, and a fresh allocation of that size costs page faults on
+/// the deadline's clock): the lanes' reference paths, kept outright while the lanes do not
+/// change ([`PathCache`]); the obstacles' poses; each behaviour's world, profiles and pools;
+/// the projections.
+///
+/// Owned by the thread that plans, passed to [`crate::Planner::plan_until_in`] and
+/// [`crate::Planner::prepare_in`]; not shared. Plans made with a workspace are bit for bit the
+/// plans made without one (`planner/tests/workspace.rs`), whatever it held before.
+#[derive(Debug, Default)]
+pub struct Workspace {
+    pub(crate) paths: PathCache,
+    pub(crate) poses: Arc<ObstaclePoses>,
+    pub(crate) projected: Vec<Projected>,
+    /// The last cycle's behaviour sets, whose buffers the next one takes.
+    spare: Vec<SpareSet>,
+}
+
+/// One behaviour set's buffers.
+#[derive(Debug, Default)]
+pub(crate) struct SpareSet {
+    pub world: WorldBuffers,
+    pub lon: LonProfiles,
+    pub pools: Pools,
+}
+
+impl Workspace {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Keeps `prepared`'s buffers for the next cycle (its worlds' shares of the paths and poses
+    /// are given up, so that those can be refilled in place).
+    pub fn recycle(&mut self, prepared: Prepared) {
+        self.spare.clear();
+        for set in prepared.sets {
+            self.spare.push(SpareSet { world: set.world.into_buffers(), lon: set.lon, pools: set.pools });
+        }
+    }
+
+    /// The last cycle's behaviour sets' buffers, in order (empty ones past its count).
+    pub(crate) fn take_spare(&mut self) -> std::vec::IntoIter<SpareSet> {
+        std::mem::take(&mut self.spare).into_iter()
+    }
+}
+
+/// The obstacles' poses of `snapshot` up to step `n`, in `poses`' buffers when no world of the
+/// last cycle still holds them.
+pub(crate) fn refill_poses(poses: &mut Arc<ObstaclePoses>, snapshot: &Snapshot, n: usize) -> Arc<ObstaclePoses> {
+    match Arc::get_mut(poses) {
+        Some(p) => p.fill(snapshot, n),
+        None => *poses = Arc::new(ObstaclePoses::of(snapshot, n)),
+    }
+    poses.clone()
+}

@@ -1,0 +1,61 @@
+//! A workspace keeps a planning cycle's buffers: once warm, preparing a snapshot of the same
+//! size allocates a small fraction of what preparing it from nothing does. Bytes are counted
+//! by a global allocator over every thread (rayon's workers prepare too); this file holds one
+//! test so that nothing else allocates meanwhile.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use planner::{ObstacleScope, Planner, PlannerConfig, Workspace};
+
+struct Counting;
+
+static BYTES: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator; the counter is an atomic.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        BYTES.fetch_add(layout.size() as u64, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        BYTES.fetch_add(new_size as u64, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+fn bytes_of(f: impl FnOnce()) -> u64 {
+    let before = BYTES.load(Ordering::Relaxed);
+    f();
+    BYTES.load(Ordering::Relaxed) - before
+}
+
+#[test]
+fn a_warm_workspace_prepares_without_reallocating_the_cycle() {
+    // A synthetic family and an NGSIM episode: hundreds of obstacle poses per world.
+    let mut snaps = vec![scenarios::synthetic::family("cut_in", 0).unwrap().snapshot];
+    let f = &scenarios::ngsim_files()[0];
+    snaps.push(scenarios::commonroad::load(f).unwrap().swap_remove(0).snapshot);
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let all = ipc_types::Behaviour::ALL;
+    for snap in &snaps {
+        let alone = bytes_of(|| drop(planner.prepare(snap).unwrap()));
+        let mut ws = Workspace::new();
+        for _ in 0..3 {
+            let p = planner.prepare_in(snap, ObstacleScope::Candidates, None, all, &mut ws).unwrap();
+            ws.recycle(p);
+        }
+        let warm = bytes_of(|| {
+            let p = planner.prepare_in(snap, ObstacleScope::Candidates, None, all, &mut ws).unwrap();
+            ws.recycle(p);
+        });
+        assert!(alone > 100_000, "preparing allocates {alone} B from nothing: too little to test anything");
+        assert!(warm * 10 < alone, "a warm workspace still allocates {warm} B of the {alone} B a cold one does");
+    }
+}
