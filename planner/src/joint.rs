@@ -6,7 +6,7 @@ use ipc_types::{Behaviour, CUT_NO_REFINEMENT, CUT_REFINEMENT, Plan, PlanStatus, 
 
 use crate::behaviour::{BehaviourPlan, ObstacleScope, PlanError, Planner, Prepared};
 use crate::costs::sum_over_time;
-use crate::trajectory::{RefineConfig, TrajectoryPlan, refine};
+use crate::trajectory::{RefineConfig, TrajectoryPlan, refine, refine_in};
 use crate::weights::Weights;
 use crate::workspace::Workspace;
 
@@ -189,7 +189,8 @@ impl Planner {
         behaviour.cut |= !all;
         let left = deadline.saturating_duration_since(Instant::now());
         let trajectory = if left >= times.refine_floor() {
-            let t = refine(&prepared, &behaviour, weights, &RefineConfig { budget: Some(left), ..cfg.clone() });
+            let cfg = RefineConfig { budget: Some(left), ..cfg.clone() };
+            let t = refine_in(&prepared, &behaviour, weights, &cfg, &mut ws.refine);
             times.observe(Some(&t));
             t
         } else {

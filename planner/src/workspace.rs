@@ -5,6 +5,7 @@ use std::sync::Arc;
 use ipc_types::Snapshot;
 
 use crate::behaviour::{LonProfiles, Pools, Prepared};
+use crate::trajectory::RefineScratch;
 use crate::world::{ObstaclePoses, PathCache, Projected, WorldBuffers};
 
 /// What a planning thread keeps from one cycle to the next, so that a cycle refills the last
@@ -12,7 +13,8 @@ use crate::world::{ObstaclePoses, PathCache, Projected, WorldBuffers};
 /// megabytes on the paper workload, and a fresh allocation of that size costs page faults on
 /// the deadline's clock): the lanes' reference paths, kept outright while the lanes do not
 /// change ([`PathCache`]); the obstacles' poses; each behaviour's world, profiles and pools;
-/// the projections.
+/// the projections; the trajectory stage's rollout, preconditioners and L-BFGS pairs
+/// ([`RefineScratch`]).
 ///
 /// Owned by the thread that plans, passed to [`crate::Planner::plan_until_in`] and
 /// [`crate::Planner::prepare_in`]; not shared. Plans made with a workspace are bit for bit the
@@ -24,6 +26,8 @@ pub struct Workspace {
     pub(crate) projected: Vec<Projected>,
     /// The last cycle's behaviour sets, whose buffers the next one takes.
     spare: Vec<SpareSet>,
+    /// The trajectory stage's.
+    pub(crate) refine: RefineScratch,
 }
 
 /// One behaviour set's buffers.

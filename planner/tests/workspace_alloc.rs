@@ -1,12 +1,16 @@
 //! A workspace keeps a planning cycle's buffers: once warm, preparing a snapshot of the same
-//! size allocates a small fraction of what preparing it from nothing does. Bytes are counted
+//! size, and planning it through both stages, allocates a small fraction of what doing so from
+//! nothing does. Bytes are counted
 //! by a global allocator over every thread (rayon's workers prepare too); this file holds one
 //! test so that nothing else allocates meanwhile.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use planner::{ObstacleScope, Planner, PlannerConfig, Workspace};
+use std::time::{Duration, Instant};
+
+use planner::joint::StageTimes;
+use planner::{ObstacleScope, Planner, PlannerConfig, RefineConfig, Weights, Workspace};
 
 struct Counting;
 
@@ -57,5 +61,20 @@ fn a_warm_workspace_prepares_without_reallocating_the_cycle() {
         });
         assert!(alone > 100_000, "preparing allocates {alone} B from nothing: too little to test anything");
         assert!(warm * 10 < alone, "a warm workspace still allocates {warm} B of the {alone} B a cold one does");
+
+        // The whole cycle, the trajectory stage's buffers included.
+        let (w, cfg) = (Weights::hand_set(), RefineConfig::default());
+        let far = || Instant::now() + Duration::from_secs(3600);
+        let cycle_alone = bytes_of(|| drop(planner.plan_until(snap, &w, &cfg, far(), &mut StageTimes::default())));
+        for _ in 0..3 {
+            let _ = planner.plan_until_in(snap, &w, &cfg, far(), &mut StageTimes::default(), &mut ws);
+        }
+        let cycle_warm =
+            bytes_of(|| drop(planner.plan_until_in(snap, &w, &cfg, far(), &mut StageTimes::default(), &mut ws)));
+        assert!(
+            cycle_warm * 4 < cycle_alone,
+            "a warm workspace's cycle still allocates {cycle_warm} B of the {cycle_alone} B a cold one does"
+        );
+        eprintln!("prepare: {alone} -> {warm} B; whole cycle: {cycle_alone} -> {cycle_warm} B");
     }
 }

@@ -75,14 +75,23 @@ fn serve(cfg: Config) -> Result<(), String> {
     };
     let names = transport::Names::new(&cfg.name).map_err(|e| e.to_string())?;
 
+    let (ready, weights_ready) = std::sync::mpsc::channel();
     let weights_thread = {
         let (names, store, file) = (names.clone(), store.clone(), cfg.weights.clone());
         let flags = weights::Flags { stop: stop.clone(), reload: reload.clone() };
         std::thread::Builder::new()
             .name("weights".into())
-            .spawn(move || weights::run(&names, store, file, flags))
+            .spawn(move || weights::run(&names, store, file, flags, ready))
             .map_err(|e| format!("weights thread: {e}"))?
     };
+    // The weights ports exist before the service says it is ready (or the thread says why not).
+    if weights_ready.recv().is_err() {
+        return Err(match weights_thread.join() {
+            Ok(Err(e)) => format!("weights service: {e}"),
+            Ok(Ok(())) => "weights service: stopped before it was ready".to_string(),
+            Err(_) => "weights thread panicked".to_string(),
+        });
+    }
 
     let planner = planner::Planner::new(cfg.planner.clone()).map_err(|e| format!("planner configuration: {e}"))?;
     let pool = rayon::ThreadPoolBuilder::new()

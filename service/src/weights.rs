@@ -23,7 +23,17 @@ pub struct Flags {
 }
 
 /// Serves weights requests until `flags.stop`; re-reads `file` whenever `flags.reload` is set.
-pub fn run(names: &Names, store: Arc<WeightsStore>, file: Option<PathBuf>, flags: Flags) -> Result<(), TransportError> {
+///
+/// `ready` hears once the ports exist (it is dropped unheard if they cannot be made): the
+/// service says it is ready only after that, so that a client's first weights request cannot
+/// reach a service whose weights server is not there yet.
+pub fn run(
+    names: &Names,
+    store: Arc<WeightsStore>,
+    file: Option<PathBuf>,
+    flags: Flags,
+    ready: std::sync::mpsc::Sender<()>,
+) -> Result<(), TransportError> {
     let node = transport::node("planner-service-weights")?;
     let service = transport::weights_service(&node, names)?;
     let server = service.server_builder().create().map_err(|e| transport::port_err(&names.weights, e))?;
@@ -31,6 +41,7 @@ pub fn run(names: &Names, store: Arc<WeightsStore>, file: Option<PathBuf>, flags
     let listener = transport::listener(&to_server, &names.weights_to_server)?;
     let to_clients = transport::events(&node, &names.to_clients)?;
     let notifier = transport::notifier(&to_clients, &names.to_clients)?;
+    let _ = ready.send(());
     while !flags.stop.load(Ordering::Relaxed) {
         if let Err(e) = listener.timed_wait(|_| {}, Duration::from_millis(50)) {
             tracing::warn!("waiting on weights events: {e:?}");

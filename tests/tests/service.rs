@@ -331,7 +331,7 @@ fn a_corrupt_persisted_weights_file_is_survived() {
     bytes[at] ^= 0x04;
     std::fs::write(&newest, bytes).unwrap();
     svc.restart();
-    assert_eq!(w.current().unwrap().version, 3);
+    assert_eq!(w.current().unwrap_or_else(|e| panic!("after the restart: {e:?}")).version, 3);
     let c = PlannerClient::connect(&name).unwrap();
     let a = c.plan_snapshot(&synthetic::family("lead_vehicle", 0).unwrap().snapshot, BUDGET).unwrap();
     assert_eq!(a.plan().weights_version, 3);
@@ -347,7 +347,8 @@ fn planner_client_exit_codes() {
     let code = |args: &[&str]| Command::new(bin("planner-client")).args(args).output().unwrap().status.code();
     assert_eq!(code(&["plan", "--service", &unique("nobody"), "--scenario", "cut_in"]), Some(2));
     let _svc = Service::start(&name, &[], &dir.0.join("stderr"));
-    assert_eq!(code(&["plan", "--service", &name, "--scenario", "cut_in"]), Some(0));
+    // A budget no load on the test machine can miss: this checks the exit code of success.
+    assert_eq!(code(&["plan", "--service", &name, "--scenario", "cut_in", "--budget-ms", "5000"]), Some(0));
     assert_eq!(code(&["plan", "--service", &name, "--scenario", "no_such_family"]), Some(1));
     // 10 µs: no plan can be made in time.
     assert_eq!(code(&["plan", "--service", &name, "--scenario", "cut_in", "--budget-ms", "0.01"]), Some(3));

@@ -99,6 +99,18 @@ impl<T: Real> Gradient<T> {
         }
     }
 
+    /// Forgets everything (the projections' hints too), keeping the buffers: the same as
+    /// [`Self::new`] for what follows.
+    pub fn clear(&mut self) {
+        self.states.clear();
+        self.jacs.clear();
+        self.proj.clear();
+        self.hints.clear();
+        self.adjoints.clear();
+        self.g_cur.clear();
+        self.g_prev.clear();
+    }
+
     /// Rolls the controls out from the cost's start; with `jacobians`, keeps each step's.
     pub fn rollout(&mut self, pb: &impl StageCost, u: &[Controls<T>], jacobians: bool) {
         let n = pb.steps().min(u.len());

@@ -84,6 +84,12 @@ pub struct Memory {
 }
 
 impl Memory {
+    /// Forgets the pairs, keeping the buffers: the same as a new `Memory` for what follows.
+    pub fn forget(&mut self) {
+        self.stored = 0;
+        self.head = 0;
+    }
+
     fn fit(&mut self, m: usize, n: usize) {
         if self.s.len() != m || self.s.first().is_some_and(|v| v.len() != n) {
             *self =

@@ -15,4 +15,4 @@ pub mod objective;
 pub mod precond;
 pub mod refine;
 
-pub use refine::{RefineConfig, TrajectoryMetrics, TrajectoryPlan, refine};
+pub use refine::{RefineConfig, RefineScratch, TrajectoryMetrics, TrajectoryPlan, refine, refine_in};

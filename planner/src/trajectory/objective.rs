@@ -376,10 +376,18 @@ impl Problem<'_> {
     /// indices 0..n), along `states`: the state part of the refinement's preconditioner.
     /// `proj`, when given, holds the states' projections (from the gradient evaluation there).
     pub fn gauss_newton(&self, states: &[State], proj: Option<&[Projection<f64>]>) -> Vec<[[f64; 7]; 7]> {
+        let mut out = Vec::new();
+        self.gauss_newton_into(states, proj, &mut out);
+        out
+    }
+
+    /// As [`Self::gauss_newton`], into `out`.
+    pub fn gauss_newton_into(&self, states: &[State], proj: Option<&[Projection<f64>]>, out: &mut Vec<[[f64; 7]; 7]>) {
         let m = self.n.min(states.len().saturating_sub(1));
-        let mut out = vec![[[0.0; 7]; 7]; m];
+        out.clear();
+        out.resize(m, [[0.0; 7]; 7]);
         if states.is_empty() {
-            return out;
+            return;
         }
         let proj = proj.filter(|p| p.len() == states.len());
         let project = |i: usize| proj.map_or_else(|| self.project(i, &states[i]), |p| p[i]);
@@ -402,7 +410,6 @@ impl Problem<'_> {
             }
             pp = pc;
         }
-        out
     }
 
     /// The largest side-assignment violation along `states`, m (≤ 0 where every obstacle mode

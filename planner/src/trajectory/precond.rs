@@ -77,7 +77,7 @@ fn at_mul(a: &M7, v: &[f64; 7], sparse: bool) -> [f64; 7] {
     ]
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Riccati {
     a: Vec<M7>,
     b: Vec<[[f64; 2]; 7]>,
@@ -94,9 +94,19 @@ pub struct Riccati {
 impl Riccati {
     /// From each step's Jacobian (step t maps τ_{t−1}, u_t to τ_t) and model.
     pub fn new(jacs: &[StepJacobian<f64>], model: impl Fn(usize) -> StepModel) -> Self {
+        let mut r = Riccati::default();
+        r.rebuild(jacs, model);
+        r
+    }
+
+    /// As [`Self::new`], in this one's buffers.
+    pub fn rebuild(&mut self, jacs: &[StepJacobian<f64>], model: impl Fn(usize) -> StepModel) {
         let n = jacs.len();
-        let mut a = vec![[[0.0; 7]; 7]; n];
-        let mut b = vec![[[0.0; 2]; 7]; n];
+        let Riccati { a, b, huu_inv, hux, gain, lin, .. } = self;
+        a.clear();
+        a.resize(n, [[0.0; 7]; 7]);
+        b.clear();
+        b.resize(n, [[0.0; 2]; 7]);
         for (t, j) in jacs.iter().enumerate() {
             for r in 0..7 {
                 a[t][r].copy_from_slice(&j[r][..7]);
@@ -104,9 +114,12 @@ impl Riccati {
             }
         }
         let sparse = a.iter().all(|m| (0..7).all(|r| (0..7).all(|c| PATTERN[r][c] || m[r][c] == 0.0)));
-        let mut huu_inv = vec![[[0.0; 2]; 2]; n];
-        let mut hux = vec![[[0.0; 7]; 2]; n];
-        let mut gain = vec![[[0.0; 7]; 2]; n];
+        huu_inv.clear();
+        huu_inv.resize(n, [[0.0; 2]; 2]);
+        hux.clear();
+        hux.resize(n, [[0.0; 7]; 2]);
+        gain.clear();
+        gain.resize(n, [[0.0; 7]; 2]);
         // V: Hessian of the cost-to-go at τ_t from the steps after t.
         let mut v = [[0.0; 7]; 7];
         for t in (0..n).rev() {
@@ -169,7 +182,10 @@ impl Riccati {
             hux[t] = hx;
             gain[t] = kk;
         }
-        Riccati { a, b, huu_inv, hux, gain, lin: vec![[0.0; 2]; n], dx: [0.0; 7], sparse }
+        lin.clear();
+        lin.resize(n, [0.0; 2]);
+        self.dx = [0.0; 7];
+        self.sparse = sparse;
     }
 
     /// `out = (JᵀQJ + R)⁻¹ q`, both flattened `[jerk, wrench]` per step.

@@ -282,6 +282,36 @@ fn unflatten(x: &[f64]) -> Vec<Controls<f64>> {
 
 /// Runs the trajectory stage on the behaviour stage's `plan` (made from `prepared` with `weights`).
 pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg: &RefineConfig) -> TrajectoryPlan {
+    refine_in(prepared, plan, weights, cfg, &mut RefineScratch::default())
+}
+
+/// The trajectory stage's buffers, kept from cycle to cycle by a [`crate::Workspace`]: the
+/// rollout and its Jacobians, the two preconditioners, the Gauss–Newton blocks and the L-BFGS
+/// pairs. Each is emptied before use, so what a refinement returns does not depend on what an
+/// earlier one left.
+#[derive(Debug, Default)]
+pub struct RefineScratch {
+    gradient: Gradient<f64>,
+    fit_pre: Riccati,
+    pre: Riccati,
+    gauss_newton: Vec<[[f64; 7]; 7]>,
+    at: Vec<State>,
+    fit_memory: lbfgs::Memory,
+    memory: lbfgs::Memory,
+}
+
+/// As [`refine`], in `scratch`'s buffers.
+pub fn refine_in(
+    prepared: &Prepared,
+    plan: &BehaviourPlan,
+    weights: &Weights,
+    cfg: &RefineConfig,
+    scratch: &mut RefineScratch,
+) -> TrajectoryPlan {
+    let RefineScratch { gradient: ws, fit_pre, pre, gauss_newton: gn, at, fit_memory, memory: mem } = scratch;
+    ws.clear();
+    fit_memory.forget();
+    mem.forget();
     let t0 = Instant::now();
     let deadline = cfg.budget.map(|b| t0 + b);
     let pcfg = prepared.config();
@@ -299,7 +329,6 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
     // A check of an iterate costs about as much as the set-up: keep back enough for the final
     // iterate's and one fallback's.
     let opt_deadline = deadline.map(|d| d.checked_sub(setup * 5 / 2).unwrap_or(t0));
-    let mut ws = Gradient::<f64>::new();
     // Linearise the dynamics once, along the finite-difference controls' rollout, or, where that
     // reverses after a stop, along controls that stop exactly (both stages then start drivable).
     let mut start = coarse_controls;
@@ -314,7 +343,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             ws.rollout(&pb, &start, true);
         }
     }
-    let mut fit_pre = Riccati::new(ws.jacobians(), |i| fit_model(&pb, &coarse_states, i, cfg));
+    fit_pre.rebuild(ws.jacobians(), |i| fit_model(&pb, &coarse_states, i, cfg));
 
     // Fit.
     let t_fit = Instant::now();
@@ -339,7 +368,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             |q, o| fit_pre.apply(q, o),
             |x, g| ws.value_grad(&fit, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0),
             &fit_opts,
-            &mut lbfgs::Memory::default(),
+            fit_memory,
         )
     } else {
         let x = flatten(&start);
@@ -371,7 +400,6 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             // Refinement starts from here, so here is its first fallback.
             checkpoints.push(x.clone());
         }
-        let mut mem = lbfgs::Memory::default();
         let mut f_prev = f64::INFINITY;
         let mut f_start = None;
         let mut rebuild = Duration::ZERO;
@@ -401,9 +429,9 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
             }
             // After a gradient evaluation at x its projections are x's; after a bare rollout not.
             let fresh = out.iterations == 0 || at_x;
-            let gn = pb.gauss_newton(&ws.states, fresh.then(|| ws.projections()));
-            let at = ws.states.clone();
-            let mut pre = Riccati::new(ws.jacobians(), |i| refine_model(&pb, &at, &gn, &reversed, i));
+            pb.gauss_newton_into(&ws.states, fresh.then(|| ws.projections()), gn);
+            at.clone_from(&ws.states);
+            pre.rebuild(ws.jacobians(), |i| refine_model(&pb, at, gn, &reversed, i));
             rebuild = rebuild.max(t_pre.elapsed());
             let phase_iterations = out.iterations - phase_start;
             let left = cfg.max_iterations.saturating_sub(phase_iterations);
@@ -442,7 +470,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
                     admitted.unwrap_or(f64::INFINITY)
                 },
                 &opts,
-                &mut mem,
+                mem,
             );
             if o.evaluations > 0 {
                 eval_time = eval_time.max(t_win.elapsed() / o.evaluations as u32);
@@ -488,7 +516,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
                     tightenings += 1;
                     pb.side_scale *= SIDE_TIGHTENING;
                     phase_start = out.iterations;
-                    mem = lbfgs::Memory::default();
+                    mem.forget();
                     (f_prev, f_start, known, at_x) = (f64::INFINITY, None, None, false);
                     continue;
                 }
