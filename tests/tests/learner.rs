@@ -8,14 +8,15 @@ use std::time::{Duration, Instant};
 use tests::{Scratch, Service, bin, unique};
 
 /// One round of `planner-learner follow` (it waits for demonstrations: killed after 10 min).
-fn follow(name: &str, dir: &Scratch, extra: &[&str]) -> (bool, String) {
-    let err = dir.0.join(format!("follow-{}.err", extra.len()));
+fn follow(name: &str, dir: &std::path::Path, extra: &[&str]) -> (bool, String) {
+    let dir = dir.to_path_buf();
+    let err = dir.join(format!("follow-{}.err", extra.len()));
     let mut child = Command::new(bin("planner-learner"))
         .args(["follow", "--service", name, "--min-batch", "8", "--rounds", "1"])
         .arg("--logs")
-        .arg(dir.0.join("log"))
+        .arg(dir.join("log"))
         .arg("--checkpoint")
-        .arg(dir.0.join("follow.json"))
+        .arg(dir.join("follow.json"))
         .arg("--validate")
         .arg(scenarios::ngsim_dir())
         .args(extra)
@@ -71,7 +72,7 @@ fn follow_pushes_gated_versions_into_the_running_service() {
     );
     assert!(version(&name).starts_with("version 0"), "{}", version(&name));
     replay(&name, "USA_US101-3_1_T-1.xml.gz");
-    let (ok, first) = follow(&name, &dir, &[]);
+    let (ok, first) = follow(&name, &dir.0, &[]);
     assert!(ok, "{first}");
     assert!(first.contains("gate: accepted"), "{first}");
     assert!(first.contains("the service took v1"), "{first}");
@@ -85,7 +86,7 @@ fn follow_pushes_gated_versions_into_the_running_service() {
     assert_eq!(plan["weights_version"], 1, "{plan}");
 
     replay(&name, "USA_US101-6_1_T-1.xml.gz");
-    let (ok, text) = follow(&name, &dir, &["--rate", "40"]);
+    let (ok, text) = follow(&name, &dir.0, &["--rate", "40"]);
     assert!(ok, "{text}");
     assert!(text.contains("gate: refused"), "{text}");
     assert!(version(&name).starts_with("version 1"), "{}", version(&name));
@@ -102,4 +103,44 @@ fn follow_pushes_gated_versions_into_the_running_service() {
         })
         .collect();
     assert_eq!(ck["used"].as_array().unwrap().len(), rounds[0] + rounds[1], "{rounds:?}");
+}
+
+/// The service goes away while the learner has demonstrations waiting, and comes back: the
+/// learner keeps them, reconnects and pushes into the restarted service, which plans with the
+/// version it took.
+#[test]
+fn follow_outlives_a_service_restart() {
+    let name = unique("follow-restart");
+    let dir = Scratch::new(&name);
+    let (state, log) = (dir.0.join("state"), dir.0.join("log"));
+    let mut svc = Service::start(
+        &name,
+        &["--state-dir", state.to_str().unwrap(), "--log-dir", log.to_str().unwrap()],
+        &dir.0.join("stderr"),
+    );
+    replay(&name, "USA_US101-3_1_T-1.xml.gz");
+    assert!(svc.terminate().success());
+    // The learner starts while nothing serves `name`: it reads the log and waits for the service.
+    let learner = {
+        let (name, path) = (name.clone(), dir.0.clone());
+        std::thread::spawn(move || follow(&name, &path, &["--poll-ms", "200"]))
+    };
+    let err = dir.0.join("follow-2.err");
+    let deadline = Instant::now() + Duration::from_secs(300);
+    let gone = |t: &str| t.contains("not there") || t.contains("reconnecting");
+    while !gone(&std::fs::read_to_string(&err).unwrap_or_default()) {
+        assert!(Instant::now() < deadline, "the learner never said the service was gone");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    svc.restart();
+    let (ok, text) = learner.join().unwrap();
+    assert!(ok, "{text}");
+    let took = text.find("the service took v1");
+    assert!(took.is_some_and(|at| gone(&text[..at])), "found the service gone, then pushed: {text}");
+    let out = Command::new(bin("planner-client"))
+        .args(["plan", "--service", &name, "--scenario", "cut_in", "--json", "--budget-ms", "5000"])
+        .output()
+        .unwrap();
+    let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(plan["weights_version"], 1, "{plan}");
 }
