@@ -73,7 +73,14 @@ enum Baseline {
     Nearest,
     /// Oracle ACC: the lane the human ends in, IDM behind its leader (fitted on the train split).
     Acc,
+    /// PT: the behaviour planner along the lane's path only, with max-margin weights learned
+    /// that way (`--weights`, or the ones built in: `learner/weights/ngsim-pt-bm.json`).
+    Pt,
 }
+
+/// The PT baseline's weights as committed (`learner/train-all.sh`), built in so that `eval
+/// --baseline pt` runs anywhere.
+const PT_WEIGHTS: &str = include_str!("../weights/ngsim-pt-bm.json");
 
 /// Training settings a user may want to change (the rest: `learner::train::Settings`).
 #[derive(clap::Args)]
@@ -189,7 +196,8 @@ enum Command {
     Eval {
         #[arg(long, num_args = 1.., default_value = "data/ngsim")]
         episodes: Vec<PathBuf>,
-        #[arg(long, conflicts_with = "baseline")]
+        /// Weights to plan with (for `--baseline pt`, PT weights).
+        #[arg(long)]
         weights: Option<PathBuf>,
         #[arg(long, value_enum)]
         baseline: Option<Baseline>,
@@ -197,8 +205,11 @@ enum Command {
         split: String,
         /// Evaluate both stages (the trajectory planner's answer) rather than the behaviour
         /// planner's `τ*`.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "behaviour_only")]
         joint: bool,
+        /// Evaluate the behaviour planner's `τ*` (the default).
+        #[arg(long)]
+        behaviour_only: bool,
         /// Plan along the lane's path only (PT: weights trained with `train --path-only`).
         #[arg(long)]
         path_only: bool,
@@ -318,38 +329,52 @@ fn plan_path_only(d: &mut Demonstration) {
     d.episode.snapshot = learner::baselines::path_only(&d.episode.snapshot);
 }
 
+/// A method's metrics per episode (`None`: it could not be evaluated there), in the episodes'
+/// order, and its summary.
+struct Evaluated {
+    each: Vec<Option<metrics::Metrics>>,
+    summary: Summary,
+}
+
+impl Evaluated {
+    fn of(name: &str, each: Vec<Option<metrics::Metrics>>) -> Self {
+        let ms: Vec<metrics::Metrics> = each.iter().flatten().cloned().collect();
+        Evaluated { summary: metrics::summarise(name, &ms), each }
+    }
+}
+
 /// Oracle ACC with IDM fitted on `train`, evaluated on `demos`.
-fn acc(train: &[Demonstration], demos: &[Demonstration]) -> Summary {
+fn acc(train: &[Demonstration], demos: &[Demonstration]) -> Evaluated {
     let (idm, fit) = learner::baselines::fit_idm(train);
     say!("Oracle ACC: IDM fitted on {} train episodes (mean L2 at 3 s {fit:.2} m): {idm:?}", train.len());
-    let ms: Vec<metrics::Metrics> = demos
+    let each = demos
         .par_iter()
-        .filter_map(|d| {
+        .map(|d| {
             let ep = &d.episode;
             let t = learner::baselines::acc(d, &idm)?;
             let b = ep.human_behaviour.unwrap_or(ipc_types::Behaviour::KeepLane);
             Some(metrics::of(&t, b, &ep.snapshot, ep.human.as_deref()?, ep.human_behaviour))
         })
         .collect();
-    metrics::summarise("Oracle ACC", &ms)
+    Evaluated::of("Oracle ACC", each)
 }
 
 /// Constant velocity along the recorded heading at the recorded speed.
-fn cv(demos: &[Demonstration]) -> Summary {
-    let ms: Vec<metrics::Metrics> = demos
+fn cv(demos: &[Demonstration]) -> Evaluated {
+    let each = demos
         .par_iter()
-        .filter_map(|d| {
+        .map(|d| {
             let ep = &d.episode;
             let human = ep.human.as_deref()?;
             let cv = metrics::constant_velocity(&ep.snapshot.ego, 30);
             Some(metrics::of(&cv, ipc_types::Behaviour::KeepLane, &ep.snapshot, human, ep.human_behaviour))
         })
         .collect();
-    metrics::summarise("constant velocity", &ms)
+    Evaluated::of("constant velocity", each)
 }
 
 /// The sampled candidate nearest to the human at 3 s (what the candidate set can represent).
-fn nearest(planner: &Planner, demos: &[Demonstration]) -> Summary {
+fn nearest(planner: &Planner, demos: &[Demonstration]) -> Evaluated {
     let reach = learner::reach::all(planner, demos);
     let r: Vec<&learner::reach::Reach> = reach.iter().flatten().collect();
     let human_clear = r.iter().filter(|r| !r.human_overlaps).count();
@@ -358,8 +383,23 @@ fn nearest(planner: &Planner, demos: &[Demonstration]) -> Summary {
         "{} episodes; the human clear of the recorded traffic in {human_clear}, and a clear candidate in {clear_too} of those",
         r.len()
     );
-    let ms: Vec<metrics::Metrics> = r.iter().filter_map(|r| r.nearest.clone()).collect();
-    metrics::summarise("nearest candidate (reach)", &ms)
+    let each = reach.into_iter().map(|r| r.and_then(|r| r.nearest)).collect();
+    Evaluated::of("nearest candidate (reach)", each)
+}
+
+/// The behaviour planner (`stages`) with `w` on `demos`.
+fn planned(planner: &Planner, demos: &[Demonstration], w: &Weights, stages: Stages, name: &str) -> Evaluated {
+    let each = learner::train::evaluate_each(planner, demos, w, stages);
+    let failed = each.iter().filter(|m| m.is_none()).count();
+    if failed > 0 {
+        eprintln!("{name}: {failed} episodes could not be planned");
+    }
+    Evaluated::of(name, each)
+}
+
+fn read_weights(p: &std::path::Path) -> Result<Weights, String> {
+    let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+    Weights::from_json(&text).map_err(|e| format!("{}: {e}", p.display()))
 }
 
 fn settings(knobs: &Knobs, objective: Objective, epochs: usize, pretrain: usize) -> learner::train::Settings {
@@ -528,7 +568,7 @@ fn run(cli: Cli) -> Result<(), String> {
             let train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
             let demos: Vec<Demonstration> = all.into_iter().filter(|d| d.split == split).collect();
             let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
-            let mut rows = vec![cv(&demos), acc(&train, &demos)];
+            let mut rows = vec![cv(&demos).summary, acc(&train, &demos).summary];
             let pt_path = weights_dir.join("ngsim-pt-bm.json");
             if let Ok(text) = std::fs::read_to_string(&pt_path) {
                 let w = Weights::from_json(&text).map_err(|e| format!("{}: {e}", pt_path.display()))?;
@@ -536,7 +576,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 pt.iter_mut().for_each(plan_path_only);
                 rows.push(learner::train::evaluate(&planner, &pt, &w, Stages::Behaviour, "PT (lane path only)").0);
             }
-            rows.push(nearest(&planner, &demos));
+            rows.push(nearest(&planner, &demos).summary);
             let hand = Weights::hand_set();
             rows.push(learner::train::evaluate(&planner, &demos, &hand, Stages::Behaviour, "hand-set B").0);
             rows.push(learner::train::evaluate(&planner, &demos, &hand, Stages::Joint, "hand-set B+J").0);
@@ -562,51 +602,46 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Eval { episodes, weights, baseline, split, joint, path_only, json } => {
+        Command::Eval { episodes, weights, baseline, split, joint, behaviour_only: _, path_only, json } => {
             let split = split_named(&split)?;
             let all = load(&episodes, data::MIN_FUTURE_S)?;
             let train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
             let mut demos: Vec<Demonstration> = all.into_iter().filter(|d| d.split == split).collect();
-            if path_only {
+            if path_only || matches!(baseline, Some(Baseline::Pt)) {
                 demos.iter_mut().for_each(plan_path_only);
             }
-            let mut per_episode: Vec<serde_json::Value> = Vec::new();
-            let summary = match (weights, baseline) {
-                (_, Some(Baseline::Cv)) => cv(&demos),
-                (_, Some(Baseline::Acc)) => acc(&train, &demos),
-                (_, Some(Baseline::Nearest)) => {
-                    let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
-                    nearest(&planner, &demos)
+            let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
+            let stages = if joint { Stages::Joint } else { Stages::Behaviour };
+            let evaluated = match baseline {
+                Some(Baseline::Cv) => cv(&demos),
+                Some(Baseline::Acc) => acc(&train, &demos),
+                Some(Baseline::Nearest) => nearest(&planner, &demos),
+                Some(Baseline::Pt) => {
+                    let w = match &weights {
+                        Some(p) => read_weights(p)?,
+                        None => Weights::from_json(PT_WEIGHTS).map_err(|e| format!("built-in PT weights: {e}"))?,
+                    };
+                    planned(&planner, &demos, &w, stages, "PT (lane path only)")
                 }
-                (path, None) => {
-                    let w = match &path {
-                        Some(p) => {
-                            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-                            Weights::from_json(&text).map_err(|e| format!("{}: {e}", p.display()))?
-                        }
+                None => {
+                    let w = match &weights {
+                        Some(p) => read_weights(p)?,
                         None => Weights::hand_set(),
                     };
-                    let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
-                    let name = path.map_or("hand-set".to_string(), |p| p.display().to_string());
-                    let stages = if joint { Stages::Joint } else { Stages::Behaviour };
+                    let name = weights.map_or("hand-set".to_string(), |p| p.display().to_string());
                     let name = if joint { format!("{name} (joint)") } else { name };
-                    let each = learner::train::evaluate_each(&planner, &demos, &w, stages);
-                    per_episode = demos
-                        .iter()
-                        .zip(&each)
-                        .map(|(d, m)| serde_json::json!({ "episode": d.episode.name, "metrics": m }))
-                        .collect();
-                    let failed = each.iter().filter(|m| m.is_none()).count();
-                    if failed > 0 {
-                        eprintln!("{failed} episodes could not be planned");
-                    }
-                    let ms: Vec<metrics::Metrics> = each.into_iter().flatten().collect();
-                    metrics::summarise(&name, &ms)
+                    planned(&planner, &demos, &w, stages, &name)
                 }
             };
-            print(&summary);
+            let summary = &evaluated.summary;
+            print(summary);
             if let Some(p) = json {
-                let mut doc = serde_json::to_value(&summary).map_err(|e| e.to_string())?;
+                let per_episode: Vec<serde_json::Value> = demos
+                    .iter()
+                    .zip(&evaluated.each)
+                    .map(|(d, m)| serde_json::json!({ "episode": d.episode.name, "metrics": m }))
+                    .collect();
+                let mut doc = serde_json::to_value(summary).map_err(|e| e.to_string())?;
                 if let serde_json::Value::Object(m) = &mut doc {
                     m.insert("per_episode".into(), serde_json::Value::from(per_episode));
                 }
