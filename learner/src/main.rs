@@ -379,9 +379,13 @@ fn nearest(planner: &Planner, demos: &[Demonstration]) -> Evaluated {
     let r: Vec<&learner::reach::Reach> = reach.iter().flatten().collect();
     let human_clear = r.iter().filter(|r| !r.human_overlaps).count();
     let clear_too = r.iter().filter(|r| !r.human_overlaps && r.clear_candidate).count();
+    let rect_only = r.iter().filter(|r| r.clear_within_3s == Some(true)).count();
     say!(
-        "{} episodes; the human clear of the recorded traffic in {human_clear}, and a clear candidate in {clear_too} of those",
-        r.len()
+        "{} episodes; the human clear of the recorded traffic in {human_clear}, and a clear candidate in {clear_too} of those \
+         (by the planner's sub-costs over the horizon); of the other {}, {rect_only} have a candidate clear within 3 s by the \
+         rectangles the human is judged by",
+        r.len(),
+        human_clear - clear_too
     );
     let each = reach.into_iter().map(|r| r.and_then(|r| r.nearest)).collect();
     Evaluated::of("nearest candidate (reach)", each)

@@ -16,8 +16,13 @@ pub struct Reach {
     pub nearest: Option<Metrics>,
     /// Whether the human's own recorded trajectory overlaps the recorded traffic within 3 s.
     pub human_overlaps: bool,
-    /// Whether some feasible candidate is clear of the traffic over the horizon.
+    /// Whether some feasible candidate is clear of the traffic over the horizon, by the
+    /// planner's own overlap sub-costs (its disc footprint against the obstacles' rectangles).
     pub clear_candidate: bool,
+    /// Where the human is clear and no candidate is by the planner's sub-costs: whether some
+    /// feasible candidate is clear within 3 s by the measure the human is judged by (oriented
+    /// rectangles against the recorded traffic, `metrics::of`). `None` where not looked for.
+    pub clear_within_3s: Option<bool>,
 }
 
 fn l2_3s(a: &[EgoState], b: &[EgoState]) -> f64 {
@@ -51,7 +56,15 @@ pub fn of(planner: &Planner, d: &Demonstration) -> Option<Reach> {
         }
     }
     let nearest = best.map(|(_, b, tr)| metrics::of(&tr, b, &ep.snapshot, human, ep.human_behaviour));
-    Some(Reach { nearest, human_overlaps, clear_candidate })
+    // Only where it is in question: the rectangle check over every candidate costs far more.
+    let clear_within_3s = (!human_overlaps && !clear_candidate).then(|| {
+        all_ids(&prepared).into_iter().any(|id| {
+            traj.clear();
+            prepared.evaluate_id(id, &mut t, Some(&mut traj))
+                && !metrics::of(&traj, id.behaviour, &ep.snapshot, human, None).overlap[2]
+        })
+    });
+    Some(Reach { nearest, human_overlaps, clear_candidate, clear_within_3s })
 }
 
 /// Every demonstration's reach, in order.
