@@ -144,3 +144,63 @@ fn follow_outlives_a_service_restart() {
     let plan: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(plan["weights_version"], 1, "{plan}");
 }
+
+/// The learner killed with SIGKILL after a round (while it waits for more drives) and started
+/// again once new drives are logged: it resumes from its checkpoint (written atomically after
+/// each round), trains on the new drives only, and every demonstration is used once.
+#[test]
+fn follow_killed_after_a_round_resumes_from_its_checkpoint() {
+    let name = unique("follow-kill");
+    let dir = Scratch::new(&name);
+    let (state, log) = (dir.0.join("state"), dir.0.join("log"));
+    let _svc = Service::start(
+        &name,
+        &["--state-dir", state.to_str().unwrap(), "--log-dir", log.to_str().unwrap()],
+        &dir.0.join("stderr"),
+    );
+    replay(&name, "USA_US101-3_1_T-1.xml.gz");
+    // Until signalled (--rounds 0): killed below.
+    let err = dir.0.join("follow-killed.err");
+    let checkpoint = dir.0.join("follow.json");
+    let mut child = Command::new(bin("planner-learner"))
+        .args(["follow", "--service", &name, "--min-batch", "8", "--rounds", "0", "--poll-ms", "200"])
+        .arg("--logs")
+        .arg(&log)
+        .arg("--checkpoint")
+        .arg(&checkpoint)
+        .arg("--validate")
+        .arg(scenarios::ngsim_dir())
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .unwrap();
+    let read_ck =
+        || -> Option<serde_json::Value> { serde_json::from_str(&std::fs::read_to_string(&checkpoint).ok()?).ok() };
+    let deadline = Instant::now() + Duration::from_secs(300);
+    let ck = loop {
+        if let Some(ck) = read_ck().filter(|c| c["rounds"] == 1) {
+            break ck;
+        }
+        assert!(Instant::now() < deadline, "no round in 5 min: {}", std::fs::read_to_string(&err).unwrap_or_default());
+        assert!(child.try_wait().unwrap().is_none(), "the learner exited");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let _ = child.kill();
+    let _ = child.wait();
+    let batch = |t: &str| -> usize {
+        let at = t.find(" demonstrations): ").unwrap();
+        t[..at].rsplit('(').next().unwrap().parse().unwrap()
+    };
+    let used_before = ck["used"].as_array().unwrap().len();
+    assert_eq!(used_before, batch(&std::fs::read_to_string(&err).unwrap()));
+
+    replay(&name, "USA_US101-6_1_T-1.xml.gz");
+    let (ok, text) = follow(&name, &dir.0, &["--poll-ms", "200"]);
+    assert!(ok, "{text}");
+    assert!(text.contains(&format!("resuming: {used_before} demonstrations used, 1 rounds")), "{text}");
+    let ck2 = read_ck().unwrap();
+    assert_eq!(ck2["rounds"], 2, "{ck2}");
+    // Each demonstration once: the first file's, then the second's alone.
+    assert_eq!(ck2["used"].as_array().unwrap().len(), used_before + batch(&text), "{text}");
+}
