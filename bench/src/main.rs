@@ -524,14 +524,19 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
             ..RefineConfig::default()
         };
         let mut runs = Runs::default();
+        let mut scratch = planner::trajectory::RefineScratch::default();
         pool.install(|| {
             for r in 0..n + 5 {
+                let t0 = Instant::now();
+                let _ = planner::trajectory::refine_in(&prepared, &plan, &weights, &rc, &mut scratch);
+                let ms_workspace = t0.elapsed().as_secs_f64() * 1e3;
                 let t0 = Instant::now();
                 let t = refine(&prepared, &plan, &weights, &rc);
                 let ms = t0.elapsed().as_secs_f64() * 1e3;
                 if r < 5 {
                     continue;
                 }
+                runs.wall_workspace.push(ms_workspace);
                 runs.wall.push(ms);
                 runs.fit.push(t.fit_us / 1e3);
                 runs.refine.push(t.refine_us / 1e3);
@@ -546,13 +551,27 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
         });
         runs
     };
-    let Runs { mut wall, mut fit, mut refine, mut iterations, mut fit_iterations, mut evaluations, mut drop, statuses } =
-        run(None, reps);
+    let Runs {
+        mut wall,
+        mut wall_workspace,
+        mut fit,
+        mut refine,
+        mut iterations,
+        mut fit_iterations,
+        mut evaluations,
+        mut drop,
+        statuses,
+    } = run(None, reps);
     let (it_m, fit_it_m, ev_m, drop_m) =
         (median(&mut iterations), median(&mut fit_iterations), median(&mut evaluations), median(&mut drop));
     // `trajectory`: the whole stage (set-up, fit, refinement, checks), as a caller sees it.
     // The fitter's row counts the fitter's iterations; the others the refinement's.
-    for (stage, v) in [("fitter", &mut fit), ("refine", &mut refine), ("trajectory", &mut wall)] {
+    for (stage, v) in [
+        ("fitter", &mut fit),
+        ("refine", &mut refine),
+        ("trajectory", &mut wall),
+        ("trajectory-workspace", &mut wall_workspace),
+    ] {
         let it_m = if stage == "fitter" { fit_it_m } else { it_m };
         v.sort_by(f64::total_cmp);
         let row = TrajRow {
@@ -626,6 +645,9 @@ fn trajectory(workload: String, reps: usize, budgets: Vec<f64>, budget_reps: usi
 #[derive(Default)]
 struct Runs {
     wall: Vec<f64>,
+    /// The same stage in a `RefineScratch` kept from run to run (as the service plans),
+    /// alternating with the runs from nothing.
+    wall_workspace: Vec<f64>,
     fit: Vec<f64>,
     refine: Vec<f64>,
     iterations: Vec<f64>,
