@@ -2,17 +2,17 @@
 //! `planner-client replay` sends through it (shadow mode, train-split files), and
 //! `planner-learner follow` training on that log and pushing gated versions into the service.
 
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use tests::{Scratch, Service, bin, unique};
 
-/// One round of `planner-learner follow` (it waits for demonstrations: killed after 10 min).
-fn follow(name: &str, dir: &std::path::Path, extra: &[&str]) -> (bool, String) {
-    let dir = dir.to_path_buf();
-    let err = dir.join(format!("follow-{}.err", extra.len()));
-    let mut child = Command::new(bin("planner-learner"))
-        .args(["follow", "--service", name, "--min-batch", "8", "--rounds", "1"])
+/// `planner-learner follow` on `dir`'s log and checkpoint, for `rounds` rounds (0: until
+/// killed), its log to `err`.
+fn spawn_follow(name: &str, dir: &Path, rounds: &str, extra: &[&str], err: &Path) -> std::process::Child {
+    Command::new(bin("planner-learner"))
+        .args(["follow", "--service", name, "--min-batch", "8", "--rounds", rounds])
         .arg("--logs")
         .arg(dir.join("log"))
         .arg("--checkpoint")
@@ -22,9 +22,15 @@ fn follow(name: &str, dir: &std::path::Path, extra: &[&str]) -> (bool, String) {
         .args(extra)
         .env("RUST_LOG", "info")
         .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&err).unwrap())
+        .stderr(std::fs::File::create(err).unwrap())
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+/// One round of `planner-learner follow` (it waits for demonstrations: killed after 10 min).
+fn follow(name: &str, dir: &Path, extra: &[&str]) -> (bool, String) {
+    let err = dir.join(format!("follow-{}.err", extra.len()));
+    let mut child = spawn_follow(name, dir, "1", extra, &err);
     let deadline = Instant::now() + Duration::from_secs(600);
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
@@ -39,6 +45,22 @@ fn follow(name: &str, dir: &std::path::Path, extra: &[&str]) -> (bool, String) {
     };
     let text = std::fs::read_to_string(&err).unwrap_or_default();
     (status.is_some_and(|s| s.success()), text)
+}
+
+/// A service under `name` logging into `dir/log`, persisting into `dir/state`.
+fn logging_service(name: &str, dir: &Path) -> Service {
+    let (state, log) = (dir.join("state"), dir.join("log"));
+    Service::start(
+        name,
+        &["--state-dir", state.to_str().unwrap(), "--log-dir", log.to_str().unwrap()],
+        &dir.join("stderr"),
+    )
+}
+
+/// The size of the first round a follow log reports (`gate: … (N demonstrations): …`).
+fn batch_size(log: &str) -> usize {
+    let at = log.find(" demonstrations): ").unwrap();
+    log[..at].rsplit('(').next().unwrap().parse().unwrap()
 }
 
 fn replay(name: &str, file: &str) {
@@ -64,12 +86,7 @@ fn version(name: &str) -> String {
 fn follow_pushes_gated_versions_into_the_running_service() {
     let name = unique("follow");
     let dir = Scratch::new(&name);
-    let (state, log) = (dir.0.join("state"), dir.0.join("log"));
-    let _svc = Service::start(
-        &name,
-        &["--state-dir", state.to_str().unwrap(), "--log-dir", log.to_str().unwrap()],
-        &dir.0.join("stderr"),
-    );
+    let _svc = logging_service(&name, &dir.0);
     assert!(version(&name).starts_with("version 0"), "{}", version(&name));
     replay(&name, "USA_US101-3_1_T-1.xml.gz");
     let (ok, first) = follow(&name, &dir.0, &[]);
@@ -95,13 +112,7 @@ fn follow_pushes_gated_versions_into_the_running_service() {
     assert_eq!(ck["rounds"], 2, "{ck}");
     assert_eq!(ck["pushed"], serde_json::json!([1]), "{ck}");
     // Each demonstration once: the second round trained on the second file's drives alone.
-    let rounds: Vec<usize> = [first.as_str(), text.as_str()]
-        .iter()
-        .map(|t| {
-            let at = t.find(" demonstrations): ").unwrap();
-            t[..at].rsplit('(').next().unwrap().parse().unwrap()
-        })
-        .collect();
+    let rounds: Vec<usize> = [first.as_str(), text.as_str()].iter().map(|t| batch_size(t)).collect();
     assert_eq!(ck["used"].as_array().unwrap().len(), rounds[0] + rounds[1], "{rounds:?}");
 }
 
@@ -112,12 +123,7 @@ fn follow_pushes_gated_versions_into_the_running_service() {
 fn follow_outlives_a_service_restart() {
     let name = unique("follow-restart");
     let dir = Scratch::new(&name);
-    let (state, log) = (dir.0.join("state"), dir.0.join("log"));
-    let mut svc = Service::start(
-        &name,
-        &["--state-dir", state.to_str().unwrap(), "--log-dir", log.to_str().unwrap()],
-        &dir.0.join("stderr"),
-    );
+    let mut svc = logging_service(&name, &dir.0);
     replay(&name, "USA_US101-3_1_T-1.xml.gz");
     assert!(svc.terminate().success());
     // The learner starts while nothing serves `name`: it reads the log and waits for the service.
@@ -152,29 +158,12 @@ fn follow_outlives_a_service_restart() {
 fn follow_killed_after_a_round_resumes_from_its_checkpoint() {
     let name = unique("follow-kill");
     let dir = Scratch::new(&name);
-    let (state, log) = (dir.0.join("state"), dir.0.join("log"));
-    let _svc = Service::start(
-        &name,
-        &["--state-dir", state.to_str().unwrap(), "--log-dir", log.to_str().unwrap()],
-        &dir.0.join("stderr"),
-    );
+    let _svc = logging_service(&name, &dir.0);
     replay(&name, "USA_US101-3_1_T-1.xml.gz");
     // Until signalled (--rounds 0): killed below.
     let err = dir.0.join("follow-killed.err");
     let checkpoint = dir.0.join("follow.json");
-    let mut child = Command::new(bin("planner-learner"))
-        .args(["follow", "--service", &name, "--min-batch", "8", "--rounds", "0", "--poll-ms", "200"])
-        .arg("--logs")
-        .arg(&log)
-        .arg("--checkpoint")
-        .arg(&checkpoint)
-        .arg("--validate")
-        .arg(scenarios::ngsim_dir())
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&err).unwrap())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_follow(&name, &dir.0, "0", &["--poll-ms", "200"], &err);
     let read_ck =
         || -> Option<serde_json::Value> { serde_json::from_str(&std::fs::read_to_string(&checkpoint).ok()?).ok() };
     let deadline = Instant::now() + Duration::from_secs(300);
@@ -188,12 +177,8 @@ fn follow_killed_after_a_round_resumes_from_its_checkpoint() {
     };
     let _ = child.kill();
     let _ = child.wait();
-    let batch = |t: &str| -> usize {
-        let at = t.find(" demonstrations): ").unwrap();
-        t[..at].rsplit('(').next().unwrap().parse().unwrap()
-    };
     let used_before = ck["used"].as_array().unwrap().len();
-    assert_eq!(used_before, batch(&std::fs::read_to_string(&err).unwrap()));
+    assert_eq!(used_before, batch_size(&std::fs::read_to_string(&err).unwrap()));
 
     replay(&name, "USA_US101-6_1_T-1.xml.gz");
     let (ok, text) = follow(&name, &dir.0, &["--poll-ms", "200"]);
@@ -202,5 +187,5 @@ fn follow_killed_after_a_round_resumes_from_its_checkpoint() {
     let ck2 = read_ck().unwrap();
     assert_eq!(ck2["rounds"], 2, "{ck2}");
     // Each demonstration once: the first file's, then the second's alone.
-    assert_eq!(ck2["used"].as_array().unwrap().len(), used_before + batch(&text), "{text}");
+    assert_eq!(ck2["used"].as_array().unwrap().len(), used_before + batch_size(&text), "{text}");
 }
