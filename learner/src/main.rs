@@ -574,8 +574,8 @@ fn run(cli: Cli) -> Result<(), String> {
             let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
             let mut rows = vec![cv(&demos).summary, acc(&train, &demos).summary];
             let pt_path = weights_dir.join("ngsim-pt-bm.json");
-            if let Ok(text) = std::fs::read_to_string(&pt_path) {
-                let w = Weights::from_json(&text).map_err(|e| format!("{}: {e}", pt_path.display()))?;
+            if pt_path.exists() {
+                let w = read_weights(&pt_path)?;
                 let mut pt = demos.clone();
                 pt.iter_mut().for_each(plan_path_only);
                 rows.push(learner::train::evaluate(&planner, &pt, &w, Stages::Behaviour, "PT (lane path only)").0);
@@ -591,8 +591,10 @@ fn run(cli: Cli) -> Result<(), String> {
                     ("bmi", Stages::Joint, "B+M+J+I"),
                 ] {
                     let path = weights_dir.join(format!("ngsim-{v}-{file}.json"));
-                    let Ok(text) = std::fs::read_to_string(&path) else { continue };
-                    let w = Weights::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+                    if !path.exists() {
+                        continue;
+                    }
+                    let w = read_weights(&path)?;
                     rows.push(learner::train::evaluate(&planner, &demos, &w, stages, &format!("{name} {v}")).0);
                 }
             }
@@ -608,6 +610,9 @@ fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Eval { episodes, weights, baseline, split, joint, behaviour_only: _, path_only, json } => {
             let split = split_named(&split)?;
+            if weights.is_some() && matches!(baseline, Some(Baseline::Cv | Baseline::Acc | Baseline::Nearest)) {
+                return Err("--weights goes with no --baseline, or with --baseline pt".into());
+            }
             let all = load(&episodes, data::MIN_FUTURE_S)?;
             let train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
             let mut demos: Vec<Demonstration> = all.into_iter().filter(|d| d.split == split).collect();

@@ -257,18 +257,10 @@ pub struct WorldBuffers {
 }
 
 impl BehaviourWorld {
-    /// This world's buffers for the next cycle's, emptied; its shares of the paths and poses are
-    /// given up, so that their owner can refill those in place.
+    /// This world's buffers for the next cycle's (which empties each before it writes it); its
+    /// shares of the paths and poses are given up, so that their owner can refill those in place.
     pub fn into_buffers(self) -> WorldBuffers {
-        let BehaviourWorld { mut entries, mut order, mut offsets, mut coverage, mut yields, mut keyed, .. } = self;
-        entries.clear();
-        order.clear();
-        offsets.clear();
-        coverage.lo.clear();
-        coverage.hi.clear();
-        coverage.v_hi.clear();
-        yields.clear();
-        keyed.clear();
+        let BehaviourWorld { entries, order, offsets, coverage, yields, keyed, .. } = self;
         WorldBuffers { entries, order, offsets, coverage, yields, keyed }
     }
 
@@ -418,11 +410,14 @@ impl Coverage {
 
     /// Makes this [`Self::everything`], in place.
     pub fn set_everything(&mut self, steps: usize) {
-        for (v, x) in
-            [(&mut self.lo, f64::NEG_INFINITY), (&mut self.hi, f64::INFINITY), (&mut self.v_hi, f64::INFINITY)]
-        {
+        self.fill(steps + 1, [f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY]);
+    }
+
+    /// `len` steps of `lo`, `hi` and `v_hi` (the values in that order), in place.
+    fn fill(&mut self, len: usize, [lo, hi, v_hi]: [f64; 3]) {
+        for (v, x) in [(&mut self.lo, lo), (&mut self.hi, hi), (&mut self.v_hi, v_hi)] {
             v.clear();
-            v.resize(steps + 1, x);
+            v.resize(len, x);
         }
     }
 
@@ -444,10 +439,7 @@ impl Coverage {
     /// Makes this [`Self::of_profiles`], in place.
     pub fn set_profiles(&mut self, s: &[f64], v: &[f64], stride: usize) {
         let c = self;
-        for (v, x) in [(&mut c.lo, f64::INFINITY), (&mut c.hi, f64::NEG_INFINITY), (&mut c.v_hi, f64::NEG_INFINITY)] {
-            v.clear();
-            v.resize(stride, x);
-        }
+        c.fill(stride, [f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY]);
         for (ps, pv) in s.chunks_exact(stride).zip(v.chunks_exact(stride)) {
             for k in 0..stride {
                 c.lo[k] = c.lo[k].min(ps[k]);
@@ -524,6 +516,7 @@ pub fn frame(
     let origin = LaneView::new(origin_lane, origin_offset, start.s);
     let ego_half_length = snapshot.ego_length / 2.0;
     let mut spare = spare;
+    spare.offsets.clear();
     spare.offsets.resize(cfg.steps() + 2, 0);
     spare.coverage.set_everything(cfg.steps());
     BehaviourWorld {

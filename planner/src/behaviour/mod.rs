@@ -273,7 +273,8 @@ impl Planner {
                 ObstacleScope::All => ProjectionCut::none(cfg.steps()),
             })
             .collect();
-        let everything = Coverage::everything(cfg.steps());
+        // Only `ObstacleScope::All` keeps every entry; the candidates' band is the coverage else.
+        let everything = matches!(scope, ObstacleScope::All).then(|| Coverage::everything(cfg.steps()));
         let projected = &mut ws.projected;
         projected.resize_with(worlds.len() * obstacles, Default::default);
         projected.par_iter_mut().enumerate().for_each(|(job, out)| {
@@ -292,10 +293,7 @@ impl Planner {
             (0..worlds.len()).map(|wi| &projected[wi * obstacles..(wi + 1) * obstacles]).collect();
         worlds.par_iter_mut().zip(&lons).zip(per_world.into_par_iter().zip(&cuts)).for_each(
             |((w, lon), (projected, cut))| {
-                let coverage = match scope {
-                    ObstacleScope::Candidates => &lon.band,
-                    ObstacleScope::All => &everything,
-                };
+                let coverage = everything.as_ref().unwrap_or(&lon.band);
                 world::populate(w, snap, cfg, projected, coverage, cut);
             },
         );
