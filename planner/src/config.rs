@@ -6,18 +6,30 @@ use serde::{Deserialize, Serialize};
 
 use crate::real::Real;
 
-/// Speeds of a grid, absolute or as fractions of the ego lane's speed limit at the SDV.
+/// Speeds of a grid, absolute, as fractions of the ego lane's speed limit at the SDV, or both
+/// such fractions and offsets from the SDV's current speed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum SpeedGrid {
     Absolute(Vec<f64>),
     FractionOfLimit(Vec<f64>),
+    /// `fractions × limit`, then `max(0, v0 + offset)` for each offset: in traffic far below the
+    /// limit (congested NGSIM: 5–15 m/s under a 29 m/s limit) a grid of fractions alone has no
+    /// candidate that holds the current speed, the one most humans drive.
+    LimitAndCurrent {
+        fractions: Vec<f64>,
+        offsets: Vec<f64>,
+    },
 }
 
 impl SpeedGrid {
-    pub fn resolve(&self, limit: f64) -> Vec<f64> {
+    /// The grid's speeds for a lane limit `limit` and the SDV's current speed `current`.
+    pub fn resolve(&self, limit: f64, current: f64) -> Vec<f64> {
         match self {
             SpeedGrid::Absolute(v) => v.clone(),
             SpeedGrid::FractionOfLimit(f) => f.iter().map(|x| x * limit).collect(),
+            SpeedGrid::LimitAndCurrent { fractions, offsets } => {
+                fractions.iter().map(|x| x * limit).chain(offsets.iter().map(|o| (current + o).max(0.0))).collect()
+            }
         }
     }
 }
@@ -276,8 +288,14 @@ impl PlannerConfig {
             }
             Ok(())
         };
+        // Offsets from the current speed may be negative; fractions and absolute speeds not.
         let speeds = |g: &SpeedGrid| match g {
             SpeedGrid::Absolute(v) | SpeedGrid::FractionOfLimit(v) => v.clone(),
+            SpeedGrid::LimitAndCurrent { fractions, offsets } => {
+                let mut v = fractions.clone();
+                v.extend(offsets.iter().map(|o| o.abs()));
+                v
+            }
         };
         if let LongitudinalMid::Grid { speeds: s, times } = &self.longitudinal.mid {
             check("longitudinal.mid.speeds", &speeds(s), false)?;

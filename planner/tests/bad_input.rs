@@ -240,3 +240,59 @@ fn random_bytes_over_a_valid_snapshot_give_an_error_or_a_finite_plan() {
     assert_eq!(planned + refused, CASES as usize);
     assert!(planned > CASES as usize / 10 && refused > CASES as usize / 10, "both outcomes are exercised");
 }
+
+#[test]
+fn speeds_around_the_current_one_are_validated_like_the_others() {
+    use planner::config::{LongitudinalMid, SpeedGrid};
+    // Negative offsets are speeds below the current one: allowed. Non-finite ones are not, and
+    // fractions stay non-negative.
+    let with = |g: SpeedGrid| {
+        let mut cfg = PlannerConfig::default();
+        cfg.longitudinal.end_speeds = g;
+        Planner::new(cfg).map(|_| ())
+    };
+    assert_eq!(with(SpeedGrid::LimitAndCurrent { fractions: vec![0.0], offsets: vec![-3.0, 0.0] }), Ok(()));
+    assert_eq!(
+        with(SpeedGrid::LimitAndCurrent { fractions: vec![-0.1], offsets: vec![] }),
+        Err(ConfigError::BadGridValue("longitudinal.end_speeds"))
+    );
+    assert_eq!(
+        with(SpeedGrid::LimitAndCurrent { fractions: vec![0.5], offsets: vec![f64::INFINITY] }),
+        Err(ConfigError::BadGridValue("longitudinal.end_speeds"))
+    );
+    assert_eq!(
+        with(SpeedGrid::LimitAndCurrent { fractions: vec![], offsets: vec![] }),
+        Err(ConfigError::EmptyGrid("longitudinal.end_speeds"))
+    );
+    let mut cfg = PlannerConfig::default();
+    cfg.longitudinal.mid = LongitudinalMid::Grid {
+        speeds: SpeedGrid::LimitAndCurrent { fractions: vec![], offsets: vec![f64::NAN] },
+        times: vec![3.0],
+    };
+    assert_eq!(Planner::new(cfg).unwrap_err(), ConfigError::BadGridValue("longitudinal.mid.speeds"));
+}
+
+#[test]
+fn a_grid_around_the_current_speed_samples_it() {
+    use planner::config::{LongitudinalMid, SpeedGrid};
+    assert_eq!(
+        SpeedGrid::LimitAndCurrent { fractions: vec![0.0, 0.5], offsets: vec![-4.0, 0.0, 2.0] }.resolve(30.0, 3.0),
+        vec![0.0, 15.0, 0.0, 3.0, 5.0],
+        "fractions of the limit, then the current speed's offsets, none below 0"
+    );
+    // In traffic far below the limit, the grid holds a profile that keeps the SDV's speed: every
+    // step at the current speed (the snapshot's ego does not accelerate).
+    let mut ep = synthetic::family("lead_vehicle", 0).unwrap();
+    ep.snapshot.ego.a = 0.0;
+    let v0 = ep.snapshot.ego.v;
+    let mut cfg = PlannerConfig::default();
+    cfg.longitudinal.end_speeds = SpeedGrid::LimitAndCurrent { fractions: vec![0.3], offsets: vec![0.0] };
+    cfg.longitudinal.mid = LongitudinalMid::Grid {
+        speeds: SpeedGrid::LimitAndCurrent { fractions: vec![0.3], offsets: vec![0.0] },
+        times: vec![3.0],
+    };
+    let prepared = Planner::new(cfg).unwrap().prepare(&ep.snapshot).unwrap();
+    let lon = &prepared.set(ipc_types::Behaviour::KeepLane).unwrap().lon;
+    let holding = lon.v.chunks(lon.stride).filter(|v| v.iter().all(|x| (x - v0).abs() < 1e-9)).count();
+    assert_eq!(holding, lon.len() / 4, "one profile of the four per end time (v0 at mid and end) holds v0 = {v0}");
+}

@@ -127,16 +127,20 @@ pub(super) fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig, spa
     let limit = w.origin.limit_at(st.s);
     let limit = if limit.is_finite() { limit } else { 30.0 };
     let ends = &cfg.longitudinal;
-    let end_speeds = ends.end_speeds.resolve(limit);
+    let end_speeds = ends.end_speeds.resolve(limit, st.s_dot);
+    let mid_speeds = match &ends.mid {
+        LongitudinalMid::Grid { speeds, .. } => speeds.resolve(limit, st.s_dot),
+        LongitudinalMid::Halfway => Vec::new(),
+    };
     for &te in &ends.end_times {
         for &ve in &end_speeds {
             match &ends.mid {
-                LongitudinalMid::Grid { speeds, times } => {
+                LongitudinalMid::Grid { times, .. } => {
                     for &t1 in times {
                         if t1 >= te {
                             continue;
                         }
-                        for v1 in speeds.resolve(limit) {
+                        for &v1 in &mid_speeds {
                             params.push(LonParams { mid_speed: v1, mid_time: t1, end_speed: ve, end_time: te });
                         }
                     }
