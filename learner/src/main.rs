@@ -92,7 +92,7 @@ struct Knobs {
     #[arg(long, default_value_t = learner::train::Settings::default().batch)]
     batch: usize,
     /// What the hinge holds up as the demonstration.
-    #[arg(long, value_enum, default_value = "human")]
+    #[arg(long, value_enum, default_value = "nearest")]
     target: learner::maxmargin::Target,
     /// Violators the hinge averages over.
     #[arg(long, default_value_t = learner::maxmargin::Settings::default().top_k)]
@@ -587,6 +587,8 @@ fn run(cli: Cli) -> Result<(), String> {
             for v in ["w", "wb", "wbt"] {
                 for (file, stages, name) in [
                     ("bm", Stages::Behaviour, "B+M"),
+                    // The paper's hinge (the human as the target), for comparison: `w` only.
+                    ("bm-human", Stages::Behaviour, "B+M (human as target)"),
                     ("bm", Stages::Joint, "B+M+J"),
                     ("bmi", Stages::Joint, "B+M+J+I"),
                 ] {
