@@ -1,4 +1,7 @@
-//! Prints one demonstration's human and planned speeds and lateral offsets under a weight file:
+//! Prints one demonstration's human and planned speeds and lateral offsets under a weight file,
+//! then why the behaviour planner prefers its choice to the candidate nearest the human over
+//! the recorded future (their weighted sub-costs side by side), and, where the human's record
+//! covers the horizon, the human's own weighted sub-costs:
 //! `cargo run --release -p learner --example inspect -- FILE.xml.gz VEHICLE STEP WEIGHTS.json`.
 
 fn main() -> Result<(), String> {
@@ -52,6 +55,7 @@ fn main() -> Result<(), String> {
     }
     let ws = w.weighted_sub_costs(plan.id.behaviour.index(), &plan.tensor);
     let prepared = planner.prepare_with(&ep.snapshot, planner::ObstacleScope::All).map_err(|e| e.to_string())?;
+    choice_against_nearest(&prepared, &w, human, &ws);
     if let (Some(hb), Ok((ht, _))) = (
         ep.human_behaviour,
         prepared
@@ -64,7 +68,13 @@ fn main() -> Result<(), String> {
             vehicle: 0,
             step: 0,
         };
-        let c = learner::maxmargin::cost_prepared(&prepared, &demo, &Default::default()).map_err(|e| e.to_string())?;
+        let c = match learner::maxmargin::cost_prepared(&prepared, &demo, &Default::default()) {
+            Ok(c) => c,
+            Err(e) => {
+                println!("no human tensor: {e}");
+                return Ok(());
+            }
+        };
         let (nb, nt, nd) = &c.candidates[c.nearest];
         let nw = w.weighted_sub_costs(nb.index(), nt);
         println!(
@@ -81,4 +91,45 @@ fn main() -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The weighted sub-costs of the cheapest feasible candidate (`choice`, the plan's) beside those
+/// of the candidate nearest the human (mean distance over the recorded future, up to 3 s).
+fn choice_against_nearest(
+    prepared: &planner::Prepared,
+    w: &planner::Weights,
+    human: &[ipc_types::EgoState],
+    choice: &[f64; ipc_types::NUM_SUB_COSTS],
+) {
+    let all = prepared.all_costs();
+    let steps = human.len().min(31);
+    if steps == 0 {
+        return;
+    }
+    let mut nearest = (f64::INFINITY, 0);
+    for (i, id) in all.ids.iter().enumerate() {
+        if all.feasible[i] {
+            let t = prepared.trajectory(*id);
+            let d = (0..steps).map(|k| (t[k].x - human[k].x).hypot(t[k].y - human[k].y)).sum::<f64>() / steps as f64;
+            if d < nearest.0 {
+                nearest = (d, i);
+            }
+        }
+    }
+    let n = nearest.1;
+    let wn = w.weighted_sub_costs(all.ids[n].behaviour.index(), all.tensor(n));
+    println!(
+        "choice {:.2} against the candidate nearest the human over {:.1} s ({:?}, {:.2} m away on average) {:.2}:",
+        choice.iter().sum::<f64>(),
+        steps.saturating_sub(1) as f64 * 0.1,
+        all.ids[n],
+        nearest.0,
+        wn.iter().sum::<f64>()
+    );
+    for k in ipc_types::SubCost::ALL {
+        let i = k.index();
+        if (choice[i] - wn[i]).abs() > 0.05 {
+            println!("  {:28} choice {:9.2} nearest {:9.2}", k.name(), choice[i], wn[i]);
+        }
+    }
 }

@@ -204,24 +204,37 @@ mod tests {
     #[test]
     fn the_subgradient_is_the_hinges_against_brute_force_and_finite_differences() {
         let c = toy();
-        let s = Settings { top_k: 2, ..Settings::default() };
-        for layout in [
-            planner::WeightLayout::Global,
-            planner::WeightLayout::PerBehaviour,
-            planner::WeightLayout::PerBehaviourTime,
-        ] {
+        for (target, layout) in [Target::Human, Target::Nearest, Target::Both].into_iter().flat_map(|t| {
+            [
+                planner::WeightLayout::Global,
+                planner::WeightLayout::PerBehaviour,
+                planner::WeightLayout::PerBehaviourTime,
+            ]
+            .map(|l| (t, l))
+        }) {
+            let s = Settings { top_k: 2, target, ..Settings::default() };
             let w = Weights::hand_set().expand_to(layout).unwrap();
             let t = term(&c, &w, &s);
-            // Brute force: every candidate's hinge, the two lowest `wᵀc − Δ` averaged.
-            let hc = w.dot(0, &c.human);
-            let mut hinges: Vec<(f64, f64)> = c
-                .candidates
-                .iter()
-                .map(|(b, t, d)| (w.dot(b.index(), t) - d, (hc - (w.dot(b.index(), t) - d)).max(0.0)))
-                .collect();
-            hinges.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let expect = hinges.iter().take(2).map(|h| h.1).sum::<f64>() / 2.0;
-            assert!((t.loss - expect).abs() < 1e-12, "{layout:?}: {} vs {expect}", t.loss);
+            // Brute force: every candidate's hinge against a target's cost, the two lowest
+            // `wᵀc − Δ` averaged.
+            let brute = |target_cost: f64| {
+                let mut hinges: Vec<(f64, f64)> = c
+                    .candidates
+                    .iter()
+                    .map(|(b, t, d)| (w.dot(b.index(), t) - d, (target_cost - (w.dot(b.index(), t) - d)).max(0.0)))
+                    .collect();
+                hinges.sort_by(|a, b| a.0.total_cmp(&b.0));
+                hinges.iter().take(2).map(|h| h.1).sum::<f64>() / 2.0
+            };
+            let (nb, nt, _) = &c.candidates[c.nearest];
+            let (human, nearest) = (brute(w.dot(0, &c.human)), brute(w.dot(nb.index(), nt)));
+            let expect = match target {
+                Target::Human => human,
+                Target::Nearest => nearest,
+                Target::Both => 0.5 * (human + nearest),
+            };
+            assert!(human != nearest, "the toy tells the targets apart");
+            assert!((t.loss - expect).abs() < 1e-12, "{target:?} {layout:?}: {} vs {expect}", t.loss);
             // Finite differences of the loss, parameter by parameter (it is piecewise linear;
             // steps small enough not to cross a kink here).
             let p = w.parameters().to_vec();
@@ -230,7 +243,7 @@ mod tests {
                 q[i] += 1e-6;
                 let wq = Weights::from_parameters(layout, &q).unwrap();
                 let fd = (term(&c, &wq, &s).loss - t.loss) / 1e-6;
-                assert!((fd - t.grad[i]).abs() < 1e-6, "{layout:?} parameter {i}: {fd} vs {}", t.grad[i]);
+                assert!((fd - t.grad[i]).abs() < 1e-6, "{target:?} {layout:?} parameter {i}: {fd} vs {}", t.grad[i]);
             }
         }
     }
