@@ -1,6 +1,6 @@
-//! How well the reference paths fit NGSIM's lane centres, and how smooth they are: per
-//! recording (the lanes of its first episode), the farthest surveyed point from its path and the
-//! lateral jerk a car at constant speed would feel along each path's centre.
+//! How well the reference paths fit NGSIM's lane centres, and how smooth they are: over the
+//! lanes of each recording's first episode, the farthest surveyed point from its path and the
+//! lateral jerk a car at constant speed would feel along the paths' centres.
 //! `cargo run --release -p learner --example lanes -- SMOOTHING_M SPEED FILE.xml.gz...`
 
 fn main() -> Result<(), String> {

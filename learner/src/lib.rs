@@ -32,9 +32,9 @@ pub mod train;
 ///   fractions have no profile that holds the current speed. With as many profiles (160
 ///   against 140) the candidate nearest the human is 0.44 m from it at 3 s instead of 0.95 m;
 /// * headings of the lane centres smoothed over ±12 m instead of ±6 m: NGSIM's centres are
-///   surveyed polylines, and at 20 m/s the curvature left by ±6 m is 2–4 m/s³ rms of lateral
-///   jerk along a centre (over the comfort limit of 2.5), which the planner avoided by braking;
-///   ±12 m leaves 1.5–2.6;
+///   surveyed polylines, and at 20 m/s the curvature left by ±6 m is 2.51 m/s³ rms of lateral
+///   jerk along the centres (a quarter of the steps over the comfort limit of 2.5), which the
+///   planner avoided by braking; ±12 m leaves 0.66 (`--example lanes`, 144 lanes);
 /// * the headway term's own braking as hard as the leader's (6 m/s², not 3): with 3 the gap
 ///   needed at 22 m/s behind a leader at 19.6 m/s is 63 m, three times what the humans keep,
 ///   and the violation grows as v⁴, so at the test split's speeds every human-like candidate

@@ -13,7 +13,7 @@ pub enum SpeedGrid {
     Absolute(Vec<f64>),
     FractionOfLimit(Vec<f64>),
     /// `fractions × limit`, then `max(0, v0 + offset)` for each offset: in traffic far below the
-    /// limit (congested NGSIM: 5–15 m/s under a 29 m/s limit) a grid of fractions alone has no
+    /// limit (NGSIM's US-101: 5–22 m/s under a 29 m/s limit) a grid of fractions alone has no
     /// candidate that holds the current speed, the one most humans drive.
     LimitAndCurrent {
         fractions: Vec<f64>,
