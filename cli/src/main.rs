@@ -57,6 +57,11 @@ enum Command {
         /// A JSON weight file (see `planner weights`); the hand-set weights otherwise.
         #[arg(long)]
         weights: Option<PathBuf>,
+        /// A `planner-service --config` file whose `[planner]` table to plan with (e.g.
+        /// `learner/planner.toml`, the settings the learned weights were learned with); the
+        /// default planner configuration otherwise.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Print the plan as one JSON object (the wire plan's `Plan::to_json`) instead of the
         /// report: behaviour, statuses, costs, sub-costs, trajectory, timings, weights version.
         #[arg(long)]
@@ -115,9 +120,16 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Plan { scenario, seed, episode, vehicle, svg, weights, json } => {
+        Command::Plan { scenario, seed, episode, vehicle, svg, weights, config, json } => {
             let which = vehicle.map_or(episode, |v| format!("vehicle-{v}"));
-            load_weights(weights.as_deref()).and_then(|w| plan(&scenario, seed, &which, svg.as_deref(), &w, json))
+            let cfg = match &config {
+                Some(p) => service::config::planner_config_of(p).map_err(|e| e.to_string()),
+                None => Ok(PlannerConfig::default()),
+            };
+            cfg.and_then(|cfg| {
+                load_weights(weights.as_deref())
+                    .and_then(|w| plan(&scenario, seed, &which, svg.as_deref(), &w, cfg, json))
+            })
         }
         Command::Demo {
             in_process,
@@ -243,10 +255,11 @@ fn plan(
     episode: &str,
     svg_out: Option<&Path>,
     weights: &Weights,
+    cfg: PlannerConfig,
     json: bool,
 ) -> Result<(), String> {
     let ep = load(scenario, seed, episode)?;
-    let planner = Planner::new(PlannerConfig::default()).map_err(|e| e.to_string())?;
+    let planner = Planner::new(cfg).map_err(|e| e.to_string())?;
     let o = run(&planner, weights, &ep)?;
     if let Some(path) = svg_out {
         picture(&ep, &o, path)?;

@@ -1,25 +1,43 @@
-//! Imitation through the trajectory planner (paper Section V, Algorithm 2): the loss
-//! `L = 1/T Σ_t γ^t ‖x_t − x_h,t‖²` of the trajectory that `M` truncated gradient steps of the
-//! trajectory planner's objective reach, started from the human's own controls, and its exact
-//! gradient with respect to the weights by back-propagation through those steps
-//! (`planner::trajectory::adjoint::{unroll, backprop_unrolled}`).
+//! Imitation through the trajectory planner (paper Section V, Algorithm 2): the trajectory
+//! planner, started from the human's own controls, optimises `f` under the current weights to
+//! its optimum (the planner's own refinement: fit, then L-BFGS to convergence); `M` gradient
+//! steps of `f` follow from there, and the loss `L = 1/T Σ_t γ^t ‖x_t − x_h,t‖²` of where they
+//! end is back-propagated through those `M` steps alone (truncated back-propagation through
+//! the optimisation: the optimum is held fixed) to an exact gradient with respect to the
+//! weights (`planner::trajectory::adjoint::{unroll, backprop_unrolled}`).
 //!
-//! Started at the human, the steps move the trajectory where `f` under the current weights
-//! pulls it; the loss says how far from the human that is, and its gradient which weights to
-//! change so that the human is (nearer to) a stationary point of `f`. The problem is built in
-//! the human's behaviour's world with the human's trajectory as its reference (so the side
-//! assignments are the sides the human passed on).
+//! The loss says how far from the human `f`'s valley lies when the planner starts at the
+//! human; its gradient, which weights to change so that the steps there move towards the
+//! human. (`Start::Human` skips the optimisation: `M` steps from the human's controls, whose
+//! loss is mostly the drift of those controls' rollout and barely depends on the weights.)
+//! The problem is built in the human's behaviour's world with the human's trajectory as its
+//! reference (so the side assignments are the sides the human passed on).
 
 use ipc_types::EgoState;
 use planner::frenet::Projection;
 use planner::real::{Real, c};
 use planner::trajectory::adjoint::{Gradient, StageCost, backprop_unrolled, unroll};
-use planner::trajectory::dynamics::{State, X, Y, controls_from, state_of};
+use planner::trajectory::dynamics::{Control, State, X, Y, controls_from, state_of};
 use planner::trajectory::objective::Problem;
 use planner::{ObstacleScope, Planner, Weights};
 
 use crate::data::Demonstration;
 use crate::maxmargin::{Term, Unusable};
+
+/// Where the unrolled steps start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+pub enum Start {
+    /// At the optimum the trajectory planner reaches from the human's controls (the paper's).
+    Optimum,
+    /// At the human's controls themselves (weight files trained before 2026-12-18 used this).
+    Human,
+}
+
+impl Start {
+    fn human() -> Self {
+        Start::Human
+    }
+}
 
 /// The imitation part's settings.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
@@ -31,11 +49,14 @@ pub struct Settings {
     pub eta: [f64; 2],
     /// Discount γ per 0.1 s step.
     pub gamma: f64,
+    /// Where the steps start (a weight file without it was trained from the human's controls).
+    #[serde(default = "Start::human")]
+    pub start: Start,
 }
 
 impl Default for Settings {
     fn default() -> Self {
-        Settings { steps: 4, eta: [1e-4, 1e-10], gamma: 0.98 }
+        Settings { steps: 4, eta: [1e-4, 1e-10], gamma: 0.98, start: Start::Optimum }
     }
 }
 
@@ -82,6 +103,8 @@ pub struct Setup {
     pub prepared: planner::Prepared,
     pub human: Vec<EgoState>,
     pub behaviour: ipc_types::Behaviour,
+    /// The human's behaviour-stage cost tensor (what refinement from the human compares with).
+    pub tensor: Box<[f64; planner::TENSOR_LEN]>,
 }
 
 /// Prepares a demonstration (the weights do not enter).
@@ -102,7 +125,9 @@ pub fn setup_from(prepared: planner::Prepared, demo: &Demonstration) -> Result<S
     if prepared.set(behaviour).is_none() {
         return Err(Unusable::NoBehaviour);
     }
-    Ok(Setup { prepared, human: human[..=n].to_vec(), behaviour })
+    let human = human[..=n].to_vec();
+    let (tensor, _) = prepared.cost_states(behaviour, &human)?;
+    Ok(Setup { prepared, human, behaviour, tensor })
 }
 
 impl Setup {
@@ -119,19 +144,46 @@ impl Setup {
         ))
     }
 
-    /// The step sizes the unrolled planner takes under `w`: `s.eta`, halved until every step
-    /// lowers `f` (a human state far from `f`'s valley has gradients that `s.eta` would
+    /// Where the unrolled steps start under `w` (see [`Start`]): the controls of the trajectory
+    /// planner's refinement of the human's trajectory (fitted, then optimised on `f` to
+    /// convergence; the fit where refinement kept none), or the human's own controls.
+    pub fn start(&self, w: &Weights, s: &Settings) -> Vec<Control> {
+        let dt = self.prepared.config().dt;
+        match s.start {
+            Start::Human => controls_from(&self.human, dt),
+            Start::Optimum => {
+                let plan = planner::BehaviourPlan {
+                    id: planner::CandidateId { behaviour: self.behaviour, lon: 0, lat: 0 },
+                    total: w.dot(self.behaviour.index(), &self.tensor),
+                    tensor: self.tensor.clone(),
+                    sub_costs: w.weighted_sub_costs(self.behaviour.index(), &self.tensor),
+                    trajectory: self.human.clone(),
+                    status: ipc_types::PlanStatus::Ok,
+                    candidates: 0,
+                    lon_feasible: 0,
+                    fully_costed: 0,
+                    cut: false,
+                    timings: Default::default(),
+                    weights_version: w.version,
+                };
+                planner::trajectory::refine(&self.prepared, &plan, w, &planner::RefineConfig::default()).controls
+            }
+        }
+    }
+
+    /// The step sizes the unrolled planner takes under `w` from `u0`: `s.eta`, halved until no
+    /// step raises `f` (a human state far from `f`'s valley has gradients that `s.eta` would
     /// overshoot by orders of magnitude). Held constant in the derivative, as a step-size
     /// schedule is in back-propagation through time.
-    pub fn step_sizes(&self, w: &Weights, s: &Settings) -> Option<[f64; 2]> {
+    pub fn step_sizes(&self, w: &Weights, s: &Settings, u0: &[Control]) -> Option<[f64; 2]> {
         let pb = self.problem(w)?;
-        let u0 = controls_from(&self.human, pb.dt);
         let mut eta = s.eta;
         let mut g = Gradient::<f64>::new();
         for _ in 0..60 {
-            let it = unroll(&pb, &u0, eta, s.steps);
+            let it = unroll(&pb, u0, eta, s.steps);
             let fs: Vec<f64> = it.iter().map(|u| g.value(&pb, u)).collect();
-            if fs.iter().all(|f| f.is_finite()) && fs.windows(2).all(|p| p[1] < p[0]) {
+            // At an optimum the steps gain next to nothing: rounding may not count as a rise.
+            if fs.iter().all(|f| f.is_finite()) && fs.windows(2).all(|p| p[1] <= p[0] + 1e-12 * p[0].abs().max(1.0)) {
                 return Some(eta);
             }
             eta = [eta[0] / 2.0, eta[1] / 2.0];
@@ -139,19 +191,19 @@ impl Setup {
         None
     }
 
-    /// The loss after `s.steps` unrolled steps (with [`Self::step_sizes`]) and its gradient
-    /// with respect to `w`'s parameters.
+    /// The loss after `s.steps` unrolled steps from [`Self::start`] (with [`Self::step_sizes`])
+    /// and its gradient with respect to `w`'s parameters.
     pub fn term(&self, w: &Weights, s: &Settings) -> Option<Term> {
-        let eta = self.step_sizes(w, s)?;
-        self.term_with(w, s, eta)
+        let u0 = self.start(w, s);
+        let eta = self.step_sizes(w, s, &u0)?;
+        self.term_with(w, s, eta, &u0)
     }
 
-    /// [`Self::term`] with given step sizes.
-    pub fn term_with(&self, w: &Weights, s: &Settings, eta: [f64; 2]) -> Option<Term> {
+    /// [`Self::term`] with given step sizes and start (held fixed: the truncation).
+    pub fn term_with(&self, w: &Weights, s: &Settings, eta: [f64; 2], u0: &[Control]) -> Option<Term> {
         let pb = self.problem(w)?;
         let target: Vec<State> = self.human.iter().map(state_of).collect();
-        let u0 = controls_from(&self.human, pb.dt);
-        let it = unroll(&pb, &u0, eta, s.steps);
+        let it = unroll(&pb, u0, eta, s.steps);
         let last = it.last()?;
         let loss = Loss { start: pb.x0, dt: pb.dt, target: &target, gamma: s.gamma };
         let mut dl = vec![[0.0; 2]; u0.len()];
@@ -160,12 +212,11 @@ impl Setup {
         (value.is_finite() && grad.iter().all(|g| g.is_finite())).then_some(Term { loss: value, grad })
     }
 
-    /// The loss alone with given step sizes (for checks): the same steps, no gradient.
-    pub fn loss_with(&self, w: &Weights, s: &Settings, eta: [f64; 2]) -> Option<f64> {
+    /// The loss alone with given step sizes and start (for checks): the same steps, no gradient.
+    pub fn loss_with(&self, w: &Weights, s: &Settings, eta: [f64; 2], u0: &[Control]) -> Option<f64> {
         let pb = self.problem(w)?;
         let target: Vec<State> = self.human.iter().map(state_of).collect();
-        let u0 = controls_from(&self.human, pb.dt);
-        let it = unroll(&pb, &u0, eta, s.steps);
+        let it = unroll(&pb, u0, eta, s.steps);
         let loss = Loss { start: pb.x0, dt: pb.dt, target: &target, gamma: s.gamma };
         Some(Gradient::<f64>::new().value(&loss, it.last()?))
     }
@@ -184,64 +235,88 @@ mod tests {
     }
 
     /// The gradient from back-propagation through the M steps equals central differences of
-    /// the loss through the same M steps, in every layout (relative error over the checked
-    /// entries ≤ 1e-4), and the checked entries include many non-zero ones.
+    /// the loss through the same M steps from the same start (the truncation), in every layout
+    /// and from both starts (relative error over the checked entries ≤ 1e-4), and the checked
+    /// entries include many non-zero ones.
     #[test]
     fn the_imitation_gradient_equals_finite_differences_through_the_unrolled_steps() {
         let planner = Planner::new(crate::planner_config()).unwrap();
-        let s = Settings::default();
         let demos = demos();
         assert!(!demos.is_empty());
-        for d in &demos {
-            let setup = setup(&planner, d).unwrap();
-            for layout in [WeightLayout::Global, WeightLayout::PerBehaviour, WeightLayout::PerBehaviourTime] {
-                let w = Weights::hand_set().expand_to(layout).unwrap();
-                let eta = setup.step_sizes(&w, &s).unwrap();
-                let t = setup.term_with(&w, &s, eta).unwrap();
-                assert!((t.loss - setup.loss_with(&w, &s, eta).unwrap()).abs() <= 1e-12 * t.loss.abs().max(1.0));
-                let p = w.parameters().to_vec();
-                let every = if layout == WeightLayout::PerBehaviourTime { 5 } else { 1 };
-                let (mut diff, mut norm, mut nonzero) = (0.0, 0.0, 0);
-                for i in (0..p.len()).step_by(every) {
-                    let h = 1e-3 * p[i].abs().max(1e-2);
-                    let at = |delta: f64| {
-                        let mut q = p.clone();
-                        q[i] += delta;
-                        setup.loss_with(&Weights::from_parameters(layout, &q).unwrap(), &s, eta).unwrap()
-                    };
-                    let fd = (at(h) - at(-h)) / (2.0 * h);
-                    diff += (fd - t.grad[i]).powi(2);
-                    norm += fd * fd;
-                    nonzero += usize::from(fd.abs() > 1e-9 * t.loss.max(1e-12));
+        for start in [Start::Optimum, Start::Human] {
+            let s = Settings { start, ..Settings::default() };
+            for d in &demos {
+                let setup = setup(&planner, d).unwrap();
+                for layout in [WeightLayout::Global, WeightLayout::PerBehaviour, WeightLayout::PerBehaviourTime] {
+                    let w = Weights::hand_set().expand_to(layout).unwrap();
+                    let u0 = setup.start(&w, &s);
+                    let eta = setup.step_sizes(&w, &s, &u0).unwrap();
+                    let t = setup.term_with(&w, &s, eta, &u0).unwrap();
+                    let l = setup.loss_with(&w, &s, eta, &u0).unwrap();
+                    assert!((t.loss - l).abs() <= 1e-12 * t.loss.abs().max(1.0));
+                    let p = w.parameters().to_vec();
+                    let every = if layout == WeightLayout::PerBehaviourTime { 5 } else { 1 };
+                    let (mut diff, mut norm, mut nonzero) = (0.0, 0.0, 0);
+                    for i in (0..p.len()).step_by(every) {
+                        let h = 1e-3 * p[i].abs().max(1e-2);
+                        let at = |delta: f64| {
+                            let mut q = p.clone();
+                            q[i] += delta;
+                            setup.loss_with(&Weights::from_parameters(layout, &q).unwrap(), &s, eta, &u0).unwrap()
+                        };
+                        let fd = (at(h) - at(-h)) / (2.0 * h);
+                        diff += (fd - t.grad[i]).powi(2);
+                        norm += fd * fd;
+                        nonzero += usize::from(fd.abs() > 1e-9 * t.loss.max(1e-12));
+                    }
+                    let rel = (diff / norm).sqrt();
+                    eprintln!(
+                        "{start:?} {} {layout:?}: loss {:.4}, {nonzero} non-zero, relative error {rel:.2e}",
+                        d.episode.name, t.loss
+                    );
+                    assert!(nonzero >= 5, "{} {layout:?}: only {nonzero} non-zero entries", d.episode.name);
+                    assert!(rel <= 1e-4, "{start:?} {} {layout:?}: relative error {rel:.2e}", d.episode.name);
                 }
-                let rel = (diff / norm).sqrt();
-                eprintln!(
-                    "{} {layout:?}: loss {:.4}, {nonzero} non-zero, relative error {rel:.2e}",
-                    d.episode.name, t.loss
-                );
-                assert!(nonzero >= 5, "{} {layout:?}: only {nonzero} non-zero entries", d.episode.name);
-                assert!(rel <= 1e-4, "{} {layout:?}: relative error {rel:.2e}", d.episode.name);
             }
         }
     }
 
     /// The unrolled steps move the trajectory (else the loss would not depend on the weights),
-    /// and a zero-step unroll is the human's own controls' rollout: near the human.
+    /// and a zero-step unroll from the human's controls is their rollout: near the human.
     #[test]
     fn the_steps_move_away_from_the_humans_own_rollout() {
         let planner = Planner::new(crate::planner_config()).unwrap();
         let w = Weights::hand_set();
         for d in demos() {
             let setup = setup(&planner, &d).unwrap();
-            let s = Settings::default();
-            let eta = setup.step_sizes(&w, &s).unwrap();
-            let l0 = setup.loss_with(&w, &Settings { steps: 0, ..s.clone() }, eta).unwrap();
-            let lm = setup.loss_with(&w, &s, eta).unwrap();
+            let s = Settings { start: Start::Human, ..Settings::default() };
+            let u0 = setup.start(&w, &s);
+            let eta = setup.step_sizes(&w, &s, &u0).unwrap();
+            let l0 = setup.loss_with(&w, &Settings { steps: 0, ..s.clone() }, eta, &u0).unwrap();
+            let lm = setup.loss_with(&w, &s, eta, &u0).unwrap();
             eprintln!("{}: rollout of the human's controls {l0:.4} m², after the steps {lm:.4} m²", d.episode.name);
             // Not 0: the smoothed recorded states are not exactly a rollout of the bicycle model
             // (their κ̇ and a are estimated separately), so their controls drift by decimetres.
             assert!(l0 < 0.25, "{}: the human's controls do not reproduce the human ({l0} m²)", d.episode.name);
             assert!(lm != l0);
+        }
+    }
+
+    /// The optimum start is the trajectory planner's work: `f` there is below `f` at the
+    /// human's own controls (recomputed here on the problem, not taken from the refinement).
+    #[test]
+    fn the_optimum_start_is_cheaper_than_the_humans_controls() {
+        let planner = Planner::new(crate::planner_config()).unwrap();
+        let w = Weights::hand_set();
+        for d in demos() {
+            let setup = setup(&planner, &d).unwrap();
+            let pb = setup.problem(&w).unwrap();
+            let human = controls_from(&setup.human, pb.dt);
+            let opt = setup.start(&w, &Settings::default());
+            let mut g = Gradient::<f64>::new();
+            let (fh, fo) = (g.value(&pb, &human), g.value(&pb, &opt));
+            eprintln!("{}: f at the human's controls {fh:.3}, at the optimum {fo:.3}", d.episode.name);
+            assert!(fo < fh, "{}: {fo} not below {fh}", d.episode.name);
         }
     }
 }

@@ -51,3 +51,18 @@ pub fn planner_config() -> planner::PlannerConfig {
     cfg.costs.headway_ego_brake = cfg.costs.headway_leader_brake;
     cfg
 }
+
+/// [`planner_config`] as a `planner-service --config` file: a `[planner]` table with every
+/// field, under a comment that says where it comes from.
+pub fn planner_toml() -> Result<String, String> {
+    #[derive(serde::Serialize)]
+    struct File {
+        planner: planner::PlannerConfig,
+    }
+    let table = toml::to_string(&File { planner: planner_config() }).map_err(|e| e.to_string())?;
+    Ok(format!(
+        "# The planner settings the weights of learner/weights/ were learned and evaluated with\n\
+         # (learner::planner_config; written by `planner-learner config`). Serve learned weights with them:\n\
+         # planner-service --name NAME --config learner/planner.toml --weights learner/weights/ngsim-wbt-bmi.json\n\n{table}"
+    ))
+}

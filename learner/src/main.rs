@@ -106,6 +106,10 @@ struct Knobs {
     /// Weight of the imitation direction against the max-margin one.
     #[arg(long, default_value_t = learner::train::Settings::default().imitation_weight)]
     imitation_weight: f64,
+    /// Where imitation's unrolled steps start: the trajectory planner's optimum from the
+    /// human's controls (the paper's) or the human's controls themselves.
+    #[arg(long, value_enum, default_value = "optimum")]
+    imitation_start: learner::imitation::Start,
 }
 
 #[derive(Subcommand)]
@@ -215,6 +219,14 @@ enum Command {
         path_only: bool,
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+    /// The planner settings learning and evaluation use, as a `planner-service --config` file
+    /// (a `[planner]` table): a service that plans with learned weights should plan with these.
+    /// `learner/planner.toml` is this output.
+    Config {
+        /// Write it here (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -421,6 +433,10 @@ fn settings(knobs: &Knobs, objective: Objective, epochs: usize, pretrain: usize)
         batch: knobs.batch,
         imitation_weight: knobs.imitation_weight,
         hinge,
+        unrolled: learner::imitation::Settings {
+            start: knobs.imitation_start,
+            ..learner::imitation::Settings::default()
+        },
         ..Default::default()
     }
 }
@@ -564,6 +580,14 @@ fn run(cli: Cli) -> Result<(), String> {
                 gates.len(),
                 gates.len() - accepted
             );
+            Ok(())
+        }
+        Command::Config { out } => {
+            let text = learner::planner_toml()?;
+            match out {
+                Some(p) => std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?,
+                None => print!("{text}"),
+            }
             Ok(())
         }
         Command::Report { episodes, weights_dir, split, markdown } => {

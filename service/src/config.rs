@@ -151,6 +151,13 @@ impl Config {
     }
 }
 
+/// The planner configuration of a `--config` file (its `[planner]` table, or the default
+/// without one): what `planner plan --config` plans with, so that it plans as a service
+/// started with the same file.
+pub fn planner_config_of(path: &Path) -> Result<planner::PlannerConfig, ConfigError> {
+    Ok(read_file(path)?.planner.unwrap_or_default())
+}
+
 fn read_file(path: &Path) -> Result<FileConfig, ConfigError> {
     let text =
         std::fs::read_to_string(path).map_err(|e| ConfigError::File { path: path.into(), reason: e.to_string() })?;

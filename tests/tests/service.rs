@@ -69,6 +69,36 @@ fn plans_over_the_service_equal_plans_in_process() {
     assert_eq!(over, local);
 }
 
+/// A service started with the learner's planner settings (`learner/planner.toml`) and learned
+/// weights plans an NGSIM drive as `planner plan` does with the same file and weights, and
+/// not as the default configuration does (so the file reached the planner).
+#[test]
+fn a_service_with_the_learners_config_plans_as_planner_does_with_it() {
+    let name = unique("learned-config");
+    let dir = Scratch::new(&name);
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let config = root.join("learner/planner.toml");
+    let weights = root.join("learner/weights/ngsim-w-bm.json");
+    let (config, weights) = (config.to_str().unwrap(), weights.to_str().unwrap());
+    let _svc = Service::start(&name, &["--config", config, "--weights", weights], &dir.0.join("stderr"));
+    let file = scenarios::ngsim_files()[0].clone();
+    let file = file.to_str().unwrap();
+    let run = |exe: &str, args: &[&str]| {
+        let o = Command::new(bin(exe)).args(args).output().unwrap();
+        assert!(o.status.success(), "{exe}: {}", String::from_utf8_lossy(&o.stderr));
+        comparable(serde_json::from_slice(&o.stdout).unwrap())
+    };
+    let over = run(
+        "planner-client",
+        &["plan", "--service", &name, "--scenario", file, "--episode", "2", "--json", "--budget-ms", "5000"],
+    );
+    let args = ["plan", "--scenario", file, "--episode", "2", "--json", "--weights", weights];
+    let local = run("planner", &[&args[..], &["--config", config]].concat());
+    let default = run("planner", &args);
+    assert_eq!(over, local);
+    assert_ne!(over, default);
+}
+
 /// 100 weight versions pushed while two clients stream 2 000 requests: each plan's total is its
 /// sub-costs weighted by exactly the version it reports (and not by its neighbours), and no
 /// client ever sees the versions go backwards.
