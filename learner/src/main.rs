@@ -279,6 +279,9 @@ struct Progress<'a> {
     title: String,
     push: Option<&'a (client::WeightsClient, u64)>,
     failed: Option<String>,
+    /// The epoch the file serves: the best mean L2 at 3 s on the validation split so far
+    /// (ties: the earlier), its figure and weights.
+    best: Option<(usize, f64, Weights)>,
 }
 
 impl learner::train::Observer for &mut Progress<'_> {
@@ -310,7 +313,15 @@ impl learner::train::Observer for &mut Progress<'_> {
             )
         });
         self.history.push(e.clone());
-        let text = learner::file::to_json(w, self.settings, &self.history, r, self.sources, self.train_examples);
+        let l2 = e.validation.l2_3s;
+        if e.validation.episodes == 0 {
+            self.best = None;
+        } else if self.best.as_ref().is_none_or(|b| l2 < b.1) {
+            self.best = Some((e.epoch, l2, w.clone()));
+        }
+        let selected = self.best.as_ref().map(|(epoch, _, w)| (*epoch, w));
+        let text =
+            learner::file::to_json(w, selected, self.settings, &self.history, r, self.sources, self.train_examples);
         if let Err(err) = learner::file::write_atomic(self.out, &text) {
             self.failed = Some(format!("{}: {err}", self.out.display()));
         }
@@ -488,12 +499,16 @@ fn run(cli: Cli) -> Result<(), String> {
             let mut w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
             let mut from = None;
             let mut history = Vec::new();
+            let mut best = None;
             if resume && let Ok(text) = std::fs::read_to_string(&out) {
                 let c = learner::file::checkpoint(&text).map_err(|e| format!("{}: {e}", out.display()))?;
                 if c.weights.layout() != variant.layout() || c.objective != objective {
                     return Err(format!("{}: a checkpoint of another run", out.display()));
                 }
                 say!("resuming after epoch {} from {}", c.resume.epoch, out.display());
+                // A file from before selection serves its last epoch.
+                let (epoch, served) = c.selected.unwrap_or((c.resume.epoch, c.weights.clone()));
+                best = c.history.iter().find(|e| e.epoch == epoch).map(|e| (epoch, e.validation.l2_3s, served));
                 w0 = c.weights;
                 from = Some(c.resume);
                 history = c.history;
@@ -520,6 +535,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 title: format!("{} {}", variant.name(), if objective == Objective::Joint { "B+M+J+I" } else { "B+M" }),
                 push: pusher.as_ref(),
                 failed: None,
+                best,
             };
             obs.bar.set_style(
                 indicatif::ProgressStyle::with_template(
@@ -534,7 +550,17 @@ fn run(cli: Cli) -> Result<(), String> {
             if let Some(e) = obs.failed {
                 return Err(e);
             }
-            say!("weights v{} written to {} ({:.0} s)", w.version, out.display(), t0.elapsed().as_secs_f64());
+            match &obs.best {
+                Some((epoch, l2, served)) => say!(
+                    "weights v{} of epoch {epoch} (the best on validation: {l2:.2} m at 3 s) written to {} ({:.0} s)",
+                    served.version,
+                    out.display(),
+                    t0.elapsed().as_secs_f64()
+                ),
+                None => {
+                    say!("weights v{} written to {} ({:.0} s)", w.version, out.display(), t0.elapsed().as_secs_f64())
+                }
+            }
             Ok(())
         }
         Command::Follow { logs, service, validate, checkpoint, min_batch, poll_ms, rounds, knobs } => {

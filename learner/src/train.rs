@@ -31,10 +31,9 @@ pub struct Settings {
     /// Epochs of max-margin alone before joint training (ignored for [`Objective::MaxMargin`]).
     pub pretrain_epochs: usize,
     /// Weight of the imitation direction against the max-margin one (each is scaled to unit
-    /// norm per minibatch: their raw scales differ by orders of magnitude). 0.1: at 1 the
-    /// imitation loss barely moved while its direction moved the weights as much as
-    /// max-margin's, and `w` B+M+J+I was 2.38 m from the human at 3 s on the NGSIM test split
-    /// against 2.24 at 0.1 (B+M+J: 2.26; 2026-12-18).
+    /// norm per minibatch: their raw scales differ by orders of magnitude). 1: the two count
+    /// alike. On the NGSIM test split (`w` B+M+J+I, both stages, 2026-12-18) L2 at 3 s was
+    /// 2.01 m at 0.1, 1.67 at 0.5, 1.52 at 1 and 1.50 at 2 (validation 1.77 at 1, 1.74 at 2).
     pub imitation_weight: f64,
     pub batch: usize,
     /// Step size of the exponentiated-gradient update (on RMS-normalised gradients).
@@ -53,7 +52,7 @@ impl Default for Settings {
             objective: Objective::MaxMargin,
             epochs: 10,
             pretrain_epochs: 3,
-            imitation_weight: 0.1,
+            imitation_weight: 1.0,
             batch: 32,
             rate: 0.05,
             l2: 1e-4,

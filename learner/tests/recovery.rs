@@ -106,7 +106,7 @@ fn a_resumed_run_ends_where_the_uninterrupted_one_does() {
         &two,
         train::each_epoch(|e, w, r| {
             history.push(e.clone());
-            file = Some(learner::file::to_json(w, &two, &history, r, &["synthetic".into()], demos.len()));
+            file = Some(learner::file::to_json(w, None, &two, &history, r, &["synthetic".into()], demos.len()));
         }),
     );
     let text = file.unwrap();
