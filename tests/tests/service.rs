@@ -33,6 +33,13 @@ fn versioned(v: u64) -> Weights {
     w
 }
 
+/// The JSON a binary prints (`--json`), in [`comparable`] form; the binary must succeed.
+fn run(exe: &str, args: &[&str]) -> serde_json::Value {
+    let o = Command::new(bin(exe)).args(args).output().unwrap();
+    assert!(o.status.success(), "{exe}: {}", String::from_utf8_lossy(&o.stderr));
+    comparable(serde_json::from_slice(&o.stdout).unwrap())
+}
+
 /// `Σ_k w_k c_k` of a plan's sub-costs under global weights: its total, if `w` is what it used.
 fn total_under(w: &Weights, plan: &ipc_types::Plan) -> f64 {
     plan.sub_costs.iter().enumerate().map(|(k, c)| w.get(0, k, 0) * c).sum()
@@ -56,11 +63,6 @@ fn plans_over_the_service_equal_plans_in_process() {
         assert_eq!(comparable(a.plan().to_json()), comparable(local.to_json()), "{}", ep.name);
     }
     // planner-client prints the same JSON as planner.
-    let run = |exe: &str, args: &[&str]| {
-        let o = Command::new(bin(exe)).args(args).output().unwrap();
-        assert!(o.status.success(), "{exe}: {}", String::from_utf8_lossy(&o.stderr));
-        comparable(serde_json::from_slice(&o.stdout).unwrap())
-    };
     let over = run(
         "planner-client",
         &["plan", "--service", &name, "--scenario", "overtake_slow", "--json", "--budget-ms", "3000"],
@@ -83,11 +85,6 @@ fn a_service_with_the_learners_config_plans_as_planner_does_with_it() {
     let _svc = Service::start(&name, &["--config", config, "--weights", weights], &dir.0.join("stderr"));
     let file = scenarios::ngsim_files()[0].clone();
     let file = file.to_str().unwrap();
-    let run = |exe: &str, args: &[&str]| {
-        let o = Command::new(bin(exe)).args(args).output().unwrap();
-        assert!(o.status.success(), "{exe}: {}", String::from_utf8_lossy(&o.stderr));
-        comparable(serde_json::from_slice(&o.stdout).unwrap())
-    };
     let over = run(
         "planner-client",
         &["plan", "--service", &name, "--scenario", file, "--episode", "2", "--json", "--budget-ms", "5000"],
