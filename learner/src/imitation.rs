@@ -152,20 +152,8 @@ impl Setup {
         match s.start {
             Start::Human => controls_from(&self.human, dt),
             Start::Optimum => {
-                let plan = planner::BehaviourPlan {
-                    id: planner::CandidateId { behaviour: self.behaviour, lon: 0, lat: 0 },
-                    total: w.dot(self.behaviour.index(), &self.tensor),
-                    tensor: self.tensor.clone(),
-                    sub_costs: w.weighted_sub_costs(self.behaviour.index(), &self.tensor),
-                    trajectory: self.human.clone(),
-                    status: ipc_types::PlanStatus::Ok,
-                    candidates: 0,
-                    lon_feasible: 0,
-                    fully_costed: 0,
-                    cut: false,
-                    timings: Default::default(),
-                    weights_version: w.version,
-                };
+                let plan =
+                    planner::BehaviourPlan::of_trajectory(self.behaviour, self.human.clone(), self.tensor.clone(), w);
                 planner::trajectory::refine(&self.prepared, &plan, w, &planner::RefineConfig::default()).controls
             }
         }

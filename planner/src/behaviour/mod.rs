@@ -142,6 +142,44 @@ pub struct BehaviourPlan {
     pub weights_version: u64,
 }
 
+impl BehaviourPlan {
+    /// A given trajectory of behaviour `b` that was not searched for — a demonstration, say —
+    /// as a behaviour-stage plan, with its cost tensor (from [`Prepared::cost_states`]), for
+    /// the trajectory stage to start from: `Colliding` if the tensor has an overlap, `Ok`
+    /// otherwise; no candidates, no timings.
+    pub fn of_trajectory(
+        b: Behaviour,
+        trajectory: Vec<EgoState>,
+        tensor: Box<[f64; TENSOR_LEN]>,
+        weights: &Weights,
+    ) -> Self {
+        let sub_costs = costs::sum_over_time(&tensor);
+        BehaviourPlan {
+            id: CandidateId { behaviour: b, lon: 0, lat: 0 },
+            total: weights.dot(b.index(), &tensor),
+            status: if overlaps(&sub_costs) { PlanStatus::Colliding } else { PlanStatus::Ok },
+            tensor,
+            sub_costs,
+            trajectory,
+            candidates: 0,
+            lon_feasible: 0,
+            fully_costed: 0,
+            cut: false,
+            timings: StageTimings::default(),
+            weights_version: weights.version,
+        }
+    }
+}
+
+/// Whether summed sub-costs hold an overlap with any class of road user.
+fn overlaps(sub_costs: &[f64; NUM_SUB_COSTS]) -> bool {
+    [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist]
+        .iter()
+        .map(|k| sub_costs[k.index()])
+        .sum::<f64>()
+        > 0.0
+}
+
 /// All candidates' cost tensors, for learning (top-K loss-augmented inference needs them all).
 #[derive(Debug, Clone)]
 pub struct CandidateCosts {
@@ -396,12 +434,7 @@ impl Prepared {
         self.evaluate_id(id, &mut tensor, Some(&mut trajectory));
         let total = weights.dot(id.behaviour.index(), &tensor);
         let sub_costs = costs::sum_over_time(&tensor);
-        if status == PlanStatus::Ok
-            && (sub_costs[SubCost::OverlapVehicle.index()]
-                + sub_costs[SubCost::OverlapPedestrian.index()]
-                + sub_costs[SubCost::OverlapCyclist.index()])
-                > 0.0
-        {
+        if status == PlanStatus::Ok && overlaps(&sub_costs) {
             status = PlanStatus::Colliding;
         }
         let behaviour_us = t0.elapsed().as_secs_f64() * 1e6;
