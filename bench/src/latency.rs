@@ -31,6 +31,8 @@ pub struct Row {
     pub hog_duty_us: u64,
     /// Planning threads of the service.
     pub service_threads: usize,
+    /// Whether the service logged every request (as deployed).
+    pub log: bool,
     pub reps: usize,
     pub p50_ms: f64,
     pub p90_ms: f64,
@@ -146,6 +148,10 @@ pub struct Case<'a> {
     pub show_late: bool,
     /// The hog's turns, µs (see [`hog`]).
     pub hog_duty_us: u64,
+    /// Planning threads of the service (see [`ServiceProcess::threads`] for the default).
+    pub service_threads: usize,
+    /// The service logs every request (as deployed); `false` measures what logging costs.
+    pub log: bool,
 }
 
 fn hist() -> Histogram<u64> {
@@ -168,6 +174,26 @@ pub fn sibling(name: &str) -> Result<PathBuf, String> {
     }
 }
 
+/// How a [`ServiceProcess`] runs.
+#[derive(Debug, Clone, Copy)]
+pub struct Launch {
+    /// `--spin`: busy-poll for requests.
+    pub spin: bool,
+    /// Pinned to core 0 (beside the hog).
+    pub hog: bool,
+    /// Planning threads.
+    pub threads: usize,
+    /// Every request logged (`--log-dir`), as deployed.
+    pub log: bool,
+}
+
+impl Launch {
+    /// As deployed: logging, [`ServiceProcess::threads`] planning threads.
+    pub fn deployed(spin: bool, hog: bool) -> Self {
+        Launch { spin, hog, threads: ServiceProcess::threads(spin, hog), log: true }
+    }
+}
+
 /// A `planner-service` child, stopped with SIGTERM on drop.
 pub struct ServiceProcess {
     pub child: Child,
@@ -182,7 +208,8 @@ impl ServiceProcess {
         if spin || hog { 1 } else { 2 }
     }
 
-    pub fn start(name: &str, config: &PlannerConfig, spin: bool, hog: bool) -> Result<Self, String> {
+    pub fn start(name: &str, config: &PlannerConfig, how: Launch) -> Result<Self, String> {
+        let Launch { spin, hog, threads, log } = how;
         let dir = std::env::temp_dir().join(format!("bench-{name}"));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
@@ -201,7 +228,7 @@ impl ServiceProcess {
         )
         .map_err(|e| e.to_string())?;
         let exe = sibling("planner-service")?;
-        let threads = Self::threads(spin, hog).to_string();
+        let threads = threads.to_string();
         let mut cmd = if hog {
             let mut c = Command::new("taskset");
             c.arg("-c").arg("0").arg(&exe);
@@ -213,9 +240,10 @@ impl ServiceProcess {
         cmd.args(["--name", name, "--threads", &threads, "--stats-every", "3600", "--config"])
             .arg(&cfg_path)
             .arg("--state-dir")
-            .arg(dir.join("state"))
-            .arg("--log-dir")
-            .arg(dir.join("log"));
+            .arg(dir.join("state"));
+        if log {
+            cmd.arg("--log-dir").arg(dir.join("log"));
+        }
         if spin {
             cmd.arg("--spin");
         }
@@ -355,7 +383,11 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     let name =
         format!("bench-{}-{}-{}", case.workload, std::process::id(), Instant::now().elapsed().as_nanos() % 1_000_000);
     let _hog = if case.hog { Some(Hog::start(case.hog_duty_us)?) } else { None };
-    let svc = ServiceProcess::start(&name, case.config, case.spin, case.hog)?;
+    let svc = ServiceProcess::start(
+        &name,
+        case.config,
+        Launch { spin: case.spin, hog: case.hog, threads: case.service_threads, log: case.log },
+    )?;
     let opts = client::Options {
         wait: if case.spin { client::Wait::Spin } else { client::Wait::Events },
         ..Default::default()
@@ -423,7 +455,8 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         swaps_hz: case.swaps_hz,
         hog: case.hog,
         hog_duty_us: case.hog_duty_us,
-        service_threads: ServiceProcess::threads(case.spin, case.hog),
+        service_threads: case.service_threads,
+        log: case.log,
         reps: case.reps,
         p50_ms: ms(&rtt, 0.5),
         p90_ms: ms(&rtt, 0.9),
@@ -493,6 +526,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         hog: false,
         hog_duty_us: 0,
         service_threads: 0,
+        log: false,
         reps,
         p50_ms: ms(&rtt, 0.5),
         p90_ms: ms(&rtt, 0.9),
@@ -620,7 +654,7 @@ pub fn paired_floor(spin: bool, reps: usize, snapshot: &Snapshot, config: &Plann
     if let Some(out) = echo.stdout.take() {
         let _ = BufReader::new(out).lines().next();
     }
-    let svc = ServiceProcess::start(&format!("{name}-svc"), config, spin, false)?;
+    let svc = ServiceProcess::start(&format!("{name}-svc"), config, Launch::deployed(spin, false))?;
     let opts =
         client::Options { wait: if spin { client::Wait::Spin } else { client::Wait::Events }, ..Default::default() };
     let to_echo = PlannerClient::connect_with(&format!("{name}-echo"), &opts).map_err(|e| e.to_string())?;

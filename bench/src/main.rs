@@ -125,6 +125,12 @@ struct LatencyArgs {
     /// scheduler ticks at a time.
     #[arg(long, default_value_t = 100)]
     hog_duty_us: u64,
+    /// Planning threads of the service (default: 1 in spin mode or with the hog, else 2).
+    #[arg(long)]
+    service_threads: Option<usize>,
+    /// Start the service without its episode log (what logging costs; deployed, it logs).
+    #[arg(long)]
+    no_log: bool,
     /// Instead of the table: the paper workload at 100 Hz with a 10 ms budget for this many
     /// minutes, with the service's resident memory at start (after 30 s) and at the end.
     #[arg(long)]
@@ -299,7 +305,8 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
         for &b in &a.budgets {
             let budget = std::time::Duration::from_secs_f64(b / 1e3);
             for mode in &a.modes {
-                let threads = latency::ServiceProcess::threads(mode == "spin", a.hog);
+                let threads =
+                    a.service_threads.unwrap_or_else(|| latency::ServiceProcess::threads(mode == "spin", a.hog));
                 let inproc = if w == "empty" {
                     latency::InProcess::NONE
                 } else {
@@ -317,6 +324,8 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         reps: a.reps,
                         show_late: a.show_late,
                         hog_duty_us: a.hog_duty_us,
+                        service_threads: threads,
+                        log: !a.no_log,
                     };
                     let r = latency::run_case(&case, inproc)?;
                     say!(
@@ -359,7 +368,7 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
     let (snapshot, config) = workloads::paper();
     let name = format!("bench-soak-{}", std::process::id());
     let _hog = if hog { Some(latency::Hog::start(100)?) } else { None };
-    let svc = latency::ServiceProcess::start(&name, &config, false, hog)?;
+    let svc = latency::ServiceProcess::start(&name, &config, latency::Launch::deployed(false, hog))?;
     let c = PlannerClient::connect(&name).map_err(|e| e.to_string())?;
     let budget = std::time::Duration::from_millis(10);
     let mut h = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).map_err(|e| e.to_string())?;

@@ -8,6 +8,12 @@
 //! rotate at a size cap, and the oldest are removed once the total passes another (counted).
 //! On shutdown the writer drains the queue and fsyncs: no record that was handed over is lost.
 //!
+//! The writer works when a plan starts ([`LogHandle::kick`]), not whenever it likes: encoding
+//! and writing one paper-workload record (217 KB) takes ~85 µs of CPU, and a burst that falls
+//! on the moment an answer is sent delays the client's wake-up by as much (on 2 cores it made
+//! the transport's p99 ~300 µs instead of ~80). At the start of a plan the answer is
+//! milliseconds away. When no plan has started for [`QUIET`] it writes anyway.
+//!
 //! [`LogReader`] yields every whole record in order and stops at a torn or corrupt tail (a crash
 //! mid-write), reporting where; on a log that is still growing it can be polled again from where
 //! it stopped. Because requests carry the ego state, the records of one `stream` hold that
@@ -92,10 +98,15 @@ struct Shared {
     full: ArrayQueue<Box<Slot>>,
     stop: AtomicBool,
     counters: LogCounters,
+    /// Plans started ([`LogHandle::kick`]) and when the last one did (`monotonic_ns`).
+    kicks: AtomicU64,
+    last_kick_ns: AtomicU64,
 }
 
 /// How often the writer looks for records when not woken.
 pub const WRITER_PERIOD: Duration = Duration::from_millis(10);
+/// With no plan started for this long, the writer writes without waiting for one.
+pub const QUIET: Duration = Duration::from_millis(20);
 
 /// The planning thread's end of the log.
 pub struct LogHandle {
@@ -125,6 +136,8 @@ impl LogHandle {
             full: ArrayQueue::new(slots),
             stop: AtomicBool::new(false),
             counters: LogCounters::default(),
+            kicks: AtomicU64::new(0),
+            last_kick_ns: AtomicU64::new(0),
         });
         for _ in 0..slots {
             // Cannot fail: the queue holds exactly `slots`.
@@ -154,6 +167,16 @@ impl LogHandle {
             self.writer.unpark();
         }
         true
+    }
+
+    /// Says that a plan is starting: the writer writes what is waiting now, while the answer is
+    /// milliseconds away, rather than when it may be sent. Never waits, never allocates.
+    pub fn kick(&self) {
+        self.shared.last_kick_ns.store(ipc_types::monotonic_ns(), Ordering::Relaxed);
+        self.shared.kicks.fetch_add(1, Ordering::Release);
+        if !self.shared.full.is_empty() {
+            self.writer.unpark();
+        }
     }
 
     pub fn counters(&self) -> &LogCounters {
@@ -199,6 +222,13 @@ pub fn segments(dir: &Path) -> io::Result<Vec<(u64, PathBuf)>> {
     Ok(out)
 }
 
+/// Whether the writer writes now: on shutdown, when half the slots are full (behind: better a
+/// late answer than a dropped record), when a plan has started since it last looked, or when
+/// none has for [`QUIET`] (refusals only, or no requests).
+fn write_now(stop: bool, waiting: usize, slots: usize, kicked: bool, since_kick: Duration) -> bool {
+    stop || 2 * waiting >= slots || kicked || since_kick >= QUIET
+}
+
 fn segment_path(dir: &Path, n: u64) -> PathBuf {
     dir.join(format!("segment-{n:08}.log"))
 }
@@ -231,7 +261,14 @@ impl Writer {
         // Segments left by an earlier run count towards the cap.
         self.enforce_total(sh);
         let mut last_flush = Instant::now();
+        let mut seen_kicks = 0;
         loop {
+            let kicks = sh.kicks.load(Ordering::Acquire);
+            if !Self::due(sh, kicks != seen_kicks) {
+                thread::park_timeout(WRITER_PERIOD);
+                continue;
+            }
+            seen_kicks = kicks;
             let mut wrote = false;
             while let Some(slot) = sh.full.pop() {
                 match self.write(&slot) {
@@ -258,6 +295,17 @@ impl Writer {
                 thread::park_timeout(WRITER_PERIOD);
             }
         }
+    }
+
+    fn due(sh: &Shared, kicked: bool) -> bool {
+        let since_kick = ipc_types::monotonic_ns().saturating_sub(sh.last_kick_ns.load(Ordering::Relaxed));
+        write_now(
+            sh.stop.load(Ordering::Acquire),
+            sh.full.len(),
+            sh.full.capacity(),
+            kicked,
+            Duration::from_nanos(since_kick),
+        )
     }
 
     fn write(&mut self, slot: &Slot) -> io::Result<()> {
@@ -469,6 +517,20 @@ mod tests {
         let d = std::env::temp_dir().join(format!("planner-log-{name}-{}", std::process::id()));
         let _ = fs::remove_dir_all(&d);
         d
+    }
+
+    #[test]
+    fn the_writer_writes_when_a_plan_starts_not_when_an_answer_may_be_due() {
+        let ms = Duration::from_millis;
+        // Plans streaming (the last started 5 ms ago, none since the writer looked): it waits.
+        assert!(!write_now(false, 3, 16, false, ms(5)));
+        assert!(!write_now(false, 7, 16, false, QUIET - ms(1)));
+        // A plan has just started: its answer is milliseconds away.
+        assert!(write_now(false, 1, 16, true, ms(0)));
+        // Behind (half the slots full), shutting down, or no plan started for QUIET.
+        assert!(write_now(false, 8, 16, false, ms(5)));
+        assert!(write_now(true, 1, 16, false, ms(5)));
+        assert!(write_now(false, 1, 16, false, QUIET));
     }
 
     fn fill(slot: &mut Slot, i: u64) {

@@ -341,6 +341,10 @@ impl Server {
             self.refuse(&w.request, w.received_ns, PlanOutcome::Invalid, format_args!("invalid snapshot: {e}"));
             return;
         }
+        // The log writer works now, while the answer is milliseconds away (see `log`).
+        if let Some(log) = &self.log {
+            log.kick();
+        }
         // One version of the weights for the whole plan.
         let weights = self.store.load();
         let planned = {
