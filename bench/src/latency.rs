@@ -31,8 +31,9 @@ pub struct Row {
     pub hog_duty_us: u64,
     /// Planning threads of the service.
     pub service_threads: usize,
-    /// Whether the service logged every request (as deployed).
+    /// Whether the service logged every request and persisted accepted weights (as deployed).
     pub log: bool,
+    pub persist: bool,
     pub reps: usize,
     pub p50_ms: f64,
     pub p90_ms: f64,
@@ -152,6 +153,8 @@ pub struct Case<'a> {
     pub service_threads: usize,
     /// The service logs every request (as deployed); `false` measures what logging costs.
     pub log: bool,
+    /// The service persists accepted weights (as deployed); `false` measures what that costs.
+    pub persist: bool,
 }
 
 fn hist() -> Histogram<u64> {
@@ -185,12 +188,14 @@ pub struct Launch {
     pub threads: usize,
     /// Every request logged (`--log-dir`), as deployed.
     pub log: bool,
+    /// Accepted weights persisted (`--state-dir`: an fsync per version), as deployed.
+    pub persist: bool,
 }
 
 impl Launch {
     /// As deployed: logging, [`ServiceProcess::threads`] planning threads.
     pub fn deployed(spin: bool, hog: bool) -> Self {
-        Launch { spin, hog, threads: ServiceProcess::threads(spin, hog), log: true }
+        Launch { spin, hog, threads: ServiceProcess::threads(spin, hog), log: true, persist: true }
     }
 }
 
@@ -209,7 +214,7 @@ impl ServiceProcess {
     }
 
     pub fn start(name: &str, config: &PlannerConfig, how: Launch) -> Result<Self, String> {
-        let Launch { spin, hog, threads, log } = how;
+        let Launch { spin, hog, threads, log, persist } = how;
         let dir = std::env::temp_dir().join(format!("bench-{name}"));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
@@ -237,10 +242,10 @@ impl ServiceProcess {
             Command::new(&exe)
         };
         // As deployed: accepted weights persisted (an fsync per swap), every request logged.
-        cmd.args(["--name", name, "--threads", &threads, "--stats-every", "3600", "--config"])
-            .arg(&cfg_path)
-            .arg("--state-dir")
-            .arg(dir.join("state"));
+        cmd.args(["--name", name, "--threads", &threads, "--stats-every", "3600", "--config"]).arg(&cfg_path);
+        if persist {
+            cmd.arg("--state-dir").arg(dir.join("state"));
+        }
         if log {
             cmd.arg("--log-dir").arg(dir.join("log"));
         }
@@ -316,8 +321,9 @@ pub fn pin_self(cpu: usize) {
         Command::new("taskset").args(["-a", "-p", "-c", &cpu.to_string(), &std::process::id().to_string()]).output();
 }
 
-/// Pushes a new weights version every `1/hz` s until told to stop.
-fn swapper(name: String, hz: f64, stop: Arc<AtomicBool>) -> thread::JoinHandle<u64> {
+/// Pushes a new weights version every `1/hz` s until told to stop, while `on` (if given) is set.
+/// Returns the versions pushed.
+fn swapper(name: String, hz: f64, stop: Arc<AtomicBool>, on: Option<Arc<AtomicBool>>) -> thread::JoinHandle<u64> {
     thread::spawn(move || {
         let Ok(c) = WeightsClient::connect(&name) else { return 0 };
         let base = c.current().map(|c| c.version).unwrap_or(0);
@@ -326,10 +332,12 @@ fn swapper(name: String, hz: f64, stop: Arc<AtomicBool>) -> thread::JoinHandle<u
         let mut n = 0;
         let mut next = Instant::now();
         while !stop.load(Ordering::Relaxed) {
-            n += 1;
-            w.version = base + n;
-            if c.push(&w).is_err() {
-                break;
+            if on.as_ref().is_none_or(|on| on.load(Ordering::Relaxed)) {
+                n += 1;
+                w.version = base + n;
+                if c.push(&w).is_err() {
+                    break;
+                }
             }
             next += period;
             thread::sleep(next.saturating_duration_since(Instant::now()));
@@ -386,7 +394,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     let svc = ServiceProcess::start(
         &name,
         case.config,
-        Launch { spin: case.spin, hog: case.hog, threads: case.service_threads, log: case.log },
+        Launch { spin: case.spin, hog: case.hog, threads: case.service_threads, log: case.log, persist: case.persist },
     )?;
     let opts = client::Options {
         wait: if case.spin { client::Wait::Spin } else { client::Wait::Events },
@@ -394,7 +402,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     };
     let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
     let stop = Arc::new(AtomicBool::new(false));
-    let swaps = (case.swaps_hz > 0.0).then(|| swapper(name.clone(), case.swaps_hz, stop.clone()));
+    let swaps = (case.swaps_hz > 0.0).then(|| swapper(name.clone(), case.swaps_hz, stop.clone(), None));
     let (mut rtt, mut over, mut to_service, mut to_client) = (hist(), hist(), hist(), hist());
     let (mut misses, mut late, mut refused, mut cut) = (0, 0, 0, 0);
     let steal0 = steal_ms();
@@ -457,6 +465,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         hog_duty_us: case.hog_duty_us,
         service_threads: case.service_threads,
         log: case.log,
+        persist: case.persist,
         reps: case.reps,
         p50_ms: ms(&rtt, 0.5),
         p90_ms: ms(&rtt, 0.9),
@@ -527,6 +536,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         hog_duty_us: 0,
         service_threads: 0,
         log: false,
+        persist: false,
         reps,
         p50_ms: ms(&rtt, 0.5),
         p90_ms: ms(&rtt, 0.9),
@@ -695,5 +705,84 @@ pub fn paired_floor(spin: bool, reps: usize, snapshot: &Snapshot, config: &Plann
         service_p99_us: q(&service, 0.99),
         ratio_p50: q(&service, 0.5) / q(&floor, 0.5),
         ratio_p99: q(&service, 0.99) / q(&floor, 0.99),
+    })
+}
+
+/// Weight swaps against none in one service, interleaved: requests alternate in blocks of
+/// [`SWAP_BLOCK`] between swaps at `swaps_hz` and none, so that both halves see the same
+/// machine. Separate rows of one configuration differ by up to ±25 % at p99 on the KVM guest
+/// of `bench/README.md`; only an interleaved ratio says what the swaps add.
+#[derive(Debug, Serialize)]
+pub struct SwapPair {
+    pub stage: &'static str,
+    pub workload: String,
+    pub mode: &'static str,
+    pub budget_ms: f64,
+    pub swaps_hz: f64,
+    /// Requests in each half.
+    pub reps: usize,
+    /// Versions pushed (and accepted) during the swapping blocks.
+    pub swaps: u64,
+    pub off_p50_ms: f64,
+    pub off_p99_ms: f64,
+    pub on_p50_ms: f64,
+    pub on_p99_ms: f64,
+    /// Round-trip p99 with swaps against without, %.
+    pub p99_change_pct: f64,
+}
+
+/// Requests per block of [`paired_swaps`].
+pub const SWAP_BLOCK: usize = 100;
+
+pub fn paired_swaps(case: &Case) -> Result<SwapPair, String> {
+    let name = format!(
+        "bench-swaps-{}-{}-{}",
+        case.workload,
+        std::process::id(),
+        Instant::now().elapsed().as_nanos() % 1_000_000
+    );
+    let svc = ServiceProcess::start(
+        &name,
+        case.config,
+        Launch { spin: case.spin, hog: case.hog, threads: case.service_threads, log: case.log, persist: case.persist },
+    )?;
+    let opts = client::Options {
+        wait: if case.spin { client::Wait::Spin } else { client::Wait::Events },
+        ..Default::default()
+    };
+    let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
+    let (stop, on) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
+    let pusher = swapper(name.clone(), case.swaps_hz, stop.clone(), Some(on.clone()));
+    let (mut off_h, mut on_h) = (hist(), hist());
+    const WARM: usize = 20;
+    for i in 0..2 * case.reps + WARM {
+        let swapping = i >= WARM && ((i - WARM) / SWAP_BLOCK) % 2 == 1;
+        on.store(swapping, Ordering::Relaxed);
+        let mut r = c.request_with(case.snapshot).map_err(|e| e.to_string())?;
+        r.ids(i as u64, 1);
+        let t0 = Instant::now();
+        r.exchange(case.budget).map_err(|e| format!("request {i}: {e}"))?;
+        let us = (t0.elapsed().as_micros() as u64).max(1);
+        if i >= WARM {
+            let _ = if swapping { on_h.record(us) } else { off_h.record(us) };
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    let swaps = pusher.join().unwrap_or(0);
+    drop(svc);
+    let (off_p99, on_p99) = (ms(&off_h, 0.99), ms(&on_h, 0.99));
+    Ok(SwapPair {
+        stage: "swap_pair",
+        workload: case.workload.to_string(),
+        mode: if case.spin { "spin" } else { "event" },
+        budget_ms: case.budget.as_secs_f64() * 1e3,
+        swaps_hz: case.swaps_hz,
+        reps: case.reps,
+        swaps,
+        off_p50_ms: ms(&off_h, 0.5),
+        off_p99_ms: off_p99,
+        on_p50_ms: ms(&on_h, 0.5),
+        on_p99_ms: on_p99,
+        p99_change_pct: 100.0 * (on_p99 / off_p99 - 1.0),
     })
 }

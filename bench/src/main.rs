@@ -131,6 +131,10 @@ struct LatencyArgs {
     /// Start the service without its episode log (what logging costs; deployed, it logs).
     #[arg(long)]
     no_log: bool,
+    /// Start the service without a state dir: accepted weights are not persisted (what the fsync
+    /// per version costs; deployed, they are).
+    #[arg(long)]
+    no_persist: bool,
     /// Instead of the table: the paper workload at 100 Hz with a 10 ms budget for this many
     /// minutes, with the service's resident memory at start (after 30 s) and at the end.
     #[arg(long)]
@@ -326,6 +330,7 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         hog_duty_us: a.hog_duty_us,
                         service_threads: threads,
                         log: !a.no_log,
+                        persist: !a.no_persist,
                     };
                     let r = latency::run_case(&case, inproc)?;
                     say!(
@@ -353,6 +358,24 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         r.steal_ms
                     );
                     rows.push(to_value(&r)?);
+                    if hz > 0.0 && w != "empty" {
+                        let p = latency::paired_swaps(&case)?;
+                        say!(
+                            "swaps    {:<6} {:<5} budget {:>4} ms, {} Hz interleaved in blocks of {}: without p50 {:.3} p99 {:.3} ms | with p50 {:.3} p99 {:.3} ms ({} versions) | p99 {:+.1} %",
+                            p.workload,
+                            p.mode,
+                            p.budget_ms,
+                            p.swaps_hz,
+                            latency::SWAP_BLOCK,
+                            p.off_p50_ms,
+                            p.off_p99_ms,
+                            p.on_p50_ms,
+                            p.on_p99_ms,
+                            p.swaps,
+                            p.p99_change_pct
+                        );
+                        rows.push(serde_json::to_value(&p).map_err(|e| e.to_string())?);
+                    }
                     latency::write_rows(a.json.as_deref(), &rows)?;
                 }
             }
