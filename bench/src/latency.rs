@@ -386,11 +386,15 @@ pub fn in_process(
     Ok(InProcess { p50_ms: ms(&h, 0.5), p99_ms: ms(&h, 0.99), max_ms: h.max() as f64 / 1e3 })
 }
 
-/// Runs one row against a fresh service.
-pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
-    let name =
-        format!("bench-{}-{}-{}", case.workload, std::process::id(), Instant::now().elapsed().as_nanos() % 1_000_000);
-    let _hog = if case.hog { Some(Hog::start(case.hog_duty_us)?) } else { None };
+/// A fresh service for `case` (beside its hog, if it has one) and a client of it.
+fn serve(case: &Case, kind: &str) -> Result<(Option<Hog>, ServiceProcess, PlannerClient), String> {
+    let name = format!(
+        "bench-{kind}-{}-{}-{}",
+        case.workload,
+        std::process::id(),
+        Instant::now().elapsed().as_nanos() % 1_000_000
+    );
+    let hog = if case.hog { Some(Hog::start(case.hog_duty_us)?) } else { None };
     let svc = ServiceProcess::start(
         &name,
         case.config,
@@ -401,6 +405,13 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         ..Default::default()
     };
     let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
+    Ok((hog, svc, c))
+}
+
+/// Runs one row against a fresh service.
+pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
+    let (_hog, svc, c) = serve(case, "row")?;
+    let name = svc.name.clone();
     let stop = Arc::new(AtomicBool::new(false));
     let swaps = (case.swaps_hz > 0.0).then(|| swapper(name.clone(), case.swaps_hz, stop.clone(), None));
     let (mut rtt, mut over, mut to_service, mut to_client) = (hist(), hist(), hist(), hist());
@@ -735,22 +746,8 @@ pub struct SwapPair {
 pub const SWAP_BLOCK: usize = 100;
 
 pub fn paired_swaps(case: &Case) -> Result<SwapPair, String> {
-    let name = format!(
-        "bench-swaps-{}-{}-{}",
-        case.workload,
-        std::process::id(),
-        Instant::now().elapsed().as_nanos() % 1_000_000
-    );
-    let svc = ServiceProcess::start(
-        &name,
-        case.config,
-        Launch { spin: case.spin, hog: case.hog, threads: case.service_threads, log: case.log, persist: case.persist },
-    )?;
-    let opts = client::Options {
-        wait: if case.spin { client::Wait::Spin } else { client::Wait::Events },
-        ..Default::default()
-    };
-    let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
+    let (_hog, svc, c) = serve(case, "swaps")?;
+    let name = svc.name.clone();
     let (stop, on) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
     let pusher = swapper(name.clone(), case.swaps_hz, stop.clone(), Some(on.clone()));
     let (mut off_h, mut on_h) = (hist(), hist());
