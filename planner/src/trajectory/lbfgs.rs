@@ -81,6 +81,35 @@ pub struct Memory {
     rho: Vec<f64>,
     stored: usize,
     head: usize,
+    work: Work,
+}
+
+/// The scratch vectors of one [`minimize`] call, kept with the pairs: the trajectory stage calls
+/// it once per relinearisation window (~30 times a cycle), and fresh vectors were ~370 KB of
+/// small allocations a cycle.
+#[derive(Debug, Clone, Default)]
+struct Work {
+    hq: Vec<f64>,
+    d: Vec<f64>,
+    q: Vec<f64>,
+    alpha: Vec<f64>,
+    xt: Vec<f64>,
+    gt: Vec<f64>,
+    recent: Vec<f64>,
+}
+
+impl Work {
+    /// Each vector at its length for this call and filled as a fresh one would be.
+    fn fit(&mut self, n: usize, m: usize, span: usize, f: f64) {
+        for v in [&mut self.hq, &mut self.d, &mut self.q, &mut self.xt, &mut self.gt] {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+        self.alpha.clear();
+        self.alpha.resize(m, 0.0);
+        self.recent.clear();
+        self.recent.resize(span + 1, f);
+    }
 }
 
 impl Memory {
@@ -92,8 +121,15 @@ impl Memory {
 
     fn fit(&mut self, m: usize, n: usize) {
         if self.s.len() != m || self.s.first().is_some_and(|v| v.len() != n) {
-            *self =
-                Memory { s: vec![vec![0.0; n]; m], y: vec![vec![0.0; n]; m], rho: vec![0.0; m], stored: 0, head: 0 };
+            let work = std::mem::take(&mut self.work);
+            *self = Memory {
+                s: vec![vec![0.0; n]; m],
+                y: vec![vec![0.0; n]; m],
+                rho: vec![0.0; m],
+                stored: 0,
+                head: 0,
+                work,
+            };
         }
     }
 }
@@ -141,24 +177,22 @@ pub fn minimize(
     let f_start = f;
     let m = opts.memory.max(1);
     mem.fit(m, n);
-    let Memory { s: s_hist, y: y_hist, rho, stored, head } = mem;
+    // f after each iteration of the current stall span (a ring, f before the span first).
+    let span = opts.stall.map_or(0, |(k, _)| k);
+    mem.work.fit(n, m, span, f);
+    let Memory { s: s_hist, y: y_hist, rho, stored, head, work } = mem;
     let (s_hist, y_hist, rho) = (s_hist.as_mut_slice(), y_hist.as_mut_slice(), rho.as_mut_slice());
-    let mut hq = vec![0.0; n];
+    let Work { hq, d, q, alpha: alpha_hist, xt, gt, recent } = work;
     // Scale H₀ by the latest pair under this preconditioner.
     let mut gamma = 1.0;
     if *stored > 0 {
         let j = (*head + m - 1) % m;
-        precond(&y_hist[j], &mut hq);
-        let yhy = dot(&y_hist[j], &hq);
+        precond(&y_hist[j], hq);
+        let yhy = dot(&y_hist[j], hq);
         if yhy > 0.0 {
             gamma = 1.0 / (rho[j] * yhy);
         }
     }
-    let (mut d, mut q, mut alpha_hist) = (vec![0.0; n], vec![0.0; n], vec![0.0; m]);
-    let (mut xt, mut gt) = (vec![0.0; n], vec![0.0; n]);
-    // f after each iteration of the current stall span (a ring, f before the span first).
-    let span = opts.stall.map_or(0, |(k, _)| k);
-    let mut recent = vec![f; span + 1];
     for iter in 0..opts.max_iterations {
         if !f.is_finite() {
             return Outcome { x, f, g, f_start, iterations: iter, evaluations, stop: Stop::Converged };
@@ -167,32 +201,32 @@ pub fn minimize(
         q.copy_from_slice(&g);
         for k in 0..*stored {
             let j = (*head + m - 1 - k) % m;
-            let a = rho[j] * dot(&s_hist[j], &q);
+            let a = rho[j] * dot(&s_hist[j], q);
             alpha_hist[j] = a;
-            axpy(-a, &y_hist[j], &mut q);
+            axpy(-a, &y_hist[j], q);
         }
-        precond(&q, &mut d);
+        precond(q, d);
         for di in d.iter_mut() {
             *di *= gamma;
         }
         for k in (0..*stored).rev() {
             let j = (*head + m - 1 - k) % m;
-            let b = rho[j] * dot(&y_hist[j], &d);
-            axpy(alpha_hist[j] - b, &s_hist[j], &mut d);
+            let b = rho[j] * dot(&y_hist[j], d);
+            axpy(alpha_hist[j] - b, &s_hist[j], d);
         }
         for di in d.iter_mut() {
             *di = -*di;
         }
-        let mut slope = dot(&g, &d);
+        let mut slope = dot(&g, d);
         if slope >= 0.0 {
             // Not a descent direction (numerical trouble): restart from the preconditioner.
             *stored = 0;
             gamma = 1.0;
-            precond(&g, &mut d);
+            precond(&g, d);
             for di in d.iter_mut() {
                 *di = -*di;
             }
-            slope = dot(&g, &d);
+            slope = dot(&g, d);
         }
         // The quasi-Newton decrement √(gᵀHg): scale-free.
         if (-slope).max(0.0).sqrt() <= opts.gtol {
@@ -204,10 +238,10 @@ pub fn minimize(
             if !clock.allows() {
                 return Outcome { x, f, g, f_start, iterations: iter, evaluations, stop: Stop::Deadline };
             }
-            for ((t, xi), di) in xt.iter_mut().zip(&x).zip(&d) {
+            for ((t, xi), di) in xt.iter_mut().zip(&x).zip(d.iter()) {
                 *t = xi + step * di;
             }
-            let ft = clock.time(|| eval(&xt, &mut gt));
+            let ft = clock.time(|| eval(xt, gt));
             evaluations += 1;
             if ft.is_finite() && ft <= f + opts.c1 * step * slope {
                 accepted = Some(ft);
@@ -227,8 +261,8 @@ pub fn minimize(
             y_hist[j][i] = gt[i] - g[i];
         }
         let sy = dot(&s_hist[j], &y_hist[j]);
-        precond(&y_hist[j], &mut hq);
-        let yhy = dot(&y_hist[j], &hq);
+        precond(&y_hist[j], hq);
+        let yhy = dot(&y_hist[j], hq);
         if sy > 1e-12 * yhy.max(1e-300) && sy > 0.0 {
             rho[j] = 1.0 / sy;
             gamma = sy / yhy;
@@ -236,8 +270,8 @@ pub fn minimize(
             *stored = (*stored + 1).min(m);
         }
         let decrease = f - ft;
-        std::mem::swap(&mut x, &mut xt);
-        std::mem::swap(&mut g, &mut gt);
+        std::mem::swap(&mut x, xt);
+        std::mem::swap(&mut g, gt);
         f = ft;
         if decrease <= opts.ftol * f.abs().max(1.0) {
             return Outcome { x, f, g, f_start, iterations: iter + 1, evaluations, stop: Stop::Converged };
@@ -286,6 +320,34 @@ mod tests {
         let o = minimize(vec![-1.2, 1e-3], None, diag, eval, &opts, &mut Memory::default());
         assert_eq!(o.stop, Stop::Converged);
         assert!((o.x[0] - 1.0).abs() < 1e-6 && (o.x[1] - 1e-3).abs() < 1e-9, "{:?}", o);
+    }
+
+    #[test]
+    fn a_memory_forgotten_and_reused_minimises_as_a_fresh_one_does() {
+        // The scratch vectors stay in the memory from call to call: what an earlier call left
+        // in them (of another size, too) must not change the next.
+        let rosen = |v: &[f64], g: &mut [f64]| {
+            g.fill(0.0);
+            let mut f = 0.0;
+            for i in 0..v.len() - 1 {
+                let (x, y) = (v[i], v[i + 1]);
+                let r = y - x * x;
+                f += (1.0 - x).powi(2) + 100.0 * r * r;
+                g[i] += -2.0 * (1.0 - x) - 400.0 * x * r;
+                g[i + 1] += 200.0 * r;
+            }
+            f
+        };
+        let id = |q: &[f64], o: &mut [f64]| o.copy_from_slice(q);
+        let opts = Options { max_iterations: 40, stall: Some((3, 1e-9)), ..Options::default() };
+        let mut mem = Memory::default();
+        let _ = minimize(vec![-1.2, 1.0, 0.5, 2.0, -0.3], None, id, rosen, &opts, &mut mem);
+        for start in [vec![0.3, -0.7, 1.1], vec![-1.5, 2.0, 0.2]] {
+            mem.forget();
+            let reused = minimize(start.clone(), None, id, rosen, &opts, &mut mem);
+            let fresh = minimize(start, None, id, rosen, &opts, &mut Memory::default());
+            assert_eq!((reused.x, reused.f, reused.iterations), (fresh.x, fresh.f, fresh.iterations));
+        }
     }
 
     #[test]
