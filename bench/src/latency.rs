@@ -141,20 +141,14 @@ pub struct Case<'a> {
     pub snapshot: &'a Snapshot,
     pub config: &'a PlannerConfig,
     pub budget: Duration,
-    pub spin: bool,
+    /// How the service runs (spin, pinned beside the hog, threads, log, persistence).
+    pub launch: Launch,
     pub swaps_hz: f64,
-    pub hog: bool,
     pub reps: usize,
     /// Print each round trip later than budget + 0.5 ms with the plan's stage times.
     pub show_late: bool,
     /// The hog's turns, µs (see [`hog`]).
     pub hog_duty_us: u64,
-    /// Planning threads of the service (see [`ServiceProcess::threads`] for the default).
-    pub service_threads: usize,
-    /// The service logs every request (as deployed); `false` measures what logging costs.
-    pub log: bool,
-    /// The service persists accepted weights (as deployed); `false` measures what that costs.
-    pub persist: bool,
 }
 
 fn hist() -> Histogram<u64> {
@@ -394,14 +388,10 @@ fn serve(case: &Case, kind: &str) -> Result<(Option<Hog>, ServiceProcess, Planne
         std::process::id(),
         Instant::now().elapsed().as_nanos() % 1_000_000
     );
-    let hog = if case.hog { Some(Hog::start(case.hog_duty_us)?) } else { None };
-    let svc = ServiceProcess::start(
-        &name,
-        case.config,
-        Launch { spin: case.spin, hog: case.hog, threads: case.service_threads, log: case.log, persist: case.persist },
-    )?;
+    let hog = if case.launch.hog { Some(Hog::start(case.hog_duty_us)?) } else { None };
+    let svc = ServiceProcess::start(&name, case.config, case.launch)?;
     let opts = client::Options {
-        wait: if case.spin { client::Wait::Spin } else { client::Wait::Events },
+        wait: if case.launch.spin { client::Wait::Spin } else { client::Wait::Events },
         ..Default::default()
     };
     let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
@@ -411,9 +401,8 @@ fn serve(case: &Case, kind: &str) -> Result<(Option<Hog>, ServiceProcess, Planne
 /// Runs one row against a fresh service.
 pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     let (_hog, svc, c) = serve(case, "row")?;
-    let name = svc.name.clone();
     let stop = Arc::new(AtomicBool::new(false));
-    let swaps = (case.swaps_hz > 0.0).then(|| swapper(name.clone(), case.swaps_hz, stop.clone(), None));
+    let swaps = (case.swaps_hz > 0.0).then(|| swapper(svc.name.clone(), case.swaps_hz, stop.clone(), None));
     let (mut rtt, mut over, mut to_service, mut to_client) = (hist(), hist(), hist(), hist());
     let (mut misses, mut late, mut refused, mut cut) = (0, 0, 0, 0);
     let steal0 = steal_ms();
@@ -469,14 +458,14 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     Ok(Row {
         stage: "latency",
         workload: case.workload.to_string(),
-        mode: if case.spin { "spin" } else { "event" },
+        mode: if case.launch.spin { "spin" } else { "event" },
         budget_ms: case.budget.as_secs_f64() * 1e3,
         swaps_hz: case.swaps_hz,
-        hog: case.hog,
+        hog: case.launch.hog,
         hog_duty_us: case.hog_duty_us,
-        service_threads: case.service_threads,
-        log: case.log,
-        persist: case.persist,
+        service_threads: case.launch.threads,
+        log: case.launch.log,
+        persist: case.launch.persist,
         reps: case.reps,
         p50_ms: ms(&rtt, 0.5),
         p90_ms: ms(&rtt, 0.9),
@@ -747,9 +736,8 @@ pub const SWAP_BLOCK: usize = 100;
 
 pub fn paired_swaps(case: &Case) -> Result<SwapPair, String> {
     let (_hog, svc, c) = serve(case, "swaps")?;
-    let name = svc.name.clone();
     let (stop, on) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
-    let pusher = swapper(name.clone(), case.swaps_hz, stop.clone(), Some(on.clone()));
+    let pusher = swapper(svc.name.clone(), case.swaps_hz, stop.clone(), Some(on.clone()));
     let (mut off_h, mut on_h) = (hist(), hist());
     const WARM: usize = 20;
     for i in 0..2 * case.reps + WARM {
@@ -771,7 +759,7 @@ pub fn paired_swaps(case: &Case) -> Result<SwapPair, String> {
     Ok(SwapPair {
         stage: "swap_pair",
         workload: case.workload.to_string(),
-        mode: if case.spin { "spin" } else { "event" },
+        mode: if case.launch.spin { "spin" } else { "event" },
         budget_ms: case.budget.as_secs_f64() * 1e3,
         swaps_hz: case.swaps_hz,
         reps: case.reps,

@@ -322,15 +322,17 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         snapshot: &snapshot,
                         config: &config,
                         budget,
-                        spin: mode == "spin",
+                        launch: latency::Launch {
+                            spin: mode == "spin",
+                            hog: a.hog,
+                            threads,
+                            log: !a.no_log,
+                            persist: !a.no_persist,
+                        },
                         swaps_hz: hz,
-                        hog: a.hog,
                         reps: a.reps,
                         show_late: a.show_late,
                         hog_duty_us: a.hog_duty_us,
-                        service_threads: threads,
-                        log: !a.no_log,
-                        persist: !a.no_persist,
                     };
                     let r = latency::run_case(&case, inproc)?;
                     say!(

@@ -98,8 +98,7 @@ struct Shared {
     full: ArrayQueue<Box<Slot>>,
     stop: AtomicBool,
     counters: LogCounters,
-    /// Plans started ([`LogHandle::kick`]) and when the last one did (`monotonic_ns`).
-    kicks: AtomicU64,
+    /// When the last plan started ([`LogHandle::kick`]), on `monotonic_ns`; 0 before any.
     last_kick_ns: AtomicU64,
 }
 
@@ -136,7 +135,6 @@ impl LogHandle {
             full: ArrayQueue::new(slots),
             stop: AtomicBool::new(false),
             counters: LogCounters::default(),
-            kicks: AtomicU64::new(0),
             last_kick_ns: AtomicU64::new(0),
         });
         for _ in 0..slots {
@@ -152,9 +150,9 @@ impl LogHandle {
     /// Hands a record over: `fill` writes it into a free slot. `false` (and counted as dropped)
     /// if the writer is behind and no slot is free. Never waits, never allocates.
     ///
-    /// The writer is woken only once half the slots are full; otherwise it wakes by itself every
-    /// [`WRITER_PERIOD`]. One wake-up per batch rather than per request keeps it from taking a
-    /// core from the planner (or a busy-polling client) after every answer.
+    /// The writer is woken here only once half the slots are full (it is woken when a plan
+    /// starts, [`Self::kick`], and looks by itself every [`WRITER_PERIOD`]): a wake-up after an
+    /// answer would take a core from the client just as it wakes.
     pub fn enqueue(&self, fill: impl FnOnce(&mut Slot)) -> bool {
         let Some(mut slot) = self.shared.free.pop() else {
             self.shared.counters.dropped.fetch_add(1, Ordering::Relaxed);
@@ -172,8 +170,7 @@ impl LogHandle {
     /// Says that a plan is starting: the writer writes what is waiting now, while the answer is
     /// milliseconds away, rather than when it may be sent. Never waits, never allocates.
     pub fn kick(&self) {
-        self.shared.last_kick_ns.store(ipc_types::monotonic_ns(), Ordering::Relaxed);
-        self.shared.kicks.fetch_add(1, Ordering::Release);
+        self.shared.last_kick_ns.store(ipc_types::monotonic_ns(), Ordering::Release);
         if !self.shared.full.is_empty() {
             self.writer.unpark();
         }
@@ -261,14 +258,16 @@ impl Writer {
         // Segments left by an earlier run count towards the cap.
         self.enforce_total(sh);
         let mut last_flush = Instant::now();
-        let mut seen_kicks = 0;
+        // The start of the last plan the writer has seen (plans are milliseconds apart, so a new
+        // start is a new time).
+        let mut seen_kick_ns = 0;
         loop {
-            let kicks = sh.kicks.load(Ordering::Acquire);
-            if !Self::due(sh, kicks != seen_kicks) {
+            let kick_ns = sh.last_kick_ns.load(Ordering::Acquire);
+            if !Self::due(sh, kick_ns, seen_kick_ns) {
                 thread::park_timeout(WRITER_PERIOD);
                 continue;
             }
-            seen_kicks = kicks;
+            seen_kick_ns = kick_ns;
             let mut wrote = false;
             while let Some(slot) = sh.full.pop() {
                 match self.write(&slot) {
@@ -297,14 +296,15 @@ impl Writer {
         }
     }
 
-    fn due(sh: &Shared, kicked: bool) -> bool {
-        let since_kick = ipc_types::monotonic_ns().saturating_sub(sh.last_kick_ns.load(Ordering::Relaxed));
+    /// [`write_now`] on the shared state: `kick_ns` is the last plan's start now, `seen_kick_ns`
+    /// the one the writer saw when it last wrote.
+    fn due(sh: &Shared, kick_ns: u64, seen_kick_ns: u64) -> bool {
         write_now(
             sh.stop.load(Ordering::Acquire),
             sh.full.len(),
             sh.full.capacity(),
-            kicked,
-            Duration::from_nanos(since_kick),
+            kick_ns != seen_kick_ns,
+            Duration::from_nanos(ipc_types::monotonic_ns().saturating_sub(kick_ns)),
         )
     }
 

@@ -84,9 +84,9 @@ pub struct Memory {
     work: Work,
 }
 
-/// The scratch vectors of one [`minimize`] call, kept with the pairs: the trajectory stage calls
-/// it once per relinearisation window (~30 times a cycle), and fresh vectors were ~370 KB of
-/// small allocations a cycle.
+/// The scratch vectors of one [`minimize`] call, kept with the pairs so that a call allocates
+/// none of them once they have grown (the trajectory stage calls it once per relinearisation
+/// window, several times a cycle).
 #[derive(Debug, Clone, Default)]
 struct Work {
     hq: Vec<f64>,
