@@ -430,22 +430,31 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         let plan = &answer.response().plan;
         if !planned {
             refused += 1;
+            if case.show_late && case.workload != "empty" {
+                eprintln!("no plan: {}", ipc_types::read_reason(&answer.response().reason));
+            }
         } else if plan.cut != 0 {
             cut += 1;
         }
         let round_us = round.as_micros() as u64;
         let _ = rtt.record(round_us.max(1));
         let _ = over.record(((round_us as f64 - service_us).max(1.0)) as u64);
-        if service_us > budget_us as f64 {
-            misses += 1;
-        }
-        if round_us > budget_us + 500 {
-            late += 1;
-            if case.show_late {
+        let missed = service_us > budget_us as f64;
+        misses += u64::from(missed);
+        let is_late = round_us > budget_us + 500;
+        late += u64::from(is_late);
+        if (is_late || missed) && case.show_late {
+            {
                 let t = plan.timings;
                 eprintln!(
-                    "late: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}) + back {to_client_us} µs, cut {:#x}",
-                    t.prepare_us, t.behaviour_us, t.trajectory_us, t.total_us, plan.cut
+                    "{}: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}) + back {to_client_us} µs, cut {:#x}, outcome {}",
+                    if is_late { "late" } else { "missed" },
+                    t.prepare_us,
+                    t.behaviour_us,
+                    t.trajectory_us,
+                    t.total_us,
+                    plan.cut,
+                    answer.response().outcome
                 );
             }
         }

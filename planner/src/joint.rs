@@ -148,12 +148,13 @@ impl StageTimes {
 impl Planner {
     /// A full planning cycle that answers by `deadline`: the behaviour stage may use up to 75 %
     /// of the time (it is anytime: past its share it returns the best candidate so far, see
-    /// [`Prepared::argmin_until`]; when earlier cycles say that preparing every behaviour would
-    /// not leave the search time, only keeping the lane is prepared and searched); the
+    /// [`Prepared::argmin_until`]; with none yet it goes on until its first, up to `deadline`,
+    /// [`Prepared::argmin_until_or`]; when earlier cycles say that preparing every behaviour
+    /// would not leave the search time, only keeping the lane is prepared and searched); the
     /// trajectory stage runs on what is left if that is at least
     /// [`StageTimes::refine_floor`], with the rest as its budget, and otherwise `τ*` is the
     /// answer (`RefinementStatus::NoTime`). [`PlanError::Deadline`] if the behaviour stage had no
-    /// candidate by its share.
+    /// candidate by `deadline`.
     pub fn plan_until(
         &self,
         snap: &Snapshot,
@@ -181,10 +182,12 @@ impl Planner {
         let behaviour_deadline = start + share;
         let all = times.prepare_all_fits(share);
         let only: &[Behaviour] = if all { Behaviour::ALL } else { &[Behaviour::KeepLane] };
-        let prepared = self.prepare_in(snap, ObstacleScope::Candidates, Some(behaviour_deadline), only, ws);
+        // Preparing and searching may run past their share when they have nothing yet: better an
+        // unrefined plan than none.
+        let prepared = self.prepare_in(snap, ObstacleScope::Candidates, Some(deadline), only, ws);
         times.observe_prepare(all, start.elapsed(), prepared.is_ok());
         let prepared = prepared?;
-        let mut behaviour = prepared.argmin_until(weights, Some(behaviour_deadline))?;
+        let mut behaviour = prepared.argmin_until_or(weights, Some(behaviour_deadline), Some(deadline))?;
         // Leaving behaviours out is cutting the search.
         behaviour.cut |= !all;
         let left = deadline.saturating_duration_since(Instant::now());

@@ -47,6 +47,34 @@ fn a_generous_deadline_gives_the_argmin() {
     }
 }
 
+/// A search with nothing by its deadline but time after it finishes one candidate and stops:
+/// a real one (its own states and costs), flagged as cut.
+#[test]
+fn a_search_with_nothing_by_its_deadline_finishes_one_candidate_if_it_may() {
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let w = Weights::hand_set();
+    let ep = paper_like();
+    let prepared = planner.prepare(&ep.snapshot).unwrap();
+    let full = prepared.argmin(&w).unwrap();
+    let all = prepared.all_costs();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let now = Instant::now();
+    let p = pool.install(|| prepared.argmin_until_or(&w, Some(now), Some(now + Duration::from_secs(60)))).unwrap();
+    assert!(p.cut);
+    assert_eq!(p.fully_costed, 1, "it stops at the first candidate costed in full");
+    assert!(full.fully_costed > 1);
+    assert!(p.total >= full.total);
+    let i = all.ids.iter().position(|id| *id == p.id).unwrap();
+    let total = w.dot(p.id.behaviour.index(), all.tensor(i));
+    assert!((total - p.total).abs() <= 1e-9 * total.abs().max(1.0), "{total} vs {}", p.total);
+    assert_eq!(p.trajectory, prepared.trajectory(p.id));
+    // With `last` passed too (or no later than the deadline), still the typed error.
+    let now = Instant::now();
+    assert_eq!(prepared.argmin_until_or(&w, Some(now), Some(now)).unwrap_err(), PlanError::Deadline("searching"));
+    let err = prepared.argmin_until_or(&w, Some(Instant::now()), Some(now - Duration::from_millis(1))).unwrap_err();
+    assert_eq!(err, PlanError::Deadline("searching"));
+}
+
 /// Deadlines swept across the search: every answer is either the argmin (not cut) or a real
 /// candidate (its states and costs are that candidate's) that costs no less, flagged as cut on
 /// the wire; before the first candidate is costed, a typed error.

@@ -58,6 +58,22 @@ pub(crate) fn passed(deadline: Option<Instant>) -> bool {
     deadline.is_some_and(|d| Instant::now() >= d)
 }
 
+/// When a search stops: at `deadline` once it has an answer; with none yet, at `last` (at
+/// `deadline` if there is no `last` or it is earlier).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Stop {
+    pub deadline: Option<Instant>,
+    pub last: Option<Instant>,
+}
+
+impl Stop {
+    /// Whether to stop now, `found` saying whether there is an answer yet.
+    #[inline]
+    pub fn now(&self, found: bool) -> bool {
+        passed(self.deadline) && (found || self.last.is_none() || passed(self.last))
+    }
+}
+
 /// `Err(PlanError::Deadline(during))` once `deadline` has passed.
 #[inline]
 fn check(deadline: Option<Instant>, during: &'static str) -> Result<(), PlanError> {
@@ -417,14 +433,28 @@ impl Prepared {
     /// candidate. Without a deadline, or when the search ends before it, the answer is the
     /// argmin, whatever the thread count.
     pub fn argmin_until(&self, weights: &Weights, deadline: Option<Instant>) -> Result<BehaviourPlan, PlanError> {
+        self.argmin_until_or(weights, deadline, deadline)
+    }
+
+    /// [`Self::argmin_until`], except that a search with no candidate costed in full by
+    /// `deadline` goes on until it has one (the first it finishes is the answer), or until
+    /// `last`: a caller that has time after the search (the trajectory stage's share) would
+    /// rather send an unrefined plan than none.
+    pub fn argmin_until_or(
+        &self,
+        weights: &Weights,
+        deadline: Option<Instant>,
+        last: Option<Instant>,
+    ) -> Result<BehaviourPlan, PlanError> {
         let t0 = Instant::now();
-        let first = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true, deadline);
+        let stop = Stop { deadline, last };
+        let first = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true, stop);
         let (mut best, mut costed, mut cut) = (first.best, first.costed, first.cut);
         let mut status = PlanStatus::Ok;
         if best.is_none() && !cut {
             // Nothing feasible: return the least-cost candidate anyway and say so. The bounds
             // hold whatever the feasibility, and this is when a deadline matters most.
-            let fallback = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false, deadline);
+            let fallback = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false, stop);
             (best, costed, cut) = (fallback.best, costed + fallback.costed, fallback.cut);
             status = PlanStatus::NoFeasibleCandidate;
         }

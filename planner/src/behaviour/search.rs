@@ -2,7 +2,6 @@
 //! branch and bound on lower bounds of the candidates' totals.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::time::Instant;
 
 use ipc_types::SubCost;
 use rayon::prelude::*;
@@ -15,7 +14,7 @@ use super::best::{exceeds_best, ordered};
 use super::evaluate::{Costing, evaluate};
 use super::profiles::LON_ONLY;
 use super::screen::{Killers, partial_cost, screen};
-use super::{BehaviourSet, CandidateId, Near, Prepared, passed};
+use super::{BehaviourSet, CandidateId, Near, Prepared, Stop, passed};
 
 /// What a search found: the lowest-cost candidate (if any), how many candidates it costed in
 /// full, and whether it stopped at the deadline with work left.
@@ -32,16 +31,18 @@ impl Prepared {
     /// Lowest-cost feasible (or, with `require_feasible = false`, any) candidate, costing under
     /// `prune` (the fallback for when nothing is feasible costs everything); and how many
     /// candidates were costed in full (the others were ruled out by bounds or limits on the way:
-    /// which ones depends on the thread count, the minimum does not). Past `deadline` no
-    /// candidate is started: the search ends with the best so far.
+    /// which ones depends on the thread count, the minimum does not). Past `stop.deadline` no
+    /// candidate is started: the search ends with the best so far, or, with none yet, goes on
+    /// until it has one or `stop.last` passes.
     pub(super) fn search(
         &self,
         weights: &Weights,
         prune: PruneMode,
         bound: bool,
         require_feasible: bool,
-        deadline: Option<Instant>,
+        stop: Stop,
     ) -> Searched {
+        let deadline = stop.deadline;
         let cut = AtomicBool::new(false);
         // Phase 1, per longitudinal profile: its near-obstacle lists, and an estimate of its best
         // candidate (the longitudinal-only part plus every 10th step of the lateral profile that
@@ -105,7 +106,7 @@ impl Prepared {
             let cx = costing(si);
             let mut local: Option<(f64, CandidateId)> = None;
             for lj in 0..set.lat.params.len() {
-                if passed(deadline) {
+                if stop.now(found(&best_bits)) {
                     cut.store(true, Ordering::Relaxed);
                     break;
                 }
@@ -140,7 +141,7 @@ impl Prepared {
                 let mut killers = Killers::default();
                 let (mut best, mut costed): (Option<(f64, CandidateId)>, usize) = (None, 0);
                 loop {
-                    if passed(deadline) {
+                    if stop.now(found(&best_bits)) {
                         if cursor.load(Ordering::Relaxed) < tasks.len() {
                             cut.store(true, Ordering::Relaxed);
                         }
@@ -155,6 +156,11 @@ impl Prepared {
             .reduce(|| (None, 0), |a, b| (better(a.0, b.0), a.1 + b.1));
         Searched { best: found.0, costed: found.1, cut: cut.into_inner() }
     }
+}
+
+/// Whether some candidate has been costed in full (and accepted) by any worker.
+fn found(best_bits: &AtomicU64) -> bool {
+    best_bits.load(Ordering::Relaxed) != ordered(f64::INFINITY)
 }
 
 /// The weighted longitudinal-only part of a profile's cost, over the whole horizon. Every other
