@@ -7,6 +7,9 @@
 //! appends it to the current segment file as `[len: u32 LE][crc32: u32 LE][payload]`; segments
 //! rotate at a size cap, and the oldest are removed once the total passes another (counted).
 //! On shutdown the writer drains the queue and fsyncs: no record that was handed over is lost.
+//! A full segment is fsynced by a thread of its own while the writer goes on in the next one:
+//! 64 MiB take ~75 ms to reach the disk here, and at replay speed (~170 requests a second) a
+//! writer waiting for that fell 13 records behind, enough to drop some.
 //!
 //! The writer works when a plan starts ([`LogHandle::kick`]), not whenever it likes: encoding
 //! and writing one paper-workload record (217 KB) takes ~85 µs of CPU, and a burst that falls
@@ -24,6 +27,7 @@ use std::io::{self, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc;
 use std::thread::{self, JoinHandle, Thread};
 use std::time::{Duration, Instant};
 
@@ -237,12 +241,52 @@ struct Writer {
     file: BufWriter<File>,
     bytes: u64,
     buf: Vec<u8>,
+    /// Where full segments go to be fsynced ([`Syncer`]).
+    syncer: Option<Syncer>,
+}
+
+/// The thread that fsyncs full segments, so that the writer need not wait for the disk.
+struct Syncer {
+    to: mpsc::Sender<File>,
+    join: JoinHandle<()>,
+}
+
+impl Syncer {
+    /// `None` if the thread cannot be started (the writer then fsyncs itself).
+    fn start(shared: Arc<Shared>) -> Option<Self> {
+        let (to, from) = mpsc::channel::<File>();
+        let join = thread::Builder::new()
+            .name("episode-log-sync".into())
+            .spawn(move || {
+                for f in from {
+                    if f.sync_all().is_err() {
+                        shared.counters.write_errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            })
+            .ok()?;
+        Some(Syncer { to, join })
+    }
+
+    /// Waits until every segment handed over is on disk.
+    fn finish(self) {
+        drop(self.to);
+        let _ = self.join.join();
+    }
 }
 
 impl Writer {
     fn new(dir: PathBuf, seq: u64, limits: Limits) -> io::Result<Self> {
         let file = Self::open(&dir, seq)?;
-        Ok(Writer { dir, limits, seq, file, bytes: MAGIC.len() as u64, buf: Vec::with_capacity(64 << 10) })
+        Ok(Writer {
+            dir,
+            limits,
+            seq,
+            file,
+            bytes: MAGIC.len() as u64,
+            buf: Vec::with_capacity(64 << 10),
+            syncer: None,
+        })
     }
 
     fn open(dir: &Path, seq: u64) -> io::Result<BufWriter<File>> {
@@ -254,7 +298,8 @@ impl Writer {
         Ok(f)
     }
 
-    fn run(&mut self, sh: &Shared) {
+    fn run(&mut self, sh: &Arc<Shared>) {
+        self.syncer = Syncer::start(sh.clone());
         // Segments left by an earlier run count towards the cap.
         self.enforce_total(sh);
         let mut last_flush = Instant::now();
@@ -288,6 +333,9 @@ impl Writer {
             if sh.stop.load(Ordering::Acquire) && sh.full.is_empty() {
                 let _ = self.file.flush();
                 let _ = self.file.get_ref().sync_all();
+                if let Some(s) = self.syncer.take() {
+                    s.finish();
+                }
                 return;
             }
             if sh.full.is_empty() {
@@ -332,10 +380,18 @@ impl Writer {
 
     fn rotate(&mut self) -> io::Result<()> {
         self.file.flush()?;
-        self.file.get_ref().sync_all()?;
+        let next = Self::open(&self.dir, self.seq + 1)?;
+        let full = std::mem::replace(&mut self.file, next).into_inner().map_err(|e| e.into_error())?;
         self.seq += 1;
-        self.file = Self::open(&self.dir, self.seq)?;
         self.bytes = MAGIC.len() as u64;
+        match &self.syncer {
+            Some(s) => {
+                if let Err(mpsc::SendError(f)) = s.to.send(full) {
+                    f.sync_all()?;
+                }
+            }
+            None => full.sync_all()?,
+        }
         Ok(())
     }
 
