@@ -181,7 +181,8 @@ fn replay(
     let period = (rate > 0.0).then(|| Duration::from_secs_f64(1.0 / rate));
     let hist = || Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).map_err(|e| Failure(1, e.to_string()));
     let (mut rtt, mut inside) = (hist()?, hist()?);
-    let (mut planned, mut refused, mut missed) = (0u64, 0u64, 0u64);
+    // `late`: planned, but answered after the budget (counted in `planned` too); `failed`: no plan.
+    let (mut planned, mut refused, mut late, mut failed) = (0u64, 0u64, 0u64, 0u64);
     let start = Instant::now();
     let mut next = Instant::now();
     for (fi, path) in files.iter().enumerate() {
@@ -208,7 +209,7 @@ fn replay(
                         let _ = rtt.record((t0.elapsed().as_micros() as u64).max(1));
                         let _ = inside.record((a.service_us() as u64).max(1));
                         if a.service_us() > b.as_secs_f64() * 1e6 {
-                            missed += 1;
+                            late += 1;
                         }
                     }
                     Err(e @ (ClientError::Invalid(_) | ClientError::Rejected(_))) => {
@@ -217,7 +218,7 @@ fn replay(
                     }
                     Err(e @ (ClientError::ServiceGone(_) | ClientError::Connect(_))) => return Err(e.into()),
                     Err(e) => {
-                        missed += 1;
+                        failed += 1;
                         eprintln!("{}: {e}", ep.name);
                     }
                 }
@@ -226,8 +227,8 @@ fn replay(
     }
     let ms = |h: &Histogram<u64>, q: f64| h.value_at_quantile(q) as f64 / 1e3;
     say!(
-        "{} requests in {:.1} s: {planned} planned, {refused} refused as invalid, {missed} over the budget or unanswered",
-        planned + refused + missed,
+        "{} requests in {:.1} s: {planned} planned ({late} of them after the budget), {refused} refused as invalid, {failed} without a plan",
+        planned + refused + failed,
         start.elapsed().as_secs_f64()
     );
     say!(
@@ -239,7 +240,11 @@ fn replay(
         ms(&inside, 0.99),
         inside.max() as f64 / 1e3
     );
-    if missed > 0 { Err(Failure(3, format!("{missed} requests got no plan within the budget"))) } else { Ok(()) }
+    if late + failed > 0 {
+        Err(Failure(3, format!("{} requests got no plan within the budget", late + failed)))
+    } else {
+        Ok(())
+    }
 }
 
 fn push(service: &str, file: &PathBuf) -> Result<(), Failure> {
