@@ -17,7 +17,8 @@ target/release/planner-service --name "$NAME" --config "$R/service.toml" --state
 SVC=$!
 trap 'kill -TERM $SVC 2>/dev/null || true' EXIT
 sleep 2
-target/release/planner-client replay --service "$NAME" --scenario "${FILES[@]}" | tee "$R/replay.out"
+# Exit code 3 (an answer after its budget) still leaves a whole log to learn from.
+target/release/planner-client replay --service "$NAME" --scenario "${FILES[@]}" | tee "$R/replay.out" || echo "replay exited with $?"
 kill -TERM $SVC && wait $SVC || true
 trap - EXIT
 grep "log closed" "$R/service.err" || true
