@@ -9,8 +9,10 @@ R=${1:-out/from-log}
 rm -rf "$R" && mkdir -p "$R"
 cargo build --release -p service -p client -p learner
 printf 'log_total_mb = 8000\n' > "$R/service.toml"
-# The train split: every file whose overlap group is neither test (G6) nor validation (G4, G11).
-mapfile -t FILES < <(awk -F, 'NR > 1 && $6 != "G6" && $6 != "G4" && $6 != "G11" { print "data/ngsim/" $1 ".gz" }' data/ngsim/MANIFEST.csv)
+# The train split: every file whose overlap group is neither test (G6) nor validation (G4, G11),
+# in name order as the XML loader reads them: a log's drives come out in the order they were
+# replayed, and training visits demonstrations in the order it gets them.
+mapfile -t FILES < <(awk -F, 'NR > 1 && $6 != "G6" && $6 != "G4" && $6 != "G11" { print "data/ngsim/" $1 ".gz" }' data/ngsim/MANIFEST.csv | sort)
 echo "${#FILES[@]} train files"
 NAME="from-log-$$"
 target/release/planner-service --name "$NAME" --config "$R/service.toml" --state-dir "$R/state" --log-dir "$R/log" --stats-every 3600 2> "$R/service.err" &
