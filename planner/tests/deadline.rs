@@ -47,16 +47,36 @@ fn a_generous_deadline_gives_the_argmin() {
     }
 }
 
+/// The paper-like episode prepared, the hand-set weights, their argmin and every candidate's
+/// costs.
+fn paper_like_search() -> (planner::Prepared, Weights, planner::BehaviourPlan, planner::CandidateCosts) {
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let w = Weights::hand_set();
+    let prepared = planner.prepare(&paper_like().snapshot).unwrap();
+    let full = prepared.argmin(&w).unwrap();
+    let all = prepared.all_costs();
+    (prepared, w, full, all)
+}
+
+/// `p` is the candidate it names: its total recomputed from that candidate's own cost tensor
+/// (`all_costs`, every candidate costed in full), its states that candidate's.
+fn assert_a_real_candidate(
+    prepared: &planner::Prepared,
+    all: &planner::CandidateCosts,
+    w: &Weights,
+    p: &planner::BehaviourPlan,
+) {
+    let i = all.ids.iter().position(|id| *id == p.id).unwrap();
+    let total = w.dot(p.id.behaviour.index(), all.tensor(i));
+    assert!((total - p.total).abs() <= 1e-9 * total.abs().max(1.0), "{total} vs {}", p.total);
+    assert_eq!(p.trajectory, prepared.trajectory(p.id));
+}
+
 /// A search with nothing by its deadline but time after it finishes one candidate and stops:
 /// a real one (its own states and costs), flagged as cut.
 #[test]
 fn a_search_with_nothing_by_its_deadline_finishes_one_candidate_if_it_may() {
-    let planner = Planner::new(PlannerConfig::default()).unwrap();
-    let w = Weights::hand_set();
-    let ep = paper_like();
-    let prepared = planner.prepare(&ep.snapshot).unwrap();
-    let full = prepared.argmin(&w).unwrap();
-    let all = prepared.all_costs();
+    let (prepared, w, full, all) = paper_like_search();
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let now = Instant::now();
     let p = pool.install(|| prepared.argmin_until_or(&w, Some(now), Some(now + Duration::from_secs(60)))).unwrap();
@@ -64,10 +84,7 @@ fn a_search_with_nothing_by_its_deadline_finishes_one_candidate_if_it_may() {
     assert_eq!(p.fully_costed, 1, "it stops at the first candidate costed in full");
     assert!(full.fully_costed > 1);
     assert!(p.total >= full.total);
-    let i = all.ids.iter().position(|id| *id == p.id).unwrap();
-    let total = w.dot(p.id.behaviour.index(), all.tensor(i));
-    assert!((total - p.total).abs() <= 1e-9 * total.abs().max(1.0), "{total} vs {}", p.total);
-    assert_eq!(p.trajectory, prepared.trajectory(p.id));
+    assert_a_real_candidate(&prepared, &all, &w, &p);
     // With `last` passed too (or no later than the deadline), still the typed error.
     let now = Instant::now();
     assert_eq!(prepared.argmin_until_or(&w, Some(now), Some(now)).unwrap_err(), PlanError::Deadline("searching"));
@@ -80,12 +97,7 @@ fn a_search_with_nothing_by_its_deadline_finishes_one_candidate_if_it_may() {
 /// the wire; before the first candidate is costed, a typed error.
 #[test]
 fn a_search_cut_short_answers_with_a_real_candidate_no_better_than_the_argmin() {
-    let planner = Planner::new(PlannerConfig::default()).unwrap();
-    let w = Weights::hand_set();
-    let ep = paper_like();
-    let prepared = planner.prepare(&ep.snapshot).unwrap();
-    let full = prepared.argmin(&w).unwrap();
-    let all = prepared.all_costs();
+    let (prepared, w, full, all) = paper_like_search();
     let t0 = Instant::now();
     let _ = prepared.argmin(&w).unwrap();
     let search = t0.elapsed();
@@ -101,10 +113,7 @@ fn a_search_cut_short_answers_with_a_real_candidate_no_better_than_the_argmin() 
             Ok(p) => {
                 cut += 1;
                 assert!(p.total >= full.total, "cut {} below the argmin {}", p.total, full.total);
-                let i = all.ids.iter().position(|id| *id == p.id).unwrap();
-                let total = w.dot(p.id.behaviour.index(), all.tensor(i));
-                assert!((total - p.total).abs() <= 1e-9 * total.abs().max(1.0), "{total} vs {}", p.total);
-                assert_eq!(p.trajectory, prepared.trajectory(p.id));
+                assert_a_real_candidate(&prepared, &all, &w, &p);
                 assert_eq!(p.to_wire(0).cut & CUT_SEARCH, CUT_SEARCH);
             }
         }
