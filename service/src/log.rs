@@ -8,8 +8,9 @@
 //! rotate at a size cap, and the oldest are removed once the total passes another (counted).
 //! On shutdown the writer drains the queue and fsyncs: no record that was handed over is lost.
 //! A full segment is fsynced by a thread of its own while the writer goes on in the next one:
-//! 64 MiB take ~75 ms to reach the disk here, and at replay speed (~170 requests a second) a
-//! writer waiting for that fell 13 records behind, enough to drop some.
+//! 64 MiB take ~75 ms to reach the disk here; at replay speed (~150 requests a second) some 11
+//! records arrive meanwhile, near the default 16 slots, and a full-speed replay of the train
+//! split dropped 52 of 41 495 records while the writer waited (none since).
 //!
 //! The writer works when a plan starts ([`LogHandle::kick`]), not whenever it likes: encoding
 //! and writing one paper-workload record (217 KB) takes ~85 µs of CPU, and a burst that falls
