@@ -191,8 +191,11 @@ impl<'p> Problem<'p> {
         let x0 = reference.first().map_or([0.0; 7], dynamics::state_of);
         let mut hints = Vec::with_capacity(n + 1);
         hints.push(world.start.s);
-        let (mut sides, mut side_offsets) = (Vec::new(), vec![0]);
-        let (mut leaders, mut leader_offsets) = (Vec::new(), vec![0]);
+        // One offset per step (growing them one push at a time was a dozen reallocations).
+        let (mut sides, mut side_offsets) = (Vec::new(), Vec::with_capacity(n + 1));
+        let (mut leaders, mut leader_offsets) = (Vec::new(), Vec::with_capacity(n + 1));
+        side_offsets.push(0);
+        leader_offsets.push(0);
         let p = &cfg.costs;
         let reach_e = discs.reach();
         for (i, st) in reference.iter().enumerate().skip(1).take(n) {
