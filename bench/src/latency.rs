@@ -31,8 +31,9 @@ pub struct Row {
     pub hog_duty_us: u64,
     /// Planning threads of the service.
     pub service_threads: usize,
-    /// Whether the service logged every request and persisted accepted weights (as deployed).
+    /// Whether the service logged every request (as deployed).
     pub log: bool,
+    /// Whether the service persisted accepted weights (as deployed).
     pub persist: bool,
     pub reps: usize,
     pub p50_ms: f64,
@@ -149,6 +150,16 @@ pub struct Case<'a> {
     pub show_late: bool,
     /// The hog's turns, µs (see [`hog`]).
     pub hog_duty_us: u64,
+}
+
+/// A row's `mode`: how the service and the client wait.
+fn mode(spin: bool) -> &'static str {
+    if spin { "spin" } else { "event" }
+}
+
+/// A client that waits as the service does: busy-polling beside a spinning one, else on events.
+fn client_options(spin: bool) -> client::Options {
+    client::Options { wait: if spin { client::Wait::Spin } else { client::Wait::Events }, ..Default::default() }
 }
 
 fn hist() -> Histogram<u64> {
@@ -390,10 +401,7 @@ fn serve(case: &Case, kind: &str) -> Result<(Option<Hog>, ServiceProcess, Planne
     );
     let hog = if case.launch.hog { Some(Hog::start(case.hog_duty_us)?) } else { None };
     let svc = ServiceProcess::start(&name, case.config, case.launch)?;
-    let opts = client::Options {
-        wait: if case.launch.spin { client::Wait::Spin } else { client::Wait::Events },
-        ..Default::default()
-    };
+    let opts = client_options(case.launch.spin);
     let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
     Ok((hog, svc, c))
 }
@@ -444,19 +452,17 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         let is_late = round_us > budget_us + 500;
         late += u64::from(is_late);
         if (is_late || missed) && case.show_late {
-            {
-                let t = plan.timings;
-                eprintln!(
-                    "{}: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}) + back {to_client_us} µs, cut {:#x}, outcome {}",
-                    if is_late { "late" } else { "missed" },
-                    t.prepare_us,
-                    t.behaviour_us,
-                    t.trajectory_us,
-                    t.total_us,
-                    plan.cut,
-                    answer.response().outcome
-                );
-            }
+            let t = plan.timings;
+            eprintln!(
+                "{}: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}) + back {to_client_us} µs, cut {:#x}, outcome {}",
+                if is_late { "late" } else { "missed" },
+                t.prepare_us,
+                t.behaviour_us,
+                t.trajectory_us,
+                t.total_us,
+                plan.cut,
+                answer.response().outcome
+            );
         }
     }
     stop.store(true, Ordering::Relaxed);
@@ -467,7 +473,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     Ok(Row {
         stage: "latency",
         workload: case.workload.to_string(),
-        mode: if case.launch.spin { "spin" } else { "event" },
+        mode: mode(case.launch.spin),
         budget_ms: case.budget.as_secs_f64() * 1e3,
         swaps_hz: case.swaps_hz,
         hog: case.launch.hog,
@@ -502,8 +508,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
 /// With `think`, the echo server busy-waits that long before each answer, as the service plans:
 /// the floor of a round trip whose client sleeps as long as it does against the service.
 pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> Result<Row, String> {
-    let name =
-        format!("bench-floor-{}-{}-{}", std::process::id(), if spin { "spin" } else { "event" }, think.as_micros());
+    let name = format!("bench-floor-{}-{}-{}", std::process::id(), mode(spin), think.as_micros());
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let mut cmd = Command::new(exe);
     cmd.args(["echo", "--name", &name, "--think-us", &think.as_micros().to_string()]);
@@ -514,8 +519,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
     if let Some(out) = child.stdout.take() {
         let _ = BufReader::new(out).lines().next();
     }
-    let opts =
-        client::Options { wait: if spin { client::Wait::Spin } else { client::Wait::Events }, ..Default::default() };
+    let opts = client_options(spin);
     let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
     let (mut rtt, mut over) = (hist(), hist());
     let steal0 = steal_ms();
@@ -538,7 +542,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         } else {
             format!("iceoryx2, {} µs think", think.as_micros())
         },
-        mode: if spin { "spin" } else { "event" },
+        mode: mode(spin),
         budget_ms: 0.0,
         swaps_hz: 0.0,
         hog: false,
@@ -662,7 +666,7 @@ pub struct Paired {
 }
 
 pub fn paired_floor(spin: bool, reps: usize, snapshot: &Snapshot, config: &PlannerConfig) -> Result<Paired, String> {
-    let name = format!("bench-paired-{}-{}", std::process::id(), if spin { "spin" } else { "event" });
+    let name = format!("bench-paired-{}-{}", std::process::id(), mode(spin));
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let mut cmd = Command::new(exe);
     cmd.args(["echo", "--name", &format!("{name}-echo")]);
@@ -674,8 +678,7 @@ pub fn paired_floor(spin: bool, reps: usize, snapshot: &Snapshot, config: &Plann
         let _ = BufReader::new(out).lines().next();
     }
     let svc = ServiceProcess::start(&format!("{name}-svc"), config, Launch::deployed(spin, false))?;
-    let opts =
-        client::Options { wait: if spin { client::Wait::Spin } else { client::Wait::Events }, ..Default::default() };
+    let opts = client_options(spin);
     let to_echo = PlannerClient::connect_with(&format!("{name}-echo"), &opts).map_err(|e| e.to_string())?;
     let to_svc = PlannerClient::connect_with(&svc.name, &opts).map_err(|e| e.to_string())?;
     let (mut floor, mut service) = (hist(), hist());
@@ -706,7 +709,7 @@ pub fn paired_floor(spin: bool, reps: usize, snapshot: &Snapshot, config: &Plann
     Ok(Paired {
         stage: "paired",
         workload: "empty".into(),
-        mode: if spin { "spin" } else { "event" },
+        mode: mode(spin),
         reps,
         floor_p50_us: q(&floor, 0.5),
         floor_p99_us: q(&floor, 0.99),
@@ -768,7 +771,7 @@ pub fn paired_swaps(case: &Case) -> Result<SwapPair, String> {
     Ok(SwapPair {
         stage: "swap_pair",
         workload: case.workload.to_string(),
-        mode: if case.launch.spin { "spin" } else { "event" },
+        mode: mode(case.launch.spin),
         budget_ms: case.budget.as_secs_f64() * 1e3,
         swaps_hz: case.swaps_hz,
         reps: case.reps,

@@ -241,7 +241,7 @@ fn replay(
         inside.max() as f64 / 1e3
     );
     if late + failed > 0 {
-        Err(Failure(3, format!("{} requests got no plan within the budget", late + failed)))
+        Err(Failure(3, format!("{late} answers came after their budget, {failed} requests got no plan")))
     } else {
         Ok(())
     }
