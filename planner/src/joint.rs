@@ -148,13 +148,13 @@ impl StageTimes {
 impl Planner {
     /// A full planning cycle that answers by `deadline`: the behaviour stage may use up to 75 %
     /// of the time (it is anytime: past its share it returns the best candidate so far, see
-    /// [`Prepared::argmin_until`]; with none yet it goes on until its first, up to `deadline`,
-    /// [`Prepared::argmin_until_or`]; when earlier cycles say that preparing every behaviour
+    /// [`Prepared::argmin_until`]; with none yet the search goes on until its first, up to
+    /// `deadline`, [`Prepared::argmin_until_or`]; when earlier cycles say that preparing every behaviour
     /// would not leave the search time, only keeping the lane is prepared and searched); the
     /// trajectory stage runs on what is left if that is at least
     /// [`StageTimes::refine_floor`], with the rest as its budget, and otherwise `τ*` is the
-    /// answer (`RefinementStatus::NoTime`). [`PlanError::Deadline`] if the behaviour stage had no
-    /// candidate by `deadline`.
+    /// answer (`RefinementStatus::NoTime`). [`PlanError::Deadline`] if the preparation did not end
+    /// by the share or the search had no candidate by `deadline`.
     pub fn plan_until(
         &self,
         snap: &Snapshot,
@@ -182,9 +182,11 @@ impl Planner {
         let behaviour_deadline = start + share;
         let all = times.prepare_all_fits(share);
         let only: &[Behaviour] = if all { Behaviour::ALL } else { &[Behaviour::KeepLane] };
-        // Preparing and searching may run past their share when they have nothing yet: better an
-        // unrefined plan than none.
-        let prepared = self.prepare_in(snap, ObstacleScope::Candidates, Some(deadline), only, ws);
+        // The preparation stops at the share: its phases are too coarse to run up to the deadline
+        // itself (one that did answered after the budget). The search reads the clock per
+        // candidate, so with nothing yet it may go on to the deadline: better an unrefined plan
+        // than none.
+        let prepared = self.prepare_in(snap, ObstacleScope::Candidates, Some(behaviour_deadline), only, ws);
         times.observe_prepare(all, start.elapsed(), prepared.is_ok());
         let prepared = prepared?;
         let mut behaviour = prepared.argmin_until_or(weights, Some(behaviour_deadline), Some(deadline))?;
