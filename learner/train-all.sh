@@ -4,8 +4,10 @@ cd "$(dirname "$0")/.." && cargo build --release -p learner
 t() { echo "=== $* $(date -u +%H:%M:%S)"; ./target/release/planner-learner train --epochs 6 --pretrain 3 --resume "$@"; }
 t --variant w --objective bm --out learner/weights/ngsim-w-bm.json
 t --variant w --objective bm --target human --out learner/weights/ngsim-w-bm-human.json
+t --variant w --objective bm --refined-violator false --out learner/weights/ngsim-w-bm-lattice.json
 t --variant w --objective bmi --out learner/weights/ngsim-w-bmi.json
-t --variant w --objective bm --path-only --out learner/weights/ngsim-pt-bm.json
+# PT is never refined: its hinge holds the target below the lattice alone.
+t --variant w --objective bm --path-only --refined-violator false --out learner/weights/ngsim-pt-bm.json
 t --variant wb --objective bm --out learner/weights/ngsim-wb-bm.json
 t --variant wbt --objective bm --out learner/weights/ngsim-wbt-bm.json
 t --variant wb --objective bmi --out learner/weights/ngsim-wb-bmi.json

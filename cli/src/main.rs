@@ -103,8 +103,8 @@ enum Command {
         /// NGSIM training drives for the learning step (0: no learning step).
         #[arg(long, default_value_t = 256)]
         learn: usize,
-        /// Epochs of the learning step.
-        #[arg(long, default_value_t = 2)]
+        /// Epochs of the learning step (the first of max-margin alone).
+        #[arg(long, default_value_t = 4)]
         learn_epochs: usize,
     },
     /// Run the planning service (the same as `planner-service`, with its flags).

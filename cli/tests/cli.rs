@@ -83,8 +83,13 @@ fn the_demo_plans_every_family_through_the_service_and_draws_each() {
             && (l.ends_with("the same plan as in this process") || l.ends_with("cut by the budget"))),
         "{stdout}"
     );
-    assert!(stdout.lines().any(|l| l.starts_with("before: the service's weights (v1)")), "{stdout}");
-    assert!(stdout.lines().any(|l| l.starts_with("after: learned")), "{stdout}");
+    for stage in ["B", "B+J"] {
+        assert!(
+            stdout.lines().any(|l| l.starts_with(&format!("{stage} before: the service's weights (v1)"))),
+            "{stdout}"
+        );
+        assert!(stdout.lines().any(|l| l.starts_with(&format!("{stage} after: learned"))), "{stdout}");
+    }
     assert!(stdout.contains("the service plans with v2"), "{stdout}");
     let log =
         service::log::LogReader::new(&out.0.join("service").join("log"), Default::default()).read_to_end().unwrap();

@@ -103,6 +103,10 @@ struct Knobs {
     /// Task-loss offset for a candidate that overlaps a road user, m.
     #[arg(long, default_value_t = learner::maxmargin::Settings::default().overlap_offset)]
     overlap_offset: f64,
+    /// Hold the target below the trajectory planner's refined answer too, not only below the
+    /// sampled candidates (`false`: the lattice alone, as the PT baseline is trained).
+    #[arg(long, default_value_t = learner::maxmargin::Settings::default().refined_violator, action = clap::ArgAction::Set)]
+    refined_violator: bool,
     /// Weight of the imitation direction against the max-margin one.
     #[arg(long, default_value_t = learner::train::Settings::default().imitation_weight)]
     imitation_weight: f64,
@@ -435,6 +439,7 @@ fn settings(knobs: &Knobs, objective: Objective, epochs: usize, pretrain: usize)
         top_k: knobs.top_k,
         behaviour_offset: knobs.behaviour_offset,
         overlap_offset: knobs.overlap_offset,
+        refined_violator: knobs.refined_violator,
     };
     learner::train::Settings {
         objective,
@@ -640,6 +645,10 @@ fn run(cli: Cli) -> Result<(), String> {
                     // The paper's hinge (the human as the target), for comparison: `w` only.
                     ("bm-human", Stages::Behaviour, "B+M (human as target)"),
                     ("bm", Stages::Joint, "B+M+J"),
+                    // Max-margin over the sampled candidates alone (no refined violator), for
+                    // comparison: `w` only.
+                    ("bm-lattice", Stages::Behaviour, "B+M (lattice violators only)"),
+                    ("bm-lattice", Stages::Joint, "B+M+J (lattice violators only)"),
                     ("bmi", Stages::Joint, "B+M+J+I"),
                 ] {
                     let path = weights_dir.join(format!("ngsim-{v}-{file}.json"));

@@ -11,7 +11,9 @@
 //! `∂(wᵀc(τ_h)) − ∂(wᵀc(τ_k))` averaged over the K (each `∂` the weights' layout's parameter
 //! gradient of that candidate's behaviour). `Δ` is the task loss: the mean L1 distance between
 //! the two trajectories' positions plus constant offsets for a different behaviour and for an
-//! overlap.
+//! overlap. By default one more violator counts at full weight: the trajectory planner's
+//! refined answer under the current weights ([`add_refined`]), so that the weights price what
+//! the planner outputs with both stages and not only the lattice.
 
 use ipc_types::{Behaviour, EgoState};
 use planner::{ObstacleScope, Planner, TENSOR_LEN, Weights};
@@ -45,11 +47,22 @@ pub struct Settings {
     pub behaviour_offset: f64,
     /// Added to `Δ` for a candidate that overlaps a road user, m.
     pub overlap_offset: f64,
+    /// Also hold the target below the trajectory planner's refined answer under the current
+    /// weights (see [`add_refined`]), the default. Weight files written before it was there
+    /// read as without.
+    #[serde(default)]
+    pub refined_violator: bool,
 }
 
 impl Default for Settings {
     fn default() -> Self {
-        Settings { target: Target::Nearest, top_k: 8, behaviour_offset: 2.0, overlap_offset: 5.0 }
+        Settings {
+            target: Target::Nearest,
+            top_k: 8,
+            behaviour_offset: 2.0,
+            overlap_offset: 5.0,
+            refined_violator: true,
+        }
     }
 }
 
@@ -71,6 +84,9 @@ pub struct Costed {
     pub candidates: Vec<(Behaviour, Box<[f64; TENSOR_LEN]>, f64)>,
     /// The index in `candidates` of the one with the least Δ (ties: the lowest index).
     pub nearest: usize,
+    /// The trajectory planner's answer under the current weights, (behaviour, tensor, Δ), when
+    /// [`Settings::refined_violator`] asks for it (see [`add_refined`]).
+    pub refined: Option<(Behaviour, Box<[f64; TENSOR_LEN]>, f64)>,
 }
 
 /// Why a demonstration cannot be used.
@@ -132,7 +148,41 @@ pub fn cost_prepared(prepared: &planner::Prepared, demo: &Demonstration, s: &Set
     let nearest = (0..candidates.len())
         .min_by(|&a, &b| candidates[a].2.total_cmp(&candidates[b].2).then(a.cmp(&b)))
         .ok_or(Unusable::NoCandidate)?;
-    Ok(Costed { human_behaviour: hb, human: human_tensor, candidates, nearest })
+    Ok(Costed { human_behaviour: hb, human: human_tensor, candidates, nearest, refined: None })
+}
+
+/// Sets [`Costed::refined`]: the trajectory planner's answer under `w` (its behaviour stage's
+/// argmin, refined) with its task loss, when refinement moved it. Its hinge is added to the
+/// top-K mean at full weight (among the K it would count 1/K and, measured, changed nothing). The sampled candidates price only
+/// the lattice; what the planner outputs with both stages is `f`'s continuous optimum near the
+/// argmin, and a hinge that holds the target below that too asks for weights under which
+/// refinement does not run away from it. Its tensor is the behaviour stage's sub-costs of the
+/// refined states (the same cost; the overlap in its indicator form). Returns whether one was
+/// added.
+pub fn add_refined(
+    c: &mut Costed,
+    prepared: &planner::Prepared,
+    demo: &Demonstration,
+    w: &Weights,
+    s: &Settings,
+) -> bool {
+    let Some(human) = demo.episode.human.as_deref() else { return false };
+    let Ok(j) = prepared.plan_joint(w, &planner::RefineConfig::default()) else { return false };
+    let t = j.trajectory;
+    if !t.status.refined() {
+        return false;
+    }
+    let b = j.behaviour.id.behaviour;
+    let n = prepared.config().steps();
+    let mut delta = l1(&t.trajectory, human, n);
+    if b != c.human_behaviour {
+        delta += s.behaviour_offset;
+    }
+    if crate::candidates::overlaps(&t.tensor) {
+        delta += s.overlap_offset;
+    }
+    c.refined = Some((b, t.tensor, delta));
+    true
 }
 
 /// The hinge (of [`Settings::target`]) and its subgradient under `w`.
@@ -177,7 +227,18 @@ fn hinge(c: &Costed, tb: Behaviour, target: &[f64; TENSOR_LEN], w: &Weights, s: 
     }
     let kf = k as f64;
     grad.iter_mut().for_each(|g| *g /= kf);
-    Term { loss: loss / kf, grad }
+    loss /= kf;
+    if let Some((b, t, d)) = &c.refined {
+        let hinge = human_cost - (w.dot(b.index(), t) - d);
+        if hinge > 0.0 {
+            loss += hinge;
+            let gk = w.parameter_gradient(b.index(), t);
+            for ((g, h), k) in grad.iter_mut().zip(&gh).zip(&gk) {
+                *g += h - k;
+            }
+        }
+    }
+    Term { loss, grad }
 }
 
 #[cfg(test)]
@@ -198,23 +259,28 @@ mod tests {
             human: h,
             candidates: vec![(Behaviour::KeepLane, a, 0.5), (Behaviour::ChangeLeft, b, 4.0)],
             nearest: 0,
+            refined: None,
         }
     }
 
     #[test]
     fn the_subgradient_is_the_hinges_against_brute_force_and_finite_differences() {
-        let c = toy();
-        for (target, layout) in [Target::Human, Target::Nearest, Target::Both].into_iter().flat_map(|t| {
-            [
-                planner::WeightLayout::Global,
-                planner::WeightLayout::PerBehaviour,
-                planner::WeightLayout::PerBehaviourTime,
-            ]
-            .map(|l| (t, l))
+        // With and without a refined answer (a cheap one of another behaviour: it violates).
+        let mut r = Box::new([0.0; TENSOR_LEN]);
+        r[planner::weights::tensor_index(SubCost::Acceleration.index(), 0)] = 0.5;
+        let with_refined = Costed { refined: Some((Behaviour::ChangeLeft, r, 1.0)), ..toy() };
+        let layouts = [
+            planner::WeightLayout::Global,
+            planner::WeightLayout::PerBehaviour,
+            planner::WeightLayout::PerBehaviourTime,
+        ];
+        let cases = [toy(), with_refined];
+        for (c, target, layout) in cases.iter().flat_map(|c| {
+            [Target::Human, Target::Nearest, Target::Both].into_iter().flat_map(move |t| layouts.map(|l| (c, t, l)))
         }) {
             let s = Settings { top_k: 2, target, ..Settings::default() };
             let w = Weights::hand_set().expand_to(layout).unwrap();
-            let t = term(&c, &w, &s);
+            let t = term(c, &w, &s);
             // Brute force: every candidate's hinge against a target's cost, the two lowest
             // `wᵀc − Δ` averaged.
             let brute = |target_cost: f64| {
@@ -224,7 +290,9 @@ mod tests {
                     .map(|(b, t, d)| (w.dot(b.index(), t) - d, (target_cost - (w.dot(b.index(), t) - d)).max(0.0)))
                     .collect();
                 hinges.sort_by(|a, b| a.0.total_cmp(&b.0));
-                hinges.iter().take(2).map(|h| h.1).sum::<f64>() / 2.0
+                let refined =
+                    c.refined.as_ref().map_or(0.0, |(b, t, d)| (target_cost - (w.dot(b.index(), t) - d)).max(0.0));
+                hinges.iter().take(2).map(|h| h.1).sum::<f64>() / 2.0 + refined
             };
             let (nb, nt, _) = &c.candidates[c.nearest];
             let (human, nearest) = (brute(w.dot(0, &c.human)), brute(w.dot(nb.index(), nt)));
@@ -234,6 +302,10 @@ mod tests {
                 Target::Both => 0.5 * (human + nearest),
             };
             assert!(human != nearest, "the toy tells the targets apart");
+            assert!(
+                c.refined.is_none() || t.loss > term(&cases[0], &w, &s).loss,
+                "the refined answer violates in the toy"
+            );
             assert!((t.loss - expect).abs() < 1e-12, "{target:?} {layout:?}: {} vs {expect}", t.loss);
             // Finite differences of the loss, parameter by parameter (it is piecewise linear;
             // steps small enough not to cross a kink here).
@@ -242,7 +314,7 @@ mod tests {
                 let mut q = p.clone();
                 q[i] += 1e-6;
                 let wq = Weights::from_parameters(layout, &q).unwrap();
-                let fd = (term(&c, &wq, &s).loss - t.loss) / 1e-6;
+                let fd = (term(c, &wq, &s).loss - t.loss) / 1e-6;
                 assert!((fd - t.grad[i]).abs() < 1e-6, "{target:?} {layout:?} parameter {i}: {fd} vs {}", t.grad[i]);
             }
         }

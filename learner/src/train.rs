@@ -217,7 +217,10 @@ pub fn train(
                 .map(|&i| {
                     let d = &train[i];
                     let prepared = planner.prepare_with(&d.episode.snapshot, planner::ObstacleScope::All).ok()?;
-                    let c = maxmargin::cost_prepared(&prepared, d, &s.hinge).ok()?;
+                    let mut c = maxmargin::cost_prepared(&prepared, d, &s.hinge).ok()?;
+                    if s.hinge.refined_violator {
+                        maxmargin::add_refined(&mut c, &prepared, d, &current, &s.hinge);
+                    }
                     let mm = maxmargin::term(&c, &current, &s.hinge);
                     let im = if joint {
                         imitation::setup_from(prepared, d).ok().and_then(|st| st.term(&current, &s.unrolled))
