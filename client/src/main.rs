@@ -241,7 +241,15 @@ fn replay(
         inside.max() as f64 / 1e3
     );
     if late + failed > 0 {
-        Err(Failure(3, format!("{late} answers came after their budget, {failed} requests got no plan")))
+        let n = |k: u64, one: &str, many: &str| format!("{k} {}", if k == 1 { one } else { many });
+        Err(Failure(
+            3,
+            format!(
+                "{} after the budget, {} no plan",
+                n(late, "answer came", "answers came"),
+                n(failed, "request got", "requests got")
+            ),
+        ))
     } else {
         Ok(())
     }
