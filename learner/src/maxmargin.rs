@@ -153,13 +153,13 @@ pub fn cost_prepared(prepared: &planner::Prepared, demo: &Demonstration, s: &Set
 }
 
 /// Sets [`Costed::refined`]: the trajectory planner's answer under `w` (its behaviour stage's
-/// argmin, refined) with its task loss, when refinement moved it. Its hinge is added to the
-/// top-K mean at full weight (among the K it would count 1/K and, measured, changed nothing). The sampled candidates price only
-/// the lattice; what the planner outputs with both stages is `f`'s continuous optimum near the
-/// argmin, and a hinge that holds the target below that too asks for weights under which
-/// refinement does not run away from it. Its tensor is the behaviour stage's sub-costs of the
-/// refined states (the same cost; the overlap in its indicator form). Returns whether one was
-/// added.
+/// argmin, refined) with its task loss, when refinement moved it. The sampled candidates price
+/// only the lattice; what the planner outputs with both stages is `f`'s continuous optimum near
+/// the argmin, and a hinge that holds the target below that too asks for weights under which
+/// refinement does not run away from it. Its hinge is added to the top-K mean at full weight
+/// (counted as one of the K it changed nothing, measured). Its tensor is the behaviour stage's
+/// sub-costs of the refined states (the same cost; the overlap in its indicator form). Returns
+/// whether one was set.
 pub fn add_refined(
     c: &mut Costed,
     prepared: &planner::Prepared,
