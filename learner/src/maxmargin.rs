@@ -77,7 +77,8 @@ pub struct Term {
 }
 
 /// The human's tensor and every feasible candidate's, with their task losses: what the hinge
-/// needs, none of it dependent on the weights.
+/// needs, none of it dependent on the weights but [`Costed::refined`], which [`add_refined`]
+/// sets under the current ones.
 pub struct Costed {
     pub human_behaviour: Behaviour,
     pub human: Box<[f64; TENSOR_LEN]>,
