@@ -216,29 +216,26 @@ fn hinge(c: &Costed, tb: Behaviour, target: &[f64; TENSOR_LEN], w: &Weights, s: 
     let mut grad = vec![0.0; w.layout().parameter_count()];
     let mut loss = 0.0;
     let gh = w.parameter_gradient(tb.index(), target);
-    for &(score, i) in &top {
+    // A violator's hinge against the target's cost, and its subgradient `∂target − ∂violator`.
+    let violate = |loss: &mut f64, grad: &mut [f64], score: f64, b: Behaviour, t: &[f64; TENSOR_LEN]| {
         let hinge = human_cost - score;
         if hinge > 0.0 {
-            loss += hinge;
-            let (b, t, _) = &c.candidates[i];
+            *loss += hinge;
             let gk = w.parameter_gradient(b.index(), t);
             for ((g, h), k) in grad.iter_mut().zip(&gh).zip(&gk) {
                 *g += h - k;
             }
         }
+    };
+    for &(score, i) in &top {
+        let (b, t, _) = &c.candidates[i];
+        violate(&mut loss, &mut grad, score, *b, t);
     }
     let kf = k as f64;
     grad.iter_mut().for_each(|g| *g /= kf);
     loss /= kf;
     if let Some((b, t, d)) = &c.refined {
-        let hinge = human_cost - (w.dot(b.index(), t) - d);
-        if hinge > 0.0 {
-            loss += hinge;
-            let gk = w.parameter_gradient(b.index(), t);
-            for ((g, h), k) in grad.iter_mut().zip(&gh).zip(&gk) {
-                *g += h - k;
-            }
-        }
+        violate(&mut loss, &mut grad, w.dot(b.index(), t) - d, *b, t);
     }
     Term { loss, grad }
 }

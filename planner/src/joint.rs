@@ -149,9 +149,9 @@ impl Planner {
     /// A full planning cycle that answers by `deadline`: the behaviour stage may use up to 75 %
     /// of the time (it is anytime: past its share it returns the best candidate so far, see
     /// [`Prepared::argmin_until`]; with none yet the search goes on until its first, up to
-    /// `deadline`, [`Prepared::argmin_until_or`]; when earlier cycles say that preparing every behaviour
-    /// would not leave the search time, only keeping the lane is prepared and searched); the
-    /// trajectory stage runs on what is left if that is at least
+    /// `deadline`, [`Prepared::argmin_until_or`]; when earlier cycles say that preparing every
+    /// behaviour would not leave the search time, only keeping the lane is prepared and
+    /// searched); the trajectory stage runs on what is left if that is at least
     /// [`StageTimes::refine_floor`], with the rest as its budget, and otherwise `τ*` is the
     /// answer (`RefinementStatus::NoTime`). [`PlanError::Deadline`] if the preparation did not end
     /// by the share or the search had no candidate by `deadline`.
