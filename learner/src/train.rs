@@ -131,6 +131,18 @@ pub fn evaluate_each(
     ms
 }
 
+/// `order` cut into `⌊n / size⌋` minibatches whose sizes differ by at most one (one batch if
+/// there are fewer than `size`). Plain chunks leave a last batch of the remainder (5 of 1 221
+/// in 32s) whose RMS-normalised step is as large as a full batch's from the gradient of a
+/// handful of demonstrations, and it is the last step before the epoch's weights are validated
+/// and kept: `w_b` and `w_b^t` chose another behaviour than the human in 23–40 % of the
+/// validation episodes after epoch 6, against 6–15 % after epoch 5.
+fn batches(order: &[usize], size: usize) -> Vec<&[usize]> {
+    let n = order.len();
+    let count = (n / size.max(1)).max(1);
+    (0..count).map(|i| &order[i * n / count..(i + 1) * n / count]).collect()
+}
+
 /// A deterministic shuffle.
 fn shuffled(n: usize, seed: u64) -> Vec<usize> {
     let mut rng = scenarios::Rng::new(seed);
@@ -209,7 +221,7 @@ pub fn train(
         let order = shuffled(train.len(), s.seed.wrapping_add(epoch as u64));
         let joint = s.objective == Objective::Joint && epoch > s.pretrain_epochs;
         let (mut loss, mut im_loss, mut used, mut skipped) = (0.0, 0.0, 0usize, 0usize);
-        for batch in order.chunks(s.batch.max(1)) {
+        for batch in batches(&order, s.batch) {
             let current = Weights::from_parameters(layout, &params).unwrap_or_else(|_| w.clone());
             type Both = (maxmargin::Term, Option<maxmargin::Term>);
             let terms: Vec<Option<Both>> = batch
@@ -291,4 +303,25 @@ pub fn train(
         obs.epoch(&e, &w, &Resume { epoch, rms: rms.clone() });
     }
     w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::batches;
+
+    #[test]
+    fn batches_cover_the_order_once_in_sizes_that_differ_by_at_most_one() {
+        for (n, size) in [(1221, 32), (64, 32), (65, 32), (95, 32), (5, 32), (0, 32), (7, 1), (10, 0)] {
+            let order: Vec<usize> = (0..n).map(|i| (i * 7919) % n.max(1)).collect();
+            let b = batches(&order, size);
+            let joined: Vec<usize> = b.iter().flat_map(|x| x.iter().copied()).collect();
+            assert_eq!(joined, order, "n {n} size {size}: every index once, in order");
+            assert_eq!(b.len(), (n / size.max(1)).max(1), "n {n} size {size}");
+            let (lo, hi) = (b.iter().map(|x| x.len()).min(), b.iter().map(|x| x.len()).max());
+            assert!(hi.zip(lo).is_some_and(|(h, l)| h - l <= 1), "n {n} size {size}: {lo:?}..{hi:?}");
+            if n >= size.max(1) {
+                assert!(lo.is_some_and(|l| l >= size.max(1)), "n {n} size {size}: no batch below the size");
+            }
+        }
+    }
 }
