@@ -31,8 +31,8 @@ pub enum Target {
     /// under the current weights (its lane offset or speed wiggle is not in the grid), the
     /// human's hinge is satisfied while the plan is still far off; this one is not. On the
     /// NGSIM test split (`w`, B+M, 2026-12-18): L2 at 3 s 1.53 m against 1.77 with the human
-    /// with lattice violators alone; with the refined violator 1.61 against 1.57, within what
-    /// one epoch changes. Overlap at 3 s 0.7 % in all four.
+    /// with lattice violators alone; with the refined violator and even minibatches 1.63
+    /// against 1.61, within what one epoch changes. Overlap at 3 s 0.7 % in all four.
     Nearest,
     /// Both hinges, averaged.
     Both,
