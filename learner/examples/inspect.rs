@@ -1,7 +1,8 @@
 //! Prints one demonstration's human and planned speeds and lateral offsets under a weight file,
 //! then why the behaviour planner prefers its choice to the candidate nearest the human over
 //! the recorded future (their weighted sub-costs side by side), and, where the human's record
-//! covers the horizon, the human's own weighted sub-costs:
+//! covers the horizon, the human's own weighted sub-costs. Beside `τ*` it prints the trajectory
+//! planner's refined answer (speed, and the distance to the human) and its status:
 //! `cargo run --release -p learner --example inspect -- FILE.xml.gz VEHICLE STEP WEIGHTS.json`.
 
 fn main() -> Result<(), String> {
@@ -25,10 +26,16 @@ fn main() -> Result<(), String> {
         plan.id,
         ep.snapshot.lanes.as_slice()[ep.snapshot.ego_lane as usize].speed_limit_at(0.0)
     );
+    let joint = planner.plan_joint(&ep.snapshot, &w, &planner::RefineConfig::default()).map_err(|e| e.to_string())?;
+    let refined = &joint.trajectory.trajectory;
+    println!("refined: {}", joint.trajectory.status.name());
     for k in (0..=50).step_by(5) {
         let (Some(h), Some(p)) = (human.get(k), plan.trajectory.get(k)) else { break };
+        let r = refined
+            .get(k)
+            .map_or(String::new(), |r| format!("  refined v {:5.2} gap {:5.2} m", r.v, (h.x - r.x).hypot(h.y - r.y)));
         println!(
-            "t {:.1}: human v {:5.2} a {:5.2} κ {:+.4}  plan v {:5.2} a {:5.2} κ {:+.4}  gap {:5.2} m",
+            "t {:.1}: human v {:5.2} a {:5.2} κ {:+.4}  plan v {:5.2} a {:5.2} κ {:+.4}  gap {:5.2} m{r}",
             k as f64 * 0.1,
             h.v,
             h.a,
