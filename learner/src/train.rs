@@ -132,7 +132,7 @@ pub fn evaluate_each(
 }
 
 /// `order` cut into `⌊n / size⌋` minibatches whose sizes differ by at most one (one batch if
-/// there are fewer than `size`). Plain chunks leave a last batch of the remainder (5 of 1 221
+/// there are fewer than `size`). Plain chunks leave a last batch of the remainder (7 of 1 223
 /// in 32s) whose RMS-normalised step is as large as a full batch's from the gradient of a
 /// handful of demonstrations, and it is the last step before the epoch's weights are validated
 /// and kept: `w_b` and `w_b^t` chose another behaviour than the human in 23–40 % of the
@@ -312,10 +312,11 @@ mod tests {
     #[test]
     fn batches_cover_the_order_once_in_sizes_that_differ_by_at_most_one() {
         for (n, size) in [(1221, 32), (64, 32), (65, 32), (95, 32), (5, 32), (0, 32), (7, 1), (10, 0)] {
-            let order: Vec<usize> = (0..n).map(|i| (i * 7919) % n.max(1)).collect();
+            // Not 0..n: a cut that returned indices instead of the order's entries would pass.
+            let order: Vec<usize> = (0..n).rev().collect();
             let b = batches(&order, size);
             let joined: Vec<usize> = b.iter().flat_map(|x| x.iter().copied()).collect();
-            assert_eq!(joined, order, "n {n} size {size}: every index once, in order");
+            assert_eq!(joined, order, "n {n} size {size}: the batches are the order, cut");
             assert_eq!(b.len(), (n / size.max(1)).max(1), "n {n} size {size}");
             let (lo, hi) = (b.iter().map(|x| x.len()).min(), b.iter().map(|x| x.len()).max());
             assert!(hi.zip(lo).is_some_and(|(h, l)| h - l <= 1), "n {n} size {size}: {lo:?}..{hi:?}");
