@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use ipc_types::Snapshot;
 
-use crate::behaviour::{LonProfiles, Pools, Prepared};
+use crate::behaviour::{LatProfiles, LonProfiles, Pools, Prepared, SearchScratch};
 use crate::trajectory::RefineScratch;
 use crate::world::{ObstaclePoses, PathCache, Projected, WorldBuffers};
 
@@ -26,6 +26,8 @@ pub struct Workspace {
     pub(crate) projected: Vec<Projected>,
     /// The last cycle's behaviour sets, whose buffers the next one takes.
     spare: Vec<SpareSet>,
+    /// The behaviour stage's search.
+    pub(crate) search: SearchScratch,
     /// The trajectory stage's.
     pub(crate) refine: RefineScratch,
 }
@@ -35,6 +37,7 @@ pub struct Workspace {
 pub(crate) struct SpareSet {
     pub world: WorldBuffers,
     pub lon: LonProfiles,
+    pub lat: LatProfiles,
     pub pools: Pools,
 }
 
@@ -45,10 +48,11 @@ impl Workspace {
 
     /// Keeps `prepared`'s buffers for the next cycle (its worlds' shares of the paths and poses
     /// are given up, so that those can be refilled in place).
-    pub fn recycle(&mut self, prepared: Prepared) {
+    pub fn recycle(&mut self, mut prepared: Prepared) {
+        self.search = prepared.take_scratch();
         self.spare.clear();
         for set in prepared.sets {
-            self.spare.push(SpareSet { world: set.world.into_buffers(), lon: set.lon, pools: set.pools });
+            self.spare.push(SpareSet { world: set.world.into_buffers(), lon: set.lon, lat: set.lat, pools: set.pools });
         }
     }
 

@@ -15,6 +15,7 @@ mod screen;
 mod search;
 mod wire;
 
+use std::sync::{Mutex, PoisonError};
 use std::time::Instant;
 
 use ipc_types::{Behaviour, EgoState, NUM_SUB_COSTS, PlanStatus, Snapshot, SnapshotError, StageTimings, SubCost};
@@ -22,6 +23,7 @@ use rayon::prelude::*;
 
 pub use pools::{Near, Pools};
 pub use profiles::{LatParams, LatProfiles, LonParams, LonProfiles};
+pub(crate) use search::SearchScratch;
 
 use crate::config::{ConfigError, PlannerConfig, PruneMode};
 use crate::costs::{self, Discs};
@@ -132,6 +134,20 @@ pub struct Prepared {
     discs: Discs,
     cfg: PlannerConfig,
     prepare_us: f64,
+    /// The search's buffers (the workspace's, when prepared in one).
+    scratch: ScratchCell,
+}
+
+/// A [`SearchScratch`] behind a lock that is only ever tried: a search that finds it taken (two
+/// searches of one `Prepared` at once) uses fresh buffers instead of waiting. A clone starts
+/// with none, as buffers are not state.
+#[derive(Debug, Default)]
+struct ScratchCell(Mutex<SearchScratch>);
+
+impl Clone for ScratchCell {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
 }
 
 /// The chosen candidate of the behaviour stage.
@@ -303,15 +319,15 @@ impl Planner {
         let mut spares = Vec::with_capacity(Behaviour::ALL.len());
         for &b in Behaviour::ALL.iter().filter(|b| only.contains(b)) {
             if let Some(t) = world::target_lane(snap, b) {
-                let SpareSet { world: buffers, lon, pools } = spare.next().unwrap_or_default();
+                let SpareSet { world: buffers, lon, lat, pools } = spare.next().unwrap_or_default();
                 worlds.push(world::frame(snap, cfg, b, (t, path_of(t)?), origin, poses.clone(), buffers));
-                spares.push((lon, pools));
+                spares.push((lon, (lat, pools)));
             }
         }
         drop(spare);
         let discs = Discs::cover(snap.ego_length, snap.ego_width, cfg.costs.ego_circles);
         let obstacles = poses.tracks.len();
-        let (spare_lons, spare_pools): (Vec<LonProfiles>, Vec<Pools>) = spares.into_iter().unzip();
+        let (spare_lons, spare_tails): (Vec<LonProfiles>, Vec<(LatProfiles, Pools)>) = spares.into_iter().unzip();
         let mut lons: Vec<LonProfiles> = Vec::with_capacity(worlds.len());
         worlds
             .par_iter()
@@ -365,10 +381,10 @@ impl Planner {
                 worlds
                     .par_iter()
                     .zip(&lons)
-                    .zip(spare_pools)
-                    .map(|((w, lon), spare)| {
-                        let lat = lateral_profiles(w, cfg);
-                        let pools = Pools::build(w, lon, &lat, cfg, &discs, spare);
+                    .zip(spare_tails)
+                    .map(|((w, lon), (spare_lat, spare_pools))| {
+                        let lat = lateral_profiles(w, cfg, spare_lat);
+                        let pools = Pools::build(w, lon, &lat, cfg, &discs, spare_pools);
                         (lat, pools)
                     })
                     .collect()
@@ -394,6 +410,7 @@ impl Planner {
             discs,
             cfg: cfg.clone(),
             prepare_us: t0.elapsed().as_secs_f64() * 1e6,
+            scratch: ScratchCell(Mutex::new(std::mem::take(&mut ws.search))),
         })
     }
 
@@ -412,6 +429,11 @@ impl Planner {
 }
 
 impl Prepared {
+    /// The search's buffers, for the workspace to keep.
+    pub(crate) fn take_scratch(&mut self) -> SearchScratch {
+        std::mem::take(self.scratch.0.get_mut().unwrap_or_else(PoisonError::into_inner))
+    }
+
     pub fn candidates(&self) -> usize {
         self.sets.iter().map(BehaviourSet::candidates).sum()
     }
@@ -448,20 +470,25 @@ impl Prepared {
     ) -> Result<BehaviourPlan, PlanError> {
         let t0 = Instant::now();
         let stop = Stop { deadline, last };
-        let first = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true, stop);
+        let (mut guard, mut fresh) = (self.scratch.0.try_lock().ok(), None);
+        let scratch = match guard.as_deref_mut() {
+            Some(s) => s,
+            None => fresh.insert(SearchScratch::default()),
+        };
+        let first = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true, stop, scratch);
         let (mut best, mut costed, mut cut) = (first.best, first.costed, first.cut);
         let mut status = PlanStatus::Ok;
         if best.is_none() && !cut {
             // Nothing feasible: return the least-cost candidate anyway and say so. The bounds
             // hold whatever the feasibility, and this is when a deadline matters most.
-            let fallback = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false, stop);
+            let fallback = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false, stop, scratch);
             (best, costed, cut) = (fallback.best, costed + fallback.costed, fallback.cut);
             status = PlanStatus::NoFeasibleCandidate;
         }
         let (_, id) = best.ok_or(if cut { PlanError::Deadline("searching") } else { PlanError::Undrivable })?;
         let mut tensor = Box::new([0.0; TENSOR_LEN]);
         let mut trajectory = Vec::with_capacity(self.cfg.steps() + 1);
-        self.evaluate_id(id, &mut tensor, Some(&mut trajectory));
+        self.evaluate_id_in(id, &mut tensor, Some(&mut trajectory), scratch.near());
         let total = weights.dot(id.behaviour.index(), &tensor);
         let sub_costs = costs::sum_over_time(&tensor);
         if status == PlanStatus::Ok && overlaps(&sub_costs) {
@@ -524,11 +551,21 @@ impl Prepared {
         tensor: &mut [f64; TENSOR_LEN],
         out: Option<&mut Vec<EgoState>>,
     ) -> bool {
+        self.evaluate_id_in(id, tensor, out, &mut Near::default())
+    }
+
+    /// [`Self::evaluate_id`] with `near`'s buffers.
+    fn evaluate_id_in(
+        &self,
+        id: CandidateId,
+        tensor: &mut [f64; TENSOR_LEN],
+        out: Option<&mut Vec<EgoState>>,
+        near: &mut Near,
+    ) -> bool {
         let Some(set) = self.set(id.behaviour) else { return false };
-        let mut near = Near::default();
         near.reset(set, id.lon as usize);
         let cx = Costing { set, cfg: &self.cfg, discs: &self.discs, ego: &self.ego, prune: PruneMode::CostAll };
-        evaluate::evaluate(&cx, (id.lon as usize, id.lat as usize), &mut near, tensor, None, out).feasible
+        evaluate::evaluate(&cx, (id.lon as usize, id.lat as usize), near, tensor, None, out).feasible
     }
 
     /// The SDV's footprint circles.

@@ -70,7 +70,7 @@ impl LonProfiles {
     }
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct LatProfiles {
     pub params: Vec<LatParams>,
     pub polys: Vec<Stitched>,
@@ -219,12 +219,14 @@ pub(super) fn longitudinal_rows(w: &BehaviourWorld, cfg: &PlannerConfig, lon: &L
     });
 }
 
-pub(super) fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig) -> LatProfiles {
+/// The lateral profiles, in `spare`'s buffers.
+pub(super) fn lateral_profiles(w: &BehaviourWorld, cfg: &PlannerConfig, spare: LatProfiles) -> LatProfiles {
     let g = &cfg.lateral;
     let speed = w.start.s_dot.max(g.min_speed);
     let start = [w.start.d, w.start.dp, w.start.dpp];
-    let mut params = Vec::new();
-    let mut polys = Vec::new();
+    let LatProfiles { mut params, mut polys, .. } = spare;
+    params.clear();
+    polys.clear();
     for &t1 in &g.mid_times {
         for &t2 in &g.end_times {
             for &d1 in &g.mid_offsets {

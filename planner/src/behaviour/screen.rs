@@ -127,6 +127,13 @@ pub(super) struct Killers {
 const KILLERS: usize = 8;
 
 impl Killers {
+    /// Forgets what the last search learnt (keeping the trace's buffer), so that each search
+    /// starts from the same state.
+    pub(super) fn reset(&mut self) {
+        self.steps = [0; KILLERS];
+        self.trace.clear();
+    }
+
     /// Keeps the heaviest steps of the screening just rejected.
     fn learn(&mut self) {
         let mut top = [(f64::NEG_INFINITY, 0usize); KILLERS];

@@ -24,6 +24,46 @@ pub(super) struct Searched {
     pub cut: bool,
 }
 
+/// The search's buffers, kept from cycle to cycle in the workspace (lent to the [`Prepared`]
+/// that searches): they hold capacity only, never a result, so a search in them is the search
+/// in fresh ones.
+#[derive(Debug, Default)]
+pub(crate) struct SearchScratch {
+    keys: Vec<(usize, usize)>,
+    tasks: Vec<(f64, usize, usize)>,
+    workers: Vec<Worker>,
+}
+
+impl SearchScratch {
+    /// A near-obstacle list for evaluating one candidate outside the search.
+    pub(super) fn near(&mut self) -> &mut Near {
+        if self.workers.is_empty() {
+            self.workers.push(Worker::default());
+        }
+        &mut self.workers[0].near
+    }
+}
+
+/// One worker's buffers.
+#[derive(Debug)]
+struct Worker {
+    tensor: Box<[f64; TENSOR_LEN]>,
+    near: Near,
+    killers: Killers,
+    estimates: Vec<(f64, usize, usize)>,
+}
+
+impl Default for Worker {
+    fn default() -> Self {
+        Worker {
+            tensor: Box::new([0.0; TENSOR_LEN]),
+            near: Near::default(),
+            killers: Killers::default(),
+            estimates: Vec::new(),
+        }
+    }
+}
+
 /// Steps between the states the ordering estimate looks at.
 const ESTIMATE_STRIDE: usize = 10;
 
@@ -41,6 +81,7 @@ impl Prepared {
         bound: bool,
         require_feasible: bool,
         stop: Stop,
+        scratch: &mut SearchScratch,
     ) -> Searched {
         let deadline = stop.deadline;
         let cut = AtomicBool::new(false);
@@ -50,7 +91,8 @@ impl Prepared {
         // is found early and the bounds bite; the order changes the time, never the answer.
         let costing =
             |si: usize| Costing { set: &self.sets[si], cfg: &self.cfg, discs: &self.discs, ego: &self.ego, prune };
-        let mut keys: Vec<(usize, usize)> = Vec::new();
+        let SearchScratch { keys, tasks, workers: scratches } = scratch;
+        keys.clear();
         for (si, set) in self.sets.iter().enumerate() {
             for li in 0..set.lon.len() {
                 if prune == PruneMode::Skip && !set.lon.feasible[li] {
@@ -59,36 +101,52 @@ impl Prepared {
                 keys.push((si, li));
             }
         }
-        let mut tasks: Vec<(f64, usize, usize)> = if bound {
-            keys.par_iter()
-                .map_init(Near::default, |near, &(si, li)| {
+        let workers = rayon::current_num_threads().max(1);
+        scratches.resize_with(workers, Worker::default);
+        for w in scratches.iter_mut() {
+            w.killers.reset();
+        }
+        tasks.clear();
+        if bound {
+            // Each worker takes profiles from a shared cursor and keeps its estimates in its own
+            // list; the sort below fixes the order, whoever estimated what.
+            let next = AtomicUsize::new(0);
+            scratches.par_iter_mut().with_max_len(1).for_each(|wk| {
+                wk.estimates.clear();
+                while let Some(&(si, li)) = keys.get(next.fetch_add(1, Ordering::Relaxed)) {
                     if passed(deadline) {
                         // No time to estimate: last in the order (the search will stop anyway).
-                        return (f64::INFINITY, si, li);
+                        wk.estimates.push((f64::INFINITY, si, li));
+                        continue;
                     }
                     let set = &self.sets[si];
                     let wb = weights.behaviour(set.world.behaviour.index());
-                    near.reset(set, li);
+                    wk.near.reset(set, li);
                     let n = set.lon.stride - 1;
                     let lj = set.lat.straight;
                     let coarse = (ESTIMATE_STRIDE..=n).step_by(ESTIMATE_STRIDE);
-                    let est = partial_cost(&costing(si), (li, lj), near, wb, coarse, None, None)
+                    let est = partial_cost(&costing(si), (li, lj), &mut wk.near, wb, coarse, None, None)
                         .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
                         + lon_estimate(set, li, wb, &self.cfg);
-                    (est, si, li)
-                })
-                .collect()
+                    wk.estimates.push((est, si, li));
+                }
+            });
+            for wk in scratches.iter() {
+                tasks.extend_from_slice(&wk.estimates);
+            }
         } else {
             // No bound: the order does not matter.
-            keys.iter().map(|&(si, li)| (0.0, si, li)).collect()
-        };
-        tasks.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+            tasks.extend(keys.iter().map(|&(si, li)| (0.0, si, li)));
+        }
+        // (si, li) is unique, so the order is total and an unstable sort (which needs no
+        // buffer) gives the one order.
+        tasks.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let tasks = &*tasks;
         let best_bits = AtomicU64::new(ordered(f64::INFINITY));
         // Workers take tasks strictly in order from a shared cursor (rather than splitting the
         // list), so no thread spends its time on the worst profiles while the best total is
         // still unknown. Which thread costs what varies; the minimum does not.
         let cursor = AtomicUsize::new(0);
-        let workers = rayon::current_num_threads().max(1);
         let run_task = |tensor: &mut [f64; TENSOR_LEN],
                         near: &mut Near,
                         killers: &mut Killers,
@@ -132,13 +190,11 @@ impl Prepared {
             (None, x) | (x, None) => x,
             (Some(x), Some(y)) => Some(if y.0 < x.0 || (y.0 == x.0 && y.1 < x.1) { y } else { x }),
         };
-        let found = (0..workers)
-            .into_par_iter()
+        let found = scratches
+            .par_iter_mut()
             .with_max_len(1)
-            .map(|_| {
-                let mut tensor = Box::new([0.0; TENSOR_LEN]);
-                let mut near = Near::default();
-                let mut killers = Killers::default();
+            .map(|wk| {
+                let Worker { tensor, near, killers, .. } = wk;
                 let (mut best, mut costed): (Option<(f64, CandidateId)>, usize) = (None, 0);
                 loop {
                     if stop.now(found(&best_bits)) {
@@ -149,7 +205,7 @@ impl Prepared {
                     }
                     let i = cursor.fetch_add(1, Ordering::Relaxed);
                     let Some(task) = tasks.get(i) else { break };
-                    best = better(best, run_task(&mut tensor, &mut near, &mut killers, &mut costed, task));
+                    best = better(best, run_task(tensor, near, killers, &mut costed, task));
                 }
                 (best, costed)
             })

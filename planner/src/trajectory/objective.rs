@@ -163,6 +163,31 @@ pub struct Problem<'p> {
     pub side_scale: f64,
 }
 
+/// A [`Problem`]'s own buffers, kept for the next one ([`Problem::new_in`],
+/// [`Problem::into_buffers`]); every one is refilled from empty.
+#[derive(Debug)]
+pub struct ProblemBuffers {
+    weights: Box<[f64; TENSOR_LEN]>,
+    hints: Vec<f64>,
+    sides: Vec<Assigned>,
+    side_offsets: Vec<usize>,
+    leaders: Vec<u32>,
+    leader_offsets: Vec<usize>,
+}
+
+impl Default for ProblemBuffers {
+    fn default() -> Self {
+        ProblemBuffers {
+            weights: Box::new([0.0; TENSOR_LEN]),
+            hints: Vec::new(),
+            sides: Vec::new(),
+            side_offsets: Vec::new(),
+            leaders: Vec::new(),
+            leader_offsets: Vec::new(),
+        }
+    }
+}
+
 /// How much farther than `τ*`'s reach an obstacle mode is still considered.
 const NEAR_MARGIN: f64 = 6.0;
 
@@ -182,18 +207,38 @@ impl<'p> Problem<'p> {
         w: &[f64],
         band: &Coverage,
     ) -> Self {
+        Self::new_in(world, cfg, discs, reference, w, band, ProblemBuffers::default())
+    }
+
+    /// As [`Self::new`], in `buffers` (an earlier problem's, [`Self::into_buffers`]).
+    pub fn new_in(
+        world: &'p BehaviourWorld,
+        cfg: &'p PlannerConfig,
+        discs: Discs,
+        reference: &[EgoState],
+        w: &[f64],
+        band: &Coverage,
+        buffers: ProblemBuffers,
+    ) -> Self {
         let dt = cfg.dt;
         let n = reference.len().saturating_sub(1).min(cfg.steps());
-        let mut weights = Box::new([0.0; TENSOR_LEN]);
+        let ProblemBuffers { mut weights, mut hints, mut sides, mut side_offsets, mut leaders, mut leader_offsets } =
+            buffers;
+        *weights = [0.0; TENSOR_LEN];
         for (o, x) in weights.iter_mut().zip(w) {
             *o = x * dt;
         }
         let x0 = reference.first().map_or([0.0; 7], dynamics::state_of);
-        let mut hints = Vec::with_capacity(n + 1);
-        hints.push(world.start.s);
+        hints.clear();
+        sides.clear();
+        side_offsets.clear();
+        leaders.clear();
+        leader_offsets.clear();
         // One offset per step (growing them one push at a time was a dozen reallocations).
-        let (mut sides, mut side_offsets) = (Vec::new(), Vec::with_capacity(n + 1));
-        let (mut leaders, mut leader_offsets) = (Vec::new(), Vec::with_capacity(n + 1));
+        hints.reserve(n + 1);
+        side_offsets.reserve(n + 1);
+        leader_offsets.reserve(n + 1);
+        hints.push(world.start.s);
         side_offsets.push(0);
         leader_offsets.push(0);
         let p = &cfg.costs;
@@ -285,16 +330,33 @@ impl<'p> Problem<'p> {
     /// The problem around the behaviour stage's `plan` (made from `prepared` with `weights`), in
     /// its behaviour's world. `None` if that behaviour is not in `prepared`.
     pub fn around(prepared: &'p Prepared, plan: &BehaviourPlan, weights: &Weights) -> Option<Self> {
+        Self::around_in(prepared, plan, weights, ProblemBuffers::default()).ok()
+    }
+
+    /// As [`Self::around`], in `buffers`, which come back when the behaviour is not there.
+    pub fn around_in(
+        prepared: &'p Prepared,
+        plan: &BehaviourPlan,
+        weights: &Weights,
+        buffers: ProblemBuffers,
+    ) -> Result<Self, ProblemBuffers> {
         let b = plan.id.behaviour;
-        let set = prepared.set(b)?;
-        Some(Problem::new(
+        let Some(set) = prepared.set(b) else { return Err(buffers) };
+        Ok(Problem::new_in(
             &set.world,
             prepared.config(),
             *prepared.discs(),
             &plan.trajectory,
             weights.behaviour(b.index()),
             &set.lon.band,
+            buffers,
         ))
+    }
+
+    /// This problem's buffers, for the next one.
+    pub fn into_buffers(self) -> ProblemBuffers {
+        let Problem { weights, hints, sides, side_offsets, leaders, leader_offsets, .. } = self;
+        ProblemBuffers { weights, hints, sides, side_offsets, leaders, leader_offsets }
     }
 
     /// The side assignments of step `i` (1..=n).

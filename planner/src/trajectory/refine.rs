@@ -16,7 +16,7 @@ use super::adjoint::{Controls, Gradient};
 use super::dynamics::{self, State};
 use super::fit::Fit;
 use super::lbfgs::{self, Stop};
-use super::objective::Problem;
+use super::objective::{Problem, ProblemBuffers};
 use super::precond::{Riccati, StepModel};
 use crate::behaviour::{BehaviourPlan, Prepared};
 use crate::config::VehicleLimits;
@@ -298,6 +298,7 @@ pub struct RefineScratch {
     at: Vec<State>,
     fit_memory: lbfgs::Memory,
     memory: lbfgs::Memory,
+    problem: Option<ProblemBuffers>,
 }
 
 /// As [`refine`], in `scratch`'s buffers.
@@ -308,7 +309,7 @@ pub fn refine_in(
     cfg: &RefineConfig,
     scratch: &mut RefineScratch,
 ) -> TrajectoryPlan {
-    let RefineScratch { gradient: ws, fit_pre, pre, gauss_newton: gn, at, fit_memory, memory: mem } = scratch;
+    let RefineScratch { gradient: ws, fit_pre, pre, gauss_newton: gn, at, fit_memory, memory: mem, problem } = scratch;
     ws.clear();
     fit_memory.forget();
     mem.forget();
@@ -317,11 +318,19 @@ pub fn refine_in(
     let pcfg = prepared.config();
     let coarse_states: Vec<State> = plan.trajectory.iter().map(dynamics::state_of).collect();
     let coarse_controls = dynamics::controls_from(&plan.trajectory, pcfg.dt);
-    let pb = Problem::around(prepared, plan, weights).filter(|_| plan.trajectory.len() >= 2);
-    let Some(mut pb) = pb else {
+    let pb = Problem::around_in(prepared, plan, weights, problem.take().unwrap_or_default());
+    let mut pb = match pb {
+        Ok(pb) if plan.trajectory.len() >= 2 => pb,
         // Not reachable for a plan made from `prepared` (a behaviour it has, at least one step):
         // answer with τ* all the same.
-        return TrajectoryPlan::unrefined(plan, pcfg.dt, RefinementStatus::NotRun);
+        Ok(pb) => {
+            *problem = Some(pb.into_buffers());
+            return TrajectoryPlan::unrefined(plan, pcfg.dt, RefinementStatus::NotRun);
+        }
+        Err(buffers) => {
+            *problem = Some(buffers);
+            return TrajectoryPlan::unrefined(plan, pcfg.dt, RefinementStatus::NotRun);
+        }
     };
     let (coarse, coarse_tensor) =
         measure(prepared, plan, weights, &pb, &coarse_states, Some(&plan.tensor), &pcfg.limits);
@@ -578,6 +587,7 @@ pub fn refine_in(
         Some((states, controls, tensor)) => (states.iter().map(dynamics::ego_of).collect(), controls, tensor),
         None => (plan.trajectory.clone(), start, coarse_tensor),
     };
+    *problem = Some(pb.into_buffers());
     TrajectoryPlan {
         trajectory,
         controls,
