@@ -24,12 +24,32 @@ pub enum SpeedGrid {
 impl SpeedGrid {
     /// The grid's speeds for a lane limit `limit` and the SDV's current speed `current`.
     pub fn resolve(&self, limit: f64, current: f64) -> Vec<f64> {
+        (0..self.len()).map(|i| self.at(i, limit, current)).collect()
+    }
+
+    /// How many speeds the grid has.
+    pub fn len(&self) -> usize {
         match self {
-            SpeedGrid::Absolute(v) => v.clone(),
-            SpeedGrid::FractionOfLimit(f) => f.iter().map(|x| x * limit).collect(),
-            SpeedGrid::LimitAndCurrent { fractions, offsets } => {
-                fractions.iter().map(|x| x * limit).chain(offsets.iter().map(|o| (current + o).max(0.0))).collect()
-            }
+            SpeedGrid::Absolute(v) | SpeedGrid::FractionOfLimit(v) => v.len(),
+            SpeedGrid::LimitAndCurrent { fractions, offsets } => fractions.len() + offsets.len(),
+        }
+    }
+
+    /// Whether the grid has no speed.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Speed `i` of [`Self::resolve`] (0 past the end), without building the list: the
+    /// planning cycle reads the grid this way.
+    pub fn at(&self, i: usize, limit: f64, current: f64) -> f64 {
+        match self {
+            SpeedGrid::Absolute(v) => v.get(i).copied().unwrap_or(0.0),
+            SpeedGrid::FractionOfLimit(f) => f.get(i).map_or(0.0, |x| x * limit),
+            SpeedGrid::LimitAndCurrent { fractions, offsets } => match fractions.get(i) {
+                Some(x) => x * limit,
+                None => offsets.get(i - fractions.len()).map_or(0.0, |o| (current + o).max(0.0)),
+            },
         }
     }
 }
@@ -326,5 +346,22 @@ impl PlannerConfig {
     /// Number of evaluated future steps (the state at t = 0 is given).
     pub fn steps(&self) -> usize {
         (self.horizon / self.dt).round() as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SpeedGrid;
+
+    #[test]
+    fn speed_grids_read_one_by_one_give_the_listed_speeds() {
+        let g = SpeedGrid::LimitAndCurrent { fractions: vec![0.5, 1.0], offsets: vec![-2.0, 3.0] };
+        let (limit, current) = (20.0, 1.0);
+        assert_eq!(g.len(), 4);
+        // Fractions of the limit first, then the current speed's offsets, never below 0.
+        assert_eq!(g.resolve(limit, current), vec![10.0, 20.0, 0.0, 4.0]);
+        assert_eq!(SpeedGrid::FractionOfLimit(vec![0.25]).resolve(limit, current), vec![5.0]);
+        assert_eq!(SpeedGrid::Absolute(vec![7.0, 9.0]).resolve(limit, current), vec![7.0, 9.0]);
+        assert_eq!(g.at(4, limit, current), 0.0, "past the end");
     }
 }

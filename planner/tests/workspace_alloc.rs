@@ -1,6 +1,6 @@
 //! A workspace keeps a planning cycle's buffers: once warm, preparing a snapshot of the same
 //! size, and planning it through both stages, allocates a small fraction of what doing so from
-//! nothing does. Bytes are counted
+//! nothing does (under 1/10 to prepare, under 1/16 for the whole cycle). Bytes are counted
 //! by a global allocator over every thread (rayon's workers prepare too); this file holds one
 //! test so that nothing else allocates meanwhile.
 
@@ -71,8 +71,10 @@ fn a_warm_workspace_prepares_without_reallocating_the_cycle() {
         }
         let cycle_warm =
             bytes_of(|| drop(planner.plan_until_in(snap, &w, &cfg, far(), &mut StageTimes::default(), &mut ws)));
+        // The behaviour search's and the trajectory stage's buffers are kept too: without either
+        // (about 110 KB and 65 KB on the paper workload) a warm cycle would fail this.
         assert!(
-            cycle_warm * 4 < cycle_alone,
+            cycle_warm * 16 < cycle_alone,
             "a warm workspace's cycle still allocates {cycle_warm} B of the {cycle_alone} B a cold one does"
         );
         eprintln!("prepare: {alone} -> {warm} B; whole cycle: {cycle_alone} -> {cycle_warm} B");

@@ -15,7 +15,7 @@ mod screen;
 mod search;
 mod wire;
 
-use std::sync::{Mutex, PoisonError};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Instant;
 
 use ipc_types::{Behaviour, EgoState, NUM_SUB_COSTS, PlanStatus, Snapshot, SnapshotError, StageTimings, SubCost};
@@ -132,7 +132,7 @@ pub struct Prepared {
     pub ego: EgoState,
     pub sequence: u64,
     discs: Discs,
-    cfg: PlannerConfig,
+    cfg: Arc<PlannerConfig>,
     prepare_us: f64,
     /// The search's buffers (the workspace's, when prepared in one).
     scratch: ScratchCell,
@@ -231,13 +231,14 @@ impl CandidateCosts {
 /// The behaviour planner. Holds only its configuration: no state survives a call.
 #[derive(Debug, Clone)]
 pub struct Planner {
-    cfg: PlannerConfig,
+    /// Shared with every [`Prepared`] it makes (a clone per cycle would allocate its grids).
+    cfg: Arc<PlannerConfig>,
 }
 
 impl Planner {
     pub fn new(cfg: PlannerConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
-        Ok(Planner { cfg })
+        Ok(Planner { cfg: Arc::new(cfg) })
     }
 
     pub fn config(&self) -> &PlannerConfig {
@@ -292,7 +293,7 @@ impl Planner {
     ) -> Result<Prepared, PlanError> {
         let t0 = Instant::now();
         snap.validate()?;
-        let cfg = &self.cfg;
+        let cfg: &PlannerConfig = &self.cfg;
         // The last cycle's worlds give up their shares of the paths and poses first, so that
         // those can be refilled in place.
         let mut spare = ws.take_spare();
@@ -408,7 +409,7 @@ impl Planner {
             ego: snap.ego,
             sequence: snap.sequence,
             discs,
-            cfg: cfg.clone(),
+            cfg: Arc::clone(&self.cfg),
             prepare_us: t0.elapsed().as_secs_f64() * 1e6,
             scratch: ScratchCell(Mutex::new(std::mem::take(&mut ws.search))),
         })

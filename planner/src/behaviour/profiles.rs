@@ -127,20 +127,17 @@ pub(super) fn longitudinal_profiles(w: &BehaviourWorld, cfg: &PlannerConfig, spa
     let limit = w.origin.limit_at(st.s);
     let limit = if limit.is_finite() { limit } else { 30.0 };
     let ends = &cfg.longitudinal;
-    let end_speeds = ends.end_speeds.resolve(limit, st.s_dot);
-    let mid_speeds = match &ends.mid {
-        LongitudinalMid::Grid { speeds, .. } => speeds.resolve(limit, st.s_dot),
-        LongitudinalMid::Halfway => Vec::new(),
-    };
+    // The grids' speeds one by one rather than as lists: nothing to allocate per cycle.
+    let end_speeds = (0..ends.end_speeds.len()).map(|i| ends.end_speeds.at(i, limit, st.s_dot));
     for &te in &ends.end_times {
-        for &ve in &end_speeds {
+        for ve in end_speeds.clone() {
             match &ends.mid {
-                LongitudinalMid::Grid { times, .. } => {
+                LongitudinalMid::Grid { times, speeds } => {
                     for &t1 in times {
                         if t1 >= te {
                             continue;
                         }
-                        for &v1 in &mid_speeds {
+                        for v1 in (0..speeds.len()).map(|i| speeds.at(i, limit, st.s_dot)) {
                             params.push(LonParams { mid_speed: v1, mid_time: t1, end_speed: ve, end_time: te });
                         }
                     }

@@ -330,26 +330,26 @@ impl<'p> Problem<'p> {
     /// The problem around the behaviour stage's `plan` (made from `prepared` with `weights`), in
     /// its behaviour's world. `None` if that behaviour is not in `prepared`.
     pub fn around(prepared: &'p Prepared, plan: &BehaviourPlan, weights: &Weights) -> Option<Self> {
-        Self::around_in(prepared, plan, weights, ProblemBuffers::default()).ok()
+        Self::around_in(prepared, plan, weights, &mut None)
     }
 
-    /// As [`Self::around`], in `buffers`, which come back when the behaviour is not there.
+    /// As [`Self::around`], in the buffers `spare` holds (taken only when the behaviour is there).
     pub fn around_in(
         prepared: &'p Prepared,
         plan: &BehaviourPlan,
         weights: &Weights,
-        buffers: ProblemBuffers,
-    ) -> Result<Self, ProblemBuffers> {
+        spare: &mut Option<ProblemBuffers>,
+    ) -> Option<Self> {
         let b = plan.id.behaviour;
-        let Some(set) = prepared.set(b) else { return Err(buffers) };
-        Ok(Problem::new_in(
+        let set = prepared.set(b)?;
+        Some(Problem::new_in(
             &set.world,
             prepared.config(),
             *prepared.discs(),
             &plan.trajectory,
             weights.behaviour(b.index()),
             &set.lon.band,
-            buffers,
+            spare.take().unwrap_or_default(),
         ))
     }
 
@@ -424,17 +424,24 @@ impl Problem<'_> {
     /// [`Self::tensor`] and the largest side-assignment violation (m) in one pass.
     pub fn tensor_and_sides(&self, states: &[State]) -> (Box<[f64; TENSOR_LEN]>, f64) {
         let mut t = Box::new([0.0; TENSOR_LEN]);
+        let worst = self.tensor_and_sides_into(states, &mut t);
+        (t, worst)
+    }
+
+    /// [`Self::tensor_and_sides`] into `t` (overwritten), returning the side violation.
+    pub fn tensor_and_sides_into(&self, states: &[State], t: &mut [f64; TENSOR_LEN]) -> f64 {
+        t.fill(0.0);
         let mut worst: f64 = 0.0;
-        let Some(first) = states.first() else { return (t, worst) };
+        let Some(first) = states.first() else { return worst };
         let mut pp = self.project(0, first);
         for i in 1..=self.n.min(states.len().saturating_sub(1)) {
             let pc = self.project(i, &states[i]);
-            let mut sink = Acc { tensor: &mut t, bucket: self.bucket(i), dt: self.dt };
+            let mut sink = Acc { tensor: t, bucket: self.bucket(i), dt: self.dt };
             self.step(i, (&states[i - 1], &pp), (&states[i], &pc), &mut sink);
             worst = worst.max(self.step_side_violation(i, &states[i], &pc));
             pp = pc;
         }
-        (t, worst)
+        worst
     }
 
     /// The Gauss–Newton Hessian of each step's cost over its own state (7 × 7, steps 1..=n at

@@ -179,10 +179,10 @@ fn measure(
     prepared: &Prepared,
     plan: &BehaviourPlan,
     weights: &Weights,
-    pb: &Problem,
-    states: &[State],
+    (pb, states): (&Problem, &[State]),
     known: Option<&[f64; TENSOR_LEN]>,
     lim: &VehicleLimits,
+    (egos, cont): (&mut Vec<EgoState>, &mut [f64; TENSOR_LEN]),
 ) -> (TrajectoryMetrics, Box<[f64; TENSOR_LEN]>) {
     let b = plan.id.behaviour;
     // A trajectory that strays out of the obstacle coverage cannot be costed exactly: an
@@ -190,14 +190,15 @@ fn measure(
     let (tensor, costed) = match known {
         Some(t) => (Box::new(*t), true),
         None => {
-            let egos: Vec<EgoState> = states.iter().map(dynamics::ego_of).collect();
-            match prepared.cost_states(b, &egos) {
+            egos.clear();
+            egos.extend(states.iter().map(dynamics::ego_of));
+            match prepared.cost_states(b, egos) {
                 Ok((t, _)) => (t, true),
                 Err(_) => (Box::new([0.0; TENSOR_LEN]), false),
             }
         }
     };
-    let (cont, side_violation) = pb.tensor_and_sides(states);
+    let side_violation = pb.tensor_and_sides_into(states, cont);
     let totals = crate::costs::sum_over_time(&tensor);
     let overlap = [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist]
         .iter()
@@ -209,7 +210,7 @@ fn measure(
     let lat = states.iter().skip(1).map(|s| (s[4] * s[4] * s[3]).abs()).sum::<f64>() / n;
     let within = within_limits(states, lim);
     let m = TrajectoryMetrics {
-        cost: weights.dot(b.index(), &cont),
+        cost: weights.dot(b.index(), cont),
         behaviour_cost: if costed { weights.dot(b.index(), &tensor) } else { f64::INFINITY },
         overlap,
         side_violation,
@@ -289,7 +290,7 @@ pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg:
 /// rollout and its Jacobians, the two preconditioners, the Gauss–Newton blocks and the L-BFGS
 /// pairs. Each is emptied before use, so what a refinement returns does not depend on what an
 /// earlier one left.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct RefineScratch {
     gradient: Gradient<f64>,
     fit_pre: Riccati,
@@ -299,6 +300,59 @@ pub struct RefineScratch {
     fit_memory: lbfgs::Memory,
     memory: lbfgs::Memory,
     problem: Option<ProblemBuffers>,
+    coarse_states: Vec<State>,
+    egos: Vec<EgoState>,
+    continuous: Box<[f64; TENSOR_LEN]>,
+    reversed: Vec<bool>,
+    checkpoints: Checkpoints,
+}
+
+impl Default for RefineScratch {
+    fn default() -> Self {
+        RefineScratch {
+            gradient: Gradient::default(),
+            fit_pre: Riccati::default(),
+            pre: Riccati::default(),
+            gauss_newton: Vec::new(),
+            at: Vec::new(),
+            fit_memory: lbfgs::Memory::default(),
+            memory: lbfgs::Memory::default(),
+            problem: None,
+            coarse_states: Vec::new(),
+            egos: Vec::new(),
+            continuous: Box::new([0.0; TENSOR_LEN]),
+            reversed: Vec::new(),
+            checkpoints: Checkpoints::default(),
+        }
+    }
+}
+
+/// Iterates the final checks may fall back to, oldest first, in buffers kept for the next
+/// refinement.
+#[derive(Debug, Default)]
+struct Checkpoints {
+    kept: Vec<Vec<f64>>,
+    len: usize,
+}
+
+impl Checkpoints {
+    fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    fn push(&mut self, x: &[f64]) {
+        if self.len == self.kept.len() {
+            self.kept.push(Vec::new());
+        }
+        let v = &mut self.kept[self.len];
+        v.clear();
+        v.extend_from_slice(x);
+        self.len += 1;
+    }
+
+    fn newest_first(&self) -> impl Iterator<Item = &Vec<f64>> {
+        self.kept[..self.len].iter().rev()
+    }
 }
 
 /// As [`refine`], in `scratch`'s buffers.
@@ -309,31 +363,40 @@ pub fn refine_in(
     cfg: &RefineConfig,
     scratch: &mut RefineScratch,
 ) -> TrajectoryPlan {
-    let RefineScratch { gradient: ws, fit_pre, pre, gauss_newton: gn, at, fit_memory, memory: mem, problem } = scratch;
+    let RefineScratch {
+        gradient: ws,
+        fit_pre,
+        pre,
+        gauss_newton: gn,
+        at,
+        fit_memory,
+        memory: mem,
+        problem,
+        coarse_states,
+        egos,
+        continuous,
+        reversed,
+        checkpoints,
+    } = scratch;
     ws.clear();
     fit_memory.forget();
     mem.forget();
     let t0 = Instant::now();
     let deadline = cfg.budget.map(|b| t0 + b);
     let pcfg = prepared.config();
-    let coarse_states: Vec<State> = plan.trajectory.iter().map(dynamics::state_of).collect();
+    coarse_states.clear();
+    coarse_states.extend(plan.trajectory.iter().map(dynamics::state_of));
+    let coarse_states = &*coarse_states;
+    checkpoints.clear();
     let coarse_controls = dynamics::controls_from(&plan.trajectory, pcfg.dt);
-    let pb = Problem::around_in(prepared, plan, weights, problem.take().unwrap_or_default());
-    let mut pb = match pb {
-        Ok(pb) if plan.trajectory.len() >= 2 => pb,
+    let pb = Problem::around_in(prepared, plan, weights, problem).filter(|_| plan.trajectory.len() >= 2);
+    let Some(mut pb) = pb else {
         // Not reachable for a plan made from `prepared` (a behaviour it has, at least one step):
         // answer with τ* all the same.
-        Ok(pb) => {
-            *problem = Some(pb.into_buffers());
-            return TrajectoryPlan::unrefined(plan, pcfg.dt, RefinementStatus::NotRun);
-        }
-        Err(buffers) => {
-            *problem = Some(buffers);
-            return TrajectoryPlan::unrefined(plan, pcfg.dt, RefinementStatus::NotRun);
-        }
+        return TrajectoryPlan::unrefined(plan, pcfg.dt, RefinementStatus::NotRun);
     };
     let (coarse, coarse_tensor) =
-        measure(prepared, plan, weights, &pb, &coarse_states, Some(&plan.tensor), &pcfg.limits);
+        measure(prepared, plan, weights, (&pb, coarse_states), Some(&plan.tensor), &pcfg.limits, (egos, continuous));
     let setup = t0.elapsed();
     // A check of an iterate costs about as much as the set-up: keep back enough for the final
     // iterate's and one fallback's.
@@ -352,13 +415,13 @@ pub fn refine_in(
             ws.rollout(&pb, &start, true);
         }
     }
-    fit_pre.rebuild(ws.jacobians(), |i| fit_model(&pb, &coarse_states, i, cfg));
+    fit_pre.rebuild(ws.jacobians(), |i| fit_model(&pb, coarse_states, i, cfg));
 
     // Fit.
     let t_fit = Instant::now();
     let fit = Fit {
         problem: &pb,
-        target: &coarse_states,
+        target: coarse_states,
         lambda_theta: cfg.lambda_theta,
         lambda_dynamics: cfg.lambda_dynamics,
     };
@@ -391,10 +454,10 @@ pub fn refine_in(
     // where the model is good, quasi-Newton where it is not.
     let t_ref = Instant::now();
     // Iterates the checks may fall back to, oldest first; the fit's result is the first.
-    let mut checkpoints: Vec<Vec<f64>> = vec![fitted.x.clone()];
-    let mut out = fitted.clone();
-    out.iterations = 0;
-    out.evaluations = 0;
+    checkpoints.push(&fitted.x);
+    // The refinement's own tally (its iterate is `x` below, the fit's when it does not run).
+    let mut out = lbfgs::Outcome { x: Vec::new(), g: Vec::new(), iterations: 0, evaluations: 0, ..fitted };
+    let mut refined_x = false;
     let mut tightenings = 0;
     if fitted.stop != Stop::Deadline || fitted.iterations > 0 {
         let mut x = fitted.x.clone();
@@ -407,14 +470,15 @@ pub fn refine_in(
             x = flatten(&start);
             barrier = true;
             // Refinement starts from here, so here is its first fallback.
-            checkpoints.push(x.clone());
+            checkpoints.push(&x);
         }
         let mut f_prev = f64::INFINITY;
         let mut f_start = None;
         let mut rebuild = Duration::ZERO;
         let n_states = coarse_states.len();
         let mut at_x = false;
-        let mut reversed = vec![false; n_states];
+        reversed.clear();
+        reversed.resize(n_states, false);
         let mut eval_time = Duration::ZERO;
         let allowed_side = coarse.side_violation.max(0.0) + cfg.side_tolerance;
         let mut phase_start = 0;
@@ -440,7 +504,7 @@ pub fn refine_in(
             let fresh = out.iterations == 0 || at_x;
             pb.gauss_newton_into(&ws.states, fresh.then(|| ws.projections()), gn);
             at.clone_from(&ws.states);
-            pre.rebuild(ws.jacobians(), |i| refine_model(&pb, at, gn, &reversed, i));
+            pre.rebuild(ws.jacobians(), |i| refine_model(&pb, at, gn, reversed, i));
             rebuild = rebuild.max(t_pre.elapsed());
             let phase_iterations = out.iterations - phase_start;
             let left = cfg.max_iterations.saturating_sub(phase_iterations);
@@ -520,7 +584,7 @@ pub fn refine_in(
                     ws.rollout(&pb, x.as_chunks::<2>().0, false);
                 }
                 if pb.side_violation(&ws.states) <= allowed_side {
-                    checkpoints.push(x.clone());
+                    checkpoints.push(&x);
                 } else if tightenings < cfg.side_tightenings && done != Some(Stop::Deadline) {
                     tightenings += 1;
                     pb.side_scale *= SIDE_TIGHTENING;
@@ -536,7 +600,9 @@ pub fn refine_in(
         }
         pb.side_scale = 1.0;
         out.x = x;
+        refined_x = true;
     }
+    let final_x: &[f64] = if refined_x { &out.x } else { &fitted.x };
     let refine_us = t_ref.elapsed().as_secs_f64() * 1e6;
 
     // The checks, on the final iterate first and then on earlier window ends (each no worse
@@ -552,15 +618,14 @@ pub fn refine_in(
     let mut verdict: Option<(RefinementStatus, TrajectoryMetrics)> = None;
     let mut chosen = None;
     let mut check_time = Duration::ZERO;
-    for x in checkpoints.iter().rev().take(MAX_CHECKS) {
+    for x in checkpoints.newest_first().take(MAX_CHECKS) {
         if verdict.is_some() && deadline.is_some_and(|d| Instant::now() + check_time > d) {
             break;
         }
         let t_check = Instant::now();
-        let controls = unflatten(x);
-        ws.rollout(&pb, &controls, false);
-        let states = ws.states.clone();
-        let (m, tensor) = measure(prepared, plan, weights, &pb, &states, None, &pcfg.limits);
+        ws.rollout(&pb, x.as_chunks::<2>().0, false);
+        let states = &ws.states;
+        let (m, tensor) = measure(prepared, plan, weights, (&pb, states), None, &pcfg.limits, (egos, continuous));
         check_time = check_time.max(t_check.elapsed());
         let status = if !m.within_limits {
             RefinementStatus::RejectedLimits
@@ -568,7 +633,7 @@ pub fn refine_in(
             RefinementStatus::RejectedObstacle
         } else if m.cost > coarse.cost || m.behaviour_cost > coarse.behaviour_cost {
             RefinementStatus::RejectedCost
-        } else if *x == out.x {
+        } else if x.as_slice() == final_x {
             reached
         } else {
             RefinementStatus::EarlierIterate
@@ -578,13 +643,13 @@ pub fn refine_in(
         }
         if status.refined() {
             verdict = Some((status, m));
-            chosen = Some((states, controls, tensor));
+            chosen = Some((states.iter().map(dynamics::ego_of).collect(), unflatten(x), tensor));
             break;
         }
     }
     let (status, refined) = verdict.unwrap_or((RefinementStatus::NotRun, TrajectoryMetrics::default()));
     let (trajectory, controls, tensor) = match chosen {
-        Some((states, controls, tensor)) => (states.iter().map(dynamics::ego_of).collect(), controls, tensor),
+        Some(chosen) => chosen,
         None => (plan.trajectory.clone(), start, coarse_tensor),
     };
     *problem = Some(pb.into_buffers());
