@@ -47,7 +47,8 @@ fn main() -> Result<(), String> {
             let mut cycle = || {
                 let deadline = Instant::now() + Duration::from_millis(50);
                 if with_workspace {
-                    planner.plan_until_in(&snap, &w, &rc, deadline, &mut times, &mut ws).map(drop)
+                    // As the service does: the plan's vectors go back once it is on the wire.
+                    planner.plan_until_in(&snap, &w, &rc, deadline, &mut times, &mut ws).map(|p| ws.recycle_plan(p))
                 } else {
                     planner.plan_until(&snap, &w, &rc, deadline, &mut times).map(drop)
                 }

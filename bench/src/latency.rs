@@ -382,7 +382,11 @@ pub fn in_process(
     pool.install(|| {
         for r in 0..reps + 10 {
             let t0 = Instant::now();
-            let _ = planner.plan_until_in(snapshot, &w, &RefineConfig::default(), t0 + budget, &mut times, &mut ws);
+            if let Ok(p) =
+                planner.plan_until_in(snapshot, &w, &RefineConfig::default(), t0 + budget, &mut times, &mut ws)
+            {
+                ws.recycle_plan(p);
+            }
             if r >= 10 {
                 let _ = h.record((t0.elapsed().as_micros() as u64).max(1));
             }

@@ -5,6 +5,7 @@ use std::sync::Arc;
 use ipc_types::Snapshot;
 
 use crate::behaviour::{LatProfiles, LonProfiles, Pools, Prepared, SearchScratch};
+use crate::joint::JointPlan;
 use crate::trajectory::RefineScratch;
 use crate::world::{ObstaclePoses, PathCache, Projected, WorldBuffers};
 
@@ -54,6 +55,15 @@ impl Workspace {
         for set in prepared.sets {
             self.spare.push(SpareSet { world: set.world.into_buffers(), lon: set.lon, lat: set.lat, pools: set.pools });
         }
+    }
+
+    /// Keeps a plan's own vectors (its trajectories, controls and tensors) for the next cycle's
+    /// plan, once the caller is done with it (the service, once it is on the wire): with it, a
+    /// warm cycle allocates nothing.
+    pub fn recycle_plan(&mut self, plan: JointPlan) {
+        let JointPlan { behaviour, trajectory } = plan;
+        self.search.keep(behaviour.tensor, behaviour.trajectory);
+        self.refine.keep(trajectory);
     }
 
     /// The last cycle's behaviour sets' buffers, in order (empty ones past its count).

@@ -114,6 +114,8 @@ impl PlanStep for PlannerStep {
             Ok(j) => {
                 let _span = tracing::debug_span!("wire").entered();
                 j.write_wire(snapshot.sequence, out);
+                // Its vectors are the next plan's.
+                ws.recycle_plan(j);
                 Ok(())
             }
             Err(e @ planner::PlanError::InvalidSnapshot(_)) => Err(PlanFailure::Invalid(e)),

@@ -211,14 +211,27 @@ impl Prepared {
         b: Behaviour,
         states: &[EgoState],
     ) -> Result<(Box<[f64; TENSOR_LEN]>, bool), CostStatesError> {
+        let mut tensor = Box::new([0.0; TENSOR_LEN]);
+        let feasible = self.cost_states_into(b, states, &mut tensor)?;
+        Ok((tensor, feasible))
+    }
+
+    /// [`Self::cost_states`] into `tensor` (overwritten; partly written on an error), returning
+    /// whether the trajectory keeps to the limits.
+    pub fn cost_states_into(
+        &self,
+        b: Behaviour,
+        states: &[EgoState],
+        tensor: &mut [f64; TENSOR_LEN],
+    ) -> Result<bool, CostStatesError> {
         let set = self.set(b).ok_or(CostStatesError::NotAllowed(b))?;
         let w = &set.world;
         let (cfg, dt) = (&self.cfg, self.cfg.dt);
         let n = cfg.steps();
         let context = Context { world: w, params: &cfg.costs, discs: &self.discs, dt };
-        let mut tensor = Box::new([0.0; TENSOR_LEN]);
+        tensor.fill(0.0);
         let mut feasible = true;
-        let Some(first) = states.first() else { return Ok((tensor, feasible)) };
+        let Some(first) = states.first() else { return Ok(feasible) };
         let mut xp = state_of(first);
         let mut pp = w.start_projection();
         for (i, e) in states.iter().enumerate().skip(1).take(n) {
@@ -234,10 +247,10 @@ impl Prepared {
             let near = w.step_order(i);
             let since = Pose { x: xp[X], y: xp[Y], cos: xp[TH].cos(), sin: xp[TH].sin() };
             let overlap = OverlapForm::Indicator { near, since: Some(since) };
-            let mut acc = Acc { tensor: &mut tensor, bucket: bucket_of(i, n), dt };
+            let mut acc = Acc { tensor, bucket: bucket_of(i, n), dt };
             costs::step(&context, &st, &overlap, near, Terms::All, &mut acc);
             (xp, pp) = (x, pc);
         }
-        Ok((tensor, feasible))
+        Ok(feasible)
     }
 }

@@ -487,8 +487,8 @@ impl Prepared {
             status = PlanStatus::NoFeasibleCandidate;
         }
         let (_, id) = best.ok_or(if cut { PlanError::Deadline("searching") } else { PlanError::Undrivable })?;
-        let mut tensor = Box::new([0.0; TENSOR_LEN]);
-        let mut trajectory = Vec::with_capacity(self.cfg.steps() + 1);
+        let (mut tensor, mut trajectory) = scratch.plan_buffers();
+        trajectory.reserve(self.cfg.steps() + 1);
         self.evaluate_id_in(id, &mut tensor, Some(&mut trajectory), scratch.near());
         let total = weights.dot(id.behaviour.index(), &tensor);
         let sub_costs = costs::sum_over_time(&tensor);

@@ -3,7 +3,7 @@
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 
-use ipc_types::SubCost;
+use ipc_types::{EgoState, SubCost};
 use rayon::prelude::*;
 
 use crate::config::{PlannerConfig, PruneMode};
@@ -32,9 +32,23 @@ pub(crate) struct SearchScratch {
     keys: Vec<(usize, usize)>,
     tasks: Vec<(f64, usize, usize)>,
     workers: Vec<Worker>,
+    /// The last plan's tensor and trajectory, handed back with [`SearchScratch::keep`].
+    kept: Option<(Box<[f64; TENSOR_LEN]>, Vec<EgoState>)>,
 }
 
 impl SearchScratch {
+    /// Takes back a plan's tensor and trajectory, for the next plan to be written into.
+    pub(crate) fn keep(&mut self, tensor: Box<[f64; TENSOR_LEN]>, trajectory: Vec<EgoState>) {
+        self.kept = Some((tensor, trajectory));
+    }
+
+    /// The kept tensor and (emptied) trajectory, or new ones.
+    pub(super) fn plan_buffers(&mut self) -> (Box<[f64; TENSOR_LEN]>, Vec<EgoState>) {
+        let (tensor, mut trajectory) = self.kept.take().unwrap_or_else(|| (Box::new([0.0; TENSOR_LEN]), Vec::new()));
+        trajectory.clear();
+        (tensor, trajectory)
+    }
+
     /// A near-obstacle list for evaluating one candidate outside the search.
     pub(super) fn near(&mut self) -> &mut Near {
         if self.workers.is_empty() {
@@ -91,7 +105,7 @@ impl Prepared {
         // is found early and the bounds bite; the order changes the time, never the answer.
         let costing =
             |si: usize| Costing { set: &self.sets[si], cfg: &self.cfg, discs: &self.discs, ego: &self.ego, prune };
-        let SearchScratch { keys, tasks, workers: scratches } = scratch;
+        let SearchScratch { keys, tasks, workers: scratches, .. } = scratch;
         keys.clear();
         for (si, set) in self.sets.iter().enumerate() {
             for li in 0..set.lon.len() {

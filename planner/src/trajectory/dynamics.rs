@@ -199,7 +199,15 @@ pub fn rollout(s0: &State, controls: &[Control], dt: f64) -> Vec<State> {
 /// `j_t = (a_t − a_{t−1})/dt`, `w_t = (κ̇_t − κ̇_{t−1})/dt` (the behaviour stage's own backward
 /// differences). The fitter starts from these.
 pub fn controls_from(traj: &[EgoState], dt: f64) -> Vec<Control> {
-    traj.windows(2).map(|p| [(p[1].a - p[0].a) / dt, (p[1].kappa_dot - p[0].kappa_dot) / dt]).collect()
+    let mut u = Vec::with_capacity(traj.len().saturating_sub(1));
+    controls_into(traj, dt, &mut u);
+    u
+}
+
+/// [`controls_from`] into `u` (emptied first).
+pub fn controls_into(traj: &[EgoState], dt: f64, u: &mut Vec<Control>) {
+    u.clear();
+    u.extend(traj.windows(2).map(|p| [(p[1].a - p[0].a) / dt, (p[1].kappa_dot - p[0].kappa_dot) / dt]));
 }
 
 /// [`controls_from`], but stopping where `traj` stops: those controls' rollout can pass

@@ -82,6 +82,9 @@ pub struct Memory {
     stored: usize,
     head: usize,
     work: Work,
+    /// A vector handed back with [`Memory::keep`]: the gradient of a call that has to evaluate
+    /// its start, so that the caller's vectors go round instead of being allocated anew.
+    spare: Vec<f64>,
 }
 
 /// The scratch vectors of one [`minimize`] call, kept with the pairs so that a call allocates
@@ -119,10 +122,20 @@ impl Memory {
         self.head = 0;
     }
 
+    /// Hands back a vector (an [`Outcome`]'s `x` or `g` no longer needed) for the next call
+    /// that needs a gradient buffer.
+    pub fn keep(&mut self, v: Vec<f64>) {
+        if v.capacity() > self.spare.capacity() {
+            self.spare = v;
+        }
+    }
+
     fn fit(&mut self, m: usize, n: usize) {
         if self.s.len() != m || self.s.first().is_some_and(|v| v.len() != n) {
             let work = std::mem::take(&mut self.work);
+            let spare = std::mem::take(&mut self.spare);
             *self = Memory {
+                spare,
                 s: vec![vec![0.0; n]; m],
                 y: vec![vec![0.0; n]; m],
                 rho: vec![0.0; m],
@@ -169,7 +182,9 @@ pub fn minimize(
     let (mut f, mut g, mut evaluations) = match known {
         Some((f, g)) if g.len() == n => (f, g, 0),
         _ => {
-            let mut g = vec![0.0; n];
+            let mut g = std::mem::take(&mut mem.spare);
+            g.clear();
+            g.resize(n, 0.0);
             let f = clock.time(|| eval(&x, &mut g));
             (f, g, 1)
         }
@@ -180,7 +195,7 @@ pub fn minimize(
     // f after each iteration of the current stall span (a ring, f before the span first).
     let span = opts.stall.map_or(0, |(k, _)| k);
     mem.work.fit(n, m, span, f);
-    let Memory { s: s_hist, y: y_hist, rho, stored, head, work } = mem;
+    let Memory { s: s_hist, y: y_hist, rho, stored, head, work, .. } = mem;
     let (s_hist, y_hist, rho) = (s_hist.as_mut_slice(), y_hist.as_mut_slice(), rho.as_mut_slice());
     let Work { hq, d, q, alpha: alpha_hist, xt, gt, recent } = work;
     // Scale H₀ by the latest pair under this preconditioner.

@@ -174,7 +174,8 @@ const SIDE_TIGHTENING: f64 = 10.0;
 /// Most iterates the final checks try before falling back to `τ*`.
 const MAX_CHECKS: usize = 3;
 
-/// Everything but the continuous cost: the behaviour stage's tensor and the summaries.
+/// Everything but the continuous cost: the behaviour stage's tensor (`known`, or computed into
+/// `trial`) and the summaries.
 fn measure(
     prepared: &Prepared,
     plan: &BehaviourPlan,
@@ -182,24 +183,25 @@ fn measure(
     (pb, states): (&Problem, &[State]),
     known: Option<&[f64; TENSOR_LEN]>,
     lim: &VehicleLimits,
-    (egos, cont): (&mut Vec<EgoState>, &mut [f64; TENSOR_LEN]),
-) -> (TrajectoryMetrics, Box<[f64; TENSOR_LEN]>) {
+    (egos, cont, trial): (&mut Vec<EgoState>, &mut [f64; TENSOR_LEN], &mut [f64; TENSOR_LEN]),
+) -> TrajectoryMetrics {
     let b = plan.id.behaviour;
     // A trajectory that strays out of the obstacle coverage cannot be costed exactly: an
     // infinite behaviour cost makes the checks reject it.
-    let (tensor, costed) = match known {
-        Some(t) => (Box::new(*t), true),
+    let (tensor, costed): (&[f64; TENSOR_LEN], bool) = match known {
+        Some(t) => (t, true),
         None => {
             egos.clear();
             egos.extend(states.iter().map(dynamics::ego_of));
-            match prepared.cost_states(b, egos) {
-                Ok((t, _)) => (t, true),
-                Err(_) => (Box::new([0.0; TENSOR_LEN]), false),
+            let costed = prepared.cost_states_into(b, egos, trial).is_ok();
+            if !costed {
+                trial.fill(0.0);
             }
+            (trial, costed)
         }
     };
     let side_violation = pb.tensor_and_sides_into(states, cont);
-    let totals = crate::costs::sum_over_time(&tensor);
+    let totals = crate::costs::sum_over_time(tensor);
     let overlap = [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist]
         .iter()
         .map(|k| totals[k.index()])
@@ -209,16 +211,15 @@ fn measure(
     let jerk = states.windows(2).map(|w| ((w[1][5] - w[0][5]) / dt).abs()).sum::<f64>() / n;
     let lat = states.iter().skip(1).map(|s| (s[4] * s[4] * s[3]).abs()).sum::<f64>() / n;
     let within = within_limits(states, lim);
-    let m = TrajectoryMetrics {
+    TrajectoryMetrics {
         cost: weights.dot(b.index(), cont),
-        behaviour_cost: if costed { weights.dot(b.index(), &tensor) } else { f64::INFINITY },
+        behaviour_cost: if costed { weights.dot(b.index(), tensor) } else { f64::INFINITY },
         overlap,
         side_violation,
         mean_abs_jerk: jerk,
         mean_abs_lateral_acceleration: lat,
         within_limits: within,
-    };
-    (m, tensor)
+    }
 }
 
 /// The linear-quadratic model of `f` at step `i` that preconditions refinement: the
@@ -273,14 +274,6 @@ fn fit_model(pb: &Problem, reference: &[State], i: usize, cfg: &RefineConfig) ->
     m
 }
 
-fn flatten(u: &[Controls<f64>]) -> Vec<f64> {
-    u.iter().flatten().copied().collect()
-}
-
-fn unflatten(x: &[f64]) -> Vec<Controls<f64>> {
-    x.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
-}
-
 /// Runs the trajectory stage on the behaviour stage's `plan` (made from `prepared` with `weights`).
 pub fn refine(prepared: &Prepared, plan: &BehaviourPlan, weights: &Weights, cfg: &RefineConfig) -> TrajectoryPlan {
     refine_in(prepared, plan, weights, cfg, &mut RefineScratch::default())
@@ -305,6 +298,22 @@ pub struct RefineScratch {
     continuous: Box<[f64; TENSOR_LEN]>,
     reversed: Vec<bool>,
     checkpoints: Checkpoints,
+    /// The behaviour-stage tensor of the iterate being checked.
+    trial: Box<[f64; TENSOR_LEN]>,
+    /// `τ*`'s controls, where the fit starts.
+    start: Vec<Controls<f64>>,
+    /// Iterate and gradient vectors between refinements.
+    spares: Spares,
+    /// The last plan's own vectors, handed back with [`RefineScratch::keep`].
+    kept: Option<(Vec<EgoState>, Vec<Controls<f64>>, Box<[f64; TENSOR_LEN]>)>,
+}
+
+impl RefineScratch {
+    /// Takes back a refinement's vectors (the service's, once the plan is on the wire), for
+    /// the next refinement to write its plan into.
+    pub fn keep(&mut self, plan: TrajectoryPlan) {
+        self.kept = Some((plan.trajectory, plan.controls, plan.tensor));
+    }
 }
 
 impl Default for RefineScratch {
@@ -323,7 +332,28 @@ impl Default for RefineScratch {
             continuous: Box::new([0.0; TENSOR_LEN]),
             reversed: Vec::new(),
             checkpoints: Checkpoints::default(),
+            trial: Box::new([0.0; TENSOR_LEN]),
+            start: Vec::new(),
+            spares: Spares::default(),
+            kept: None,
         }
+    }
+}
+
+/// Vectors of `f64` (iterates, gradients) that a refinement takes and hands back.
+#[derive(Debug, Default)]
+struct Spares(Vec<Vec<f64>>);
+
+impl Spares {
+    /// An empty vector, with the capacity of one handed back before if there is one.
+    fn take(&mut self) -> Vec<f64> {
+        let mut v = self.0.pop().unwrap_or_default();
+        v.clear();
+        v
+    }
+
+    fn give(&mut self, v: Vec<f64>) {
+        self.0.push(v);
     }
 }
 
@@ -377,6 +407,10 @@ pub fn refine_in(
         continuous,
         reversed,
         checkpoints,
+        trial,
+        start,
+        spares,
+        kept,
     } = scratch;
     ws.clear();
     fit_memory.forget();
@@ -388,31 +422,37 @@ pub fn refine_in(
     coarse_states.extend(plan.trajectory.iter().map(dynamics::state_of));
     let coarse_states = &*coarse_states;
     checkpoints.clear();
-    let coarse_controls = dynamics::controls_from(&plan.trajectory, pcfg.dt);
+    dynamics::controls_into(&plan.trajectory, pcfg.dt, start);
     let pb = Problem::around_in(prepared, plan, weights, problem).filter(|_| plan.trajectory.len() >= 2);
     let Some(mut pb) = pb else {
         // Not reachable for a plan made from `prepared` (a behaviour it has, at least one step):
         // answer with τ* all the same.
         return TrajectoryPlan::unrefined(plan, pcfg.dt, RefinementStatus::NotRun);
     };
-    let (coarse, coarse_tensor) =
-        measure(prepared, plan, weights, (&pb, coarse_states), Some(&plan.tensor), &pcfg.limits, (egos, continuous));
+    let coarse = measure(
+        prepared,
+        plan,
+        weights,
+        (&pb, coarse_states),
+        Some(&plan.tensor),
+        &pcfg.limits,
+        (egos, continuous, trial),
+    );
     let setup = t0.elapsed();
     // A check of an iterate costs about as much as the set-up: keep back enough for the final
     // iterate's and one fallback's.
     let opt_deadline = deadline.map(|d| d.checked_sub(setup * 5 / 2).unwrap_or(t0));
     // Linearise the dynamics once, along the finite-difference controls' rollout, or, where that
     // reverses after a stop, along controls that stop exactly (both stages then start drivable).
-    let mut start = coarse_controls;
-    ws.rollout(&pb, &start, true);
+    ws.rollout(&pb, start, true);
     let mut coarse_drivable = within_limits(&ws.states, &pcfg.limits);
     if !coarse_drivable {
         let stopping = dynamics::stopping_controls_from(&plan.trajectory, pcfg.dt);
         ws.rollout(&pb, &stopping, true);
         if within_limits(&ws.states, &pcfg.limits) {
-            (start, coarse_drivable) = (stopping, true);
+            (*start, coarse_drivable) = (stopping, true);
         } else {
-            ws.rollout(&pb, &start, true);
+            ws.rollout(&pb, start, true);
         }
     }
     fit_pre.rebuild(ws.jacobians(), |i| fit_model(&pb, coarse_states, i, cfg));
@@ -433,9 +473,11 @@ pub fn refine_in(
         deadline: opt_deadline,
         ..lbfgs::Options::default()
     };
+    let mut x0 = spares.take();
+    x0.extend(start.iter().flatten());
     let fitted = if opt_deadline.is_none_or(|d| Instant::now() < d) {
         lbfgs::minimize(
-            flatten(&start),
+            x0,
             None,
             |q, o| fit_pre.apply(q, o),
             |x, g| ws.value_grad(&fit, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0),
@@ -443,9 +485,9 @@ pub fn refine_in(
             fit_memory,
         )
     } else {
-        let x = flatten(&start);
-        let g = vec![0.0; x.len()];
-        lbfgs::Outcome { x, g, f: 0.0, f_start: 0.0, iterations: 0, evaluations: 0, stop: Stop::Deadline }
+        let mut g = spares.take();
+        g.resize(x0.len(), 0.0);
+        lbfgs::Outcome { x: x0, g, f: 0.0, f_start: 0.0, iterations: 0, evaluations: 0, stop: Stop::Deadline }
     };
     let fit_us = t_fit.elapsed().as_secs_f64() * 1e6;
 
@@ -460,14 +502,17 @@ pub fn refine_in(
     let mut refined_x = false;
     let mut tightenings = 0;
     if fitted.stop != Stop::Deadline || fitted.iterations > 0 {
-        let mut x = fitted.x.clone();
-        let mut known = None;
+        let mut x = spares.take();
+        x.extend_from_slice(&fitted.x);
+        // `known` is f at x when `g` holds ∇f there; the two go round the windows together.
+        let (mut known, mut g) = (None, spares.take());
         ws.rollout(&pb, x.as_chunks::<2>().0, false);
         // The barrier needs a drivable start: the fit if it is, else the fit's own start if that
         // is; without one the final check decides.
         let mut barrier = cfg.barrier && within_limits(&ws.states, &pcfg.limits);
         if cfg.barrier && !barrier && coarse_drivable {
-            x = flatten(&start);
+            x.clear();
+            x.extend(start.iter().flatten());
             barrier = true;
             // Refinement starts from here, so here is its first fallback.
             checkpoints.push(&x);
@@ -491,9 +536,9 @@ pub fn refine_in(
             if out.iterations == 0 {
                 // At the start, the gradient says where the cost pulls the speed down near
                 // standstill: seed the reversing curvature there (and start L-BFGS with it).
-                let mut g0 = vec![[0.0; 2]; x.len() / 2];
-                let f0 = ws.value_grad(&pb, x.as_chunks::<2>().0, &mut g0);
-                known = Some((f0, g0.iter().flatten().copied().collect()));
+                g.clear();
+                g.resize(x.len(), 0.0);
+                known = Some(ws.value_grad(&pb, x.as_chunks::<2>().0, g.as_chunks_mut::<2>().0));
                 for ((r, l), st) in reversed.iter_mut().zip(ws.state_adjoints()).zip(&ws.states) {
                     *r |= st[4] < 0.5 && l[4] > 0.0;
                 }
@@ -523,7 +568,7 @@ pub fn refine_in(
             let t_win = Instant::now();
             let o = lbfgs::minimize(
                 x,
-                known.take(),
+                known.take().map(|f| (f, std::mem::take(&mut g))),
                 |q, o| pre.apply(q, o),
                 |x, g| {
                     // Outside the limits f is +∞ (an extreme barrier): the line search backs off,
@@ -553,7 +598,9 @@ pub fn refine_in(
             out.evaluations += o.evaluations;
             x = o.x;
             out.f = o.f;
-            known = Some((o.f, o.g));
+            known = Some(o.f);
+            // The buffer `g` was, if this window did not take it, goes to the next evaluation.
+            mem.keep(std::mem::replace(&mut g, o.g));
             // A window that ran out of iterations ended on an accepted evaluation: the workspace
             // holds x's rollout and Jacobians, which the next rebuild can use as they are.
             at_x = o.stop == Stop::MaxIterations && o.evaluations > 0;
@@ -601,6 +648,7 @@ pub fn refine_in(
         pb.side_scale = 1.0;
         out.x = x;
         refined_x = true;
+        spares.give(g);
     }
     let final_x: &[f64] = if refined_x { &out.x } else { &fitted.x };
     let refine_us = t_ref.elapsed().as_secs_f64() * 1e6;
@@ -616,7 +664,8 @@ pub fn refine_in(
     // The checkpoints are the fit and the window ends within the side tolerance: a run that
     // ended past it falls back to them.
     let mut verdict: Option<(RefinementStatus, TrajectoryMetrics)> = None;
-    let mut chosen = None;
+    // The iterate chosen: the loop stops there, so the rollout and `trial` are still its own.
+    let mut chosen: Option<&[f64]> = None;
     let mut check_time = Duration::ZERO;
     for x in checkpoints.newest_first().take(MAX_CHECKS) {
         if verdict.is_some() && deadline.is_some_and(|d| Instant::now() + check_time > d) {
@@ -625,7 +674,7 @@ pub fn refine_in(
         let t_check = Instant::now();
         ws.rollout(&pb, x.as_chunks::<2>().0, false);
         let states = &ws.states;
-        let (m, tensor) = measure(prepared, plan, weights, (&pb, states), None, &pcfg.limits, (egos, continuous));
+        let m = measure(prepared, plan, weights, (&pb, states), None, &pcfg.limits, (egos, continuous, trial));
         check_time = check_time.max(t_check.elapsed());
         let status = if !m.within_limits {
             RefinementStatus::RejectedLimits
@@ -643,16 +692,33 @@ pub fn refine_in(
         }
         if status.refined() {
             verdict = Some((status, m));
-            chosen = Some((states.iter().map(dynamics::ego_of).collect(), unflatten(x), tensor));
+            chosen = Some(x);
             break;
         }
     }
     let (status, refined) = verdict.unwrap_or((RefinementStatus::NotRun, TrajectoryMetrics::default()));
-    let (trajectory, controls, tensor) = match chosen {
-        Some(chosen) => chosen,
-        None => (plan.trajectory.clone(), start, coarse_tensor),
-    };
+    // The plan's own vectors: the last plan's, when it was handed back.
+    let (mut trajectory, mut controls, mut tensor) =
+        kept.take().unwrap_or_else(|| (Vec::new(), Vec::new(), Box::new([0.0; TENSOR_LEN])));
+    trajectory.clear();
+    controls.clear();
+    match chosen {
+        Some(x) => {
+            trajectory.extend(ws.states.iter().map(dynamics::ego_of));
+            controls.extend(x.chunks_exact(2).map(|c| [c[0], c[1]]));
+            tensor.copy_from_slice(&trial[..]);
+        }
+        None => {
+            trajectory.extend_from_slice(&plan.trajectory);
+            controls.extend_from_slice(start);
+            tensor.copy_from_slice(&plan.tensor[..]);
+        }
+    }
     *problem = Some(pb.into_buffers());
+    let lbfgs::Outcome { x: fit_x, g: fit_g, iterations: fit_iterations, evaluations: fit_evaluations, .. } = fitted;
+    spares.give(fit_x);
+    fit_memory.keep(fit_g);
+    spares.give(std::mem::take(&mut out.x));
     TrajectoryPlan {
         trajectory,
         controls,
@@ -661,10 +727,10 @@ pub fn refine_in(
         tensor,
         coarse,
         refined,
-        fit_iterations: fitted.iterations,
+        fit_iterations,
         side_tightenings: tightenings,
         iterations: out.iterations,
-        evaluations: fitted.evaluations + out.evaluations,
+        evaluations: fit_evaluations + out.evaluations,
         setup_us: setup.as_secs_f64() * 1e6,
         fit_us,
         refine_us,
