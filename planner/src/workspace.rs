@@ -4,10 +4,10 @@ use std::sync::Arc;
 
 use ipc_types::Snapshot;
 
-use crate::behaviour::{LatProfiles, LonProfiles, Pools, Prepared, SearchScratch};
+use crate::behaviour::{BehaviourSet, LatProfiles, LonProfiles, Pools, Prepared, SearchScratch};
 use crate::joint::JointPlan;
 use crate::trajectory::RefineScratch;
-use crate::world::{ObstaclePoses, PathCache, Projected, WorldBuffers};
+use crate::world::{ObstaclePoses, PathCache, Projected, ProjectionCut, WorldBuffers};
 
 /// What a planning thread keeps from one cycle to the next, so that a cycle refills the last
 /// one's buffers instead of allocating its own (a planning cycle otherwise allocates several
@@ -26,7 +26,10 @@ pub struct Workspace {
     pub(crate) poses: Arc<ObstaclePoses>,
     pub(crate) projected: Vec<Projected>,
     /// The last cycle's behaviour sets, whose buffers the next one takes.
-    spare: Vec<SpareSet>,
+    pub(crate) spare: Vec<SpareSet>,
+    /// The (emptied) list the sets were in, and the projection cuts.
+    pub(crate) sets: Vec<BehaviourSet>,
+    pub(crate) cuts: Vec<ProjectionCut>,
     /// The behaviour stage's search.
     pub(crate) search: SearchScratch,
     /// The trajectory stage's.
@@ -52,9 +55,10 @@ impl Workspace {
     pub fn recycle(&mut self, mut prepared: Prepared) {
         self.search = prepared.take_scratch();
         self.spare.clear();
-        for set in prepared.sets {
+        for set in prepared.sets.drain(..) {
             self.spare.push(SpareSet { world: set.world.into_buffers(), lon: set.lon, lat: set.lat, pools: set.pools });
         }
+        self.sets = std::mem::take(&mut prepared.sets);
     }
 
     /// Keeps a plan's own vectors (its trajectories, controls and tensors) for the next cycle's
@@ -64,11 +68,6 @@ impl Workspace {
         let JointPlan { behaviour, trajectory } = plan;
         self.search.keep(behaviour.tensor, behaviour.trajectory);
         self.refine.keep(trajectory);
-    }
-
-    /// The last cycle's behaviour sets' buffers, in order (empty ones past its count).
-    pub(crate) fn take_spare(&mut self) -> std::vec::IntoIter<SpareSet> {
-        std::mem::take(&mut self.spare).into_iter()
     }
 }
 

@@ -39,12 +39,15 @@ pub struct LaneView {
 }
 
 impl LaneView {
-    fn new(lane: &Lane, offset: f64, ego_s: f64) -> Self {
+    /// The view of `lane`, its zones in `zones`' buffer.
+    fn new(lane: &Lane, offset: f64, ego_s: f64, mut zones: Vec<(f64, f64)>) -> Self {
+        zones.clear();
+        zones.extend(lane.speed_zones.as_slice().iter().map(|z| (z.s_start + offset, z.limit)));
         LaneView {
             half_width: lane.width / 2.0,
             route_changes: f64::from(lane.route_changes.unsigned_abs()),
             end_s: (lane.ends == 1).then_some(ego_s + lane.distance_to_end),
-            zones: lane.speed_zones.as_slice().iter().map(|z| (z.s_start + offset, z.limit)).collect(),
+            zones,
         }
     }
 
@@ -240,8 +243,9 @@ pub struct BehaviourWorld {
     pub max_safety: f64,
     /// Largest per-step sweep of any obstacle entry.
     pub max_sweep: f64,
-    /// [`populate`]'s sort keys, kept for the next cycle's world.
+    /// [`populate`]'s sort keys and write positions, kept for the next cycle's world.
     keyed: Vec<(f64, u32, u32)>,
+    fill: Vec<usize>,
 }
 
 /// The buffers of a world that the next cycle's world of the same behaviour refills
@@ -254,14 +258,18 @@ pub struct WorldBuffers {
     coverage: Coverage,
     yields: Vec<YieldPoint>,
     keyed: Vec<(f64, u32, u32)>,
+    /// The counting sort's write positions.
+    fill: Vec<usize>,
+    /// The target's and the origin's speed zones.
+    zones: [Vec<(f64, f64)>; 2],
 }
 
 impl BehaviourWorld {
     /// This world's buffers for the next cycle's (which empties each before it writes it); its
     /// shares of the paths and poses are given up, so that their owner can refill those in place.
     pub fn into_buffers(self) -> WorldBuffers {
-        let BehaviourWorld { entries, order, offsets, coverage, yields, keyed, .. } = self;
-        WorldBuffers { entries, order, offsets, coverage, yields, keyed }
+        let BehaviourWorld { entries, order, offsets, coverage, yields, keyed, fill, target, origin, .. } = self;
+        WorldBuffers { entries, order, offsets, coverage, yields, keyed, fill, zones: [target.zones, origin.zones] }
     }
 
     /// The pose an entry stands for.
@@ -466,21 +474,20 @@ impl Coverage {
 
     /// Per step, the `fs` interval outside which an entry (moved by at most its own sweep since
     /// the step before) cannot matter to an SDV in the band.
-    fn cuts(&self, w: &BehaviourWorld, cfg: &PlannerConfig) -> Vec<(f64, f64)> {
+    fn cuts_into(&self, w: &BehaviourWorld, cfg: &PlannerConfig, out: &mut Vec<(f64, f64)>) {
         let behind_base = w.ego_reach + w.max_reach + w.max_safety.max(2.0) + COVERAGE_MARGIN;
         let max_turn = (cfg.limits.max_curvature * cfg.limits.max_lateral_acceleration).sqrt() * cfg.dt;
-        (0..self.lo.len())
-            .map(|k| {
-                let v_hi = self.v_hi[k];
-                if !v_hi.is_finite() || !self.hi[k].is_finite() || !self.lo[k].is_finite() {
-                    return (f64::NEG_INFINITY, f64::INFINITY);
-                }
-                // The SDV's own motion in a step, as the swept checks see it.
-                let behind = behind_base + v_hi * cfg.dt + w.ego_reach * max_turn;
-                let lead = cfg.costs.required_gap(v_hi, 0.0) + w.ego_half_length + w.max_reach + COVERAGE_MARGIN;
-                (self.lo[k] - behind, self.hi[k] + behind.max(lead))
-            })
-            .collect()
+        out.clear();
+        out.extend((0..self.lo.len()).map(|k| {
+            let v_hi = self.v_hi[k];
+            if !v_hi.is_finite() || !self.hi[k].is_finite() || !self.lo[k].is_finite() {
+                return (f64::NEG_INFINITY, f64::INFINITY);
+            }
+            // The SDV's own motion in a step, as the swept checks see it.
+            let behind = behind_base + v_hi * cfg.dt + w.ego_reach * max_turn;
+            let lead = cfg.costs.required_gap(v_hi, 0.0) + w.ego_half_length + w.max_reach + COVERAGE_MARGIN;
+            (self.lo[k] - behind, self.hi[k] + behind.max(lead))
+        }));
     }
 }
 
@@ -512,10 +519,11 @@ pub fn frame(
         Behaviour::ChangeLeft => (wt / 2.0, -wt / 2.0 - wo),
         Behaviour::ChangeRight => (wt / 2.0 + wo, -wt / 2.0),
     };
-    let target = LaneView::new(target_lane, 0.0, start.s);
-    let origin = LaneView::new(origin_lane, origin_offset, start.s);
-    let ego_half_length = snapshot.ego_length / 2.0;
     let mut spare = spare;
+    let [target_zones, origin_zones] = std::mem::take(&mut spare.zones);
+    let target = LaneView::new(target_lane, 0.0, start.s, target_zones);
+    let origin = LaneView::new(origin_lane, origin_offset, start.s, origin_zones);
+    let ego_half_length = snapshot.ego_length / 2.0;
     spare.offsets.clear();
     spare.offsets.resize(cfg.steps() + 2, 0);
     spare.coverage.set_everything(cfg.steps());
@@ -538,6 +546,7 @@ pub fn frame(
         coverage: spare.coverage,
         yields: spare.yields,
         keyed: spare.keyed,
+        fill: spare.fill,
         ego_half_length,
         ego_half_width: snapshot.ego_width / 2.0,
         ego_reach: ego_half_length.hypot(snapshot.ego_width / 2.0),
@@ -570,7 +579,7 @@ const CUT_EPS: f64 = 1e-6;
 /// within [`ReferencePath::heading_bounds`], and if the relative heading is not crossing at either
 /// bound and the bounds are closer than the gap between crossing lobes (`π − 2·crossing_heading`),
 /// it is not crossing anywhere in between.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct ProjectionCut {
     /// Per step, the `fs` interval outside which entries are dropped.
     pub cuts: Vec<(f64, f64)>,
@@ -596,11 +605,18 @@ pub struct ProjectionCut {
 impl ProjectionCut {
     /// The cut of `coverage` in world `w` (only its frame, paths and obstacle poses are read).
     pub fn new(w: &BehaviourWorld, cfg: &PlannerConfig, coverage: &Coverage) -> Self {
-        let cuts = coverage.cuts(w, cfg);
+        Self::new_in(w, cfg, coverage, ProjectionCut::default())
+    }
+
+    /// As [`Self::new`], in `spare`'s buffers (an earlier cut's).
+    pub fn new_in(w: &BehaviourWorld, cfg: &PlannerConfig, coverage: &Coverage, spare: ProjectionCut) -> Self {
+        let ProjectionCut { mut cuts, mut radius, .. } = spare;
+        coverage.cuts_into(w, cfg, &mut cuts);
         let s0 = w.start.s;
         let p0 = w.path.eval(s0);
         let reach = lateral_reach(w);
-        let radius = cuts.iter().map(|&(lo, hi)| (hi - s0).max(s0 - lo) + reach + CUT_EPS).collect();
+        radius.clear();
+        radius.extend(cuts.iter().map(|&(lo, hi)| (hi - s0).max(s0 - lo) + reach + CUT_EPS));
         let all = w.path.heading_bounds(f64::NEG_INFINITY, f64::INFINITY);
         let beta = (all.hi.theta - all.lo.theta) / 2.0;
         let cos_beta = if beta < std::f64::consts::FRAC_PI_2 - 1e-3 { beta.cos() } else { 0.0 };
@@ -791,7 +807,8 @@ pub fn populate(
     let mut keyed = std::mem::take(&mut w.keyed);
     keyed.clear();
     keyed.resize(total, (0.0, 0, 0));
-    let mut fill = offsets.clone();
+    let mut fill = std::mem::take(&mut w.fill);
+    fill.clone_from(&offsets);
     for (l, list) in lists.iter().enumerate() {
         for (j, e) in list.0.iter().enumerate().filter(|(_, e)| keep(e)) {
             let k = e.step as usize;
@@ -800,14 +817,7 @@ pub fn populate(
         }
     }
     // Each step's slice sorted on its own, in parallel.
-    let mut steps = Vec::with_capacity(n + 1);
-    let mut rest = keyed.as_mut_slice();
-    for i in 0..=n {
-        let (head, tail) = rest.split_at_mut(offsets[i + 1] - offsets[i]);
-        steps.push(head);
-        rest = tail;
-    }
-    steps.par_iter_mut().with_min_len(8).for_each(|s| s.sort_unstable_by(|a, b| a.0.total_cmp(&b.0)));
+    sort_steps(&mut keyed, &offsets[..=n + 1], 0);
     let mut entries = std::mem::take(&mut w.entries);
     entries.clear();
     entries.extend(keyed.iter().map(|&(_, l, j)| lists[l as usize].0[j as usize]));
@@ -817,11 +827,28 @@ pub fn populate(
     w.entries = entries;
     w.offsets = offsets;
     w.keyed = keyed;
+    w.fill = fill;
 
     crosswalk_yields(snapshot, cfg, w, &mut yields);
     let lanes = [(w.target_idx, 0.0), (w.origin_idx, w.origin_offset)];
     stop_line_yields(snapshot, cfg, lanes, ego_front0, &mut yields);
     w.yields = yields;
+}
+
+/// Sorts each step's run of `keyed` by `fs`: step `i` is `offsets[i]..offsets[i + 1]` (less
+/// `base`, where `keyed` starts). Halves of the steps in parallel, runs of up to 8 steps on one
+/// thread: no list of the runs is built.
+fn sort_steps(keyed: &mut [(f64, u32, u32)], offsets: &[usize], base: usize) {
+    let steps = offsets.len().saturating_sub(1);
+    if steps <= 8 {
+        for i in 0..steps {
+            keyed[offsets[i] - base..offsets[i + 1] - base].sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        }
+        return;
+    }
+    let mid = steps / 2;
+    let (lo, hi) = keyed.split_at_mut(offsets[mid] - base);
+    rayon::join(|| sort_steps(lo, &offsets[..=mid], base), || sort_steps(hi, &offsets[mid..], offsets[mid]));
 }
 
 /// A behaviour's whole world: [`frame`], [`project`] for every obstacle, [`populate`].
@@ -922,13 +949,13 @@ fn stop_line_yields(
     yields: &mut Vec<YieldPoint>,
 ) {
     let v0 = snapshot.ego.v;
-    let mut seen = Vec::new();
-    for sl in snapshot.stop_lines.as_slice() {
+    let lines = snapshot.stop_lines.as_slice();
+    for (k, sl) in lines.iter().enumerate() {
         let Some(&(_, offset)) = lanes.iter().find(|(l, _)| *l == sl.lane as usize) else { continue };
-        if seen.contains(&(sl.lane, sl.s.to_bits())) {
+        // The same line given twice counts once (the earlier one).
+        if lines[..k].iter().any(|o| o.lane == sl.lane && o.s.to_bits() == sl.s.to_bits()) {
             continue;
         }
-        seen.push((sl.lane, sl.s.to_bits()));
         // Stop lines are given in their lane's arc length; the origin lane's is shifted to the path.
         let s_line = sl.s + offset;
         let s_stop = s_line - cfg.costs.stop_margin;

@@ -1,6 +1,7 @@
 //! A workspace keeps a planning cycle's buffers: once warm, preparing a snapshot of the same
 //! size, and planning it through both stages, allocates a small fraction of what doing so from
-//! nothing does (under 1/10 to prepare, under 1/16 for the whole cycle). Bytes are counted
+//! nothing does (under 1/10 to prepare, under 1/16 for the whole cycle), and with the plan
+//! handed back it allocates nothing at all. Bytes are counted
 //! by a global allocator over every thread (rayon's workers prepare too); this file holds one
 //! test so that nothing else allocates meanwhile.
 
@@ -15,11 +16,13 @@ use planner::{ObstacleScope, Planner, PlannerConfig, RefineConfig, Weights, Work
 struct Counting;
 
 static BYTES: AtomicU64 = AtomicU64::new(0);
+static COUNT: AtomicU64 = AtomicU64::new(0);
 
 // SAFETY: forwards to the system allocator; the counter is an atomic.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         BYTES.fetch_add(layout.size() as u64, Ordering::Relaxed);
+        COUNT.fetch_add(1, Ordering::Relaxed);
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -27,6 +30,7 @@ unsafe impl GlobalAlloc for Counting {
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         BYTES.fetch_add(new_size as u64, Ordering::Relaxed);
+        COUNT.fetch_add(1, Ordering::Relaxed);
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -78,5 +82,25 @@ fn a_warm_workspace_prepares_without_reallocating_the_cycle() {
             "a warm workspace's cycle still allocates {cycle_warm} B of the {cycle_alone} B a cold one does"
         );
         eprintln!("prepare: {alone} -> {warm} B; whole cycle: {cycle_alone} -> {cycle_warm} B");
+
+        // As the service plans (in its pool, handing each plan back once it is sent): a warm
+        // cycle allocates nothing at all. What is left is rayon's: its queue of jobs sent into
+        // the pool takes a new 1.5 KB block every 63 jobs (one job per cycle here).
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        let mut cycle = || {
+            let p = pool.install(|| planner.plan_until_in(snap, &w, &cfg, far(), &mut StageTimes::default(), &mut ws));
+            ws.recycle_plan(p.unwrap());
+        };
+        for _ in 0..3 {
+            cycle();
+        }
+        const CYCLES: u64 = 64;
+        let before = COUNT.load(Ordering::Relaxed);
+        for _ in 0..CYCLES {
+            cycle();
+        }
+        let count = COUNT.load(Ordering::Relaxed) - before;
+        eprintln!("{count} allocations in {CYCLES} warm cycles");
+        assert!(count * 10 <= CYCLES, "{count} allocations in {CYCLES} warm cycles: some cycle allocates");
     }
 }

@@ -20,6 +20,7 @@ use std::time::Instant;
 
 use ipc_types::{Behaviour, EgoState, NUM_SUB_COSTS, PlanStatus, Snapshot, SnapshotError, StageTimings, SubCost};
 use rayon::prelude::*;
+use smallvec::SmallVec;
 
 pub use pools::{Near, Pools};
 pub use profiles::{LatParams, LatProfiles, LonParams, LonProfiles};
@@ -124,6 +125,9 @@ pub struct CandidateId {
     pub lon: u32,
     pub lat: u32,
 }
+
+/// One of a kind per allowed behaviour, inline (no heap: there are at most three).
+type PerBehaviour<T> = SmallVec<[T; 3]>;
 
 /// A snapshot prepared for costing: everything that does not depend on the weights.
 #[derive(Debug, Clone)]
@@ -294,9 +298,9 @@ impl Planner {
         let t0 = Instant::now();
         snap.validate()?;
         let cfg: &PlannerConfig = &self.cfg;
-        // The last cycle's worlds give up their shares of the paths and poses first, so that
-        // those can be refilled in place.
-        let mut spare = ws.take_spare();
+        // The last cycle's sets (their worlds hold no share of the paths or poses, which can
+        // then be refilled in place).
+        let spare = &mut ws.spare;
         // In phases, each parallel over everything of its kind (the behaviours' tails being
         // short), so that two threads share three behaviours evenly: the lanes' paths with the
         // obstacles' poses; every behaviour's longitudinal profiles, which fix its coverage;
@@ -316,34 +320,35 @@ impl Planner {
         };
         let origin = path_of(ego_lane)?;
         check(deadline, "preparing the paths")?;
-        let mut worlds = Vec::with_capacity(Behaviour::ALL.len());
-        let mut spares = Vec::with_capacity(Behaviour::ALL.len());
+        // One entry per behaviour, on the stack (there are at most three).
+        let mut worlds: PerBehaviour<BehaviourWorld> = SmallVec::new();
+        let mut lons: PerBehaviour<LonProfiles> = SmallVec::new();
+        let mut tails: PerBehaviour<(LatProfiles, Pools)> = SmallVec::new();
+        let mut spare = spare.drain(..);
         for &b in Behaviour::ALL.iter().filter(|b| only.contains(b)) {
             if let Some(t) = world::target_lane(snap, b) {
                 let SpareSet { world: buffers, lon, lat, pools } = spare.next().unwrap_or_default();
                 worlds.push(world::frame(snap, cfg, b, (t, path_of(t)?), origin, poses.clone(), buffers));
-                spares.push((lon, (lat, pools)));
+                lons.push(lon);
+                tails.push((lat, pools));
             }
         }
         drop(spare);
         let discs = Discs::cover(snap.ego_length, snap.ego_width, cfg.costs.ego_circles);
         let obstacles = poses.tracks.len();
-        let (spare_lons, spare_tails): (Vec<LonProfiles>, Vec<(LatProfiles, Pools)>) = spares.into_iter().unzip();
-        let mut lons: Vec<LonProfiles> = Vec::with_capacity(worlds.len());
-        worlds
-            .par_iter()
-            .zip(spare_lons)
-            .map(|(w, spare)| longitudinal_profiles(w, cfg, spare))
-            .collect_into_vec(&mut lons);
+        worlds.par_iter().zip(lons.par_iter_mut()).for_each(|(w, lon)| {
+            let spare = std::mem::take(lon);
+            *lon = longitudinal_profiles(w, cfg, spare);
+        });
         check(deadline, "sampling the profiles")?;
-        let cuts: Vec<ProjectionCut> = worlds
-            .iter()
-            .zip(&lons)
-            .map(|(w, lon)| match scope {
-                ObstacleScope::Candidates => ProjectionCut::new(w, cfg, &lon.band),
+        let mut cuts = std::mem::take(&mut ws.cuts);
+        cuts.resize_with(worlds.len(), Default::default);
+        for ((cut, w), lon) in cuts.iter_mut().zip(&worlds).zip(&lons) {
+            *cut = match scope {
+                ObstacleScope::Candidates => ProjectionCut::new_in(w, cfg, &lon.band, std::mem::take(cut)),
                 ObstacleScope::All => ProjectionCut::none(cfg.steps()),
-            })
-            .collect();
+            };
+        }
         // Only `ObstacleScope::All` keeps every entry; the candidates' band is the coverage else.
         let everything = matches!(scope, ObstacleScope::All).then(|| Coverage::everything(cfg.steps()));
         let projected = &mut ws.projected;
@@ -358,48 +363,44 @@ impl Planner {
             }
         });
         check(deadline, "projecting the obstacles")?;
-        // Every world's run of projections (empty when there are no obstacles: each world is
-        // still populated, with its stopping points).
-        let per_world: Vec<&[world::Projected]> =
-            (0..worlds.len()).map(|wi| &projected[wi * obstacles..(wi + 1) * obstacles]).collect();
-        worlds.par_iter_mut().zip(&lons).zip(per_world.into_par_iter().zip(&cuts)).for_each(
-            |((w, lon), (projected, cut))| {
+        // Every world with its run of projections (empty when there are no obstacles: each
+        // world is still populated, with its stopping points).
+        let projected = &*projected;
+        worlds.par_iter_mut().zip(lons.par_iter()).zip(cuts.par_iter()).enumerate().for_each(
+            |(wi, ((w, lon), cut))| {
                 let coverage = everything.as_ref().unwrap_or(&lon.band);
-                world::populate(w, snap, cfg, projected, coverage, cut);
+                world::populate(w, snap, cfg, &projected[wi * obstacles..(wi + 1) * obstacles], coverage, cut);
             },
         );
+        ws.cuts = cuts;
         check(deadline, "merging the obstacles")?;
         // Rows and pools of every behaviour as six tasks rather than three: three behaviours'
         // tails on two threads would leave one idle.
-        let mut bases: Vec<Vec<profiles::LonRows>> = lons.iter_mut().map(|l| std::mem::take(&mut l.base)).collect();
-        let (_, tails): ((), Vec<_>) = rayon::join(
+        let mut bases: PerBehaviour<Vec<profiles::LonRows>> =
+            lons.iter_mut().map(|l| std::mem::take(&mut l.base)).collect();
+        rayon::join(
             || {
-                worlds.par_iter().zip(&lons).zip(&mut bases).for_each(|((w, lon), base)| {
+                worlds.par_iter().zip(lons.par_iter()).zip(bases.par_iter_mut()).for_each(|((w, lon), base)| {
                     longitudinal_rows(w, cfg, lon, base);
                 })
             },
             || {
-                worlds
-                    .par_iter()
-                    .zip(&lons)
-                    .zip(spare_tails)
-                    .map(|((w, lon), (spare_lat, spare_pools))| {
-                        let lat = lateral_profiles(w, cfg, spare_lat);
-                        let pools = Pools::build(w, lon, &lat, cfg, &discs, spare_pools);
-                        (lat, pools)
-                    })
-                    .collect()
+                worlds.par_iter().zip(lons.par_iter()).zip(tails.par_iter_mut()).for_each(|((w, lon), tail)| {
+                    let (spare_lat, spare_pools) = std::mem::take(tail);
+                    let lat = lateral_profiles(w, cfg, spare_lat);
+                    let pools = Pools::build(w, lon, &lat, cfg, &discs, spare_pools);
+                    *tail = (lat, pools);
+                })
             },
         );
-        let sets: Vec<BehaviourSet> = worlds
-            .into_iter()
-            .zip(lons)
-            .zip(bases.into_iter().zip(tails))
-            .map(|((world, mut lon), (base, (lat, pools)))| {
+        let mut sets = std::mem::take(&mut ws.sets);
+        sets.clear();
+        sets.extend(worlds.into_iter().zip(lons).zip(bases.into_iter().zip(tails)).map(
+            |((world, mut lon), (base, (lat, pools)))| {
                 lon.base = base;
                 BehaviourSet { world, lon, lat, pools }
-            })
-            .collect();
+            },
+        ));
         if sets.iter().all(|s| s.candidates() == 0) {
             return Err(PlanError::NoCandidates);
         }

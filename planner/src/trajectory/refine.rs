@@ -305,7 +305,7 @@ pub struct RefineScratch {
     /// Iterate and gradient vectors between refinements.
     spares: Spares,
     /// The last plan's own vectors, handed back with [`RefineScratch::keep`].
-    kept: Option<(Vec<EgoState>, Vec<Controls<f64>>, Box<[f64; TENSOR_LEN]>)>,
+    kept: Option<PlanVectors>,
 }
 
 impl RefineScratch {
@@ -339,6 +339,9 @@ impl Default for RefineScratch {
         }
     }
 }
+
+/// A trajectory-stage plan's own vectors: its states, controls and tensor.
+type PlanVectors = (Vec<EgoState>, Vec<Controls<f64>>, Box<[f64; TENSOR_LEN]>);
 
 /// Vectors of `f64` (iterates, gradients) that a refinement takes and hands back.
 #[derive(Debug, Default)]
