@@ -275,13 +275,21 @@ impl ServiceProcess {
         Ok(ServiceProcess { child, name: name.to_string(), _dir: dir })
     }
 
-    /// Resident set size, KiB, from `/proc`.
-    pub fn rss_kib(&self) -> Option<u64> {
+    /// Resident memory, from `/proc/PID/status`.
+    pub fn resident(&self) -> Option<Resident> {
         let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).ok()?;
-        status
-            .lines()
-            .find_map(|l| l.strip_prefix("VmRSS:"))
-            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        let field = |name: &str| {
+            status
+                .lines()
+                .find_map(|l| l.strip_prefix(name))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        };
+        Some(Resident {
+            rss: field("VmRSS:")?,
+            anon: field("RssAnon:")?,
+            file: field("RssFile:")?,
+            shmem: field("RssShmem:")?,
+        })
     }
 }
 
@@ -291,6 +299,17 @@ impl Drop for ServiceProcess {
         let _ = self.child.wait();
         let _ = std::fs::remove_dir_all(&self._dir);
     }
+}
+
+/// A process's resident memory, KiB, and its parts: anonymous (heap and stacks: where a leak
+/// would show), file-backed (the binary and libraries), shared memory (iceoryx2's segments,
+/// which count as their pages are first touched, up to their fixed size).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Resident {
+    pub rss: u64,
+    pub anon: u64,
+    pub file: u64,
+    pub shmem: u64,
 }
 
 /// A CPU hog pinned to core 0 (this binary's hidden `hog` command), killed on drop.

@@ -401,8 +401,8 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
     let start = Instant::now();
     let end = start + std::time::Duration::from_secs_f64(minutes * 60.0);
     let mut next = start;
-    let mut rss_start = None;
-    let mut rss_samples: Vec<(f64, u64)> = Vec::new();
+    let mut rss_start: Option<latency::Resident> = None;
+    let mut rss_samples: Vec<(f64, latency::Resident)> = Vec::new();
     let steal0 = latency::steal_ms();
     while Instant::now() < end {
         next += std::time::Duration::from_millis(10);
@@ -426,48 +426,63 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
         let _ = h.record((t0.elapsed().as_micros() as u64).max(1));
         n += 1;
         if rss_start.is_none() && start.elapsed() >= std::time::Duration::from_secs(30) {
-            rss_start = svc.rss_kib();
+            rss_start = svc.resident();
         }
         // Resident memory every 30 s, to tell growth from the allocator's ups and downs.
         if n % 3000 == 0
-            && let Some(kib) = svc.rss_kib()
+            && let Some(r) = svc.resident()
         {
-            rss_samples.push((start.elapsed().as_secs_f64(), kib));
+            rss_samples.push((start.elapsed().as_secs_f64(), r));
         }
         std::thread::sleep(next.saturating_duration_since(Instant::now()));
     }
-    let rss_end = svc.rss_kib();
+    let rss_end = svc.resident();
     let steal = latency::steal_ms() - steal0;
     let q = |v: f64| h.value_at_quantile(v) as f64 / 1e3;
-    let growth = match (rss_start, rss_end) {
-        (Some(a), Some(b)) if a > 0 => Some((b as f64 / a as f64 - 1.0) * 100.0),
+    let pct = |part: fn(&latency::Resident) -> u64| match (rss_start, rss_end) {
+        (Some(a), Some(b)) if part(&a) > 0 => Some((part(&b) as f64 / part(&a) as f64 - 1.0) * 100.0),
         _ => None,
     };
+    let (growth, anon_growth) = (pct(|r| r.rss), pct(|r| r.anon));
+    let shown = |g: Option<f64>| g.map_or("growth unknown".to_string(), |g| format!("{g:+.2} %"));
     say!(
-        "soak {minutes} min at 100 Hz: {n} requests, misses {misses} ({:.3} %), {no_plan} without a plan, {unanswered} unanswered, round trip p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms, service RSS {:?} KiB at 30 s → {:?} KiB at the end ({}), steal {steal:.0} ms",
+        "soak {minutes} min at 100 Hz: {n} requests, misses {misses} ({:.3} %), {no_plan} without a plan, {unanswered} unanswered, round trip p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms, service RSS {:?} KiB at 30 s → {:?} KiB at the end ({}; anonymous {:?} → {:?} KiB, {}; shared memory {:?} → {:?} KiB), steal {steal:.0} ms",
         misses as f64 / n.max(1) as f64 * 100.0,
         q(0.5),
         q(0.99),
         q(0.999),
         h.max() as f64 / 1e3,
-        rss_start,
-        rss_end,
-        growth.map_or("growth unknown".to_string(), |g| format!("{g:+.2} %")),
+        rss_start.map(|r| r.rss),
+        rss_end.map(|r| r.rss),
+        shown(growth),
+        rss_start.map(|r| r.anon),
+        rss_end.map(|r| r.anon),
+        shown(anon_growth),
+        rss_start.map(|r| r.shmem),
+        rss_end.map(|r| r.shmem),
     );
-    let after: Vec<u64> = rss_samples.iter().filter(|s| s.0 >= 30.0).map(|s| s.1).collect();
-    if let (Some(lo), Some(hi)) = (after.iter().min(), after.iter().max()) {
-        say!(
-            "service RSS after 30 s, sampled every 30 s: {} samples between {lo} and {hi} KiB ({:+.2} % of the first)",
-            after.len(),
-            (*hi as f64 / after[0].max(1) as f64 - 1.0) * 100.0
-        );
+    for (what, part) in
+        [("RSS", (|r: &latency::Resident| r.rss) as fn(&latency::Resident) -> u64), ("anonymous", |r| r.anon)]
+    {
+        let after: Vec<u64> = rss_samples.iter().filter(|s| s.0 >= 30.0).map(|s| part(&s.1)).collect();
+        if let (Some(lo), Some(hi)) = (after.iter().min(), after.iter().max()) {
+            say!(
+                "service {what} after 30 s, sampled every 30 s: {} samples between {lo} and {hi} KiB ({:+.2} % of the first)",
+                after.len(),
+                (*hi as f64 / after[0].max(1) as f64 - 1.0) * 100.0
+            );
+        }
     }
     let row = serde_json::json!({
         "stage": "soak", "workload": "paper", "minutes": minutes, "requests": n, "misses": misses, "hog": hog,
         "budget_ms": 10.0,
         "no_plan": no_plan, "unanswered": unanswered,
         "p50_ms": q(0.5), "p99_ms": q(0.99), "p999_ms": q(0.999), "max_ms": h.max() as f64 / 1e3,
-        "rss_start_kib": rss_start, "rss_end_kib": rss_end, "rss_samples_kib": rss_samples, "rss_growth_pct": growth, "steal_ms": steal,
+        "rss_start_kib": rss_start.map(|r| r.rss), "rss_end_kib": rss_end.map(|r| r.rss),
+        "rss_samples_kib": rss_samples.iter().map(|(t, r)| (*t, r.rss)).collect::<Vec<_>>(), "rss_growth_pct": growth,
+        "anon_start_kib": rss_start.map(|r| r.anon), "anon_end_kib": rss_end.map(|r| r.anon), "anon_growth_pct": anon_growth,
+        "resident_samples": rss_samples.iter().map(|(t, r)| serde_json::json!({"t_s": t, "rss_kib": r.rss, "anon_kib": r.anon, "file_kib": r.file, "shmem_kib": r.shmem})).collect::<Vec<_>>(),
+        "steal_ms": steal,
     });
     if let Some(p) = json {
         std::fs::write(p, serde_json::to_string_pretty(&row).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;

@@ -14,8 +14,10 @@ use crate::world::{ObstaclePoses, PathCache, Projected, ProjectionCut, WorldBuff
 /// megabytes on the paper workload, and a fresh allocation of that size costs page faults on
 /// the deadline's clock): the lanes' reference paths, kept outright while the lanes do not
 /// change ([`PathCache`]); the obstacles' poses; each behaviour's world, profiles and pools;
-/// the projections; the trajectory stage's rollout, preconditioners and L-BFGS pairs
-/// ([`RefineScratch`]).
+/// the projections and their cuts; the search's per-worker buffers; the trajectory stage's
+/// problem, rollout, preconditioners, L-BFGS pairs and iterates ([`RefineScratch`]); and, handed
+/// back with [`Workspace::recycle_plan`], the last plan's own vectors. A warm cycle with the
+/// plan handed back allocates nothing (`planner/tests/workspace_alloc.rs`).
 ///
 /// Owned by the thread that plans, passed to [`crate::Planner::plan_until_in`] and
 /// [`crate::Planner::prepare_in`]; not shared. Plans made with a workspace are bit for bit the

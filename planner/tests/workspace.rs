@@ -2,7 +2,8 @@
 //! plan: a stream of different snapshots planned through one workspace gives, plan by plan, bit
 //! for bit what planning each on its own gives. The stream mixes worlds of different sizes
 //! (families with and without lane changes, crowded NGSIM traffic, empty roads) so that a buffer
-//! left longer, shorter or uncleared by the previous cycle would show.
+//! left longer, shorter or uncleared by the previous cycle would show; each plan is handed back
+//! and the next written into its vectors.
 
 use std::time::{Duration, Instant};
 
@@ -52,6 +53,8 @@ fn plans_through_one_workspace_equal_plans_made_alone() {
             let alone = planner.plan_until(snap, &w, &cfg, far(), &mut StageTimes::default()).unwrap();
             let shared = planner.plan_until_in(snap, &w, &cfg, far(), &mut StageTimes::default(), &mut ws).unwrap();
             assert_same(&shared, &alone, name);
+            // As the service does: the next plan is written into this one's vectors.
+            ws.recycle_plan(shared);
         }
     });
 }

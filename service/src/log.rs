@@ -24,13 +24,13 @@
 //! vehicle's driven trajectory.
 
 use std::fs::{self, File, OpenOptions};
-use std::io::{self, BufWriter, Read, Seek, SeekFrom, Write};
+use std::io::{self, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::thread::{self, JoinHandle, Thread};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use bytemuck::Zeroable;
 use crossbeam_queue::ArrayQueue;
@@ -239,8 +239,11 @@ struct Writer {
     dir: PathBuf,
     limits: Limits,
     seq: u64,
-    file: BufWriter<File>,
+    /// Written one whole record at a time, from `buf` (no buffer of its own: a new segment
+    /// would allocate one, and a record is one write anyway).
+    file: File,
     bytes: u64,
+    /// The record being written, `[len][crc]` and payload, kept from record to record.
     buf: Vec<u8>,
     /// Where full segments go to be fsynced ([`Syncer`]).
     syncer: Option<Syncer>,
@@ -290,11 +293,8 @@ impl Writer {
         })
     }
 
-    fn open(dir: &Path, seq: u64) -> io::Result<BufWriter<File>> {
-        let mut f = BufWriter::with_capacity(
-            1 << 20,
-            OpenOptions::new().create_new(true).write(true).open(segment_path(dir, seq))?,
-        );
+    fn open(dir: &Path, seq: u64) -> io::Result<File> {
+        let mut f = OpenOptions::new().create_new(true).write(true).open(segment_path(dir, seq))?;
         f.write_all(MAGIC)?;
         Ok(f)
     }
@@ -303,7 +303,6 @@ impl Writer {
         self.syncer = Syncer::start(sh.clone());
         // Segments left by an earlier run count towards the cap.
         self.enforce_total(sh);
-        let mut last_flush = Instant::now();
         // The start of the last plan the writer has seen (plans are milliseconds apart, so a new
         // start is a new time).
         let mut seen_kick_ns = 0;
@@ -314,26 +313,18 @@ impl Writer {
                 continue;
             }
             seen_kick_ns = kick_ns;
-            let mut wrote = false;
             while let Some(slot) = sh.full.pop() {
                 match self.write(&slot) {
                     Ok(()) => sh.counters.written.fetch_add(1, Ordering::Relaxed),
                     Err(_) => sh.counters.write_errors.fetch_add(1, Ordering::Relaxed),
                 };
                 let _ = sh.free.push(slot);
-                wrote = true;
                 // Checked after every record, not every burst: a writer that fell behind would
                 // otherwise put a whole queue of records past the segment's size.
                 self.rotate_if_full(sh);
             }
-            // Flushed soon after each burst, so a reader of the growing log sees whole records.
-            if wrote || last_flush.elapsed() > Duration::from_millis(100) {
-                let _ = self.file.flush();
-                last_flush = Instant::now();
-            }
             if sh.stop.load(Ordering::Acquire) && sh.full.is_empty() {
-                let _ = self.file.flush();
-                let _ = self.file.get_ref().sync_all();
+                let _ = self.file.sync_all();
                 if let Some(s) = self.syncer.take() {
                     s.finish();
                 }
@@ -358,13 +349,17 @@ impl Writer {
     }
 
     fn write(&mut self, slot: &Slot) -> io::Result<()> {
+        // `[len u32][crc32 u32]` in front of the payload, so that a record is one write (a
+        // reader of the growing log sees it whole, or a torn tail it waits on).
         self.buf.clear();
+        self.buf.extend_from_slice(&[0; 8]);
         encode(slot, &mut self.buf).map_err(|e| io::Error::other(e.to_string()))?;
-        let crc = crc32fast::hash(&self.buf);
-        self.file.write_all(&(self.buf.len() as u32).to_le_bytes())?;
-        self.file.write_all(&crc.to_le_bytes())?;
+        let payload = &self.buf[8..];
+        let (len, crc) = ((payload.len() as u32).to_le_bytes(), crc32fast::hash(payload).to_le_bytes());
+        self.buf[..4].copy_from_slice(&len);
+        self.buf[4..8].copy_from_slice(&crc);
         self.file.write_all(&self.buf)?;
-        self.bytes += 8 + self.buf.len() as u64;
+        self.bytes += self.buf.len() as u64;
         Ok(())
     }
 
@@ -380,9 +375,8 @@ impl Writer {
     }
 
     fn rotate(&mut self) -> io::Result<()> {
-        self.file.flush()?;
         let next = Self::open(&self.dir, self.seq + 1)?;
-        let full = std::mem::replace(&mut self.file, next).into_inner().map_err(|e| e.into_error())?;
+        let full = std::mem::replace(&mut self.file, next);
         self.seq += 1;
         self.bytes = MAGIC.len() as u64;
         match &self.syncer {
@@ -420,10 +414,12 @@ impl Writer {
 
 /// `header`, snapshot and plan, each postcard-encoded, one after the other.
 fn encode(slot: &Slot, out: &mut Vec<u8>) -> postcard::Result<()> {
-    let header = postcard::to_allocvec(&slot.header)?;
-    out.extend_from_slice(&header);
-    out.extend_from_slice(&postcard::to_allocvec(&slot.snapshot)?);
-    out.extend_from_slice(&postcard::to_allocvec(&slot.plan)?);
+    // Straight into `out`, whose capacity the writer keeps: a vector per part would be allocated
+    // and grown (to ~200 KB for the snapshot) for every record.
+    let buf = std::mem::take(out);
+    let buf = postcard::to_extend(&slot.header, buf)?;
+    let buf = postcard::to_extend(&slot.snapshot, buf)?;
+    *out = postcard::to_extend(&slot.plan, buf)?;
     Ok(())
 }
 
