@@ -200,7 +200,7 @@ impl Planner {
             t
         } else {
             times.observe(None);
-            TrajectoryPlan::unrefined(&behaviour, prepared.config().dt, RefinementStatus::NoTime)
+            ws.refine.unrefined(&behaviour, prepared.config().dt, RefinementStatus::NoTime)
         };
         ws.recycle(prepared);
         Ok(JointPlan { behaviour, trajectory })

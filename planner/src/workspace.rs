@@ -56,11 +56,16 @@ impl Workspace {
     /// are given up, so that those can be refilled in place).
     pub fn recycle(&mut self, mut prepared: Prepared) {
         self.search = prepared.take_scratch();
+        self.keep_sets(std::mem::take(&mut prepared.sets));
+    }
+
+    /// Keeps the sets' buffers, and their emptied list.
+    pub(crate) fn keep_sets(&mut self, mut sets: Vec<BehaviourSet>) {
         self.spare.clear();
-        for set in prepared.sets.drain(..) {
+        for set in sets.drain(..) {
             self.spare.push(SpareSet { world: set.world.into_buffers(), lon: set.lon, lat: set.lat, pools: set.pools });
         }
-        self.sets = std::mem::take(&mut prepared.sets);
+        self.sets = sets;
     }
 
     /// Keeps a plan's own vectors (its trajectories, controls and tensors) for the next cycle's

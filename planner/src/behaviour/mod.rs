@@ -129,6 +129,20 @@ pub struct CandidateId {
 /// One of a kind per allowed behaviour, inline (no heap: there are at most three).
 type PerBehaviour<T> = SmallVec<[T; 3]>;
 
+/// A cut preparation's buffers, back to the workspace: the next cycle would otherwise allocate
+/// them again (megabytes on the paper workload, on a cycle that is already short of time).
+fn give_back(
+    spare: &mut Vec<SpareSet>,
+    worlds: PerBehaviour<BehaviourWorld>,
+    lons: PerBehaviour<LonProfiles>,
+    tails: PerBehaviour<(LatProfiles, Pools)>,
+) {
+    spare.clear();
+    for ((world, lon), (lat, pools)) in worlds.into_iter().zip(lons).zip(tails) {
+        spare.push(SpareSet { world: world.into_buffers(), lon, lat, pools });
+    }
+}
+
 /// A snapshot prepared for costing: everything that does not depend on the weights.
 #[derive(Debug, Clone)]
 pub struct Prepared {
@@ -340,7 +354,10 @@ impl Planner {
             let spare = std::mem::take(lon);
             *lon = longitudinal_profiles(w, cfg, spare);
         });
-        check(deadline, "sampling the profiles")?;
+        if let Err(e) = check(deadline, "sampling the profiles") {
+            give_back(&mut ws.spare, worlds, lons, tails);
+            return Err(e);
+        }
         let mut cuts = std::mem::take(&mut ws.cuts);
         cuts.resize_with(worlds.len(), Default::default);
         for ((cut, w), lon) in cuts.iter_mut().zip(&worlds).zip(&lons) {
@@ -362,7 +379,11 @@ impl Planner {
                 world::project_into(&worlds[wi], cfg, oi, &cuts[wi], out);
             }
         });
-        check(deadline, "projecting the obstacles")?;
+        if let Err(e) = check(deadline, "projecting the obstacles") {
+            ws.cuts = cuts;
+            give_back(&mut ws.spare, worlds, lons, tails);
+            return Err(e);
+        }
         // Every world with its run of projections (empty when there are no obstacles: each
         // world is still populated, with its stopping points).
         let projected = &*projected;
@@ -373,7 +394,10 @@ impl Planner {
             },
         );
         ws.cuts = cuts;
-        check(deadline, "merging the obstacles")?;
+        if let Err(e) = check(deadline, "merging the obstacles") {
+            give_back(&mut ws.spare, worlds, lons, tails);
+            return Err(e);
+        }
         // Rows and pools of every behaviour as six tasks rather than three: three behaviours'
         // tails on two threads would leave one idle.
         let mut bases: PerBehaviour<Vec<profiles::LonRows>> =
@@ -401,10 +425,15 @@ impl Planner {
                 BehaviourSet { world, lon, lat, pools }
             },
         ));
-        if sets.iter().all(|s| s.candidates() == 0) {
-            return Err(PlanError::NoCandidates);
+        let done = if sets.iter().all(|s| s.candidates() == 0) {
+            Err(PlanError::NoCandidates)
+        } else {
+            check(deadline, "building the pools")
+        };
+        if let Err(e) = done {
+            ws.keep_sets(sets);
+            return Err(e);
         }
-        check(deadline, "building the pools")?;
         Ok(Prepared {
             sets,
             ego: snap.ego,

@@ -127,12 +127,22 @@ impl TrajectoryPlan {
     /// `τ*` itself, unrefined, with `status` (`NotRun`, or `NoTime` when the budget left none).
     /// Its metrics are not measured (zero): nothing was refined to compare with.
     pub fn unrefined(plan: &BehaviourPlan, dt: f64, status: RefinementStatus) -> Self {
+        Self::unrefined_into(plan, dt, status, new_plan_vectors())
+    }
+
+    /// [`Self::unrefined`], written into `vectors`.
+    fn unrefined_into(plan: &BehaviourPlan, dt: f64, status: RefinementStatus, vectors: PlanVectors) -> Self {
+        let (mut trajectory, mut controls, mut tensor) = vectors;
+        trajectory.clear();
+        trajectory.extend_from_slice(&plan.trajectory);
+        dynamics::controls_into(&plan.trajectory, dt, &mut controls);
+        tensor.copy_from_slice(&plan.tensor[..]);
         TrajectoryPlan {
-            trajectory: plan.trajectory.clone(),
-            controls: dynamics::controls_from(&plan.trajectory, dt),
+            trajectory,
+            controls,
             status,
             budget_cut: false,
-            tensor: plan.tensor.clone(),
+            tensor,
             coarse: TrajectoryMetrics::default(),
             refined: TrajectoryMetrics::default(),
             fit_iterations: 0,
@@ -309,6 +319,12 @@ pub struct RefineScratch {
 }
 
 impl RefineScratch {
+    /// [`TrajectoryPlan::unrefined`] in the last plan's vectors: `τ*` as the answer when the
+    /// trajectory stage does not run.
+    pub fn unrefined(&mut self, plan: &BehaviourPlan, dt: f64, status: RefinementStatus) -> TrajectoryPlan {
+        TrajectoryPlan::unrefined_into(plan, dt, status, self.kept.take().unwrap_or_else(new_plan_vectors))
+    }
+
     /// Takes back a refinement's vectors (the service's, once the plan is on the wire), for
     /// the next refinement to write its plan into.
     pub fn keep(&mut self, plan: TrajectoryPlan) {
@@ -343,6 +359,10 @@ impl Default for RefineScratch {
 /// A trajectory-stage plan's own vectors: its states, controls and tensor.
 type PlanVectors = (Vec<EgoState>, Vec<Controls<f64>>, Box<[f64; TENSOR_LEN]>);
 
+fn new_plan_vectors() -> PlanVectors {
+    (Vec::new(), Vec::new(), Box::new([0.0; TENSOR_LEN]))
+}
+
 /// Vectors of `f64` (iterates, gradients) that a refinement takes and hands back.
 #[derive(Debug, Default)]
 struct Spares(Vec<Vec<f64>>);
@@ -355,8 +375,12 @@ impl Spares {
         v
     }
 
+    /// Keeps `v` for a later `take` (an empty one is not worth keeping, and a few are enough: a
+    /// refinement takes three).
     fn give(&mut self, v: Vec<f64>) {
-        self.0.push(v);
+        if v.capacity() > 0 && self.0.len() < 4 {
+            self.0.push(v);
+        }
     }
 }
 
@@ -430,7 +454,12 @@ pub fn refine_in(
     let Some(mut pb) = pb else {
         // Not reachable for a plan made from `prepared` (a behaviour it has, at least one step):
         // answer with τ* all the same.
-        return TrajectoryPlan::unrefined(plan, pcfg.dt, RefinementStatus::NotRun);
+        return TrajectoryPlan::unrefined_into(
+            plan,
+            pcfg.dt,
+            RefinementStatus::NotRun,
+            kept.take().unwrap_or_else(new_plan_vectors),
+        );
     };
     let coarse = measure(
         prepared,
@@ -701,8 +730,7 @@ pub fn refine_in(
     }
     let (status, refined) = verdict.unwrap_or((RefinementStatus::NotRun, TrajectoryMetrics::default()));
     // The plan's own vectors: the last plan's, when it was handed back.
-    let (mut trajectory, mut controls, mut tensor) =
-        kept.take().unwrap_or_else(|| (Vec::new(), Vec::new(), Box::new([0.0; TENSOR_LEN])));
+    let (mut trajectory, mut controls, mut tensor) = kept.take().unwrap_or_else(new_plan_vectors);
     trajectory.clear();
     controls.clear();
     match chosen {
