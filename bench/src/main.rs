@@ -439,11 +439,14 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
     let rss_end = svc.resident();
     let steal = latency::steal_ms() - steal0;
     let q = |v: f64| h.value_at_quantile(v) as f64 / 1e3;
-    let pct = |part: fn(&latency::Resident) -> u64| match (rss_start, rss_end) {
+    // The parts of resident memory reported on their own: the whole and the anonymous part.
+    const RSS: (&str, fn(&latency::Resident) -> u64) = ("RSS", |r| r.rss);
+    const ANON: (&str, fn(&latency::Resident) -> u64) = ("anonymous", |r| r.anon);
+    let pct = |(_, part): (&str, fn(&latency::Resident) -> u64)| match (rss_start, rss_end) {
         (Some(a), Some(b)) if part(&a) > 0 => Some((part(&b) as f64 / part(&a) as f64 - 1.0) * 100.0),
         _ => None,
     };
-    let (growth, anon_growth) = (pct(|r| r.rss), pct(|r| r.anon));
+    let (growth, anon_growth) = (pct(RSS), pct(ANON));
     let shown = |g: Option<f64>| g.map_or("growth unknown".to_string(), |g| format!("{g:+.2} %"));
     say!(
         "soak {minutes} min at 100 Hz: {n} requests, misses {misses} ({:.3} %), {no_plan} without a plan, {unanswered} unanswered, round trip p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms, service RSS {:?} KiB at 30 s → {:?} KiB at the end ({}; anonymous {:?} → {:?} KiB, {}; shared memory {:?} → {:?} KiB), steal {steal:.0} ms",
@@ -461,9 +464,7 @@ fn soak(minutes: f64, hog: bool, json: Option<&std::path::Path>) -> Result<(), S
         rss_start.map(|r| r.shmem),
         rss_end.map(|r| r.shmem),
     );
-    for (what, part) in
-        [("RSS", (|r: &latency::Resident| r.rss) as fn(&latency::Resident) -> u64), ("anonymous", |r| r.anon)]
-    {
+    for (what, part) in [RSS, ANON] {
         let after: Vec<u64> = rss_samples.iter().filter(|s| s.0 >= 30.0).map(|s| part(&s.1)).collect();
         if let (Some(lo), Some(hi)) = (after.iter().min(), after.iter().max()) {
             say!(

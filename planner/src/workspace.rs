@@ -7,7 +7,7 @@ use ipc_types::Snapshot;
 use crate::behaviour::{BehaviourSet, LatProfiles, LonProfiles, Pools, Prepared, SearchScratch};
 use crate::joint::JointPlan;
 use crate::trajectory::RefineScratch;
-use crate::world::{ObstaclePoses, PathCache, Projected, ProjectionCut, WorldBuffers};
+use crate::world::{BehaviourWorld, ObstaclePoses, PathCache, Projected, ProjectionCut, WorldBuffers};
 
 /// What a planning thread keeps from one cycle to the next, so that a cycle refills the last
 /// one's buffers instead of allocating its own (a planning cycle otherwise allocates several
@@ -47,6 +47,13 @@ pub(crate) struct SpareSet {
     pub pools: Pools,
 }
 
+impl SpareSet {
+    /// A behaviour set's buffers (its world gives up its shares of the paths and poses).
+    pub(crate) fn of(world: BehaviourWorld, lon: LonProfiles, lat: LatProfiles, pools: Pools) -> Self {
+        SpareSet { world: world.into_buffers(), lon, lat, pools }
+    }
+}
+
 impl Workspace {
     pub fn new() -> Self {
         Self::default()
@@ -63,7 +70,7 @@ impl Workspace {
     pub(crate) fn keep_sets(&mut self, mut sets: Vec<BehaviourSet>) {
         self.spare.clear();
         for set in sets.drain(..) {
-            self.spare.push(SpareSet { world: set.world.into_buffers(), lon: set.lon, lat: set.lat, pools: set.pools });
+            self.spare.push(SpareSet::of(set.world, set.lon, set.lat, set.pools));
         }
         self.sets = sets;
     }

@@ -139,7 +139,7 @@ fn give_back(
 ) {
     spare.clear();
     for ((world, lon), (lat, pools)) in worlds.into_iter().zip(lons).zip(tails) {
-        spare.push(SpareSet { world: world.into_buffers(), lon, lat, pools });
+        spare.push(SpareSet::of(world, lon, lat, pools));
     }
 }
 

@@ -418,18 +418,14 @@ impl<'p> Problem<'p> {
 impl Problem<'_> {
     /// The continuous cost tensor of a state sequence (state 0 first), `[bucket][sub-cost]`.
     pub fn tensor(&self, states: &[State]) -> Box<[f64; TENSOR_LEN]> {
-        self.tensor_and_sides(states).0
-    }
-
-    /// [`Self::tensor`] and the largest side-assignment violation (m) in one pass.
-    pub fn tensor_and_sides(&self, states: &[State]) -> (Box<[f64; TENSOR_LEN]>, f64) {
         let mut t = Box::new([0.0; TENSOR_LEN]);
-        let worst = self.tensor_and_sides_into(states, &mut t);
-        (t, worst)
+        self.tensor_and_sides(states, &mut t);
+        t
     }
 
-    /// [`Self::tensor_and_sides`] into `t` (overwritten), returning the side violation.
-    pub fn tensor_and_sides_into(&self, states: &[State], t: &mut [f64; TENSOR_LEN]) -> f64 {
+    /// [`Self::tensor`] into `t` (overwritten) and, in the same pass, the largest
+    /// side-assignment violation (m), returned.
+    pub fn tensor_and_sides(&self, states: &[State], t: &mut [f64; TENSOR_LEN]) -> f64 {
         t.fill(0.0);
         let mut worst: f64 = 0.0;
         let Some(first) = states.first() else { return worst };

@@ -210,7 +210,7 @@ fn measure(
             (trial, costed)
         }
     };
-    let side_violation = pb.tensor_and_sides_into(states, cont);
+    let side_violation = pb.tensor_and_sides(states, cont);
     let totals = crate::costs::sum_over_time(tensor);
     let overlap = [SubCost::OverlapVehicle, SubCost::OverlapPedestrian, SubCost::OverlapCyclist]
         .iter()
@@ -529,11 +529,10 @@ pub fn refine_in(
     let t_ref = Instant::now();
     // Iterates the checks may fall back to, oldest first; the fit's result is the first.
     checkpoints.push(&fitted.x);
-    // The refinement's own tally (its iterate is `x` below, the fit's when it does not run).
+    // The refinement's own tally; its final iterate is `refined_x`, or the fit's when it does not run.
     let mut out = lbfgs::Outcome { x: Vec::new(), g: Vec::new(), iterations: 0, evaluations: 0, ..fitted };
-    let mut refined_x = false;
     let mut tightenings = 0;
-    if fitted.stop != Stop::Deadline || fitted.iterations > 0 {
+    let refined_x = if fitted.stop != Stop::Deadline || fitted.iterations > 0 {
         let mut x = spares.take();
         x.extend_from_slice(&fitted.x);
         // `known` is f at x when `g` holds ∇f there; the two go round the windows together.
@@ -678,11 +677,12 @@ pub fn refine_in(
             }
         }
         pb.side_scale = 1.0;
-        out.x = x;
-        refined_x = true;
         spares.give(g);
-    }
-    let final_x: &[f64] = if refined_x { &out.x } else { &fitted.x };
+        Some(x)
+    } else {
+        None
+    };
+    let final_x: &[f64] = refined_x.as_deref().unwrap_or(&fitted.x);
     let refine_us = t_ref.elapsed().as_secs_f64() * 1e6;
 
     // The checks, on the final iterate first and then on earlier window ends (each no worse
@@ -749,7 +749,9 @@ pub fn refine_in(
     let lbfgs::Outcome { x: fit_x, g: fit_g, iterations: fit_iterations, evaluations: fit_evaluations, .. } = fitted;
     spares.give(fit_x);
     fit_memory.keep(fit_g);
-    spares.give(std::mem::take(&mut out.x));
+    if let Some(x) = refined_x {
+        spares.give(x);
+    }
     TrajectoryPlan {
         trajectory,
         controls,
