@@ -2,7 +2,8 @@
 //! split: mean L2 to the human at 3 s of `τ*` and of the refined answer, the refined speed's
 //! bias against the human's at 3 s, and which weighted sub-costs the refinement lowered and raised (mean over
 //! the episodes of refined − `τ*`, both costed by the behaviour stage's tensor):
-//! `cargo run --release -p learner --example stages -- WEIGHTS.json [SPLIT] [DIR]`.
+//! `cargo run --release -p learner --example stages -- WEIGHTS.json [SPLIT] [DIR] [ITERATIONS]`
+//! (ITERATIONS caps the refinement's L-BFGS iterations per phase; 0: the fit alone).
 
 use ipc_types::{NUM_SUB_COSTS, SubCost};
 use learner::data::{Split, load_recordings};
@@ -12,7 +13,7 @@ use rayon::prelude::*;
 
 fn main() -> Result<(), String> {
     let a: Vec<String> = std::env::args().collect();
-    let weights = a.get(1).ok_or("usage: stages WEIGHTS [train|validation|test] [DIR]")?;
+    let weights = a.get(1).ok_or("usage: stages WEIGHTS [train|validation|test] [DIR] [ITERATIONS]")?;
     let split = match a.get(2).map(String::as_str).unwrap_or("test") {
         "train" => Split::Train,
         "validation" => Split::Validation,
@@ -24,7 +25,10 @@ fn main() -> Result<(), String> {
     let w = Weights::from_json(&text).map_err(|e| e.to_string())?;
     let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
     let demos = load_recordings(std::path::Path::new(dir), Split::Test, learner::data::MIN_FUTURE_S, Some(split))?;
-    let refine = RefineConfig::default();
+    let mut refine = RefineConfig::default();
+    if let Some(n) = a.get(4) {
+        refine.max_iterations = n.parse().map_err(|_| format!("ITERATIONS: not a count: {n}"))?;
+    }
     let rows: Vec<([f64; 2], [f64; NUM_SUB_COSTS], f64)> = demos
         .par_iter()
         .filter_map(|d| {

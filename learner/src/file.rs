@@ -13,7 +13,7 @@ use std::path::Path;
 use planner::Weights;
 use serde_json::{Value, json};
 
-use crate::train::{Epoch, Objective, Resume, Settings};
+use crate::train::{Epoch, Objective, Resume, Settings, Stages};
 
 /// Why a file is not a usable checkpoint.
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +33,8 @@ pub struct Checkpoint {
     pub weights: Weights,
     pub resume: Resume,
     pub objective: Objective,
+    /// The planner its epochs were validated with.
+    pub validated_with: Stages,
     /// Every epoch's figures so far (for the training curve).
     pub history: Vec<Epoch>,
     /// The selected epoch and its weights (the file's planner weights), if one was recorded.
@@ -104,7 +106,14 @@ pub fn checkpoint(text: &str) -> Result<Checkpoint, CheckpointError> {
     let s: Settings = serde_json::from_value(learned.get("settings").cloned().unwrap_or(Value::Null))?;
     let rms: Vec<f64> = serde_json::from_value(learned.get("optimiser_rms").cloned().unwrap_or(Value::Null))?;
     let history: Vec<Epoch> = serde_json::from_value(learned.get("history").cloned().unwrap_or(Value::Null))?;
-    Ok(Checkpoint { weights, resume: Resume { epoch, rms }, objective: s.objective, history, selected })
+    Ok(Checkpoint {
+        weights,
+        resume: Resume { epoch, rms },
+        objective: s.objective,
+        validated_with: s.validated_with(),
+        history,
+        selected,
+    })
 }
 
 /// Writes `text` to `path` so that a reader sees the old file or the new one, never half.
@@ -148,5 +157,32 @@ mod tests {
         let plain = to_json(&latest, None, &Settings::default(), &[], &r, &[], 0);
         assert_eq!(checkpoint(&plain).unwrap().weights.parameters(), latest.parameters());
         assert!(serde_json::from_str::<Value>(&plain).unwrap()["learned"].get("latest").is_none());
+    }
+
+    /// The planner a run's epochs were validated with survives the file, so that a resumed
+    /// run is refused when it would validate with another; files written before the setting
+    /// existed (the committed ones) read as validated by their objective.
+    #[test]
+    fn the_validating_planner_is_kept_and_old_files_read_by_their_objective() {
+        let w = Weights::hand_set();
+        let r = Resume { epoch: 0, rms: vec![0.0; w.parameters().len()] };
+        for (objective, select, want) in [
+            (Objective::MaxMargin, None, Stages::Behaviour),
+            (Objective::MaxMargin, Some(Stages::Joint), Stages::Joint),
+            (Objective::Joint, None, Stages::Joint),
+            (Objective::Joint, Some(Stages::Behaviour), Stages::Behaviour),
+        ] {
+            let s = Settings { objective, select, ..Settings::default() };
+            let c = checkpoint(&to_json(&w, None, &s, &[], &r, &[], 0)).unwrap();
+            assert_eq!((c.objective, c.validated_with), (objective, want), "{objective:?} {select:?}");
+        }
+        // A file from before the setting: no `select` key at all.
+        for (objective, want) in [(Objective::MaxMargin, Stages::Behaviour), (Objective::Joint, Stages::Joint)] {
+            let s = Settings { objective, select: Some(Stages::Joint), ..Settings::default() };
+            let mut v: Value = serde_json::from_str(&to_json(&w, None, &s, &[], &r, &[], 0)).unwrap();
+            let settings = v["learned"]["settings"].as_object_mut().unwrap();
+            assert!(settings.remove("select").is_some());
+            assert_eq!(checkpoint(&v.to_string()).unwrap().validated_with, want, "{objective:?}");
+        }
     }
 }

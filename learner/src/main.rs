@@ -55,6 +55,16 @@ impl Variant {
     }
 }
 
+/// The planner an epoch is validated with, and so the one the served epoch is chosen for.
+#[derive(Clone, Copy, ValueEnum)]
+enum SelectArg {
+    /// The behaviour planner's `τ*` (the default for bm).
+    Behaviour,
+    /// Both stages (the default for bmi; for bm, the B+M+J model: max-margin weights chosen for
+    /// the planner they are evaluated with).
+    Joint,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum ObjectiveArg {
     /// Max-margin on the behaviour planner (B+M).
@@ -154,6 +164,9 @@ enum Command {
         /// human's trajectory costed along it.
         #[arg(long)]
         path_only: bool,
+        /// The planner each epoch is validated with (default: by the objective).
+        #[arg(long, value_enum)]
+        select: Option<SelectArg>,
         #[command(flatten)]
         knobs: Knobs,
     },
@@ -471,6 +484,7 @@ fn run(cli: Cli) -> Result<(), String> {
             resume,
             push,
             path_only,
+            select,
             knobs,
         } => {
             let mut train = Vec::new();
@@ -499,15 +513,19 @@ fn run(cli: Cli) -> Result<(), String> {
                 ObjectiveArg::Bm => Objective::MaxMargin,
                 ObjectiveArg::Bmi => Objective::Joint,
             };
-            let s = settings(&knobs, objective, epochs, pretrain);
-            let stages = if objective == Objective::Joint { Stages::Joint } else { Stages::Behaviour };
+            let mut s = settings(&knobs, objective, epochs, pretrain);
+            s.select = select.map(|x| match x {
+                SelectArg::Behaviour => Stages::Behaviour,
+                SelectArg::Joint => Stages::Joint,
+            });
+            let stages = s.validated_with();
             let mut w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
             let mut from = None;
             let mut history = Vec::new();
             let mut best = None;
             if resume && let Ok(text) = std::fs::read_to_string(&out) {
                 let c = learner::file::checkpoint(&text).map_err(|e| format!("{}: {e}", out.display()))?;
-                if c.weights.layout() != variant.layout() || c.objective != objective {
+                if c.weights.layout() != variant.layout() || c.objective != objective || c.validated_with != stages {
                     return Err(format!("{}: a checkpoint of another run", out.display()));
                 }
                 say!("resuming after epoch {} from {}", c.resume.epoch, out.display());
@@ -537,7 +555,15 @@ fn run(cli: Cli) -> Result<(), String> {
                 train_examples: train.len(),
                 out: &out,
                 curve: out.with_extension("curve"),
-                title: format!("{} {}", variant.name(), if objective == Objective::Joint { "B+M+J+I" } else { "B+M" }),
+                title: format!(
+                    "{} {}",
+                    variant.name(),
+                    match (objective, stages) {
+                        (Objective::Joint, _) => "B+M+J+I",
+                        (Objective::MaxMargin, Stages::Behaviour) => "B+M",
+                        (Objective::MaxMargin, Stages::Joint) => "B+M, chosen for B+M+J",
+                    }
+                ),
                 push: pusher.as_ref(),
                 failed: None,
                 best,

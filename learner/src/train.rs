@@ -44,6 +44,21 @@ pub struct Settings {
     pub seed: u64,
     pub hinge: Hinge,
     pub unrolled: Unrolled,
+    /// The planner each epoch is validated with, and so the one the served epoch is chosen
+    /// for. `None` (and weight files written before it was there): by the objective, the
+    /// behaviour planner for max-margin and both stages for joint training.
+    #[serde(default)]
+    pub select: Option<Stages>,
+}
+
+impl Settings {
+    /// The planner each epoch is validated with (see [`Settings::select`]).
+    pub fn validated_with(&self) -> Stages {
+        self.select.unwrap_or(match self.objective {
+            Objective::MaxMargin => Stages::Behaviour,
+            Objective::Joint => Stages::Joint,
+        })
+    }
 }
 
 impl Default for Settings {
@@ -59,6 +74,7 @@ impl Default for Settings {
             seed: 1,
             hinge: Hinge::default(),
             unrolled: Unrolled::default(),
+            select: None,
         }
     }
 }
@@ -79,7 +95,7 @@ pub struct Epoch {
 }
 
 /// Which planner is evaluated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Stages {
     /// The behaviour planner's `τ*`.
     Behaviour,
@@ -288,8 +304,7 @@ pub fn train(
             w = next;
         }
         let seconds = t0.elapsed().as_secs_f64();
-        let stages = if s.objective == Objective::Joint { Stages::Joint } else { Stages::Behaviour };
-        let (validation, _) = evaluate(planner, validation, &w, stages, "validation");
+        let (validation, _) = evaluate(planner, validation, &w, s.validated_with(), "validation");
         let e = Epoch {
             epoch,
             loss: loss / used.max(1) as f64,
