@@ -6,7 +6,8 @@
 //! test so that nothing else allocates meanwhile.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use std::time::{Duration, Instant};
 
@@ -85,15 +86,34 @@ fn a_warm_workspace_prepares_without_reallocating_the_cycle() {
 
         // As the service plans (in its pool, handing each plan back once it is sent): a warm
         // cycle allocates nothing at all. What is left is rayon's: its queue of jobs sent into
-        // the pool takes a new 1.5 KB block every 63 jobs (one job per cycle here).
+        // the pool takes a new 1.5 KB block every 63 jobs (one job per cycle here), so at most two
+        // in 64 cycles.
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        // A workspace of its own: the one above was warmed on the global pool's threads.
+        let mut ws = Workspace::new();
         let mut cycle = || {
             let p = pool.install(|| planner.plan_until_in(snap, &w, &cfg, far(), &mut StageTimes::default(), &mut ws));
             ws.recycle_plan(p.unwrap());
         };
+        // Warm up with one of the pool's two threads held busy, as a descheduled vCPU would
+        // be: the other then does every task of the search, and the second worker's buffers
+        // are never touched. The cycles counted below, with both threads free, must still not
+        // allocate: each worker's buffers are sized before the search, not when first needed.
+        let (hold, started) = (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)));
+        let (h, st) = (hold.clone(), started.clone());
+        pool.spawn(move || {
+            st.store(true, Ordering::SeqCst);
+            while h.load(Ordering::SeqCst) {
+                std::thread::yield_now();
+            }
+        });
+        while !started.load(Ordering::SeqCst) {
+            std::thread::yield_now();
+        }
         for _ in 0..3 {
             cycle();
         }
+        hold.store(false, Ordering::SeqCst);
         const CYCLES: u64 = 64;
         let before = COUNT.load(Ordering::Relaxed);
         for _ in 0..CYCLES {
@@ -101,6 +121,6 @@ fn a_warm_workspace_prepares_without_reallocating_the_cycle() {
         }
         let count = COUNT.load(Ordering::Relaxed) - before;
         eprintln!("{count} allocations in {CYCLES} warm cycles");
-        assert!(count * 10 <= CYCLES, "{count} allocations in {CYCLES} warm cycles: some cycle allocates");
+        assert!(count * 32 <= CYCLES, "{count} allocations in {CYCLES} warm cycles: some cycle allocates");
     }
 }

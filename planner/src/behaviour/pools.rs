@@ -99,6 +99,14 @@ impl Near {
         &pools.lead[lo as usize..hi as usize]
     }
 
+    /// Room for `steps` steps, so that a later [`Near::reset`] to that many allocates nothing.
+    pub(super) fn reserve(&mut self, steps: usize) {
+        self.filled.reserve(steps.saturating_sub(self.filled.len()));
+        self.points.reserve(steps.saturating_sub(self.points.len()));
+        self.prox.reserve(steps.saturating_sub(self.prox.len()));
+        self.lead.reserve(steps.saturating_sub(self.lead.len()));
+    }
+
     /// Starts over for longitudinal profile `li`.
     pub(super) fn reset(&mut self, set: &BehaviourSet, li: usize) {
         let st = set.lon.stride;

@@ -134,6 +134,11 @@ impl Killers {
         self.trace.clear();
     }
 
+    /// Room for a screening's trace of `steps` steps.
+    pub(super) fn reserve(&mut self, steps: usize) {
+        self.trace.reserve(steps.saturating_sub(self.trace.len()));
+    }
+
     /// Keeps the heaviest steps of the screening just rejected.
     fn learn(&mut self) {
         let mut top = [(f64::NEG_INFINITY, 0usize); KILLERS];

@@ -67,6 +67,16 @@ struct Worker {
     estimates: Vec<(f64, usize, usize)>,
 }
 
+impl Worker {
+    /// Room for a task's steps and every profile's estimate.
+    fn reserve(&mut self, stride: usize, profiles: usize) {
+        self.near.reserve(stride);
+        self.killers.reserve(stride);
+        self.estimates.clear();
+        self.estimates.reserve(profiles);
+    }
+}
+
 impl Default for Worker {
     fn default() -> Self {
         Worker {
@@ -117,8 +127,13 @@ impl Prepared {
         }
         let workers = rayon::current_num_threads().max(1);
         scratches.resize_with(workers, Worker::default);
+        let stride = self.sets.iter().map(|s| s.lon.stride).max().unwrap_or(0);
         for w in scratches.iter_mut() {
             w.killers.reset();
+            // Which worker gets which profiles depends on the scheduling (one may take them
+            // all while the other is descheduled), so each has room for the most any needs:
+            // a buffer grown when first needed would allocate in whichever cycle that is.
+            w.reserve(stride, keys.len());
         }
         tasks.clear();
         if bound {
