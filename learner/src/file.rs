@@ -161,7 +161,7 @@ mod tests {
 
     /// The planner a run's epochs were validated with survives the file, so that a resumed
     /// run is refused when it would validate with another; files written before the setting
-    /// existed (the committed ones) read as validated by their objective.
+    /// existed read as validated by their objective.
     #[test]
     fn the_validating_planner_is_kept_and_old_files_read_by_their_objective() {
         let w = Weights::hand_set();

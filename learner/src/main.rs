@@ -55,16 +55,6 @@ impl Variant {
     }
 }
 
-/// The planner an epoch is validated with, and so the one the served epoch is chosen for.
-#[derive(Clone, Copy, ValueEnum)]
-enum SelectArg {
-    /// The behaviour planner's `τ*` (the default for bm).
-    Behaviour,
-    /// Both stages (the default for bmi; for bm, the B+M+J model: max-margin weights chosen for
-    /// the planner they are evaluated with).
-    Joint,
-}
-
 #[derive(Clone, Copy, ValueEnum)]
 enum ObjectiveArg {
     /// Max-margin on the behaviour planner (B+M).
@@ -164,9 +154,11 @@ enum Command {
         /// human's trajectory costed along it.
         #[arg(long)]
         path_only: bool,
-        /// The planner each epoch is validated with (default: by the objective).
+        /// The planner each epoch is validated with, and so the one the served epoch is chosen
+        /// for (default: by the objective, `behaviour` for bm and `joint` for bmi; `joint` with
+        /// bm chooses max-margin weights for the planner B+M+J evaluates).
         #[arg(long, value_enum)]
-        select: Option<SelectArg>,
+        select: Option<Stages>,
         #[command(flatten)]
         knobs: Knobs,
     },
@@ -514,10 +506,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 ObjectiveArg::Bmi => Objective::Joint,
             };
             let mut s = settings(&knobs, objective, epochs, pretrain);
-            s.select = select.map(|x| match x {
-                SelectArg::Behaviour => Stages::Behaviour,
-                SelectArg::Joint => Stages::Joint,
-            });
+            s.select = select;
             let stages = s.validated_with();
             let mut w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
             let mut from = None;

@@ -95,7 +95,7 @@ pub struct Epoch {
 }
 
 /// Which planner is evaluated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 pub enum Stages {
     /// The behaviour planner's `τ*`.
     Behaviour,
