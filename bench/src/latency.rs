@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread;
 use std::time::{Duration, Instant};
 
-use client::{PlannerClient, WeightsClient};
+use client::{ClientError, PlannerClient, WeightsClient};
 use hdrhistogram::Histogram;
 use ipc_types::{LAYOUT_VERSION, PlanOutcome, Snapshot};
 use planner::{Planner, PlannerConfig, RefineConfig, Weights};
@@ -61,6 +61,9 @@ pub struct Row {
     pub refused: u64,
     /// Plans whose budget cut work (`Plan::cut` non-zero).
     pub cut: u64,
+    /// Requests with no answer within the client's timeout (2 × budget + its slack): counted in
+    /// the round trips at the time given up after, and in `late_round_trips`; the row goes on.
+    pub unanswered: u64,
     /// Time the hypervisor ran something else on this machine's vCPUs during the row (steal in
     /// `/proc/stat`, summed over vCPUs), ms: stalls no program in the guest can prevent.
     pub steal_ms: f64,
@@ -435,7 +438,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     let stop = Arc::new(AtomicBool::new(false));
     let swaps = (case.swaps_hz > 0.0).then(|| swapper(svc.name.clone(), case.swaps_hz, stop.clone(), None));
     let (mut rtt, mut over, mut to_service, mut to_client) = (hist(), hist(), hist(), hist());
-    let (mut misses, mut late, mut refused, mut cut) = (0, 0, 0, 0);
+    let (mut misses, mut late, mut refused, mut cut, mut unanswered) = (0, 0, 0, 0, 0);
     let steal0 = steal_ms();
     let budget_us = case.budget.as_micros() as u64;
     for i in 0..case.reps + 20 {
@@ -443,7 +446,23 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         r.ids(i as u64, 1);
         let t0 = Instant::now();
         let sent_ns = ipc_types::monotonic_ns();
-        let answer = r.exchange(case.budget).map_err(|e| format!("request {i}: {e}"))?;
+        let answer = match r.exchange(case.budget) {
+            Ok(a) => a,
+            // A stall of the host can hold an answer past the client's timeout: that is the
+            // worst round trip of the row, not the end of the run.
+            Err(ClientError::Timeout(_)) => {
+                if i >= 20 {
+                    unanswered += 1;
+                    late += 1;
+                    let _ = rtt.record((t0.elapsed().as_micros() as u64).max(1));
+                    if case.show_late {
+                        eprintln!("unanswered: request {i} given up after {} µs", t0.elapsed().as_micros());
+                    }
+                }
+                continue;
+            }
+            Err(e) => return Err(format!("request {i}: {e}")),
+        };
         let round = t0.elapsed();
         let got_ns = ipc_types::monotonic_ns();
         if i < 20 {
@@ -521,6 +540,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         late_round_trips: late,
         refused,
         cut,
+        unanswered,
         steal_ms: steal_ms() - steal0,
     })
 }
@@ -590,6 +610,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         late_round_trips: 0,
         refused: reps as u64,
         cut: 0,
+        unanswered: 0,
         steal_ms: steal_ms() - steal0,
     })
 }
@@ -764,6 +785,8 @@ pub struct SwapPair {
     pub on_p99_ms: f64,
     /// Round-trip p99 with swaps against without, %.
     pub p99_change_pct: f64,
+    /// Requests with no answer within the client's timeout (either half).
+    pub unanswered: u64,
 }
 
 /// Requests per block of [`paired_swaps`].
@@ -774,6 +797,7 @@ pub fn paired_swaps(case: &Case) -> Result<SwapPair, String> {
     let (stop, on) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
     let pusher = swapper(svc.name.clone(), case.swaps_hz, stop.clone(), Some(on.clone()));
     let (mut off_h, mut on_h) = (hist(), hist());
+    let mut unanswered = 0;
     const WARM: usize = 20;
     for i in 0..2 * case.reps + WARM {
         let swapping = i >= WARM && ((i - WARM) / SWAP_BLOCK) % 2 == 1;
@@ -781,7 +805,12 @@ pub fn paired_swaps(case: &Case) -> Result<SwapPair, String> {
         let mut r = c.request_with(case.snapshot).map_err(|e| e.to_string())?;
         r.ids(i as u64, 1);
         let t0 = Instant::now();
-        r.exchange(case.budget).map_err(|e| format!("request {i}: {e}"))?;
+        match r.exchange(case.budget) {
+            // Counted at the time given up after, as in a row.
+            Ok(_) => {}
+            Err(ClientError::Timeout(_)) => unanswered += u64::from(i >= WARM),
+            Err(e) => return Err(format!("request {i}: {e}")),
+        }
         let us = (t0.elapsed().as_micros() as u64).max(1);
         if i >= WARM {
             let _ = if swapping { on_h.record(us) } else { off_h.record(us) };
@@ -804,5 +833,6 @@ pub fn paired_swaps(case: &Case) -> Result<SwapPair, String> {
         on_p50_ms: ms(&on_h, 0.5),
         on_p99_ms: on_p99,
         p99_change_pct: 100.0 * (on_p99 / off_p99 - 1.0),
+        unanswered,
     })
 }

@@ -336,7 +336,7 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                     };
                     let r = latency::run_case(&case, inproc)?;
                     say!(
-                        "latency  {:<6} {:<5} budget {:>4} ms swaps {:>3} Hz{}: p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms | in-process p50 {:.3} p99 {:.3} max {:.3} ms | transport p50 {:.0} p99 {:.0} µs (p99 there {:.0}, back {:.0}) | misses {} late {} cut {} no plan {} | steal {:.0} ms",
+                        "latency  {:<6} {:<5} budget {:>4} ms swaps {:>3} Hz{}: p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms | in-process p50 {:.3} p99 {:.3} max {:.3} ms | transport p50 {:.0} p99 {:.0} µs (p99 there {:.0}, back {:.0}) | misses {} late {} cut {} no plan {} unanswered {} | steal {:.0} ms",
                         r.workload,
                         r.mode,
                         r.budget_ms,
@@ -357,13 +357,14 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         r.late_round_trips,
                         r.cut,
                         r.refused,
+                        r.unanswered,
                         r.steal_ms
                     );
                     rows.push(to_value(&r)?);
                     if hz > 0.0 && w != "empty" {
                         let p = latency::paired_swaps(&case)?;
                         say!(
-                            "swaps    {:<6} {:<5} budget {:>4} ms, {} Hz interleaved in blocks of {}: without p50 {:.3} p99 {:.3} ms | with p50 {:.3} p99 {:.3} ms ({} versions) | p99 {:+.1} %",
+                            "swaps    {:<6} {:<5} budget {:>4} ms, {} Hz interleaved in blocks of {}: without p50 {:.3} p99 {:.3} ms | with p50 {:.3} p99 {:.3} ms ({} versions, {} unanswered) | p99 {:+.1} %",
                             p.workload,
                             p.mode,
                             p.budget_ms,
@@ -374,6 +375,7 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                             p.on_p50_ms,
                             p.on_p99_ms,
                             p.swaps,
+                            p.unanswered,
                             p.p99_change_pct
                         );
                         rows.push(serde_json::to_value(&p).map_err(|e| e.to_string())?);
