@@ -63,11 +63,11 @@ macro_rules! sub_costs {
 
 sub_costs! {
     OverlapVehicle = 0, "overlap_vehicle", Obstacle, "1 (indicator) x probability", "III-A Obstacle",
-        "SDV circles intersect a vehicle or unknown obstacle's footprint at a step or between two steps.", "Σ_modes p·1[circles ∩ box ≠ ∅ at t or in (t−Δt, t)]";
+        "SDV rectangle intersects a vehicle or unknown obstacle's footprint at a step or between two steps.", "Σ_modes p·1[SDV box ∩ box ≠ ∅ at t or in (t−Δt, t)]";
     OverlapPedestrian = 1, "overlap_pedestrian", Obstacle, "1 (indicator) x probability", "III-A Obstacle",
-        "SDV circles intersect a pedestrian's footprint at a step or between two steps.", "Σ_modes p·1[circles ∩ box ≠ ∅ at t or in (t−Δt, t)]";
+        "SDV rectangle intersects a pedestrian's footprint at a step or between two steps.", "Σ_modes p·1[SDV box ∩ box ≠ ∅ at t or in (t−Δt, t)]";
     OverlapCyclist = 2, "overlap_cyclist", Obstacle, "1 (indicator) x probability", "III-A Obstacle",
-        "SDV circles intersect a cyclist's footprint at a step or between two steps.", "Σ_modes p·1[circles ∩ box ≠ ∅ at t or in (t−Δt, t)]";
+        "SDV rectangle intersects a cyclist's footprint at a step or between two steps.", "Σ_modes p·1[SDV box ∩ box ≠ ∅ at t or in (t−Δt, t)]";
     DistanceVehicle = 3, "distance_vehicle", Obstacle, "m^2 m/s x probability", "III-A Obstacle",
         "Squared violation of the safety distance to a vehicle, scaled by SDV speed.", "Σ_modes p·v·max(0, d_safe − clearance)²";
     DistancePedestrian = 4, "distance_pedestrian", Obstacle, "m^2 m/s x probability", "III-A Obstacle",

@@ -17,7 +17,7 @@ pub struct Reach {
     /// Whether the human's own recorded trajectory overlaps the recorded traffic within 3 s.
     pub human_overlaps: bool,
     /// Whether some feasible candidate is clear of the traffic over the horizon, by the
-    /// planner's own overlap sub-costs (its disc footprint against the obstacles' rectangles).
+    /// planner's own overlap sub-costs (its rectangle against the obstacles' over the horizon).
     pub clear_candidate: bool,
     /// Where the human is clear and no candidate is by the planner's sub-costs: whether some
     /// feasible candidate is clear within 3 s by the measure the human is judged by (oriented

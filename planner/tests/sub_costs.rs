@@ -151,6 +151,64 @@ fn overlap_is_the_mode_probability_per_step() {
 }
 
 #[test]
+fn overlap_is_decided_on_the_rectangles_not_on_the_covering_circles() {
+    let mut w = world_of(&snapshot());
+    let cfg = PlannerConfig::default();
+    let discs = Discs::cover(4.5, 1.8, cfg.costs.ego_circles);
+    // A car alongside in the next lane: the SDV's side at y = 0.9, the car's at y − 0.9.
+    for (gap, overlaps) in [(0.05, false), (-0.01, true)] {
+        let y = 1.8 + gap;
+        let e = place(&mut w, pose(10.0, y, 2.25, 0.9, CostClass::Vehicle, 1.0));
+        let rect = Rect { pose: Pose { x: 10.0, y, cos: 1.0, sin: 0.0 }, half_length: 2.25, half_width: 0.9 };
+        // The circles bulge past the side (radius > half width), so they reach the car either way.
+        assert!(clearance(&discs, (10.0, 0.0, 1.0, 0.0), &rect).0 < 0.0);
+        let t = obstacles(&w, &discs, &step(10.0, 0.0), &[e]);
+        close(val(&t, SubCost::OverlapVehicle), if overlaps { DT } else { 0.0 });
+    }
+}
+
+/// Whether segments `p0 p1` and `q0 q1` cross or touch (orientation signs).
+fn segments_meet(p0: (f64, f64), p1: (f64, f64), q0: (f64, f64), q1: (f64, f64)) -> bool {
+    let orient = |a: (f64, f64), b: (f64, f64), c: (f64, f64)| (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0);
+    let (d1, d2) = (orient(q0, q1, p0), orient(q0, q1, p1));
+    let (d3, d4) = (orient(p0, p1, q0), orient(p0, p1, q1));
+    d1 * d2 <= 0.0 && d3 * d4 <= 0.0
+}
+
+fn corners(r: &Rect) -> [(f64, f64); 4] {
+    let (c, s) = (r.pose.cos, r.pose.sin);
+    [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)].map(|(a, b)| {
+        (
+            r.pose.x + a * r.half_length * c - b * r.half_width * s,
+            r.pose.y + a * r.half_length * s + b * r.half_width * c,
+        )
+    })
+}
+
+fn inside(p: (f64, f64), r: &Rect) -> bool {
+    let (dx, dy) = (p.0 - r.pose.x, p.1 - r.pose.y);
+    (dx * r.pose.cos + dy * r.pose.sin).abs() <= r.half_length
+        && (dy * r.pose.cos - dx * r.pose.sin).abs() <= r.half_width
+}
+
+proptest::proptest! {
+    /// The separating-axis test against another way of deciding it: two rectangles meet when
+    /// an edge of one crosses an edge of the other or one holds a corner of the other.
+    #[test]
+    fn rects_overlap_agrees_with_edges_and_corners(
+        (x, y, ta, tb) in (-6.0f64..6.0, -4.0f64..4.0, -3.2f64..3.2, -3.2f64..3.2),
+        (la, wa, lb, wb) in (0.5f64..10.0, 0.5f64..1.5, 0.5f64..10.0, 0.5f64..1.5),
+    ) {
+        let a = Rect { pose: Pose { x: 0.0, y: 0.0, cos: ta.cos(), sin: ta.sin() }, half_length: la, half_width: wa };
+        let b = Rect { pose: Pose { x, y, cos: tb.cos(), sin: tb.sin() }, half_length: lb, half_width: wb };
+        let (ca, cb) = (corners(&a), corners(&b));
+        let edges = (0..4).any(|i| (0..4).any(|j| segments_meet(ca[i], ca[(i + 1) % 4], cb[j], cb[(j + 1) % 4])));
+        let held = inside(ca[0], &b) || inside(cb[0], &a);
+        proptest::prop_assert_eq!(planner::costs::obstacle::rects_overlap(&a, &b), edges || held);
+    }
+}
+
+#[test]
 fn overlap_catches_a_fast_crossing_obstacle_between_two_steps() {
     let mut w = world_of(&snapshot());
     let cfg = PlannerConfig::default();

@@ -1,9 +1,14 @@
 //! Obstacle family (paper III-A): overlap with and safety distance to predicted obstacles.
 //!
-//! The SDV is a row of circles along its heading that covers its rectangle; obstacles are
-//! oriented rectangles. The safety-distance term is the squared violation of the class's safety
-//! distance by the clearance, scaled by the SDV's speed and the mode's probability — the same
-//! function in both stages. The overlap slots take one of two forms ([`OverlapForm`]).
+//! Obstacles are oriented rectangles, and so is the SDV. Its clearance to them (with a
+//! gradient, for the safety distance and the trajectory stage's side violations) is measured
+//! from a row of circles along its heading that covers its rectangle; whether it *overlaps* one
+//! is decided on the two rectangles themselves, because the circles bulge past the SDV's sides
+//! (by 0.16 m for a 4.5 × 1.8 m car in four circles, 1.5 m for a 20 m truck) and would call a
+//! vehicle alongside a collision. The safety-distance term is the squared violation of the
+//! class's safety distance by the clearance, scaled by the SDV's speed and the mode's
+//! probability — the same function in both stages. The overlap slots take one of two forms
+//! ([`OverlapForm`]).
 
 use crate::config::CostClass;
 use crate::real::{Real, abs, c, viol2};
@@ -14,12 +19,15 @@ use super::{Context, Extents, Sink, StepState, extents, feat, positive};
 /// Most intermediate poses tested between two steps.
 const MAX_SUBSTEPS: usize = 16;
 
-/// The SDV footprint as circles.
+/// The SDV footprint: its rectangle, and circles that cover it.
 #[derive(Debug, Clone, Copy)]
 pub struct Discs {
     pub offsets: [f64; 8],
     pub count: usize,
     pub radius: f64,
+    /// Half the SDV's length and width: the rectangle the circles cover.
+    pub half_length: f64,
+    pub half_width: f64,
 }
 
 impl Discs {
@@ -31,7 +39,19 @@ impl Discs {
         for (k, o) in offsets.iter_mut().enumerate().take(n) {
             *o = -length / 2.0 + seg * (k as f64 + 0.5);
         }
-        Discs { offsets, count: n, radius: (seg / 2.0).hypot(width / 2.0) }
+        Discs {
+            offsets,
+            count: n,
+            radius: (seg / 2.0).hypot(width / 2.0),
+            half_length: length / 2.0,
+            half_width: width / 2.0,
+        }
+    }
+
+    /// The SDV's rectangle at `pose`.
+    #[inline(always)]
+    pub fn rect(&self, pose: Pose) -> Rect {
+        Rect { pose, half_length: self.half_length, half_width: self.half_width }
     }
 
     /// Farthest any circle's centre is from the SDV's centre.
@@ -100,7 +120,7 @@ pub struct Assigned {
 #[derive(Debug, Clone, Copy)]
 pub enum OverlapForm<'a> {
     /// The behaviour stage's (and [`Prepared::cost_states`](crate::Prepared::cost_states)'):
-    /// `Σ_modes p·1[circles ∩ rectangle ≠ ∅]`. `near` are the world's entries to consider at
+    /// `Σ_modes p·1[SDV's rectangle ∩ mode's rectangle ≠ ∅]`. `near` are the world's entries to consider at
     /// this step, sorted by `fs`. With `since`, the SDV's pose at the previous step, overlap is
     /// also caught *between* the steps: when the relative motion over the step exceeds the
     /// clearance, intermediate poses are tested every circle radius, so a fast crossing obstacle
@@ -112,6 +132,22 @@ pub enum OverlapForm<'a> {
     /// side of the side ([`Side`]) that `τ*` keeps each mode on at this step. `scale` is 1 for
     /// `f` itself; refinement raises it only to pull iterates back inside their assignments.
     SideViolation { sides: &'a [Assigned], scale: f64 },
+}
+
+/// Whether two oriented rectangles share a point (touching counts): the separating-axis test
+/// on the four edge directions. Exact, and it needs no gradient: it decides the overlap slots,
+/// where the circles' clearance is only a bound.
+#[inline]
+pub fn rects_overlap(a: &Rect, b: &Rect) -> bool {
+    let (dx, dy) = (b.pose.x - a.pose.x, b.pose.y - a.pose.y);
+    let (ac, as_, bc, bs) = (a.pose.cos, a.pose.sin, b.pose.cos, b.pose.sin);
+    // Half extent of a rectangle projected on the unit axis (ux, uy).
+    let half = |r: &Rect, c: f64, s: f64, ux: f64, uy: f64| {
+        r.half_length * (c * ux + s * uy).abs() + r.half_width * (c * uy - s * ux).abs()
+    };
+    [(ac, as_), (-as_, ac), (bc, bs), (-bs, bc)]
+        .iter()
+        .all(|&(ux, uy)| (dx * ux + dy * uy).abs() <= half(a, ac, as_, ux, uy) + half(b, bc, bs, ux, uy))
 }
 
 /// Distance from a point to an oriented rectangle (negative inside: minus the depth) and its
@@ -187,8 +223,11 @@ pub fn collides_between(now: Pose, since: Pose, e: &ObstaclePose, discs: &Discs,
             half_length: e.half_length,
             half_width: e.half_width,
         };
-        let (cl, _) = clearance(discs, (lerp(since.x, now.x), lerp(since.y, now.y), ec / en, es / en), &r);
-        if cl < 0.0 {
+        let ego = Pose { x: lerp(since.x, now.x), y: lerp(since.y, now.y), cos: ec / en, sin: es / en };
+        let (cl, _) = clearance(discs, (ego.x, ego.y, ego.cos, ego.sin), &r);
+        // The circles' clearance bounds the rectangles' from below: only a negative one needs
+        // the exact test.
+        if cl < 0.0 && rects_overlap(&discs.rect(ego), &r) {
             return true;
         }
     }
@@ -264,9 +303,11 @@ fn indicator<T: Real>(cx: &Context, st: &StepState<T>, near: &[u32], since: Opti
         if dx * dx + dy * dy > r * r {
             continue;
         }
-        let cl = clearance(discs, (st.x, st.y, st.cos, st.sin), &Rect::of(o));
+        let rect = Rect::of(o);
+        let cl = clearance(discs, (st.x, st.y, st.cos, st.sin), &rect);
         let clear = cl.0.val();
-        if clear < 0.0 || since.is_some_and(|q| collides_between(now, q, o, discs, clear)) {
+        let touches = clear < 0.0 && rects_overlap(&discs.rect(now), &rect);
+        if touches || since.is_some_and(|q| collides_between(now, q, o, discs, clear)) {
             sink.add(e.class.overlap(), c(o.probability), &[]);
         }
         distance(st, (e.class, o.probability, safety), cl, sink);
