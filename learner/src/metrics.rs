@@ -2,6 +2,8 @@
 //! and medians over a set of episodes.
 
 use ipc_types::{Behaviour, EgoState, Snapshot};
+use planner::costs::Pose;
+use planner::costs::obstacle::{Rect, rects_overlap};
 use serde::Serialize;
 
 const STEP_S: f64 = 0.1;
@@ -31,31 +33,11 @@ fn steps(t: f64) -> usize {
     (t / STEP_S).round() as usize
 }
 
-/// Corners of an oriented rectangle.
-fn corners(x: f64, y: f64, theta: f64, length: f64, width: f64) -> [(f64, f64); 4] {
-    let (s, c) = theta.sin_cos();
-    let (l, w) = (length / 2.0, width / 2.0);
-    [(l, w), (l, -w), (-l, -w), (-l, w)].map(|(a, b)| (x + a * c - b * s, y + a * s + b * c))
-}
-
-/// Separating-axis test of two convex quadrilaterals.
-fn overlaps(p: &[(f64, f64); 4], q: &[(f64, f64); 4]) -> bool {
-    for poly in [p, q] {
-        for i in 0..4 {
-            let (a, b) = (poly[i], poly[(i + 1) % 4]);
-            let axis = (b.1 - a.1, a.0 - b.0);
-            let proj = |r: &[(f64, f64); 4]| {
-                r.iter()
-                    .map(|v| v.0 * axis.0 + v.1 * axis.1)
-                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| (lo.min(d), hi.max(d)))
-            };
-            let (pa, pb) = (proj(p), proj(q));
-            if pa.1 < pb.0 || pb.1 < pa.0 {
-                return false;
-            }
-        }
-    }
-    true
+/// An oriented rectangle centred at `(x, y)`, judged by the planner's own exact test
+/// ([`rects_overlap`]).
+fn rect(x: f64, y: f64, theta: f64, length: f64, width: f64) -> Rect {
+    let (sin, cos) = theta.sin_cos();
+    Rect { pose: Pose { x, y, cos, sin }, half_length: length / 2.0, half_width: width / 2.0 }
 }
 
 /// The metrics of `plan` (states 0.1 s apart, state 0 now) with behaviour `behaviour`.
@@ -82,13 +64,13 @@ pub fn of(
     let mut hit = false;
     for (k, s) in plan.iter().enumerate().take(steps(3.0) + 1) {
         if !hit {
-            let me = corners(s.x, s.y, s.theta, snap.ego_length, snap.ego_width);
+            let me = rect(s.x, s.y, s.theta, snap.ego_length, snap.ego_width);
             hit = snap.obstacles.as_slice().iter().any(|o| {
                 o.modes
                     .as_slice()
                     .first()
                     .and_then(|m| m.state_at(k))
-                    .is_some_and(|p| overlaps(&me, &corners(p.x, p.y, p.theta, o.length, o.width)))
+                    .is_some_and(|p| rects_overlap(&me, &rect(p.x, p.y, p.theta, o.length, o.width)))
             });
         }
         for (i, t) in AT_S.iter().enumerate() {
@@ -172,12 +154,12 @@ mod tests {
 
     #[test]
     fn rectangles_overlap_only_when_they_do() {
-        let a = corners(0.0, 0.0, 0.0, 4.0, 2.0);
-        assert!(overlaps(&a, &corners(3.9, 0.0, 0.0, 4.0, 2.0)));
-        assert!(!overlaps(&a, &corners(4.1, 0.0, 0.0, 4.0, 2.0)));
-        assert!(!overlaps(&a, &corners(0.0, 2.1, 0.0, 4.0, 2.0)));
+        let a = rect(0.0, 0.0, 0.0, 4.0, 2.0);
+        assert!(rects_overlap(&a, &rect(3.9, 0.0, 0.0, 4.0, 2.0)));
+        assert!(!rects_overlap(&a, &rect(4.1, 0.0, 0.0, 4.0, 2.0)));
+        assert!(!rects_overlap(&a, &rect(0.0, 2.1, 0.0, 4.0, 2.0)));
         // A thin 4 m bar at 45° centred at (c, 0) reaches the box's corner (2, −1) iff c ≤ 3.
-        assert!(overlaps(&a, &corners(2.95, 0.0, std::f64::consts::FRAC_PI_4, 4.0, 0.01)));
-        assert!(!overlaps(&a, &corners(3.05, 0.0, std::f64::consts::FRAC_PI_4, 4.0, 0.01)));
+        assert!(rects_overlap(&a, &rect(2.95, 0.0, std::f64::consts::FRAC_PI_4, 4.0, 0.01)));
+        assert!(!rects_overlap(&a, &rect(3.05, 0.0, std::f64::consts::FRAC_PI_4, 4.0, 0.01)));
     }
 }
