@@ -72,8 +72,7 @@ impl Worker {
     fn reserve(&mut self, stride: usize, profiles: usize) {
         self.near.reserve(stride);
         self.killers.reserve(stride);
-        self.estimates.clear();
-        self.estimates.reserve(profiles);
+        self.estimates.reserve(profiles.saturating_sub(self.estimates.len()));
     }
 }
 
