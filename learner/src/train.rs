@@ -147,6 +147,27 @@ pub fn evaluate_each(
     ms
 }
 
+/// One exponentiated-gradient step on RMS-normalised gradients: `p ← p · exp(−rate · g / √r)`
+/// with `g` the data gradient plus `l2 · p`.
+///
+/// The regulariser acts only on parameters the minibatch gives a data gradient (the lazy L2 of
+/// sparse features). Applied to all, it was the whole gradient of every parameter the data never
+/// touch, and the RMS normalisation turns any gradient, however small, into a full-rate step:
+/// each minibatch shrank those weights by `exp(−rate)`, so pedestrian, cyclist, signal and
+/// stop-line weights (never active on NGSIM) ended 20–2 600× below their hand-set values, and the
+/// rarely active overlap weights 7–20× below. A parameter without evidence now keeps its value,
+/// and its running RMS is left as it was.
+fn step(params: &mut [f64], data: &[f64], rms: &mut [f64], s: &Settings) {
+    for ((p, &gd), r) in params.iter_mut().zip(data).zip(rms.iter_mut()) {
+        if gd == 0.0 {
+            continue;
+        }
+        let gi = gd + s.l2 * *p;
+        *r = 0.9 * *r + 0.1 * gi * gi;
+        *p *= (-s.rate * gi / (r.sqrt() + 1e-12)).exp();
+    }
+}
+
 /// `order` cut into `⌊n / size⌋` minibatches whose sizes differ by at most one (one batch if
 /// there are fewer than `size`). Plain chunks leave a last batch of the remainder (7 of 1 223
 /// in 32s) whose RMS-normalised step is as large as a full batch's from the gradient of a
@@ -293,11 +314,7 @@ pub fn train(
             } else {
                 g_mm.iter().map(|m| m / n as f64).collect()
             };
-            for ((p, gi), r) in params.iter_mut().zip(&g).zip(rms.iter_mut()) {
-                let gi = gi + s.l2 * *p;
-                *r = 0.9 * *r + 0.1 * gi * gi;
-                *p *= (-s.rate * gi / (r.sqrt() + 1e-12)).exp();
-            }
+            step(&mut params, &g, &mut rms, s);
         }
         if let Ok(mut next) = Weights::from_parameters(layout, &params) {
             next.version = w0.version + (epoch + 1 - first) as u64;
@@ -322,7 +339,32 @@ pub fn train(
 
 #[cfg(test)]
 mod tests {
-    use super::batches;
+    use super::{Settings, batches, step};
+
+    #[test]
+    fn a_step_moves_only_the_parameters_the_data_touch_and_regularises_those() {
+        let s = Settings { rate: 0.05, l2: 1e-2, ..Settings::default() };
+        let start = [10_000.0, 3.0, 0.5];
+        let mut p = start;
+        let mut rms = [0.0, 0.0, 0.25];
+        // Parameter 0 has no data gradient (a pedestrian weight on a motorway); 1 is pushed down,
+        // 2 up.
+        let data = [0.0, 0.2, -0.4];
+        for _ in 0..50 {
+            step(&mut p, &data, &mut rms, &s);
+        }
+        assert_eq!(p[0], start[0], "no evidence, no decay");
+        assert_eq!(rms[0], 0.0, "nor a running RMS");
+        // Recomputed by hand: the same recursion, written out for parameter 1.
+        let (mut q, mut r) = (3.0f64, 0.0f64);
+        for _ in 0..50 {
+            let g = 0.2 + 1e-2 * q;
+            r = 0.9 * r + 0.1 * g * g;
+            q *= (-0.05 * g / (r.sqrt() + 1e-12)).exp();
+        }
+        assert_eq!(p[1], q);
+        assert!(p[1] < start[1] && p[2] > start[2], "{p:?}");
+    }
 
     #[test]
     fn batches_cover_the_order_once_in_sizes_that_differ_by_at_most_one() {
