@@ -4,7 +4,7 @@
 use ipc_types::{Behaviour, EgoState, SubCost};
 use planner::config::CostClass;
 use planner::{BehaviourPlan, Planner, PlannerConfig, Weights};
-use scenarios::{Episode, synthetic};
+use scenarios::{Episode, careful, synthetic};
 
 const SEEDS: [u64; 3] = [0, 1, 2];
 
@@ -20,8 +20,10 @@ fn overlap(p: &BehaviourPlan) -> f64 {
         .sum()
 }
 
-/// Runs a family over the seeds, checks behaviour and zero overlap, then `extra`.
+/// Runs a family over the seeds: the expected behaviour, zero overlap, every geometric
+/// expectation of the family (`scenarios::careful`), then `extra`.
 fn check(name: &str, extra: impl Fn(&Episode, &BehaviourPlan)) {
+    let safety = PlannerConfig::default().costs.safety(CostClass::Vehicle);
     for seed in SEEDS {
         let ep = synthetic::family(name, seed).unwrap();
         let p = plan(&ep);
@@ -29,171 +31,79 @@ fn check(name: &str, extra: impl Fn(&Episode, &BehaviourPlan)) {
         assert_eq!(overlap(&p), 0.0, "{}: overlap", ep.name);
         assert_eq!(p.status, ipc_types::PlanStatus::Ok, "{}", ep.name);
         assert_eq!(p.trajectory.len(), 101);
+        let missed = careful::shortfalls(&ep, &p.trajectory, safety);
+        assert!(
+            missed.is_empty(),
+            "{}: {}",
+            ep.name,
+            missed.iter().map(|m| m.to_string()).collect::<Vec<_>>().join("; ")
+        );
         extra(&ep, &p);
     }
 }
 
-fn x_front(s: &EgoState, half_len: f64) -> f64 {
-    s.x + half_len * s.theta.cos()
-}
-
 #[test]
 fn lead_vehicle_is_followed_at_a_safe_gap() {
-    check("lead_vehicle", |ep, p| {
-        let lead = &ep.snapshot.obstacles.as_slice()[0].modes.as_slice()[0].states;
-        for (k, s) in p.trajectory.iter().enumerate() {
-            let l = lead.as_slice()[k];
-            assert!(l.x - s.x > 4.5 + 3.0, "{}: gap {} at step {k}", ep.name, l.x - s.x);
-        }
-    });
+    check("lead_vehicle", |_, _| {});
 }
 
 #[test]
 fn slow_vehicle_is_overtaken() {
-    check("overtake_slow", |ep, p| {
-        let end = p.trajectory.last().unwrap();
-        assert!((end.y - 3.5).abs() < 0.9, "{}: ends in the left lane, y {}", ep.name, end.y);
-    });
+    check("overtake_slow", |_, _| {});
 }
 
 #[test]
 fn cyclist_is_passed_inside_the_lane() {
-    check("cyclist_nudge", |ep, p| {
-        let cyc = &ep.snapshot.obstacles.as_slice()[0].modes.as_slice()[0].states;
-        let end = p.trajectory.last().unwrap();
-        assert!(end.x > cyc.as_slice()[100].x + 3.0, "{}: passed the cyclist", ep.name);
-        let max_y = p.trajectory.iter().map(|s| s.y).fold(f64::MIN, f64::max);
-        assert!(max_y > 0.3, "{}: nudged left by {max_y}", ep.name);
-        let lane_half = ep.snapshot.lanes.as_slice()[0].width / 2.0;
-        for s in &p.trajectory {
-            assert!(s.y + 0.9 <= lane_half + 1e-6 && s.y - 0.9 >= -lane_half - 1e-6, "{}: inside the lane", ep.name);
-        }
-        assert_eq!(p.sub_costs[SubCost::LaneBoundaryLeft.index()], 0.0);
-    });
+    check("cyclist_nudge", |_, p| assert_eq!(p.sub_costs[SubCost::LaneBoundaryLeft.index()], 0.0));
 }
 
 #[test]
 fn parked_car_is_passed_in_the_next_lane_with_the_safety_distance() {
-    let cfg = PlannerConfig::default();
-    check("parked_car", |ep, p| {
-        // The parked car: a 4.5 × 1.8 box at rest in the ego lane.
-        let car = ep.snapshot.obstacles.as_slice()[0].modes.as_slice()[0].states.as_slice()[0];
-        let (hl, hw) = (ep.snapshot.ego_length / 2.0, ep.snapshot.ego_width / 2.0);
-        let mut beside = 0;
-        for s in &p.trajectory {
-            // Alongside it (any longitudinal overlap of the two footprints), the gap across the
-            // lane between the footprints' sides must keep the vehicle safety distance.
-            if (s.x - car.x).abs() < hl + 2.25 + cfg.costs.safety(CostClass::Vehicle) {
-                beside += 1;
-                let gap = (s.y - car.y).abs() - hw - 0.9;
-                assert!(
-                    gap >= cfg.costs.safety(CostClass::Vehicle) - 0.05,
-                    "{}: {gap:.2} m beside the parked car at x {:.1}",
-                    ep.name,
-                    s.x
-                );
-            }
-        }
-        assert!(beside > 0, "{}: the plan reaches the parked car", ep.name);
-        let end = p.trajectory.last().unwrap();
-        assert!(end.x > car.x + 10.0, "{}: drives on past it, ends at x {}", ep.name, end.x);
-    });
+    check("parked_car", |_, _| {});
 }
 
 #[test]
 fn stops_for_the_pedestrian_on_the_crosswalk() {
-    check("crosswalk_pedestrian", |ep, p| {
-        let cw = ep.snapshot.crosswalks.as_slice()[0].corners[0].x;
-        let ped = &ep.snapshot.obstacles.as_slice()[0].modes.as_slice()[0].states;
-        for (k, s) in p.trajectory.iter().enumerate() {
-            let on = ped.as_slice()[k].y.abs() < 3.5 + 1.0;
-            if on {
-                assert!(
-                    x_front(s, 2.25) <= cw + 0.05,
-                    "{}: front {} past the crosswalk {cw} at {k}",
-                    ep.name,
-                    x_front(s, 2.25)
-                );
-            }
-        }
-    });
-}
-
-/// The front never passes the family's stop line, and the SDV ends stopped.
-fn stops_before_the_line(family: &str) {
-    check(family, |ep, p| {
-        let line = ep.snapshot.stop_lines.as_slice()[0].s - 30.0; // lanes start 30 m behind
-        let max_front = p.trajectory.iter().map(|s| x_front(s, 2.25)).fold(f64::MIN, f64::max);
-        assert!(max_front <= line, "{}: front {max_front} past line {line}", ep.name);
-        assert!(p.trajectory.last().unwrap().v < 0.3, "{}: stopped", ep.name);
-    });
+    check("crosswalk_pedestrian", |_, _| {});
 }
 
 #[test]
 fn stops_before_the_red_light() {
-    stops_before_the_line("red_light");
+    check("red_light", |_, _| {});
 }
 
 #[test]
 fn stops_at_the_stop_sign() {
-    stops_before_the_line("stop_sign");
+    check("stop_sign", |_, _| {});
 }
 
 #[test]
 fn yields_to_the_crossing_vehicle() {
+    // Whether it drives on afterwards is the weights' trade-off, not the yield's: with the
+    // hand-set ones (jerk 10 against progress 1), the behaviour stage waits at the crossing
+    // and the refinement drives on (62 m in 10 s on seed 0).
     check("crossing_vehicle", |ep, p| {
+        // The family is only a test of yielding if the car is in reach of the lane in the horizon.
         let car = &ep.snapshot.obstacles.as_slice()[0].modes.as_slice()[0].states;
-        let x_cross = car.as_slice()[0].x;
         let reach = 2.25f64.hypot(0.9);
-        let mut waited = false;
-        for (k, s) in p.trajectory.iter().enumerate() {
-            // While the car is within reach of the lane, the SDV's front stays short of its path.
-            let y = car.as_slice()[k].y;
-            if y > -1.75 - reach && y < 1.75 + reach {
-                waited = true;
-                let front = x_front(s, 2.25);
-                assert!(front < x_cross - reach, "{}: front {front:.1} at the crossing at step {k}", ep.name);
-            }
-        }
-        assert!(waited, "{}: the car crosses within the horizon", ep.name);
-        // Whether it drives on afterwards is the weights' trade-off, not the yield's: with the
-        // hand-set ones (jerk 10 against progress 1), the behaviour stage waits at the crossing
-        // and the refinement drives on (62 m in 10 s on seed 0).
+        let crosses = car.as_slice().iter().take(p.trajectory.len()).any(|c| c.y > -1.75 - reach && c.y < 1.75 + reach);
+        assert!(crosses, "{}: the car crosses within the horizon", ep.name);
     });
 }
 
 #[test]
 fn leaves_the_dead_end_lane_towards_the_route() {
-    check("dead_end", |ep, p| {
-        let end = ep.snapshot.lanes.as_slice()[0].distance_to_end;
-        for s in &p.trajectory {
-            if s.y < 1.75 {
-                assert!(x_front(s, 2.25) < end, "{}: past the lane end in the dead-end lane", ep.name);
-            }
-        }
-        assert!((p.trajectory.last().unwrap().y - 3.5).abs() < 0.9, "{}: ends in the route lane", ep.name);
-    });
+    check("dead_end", |_, _| {});
 }
 
 #[test]
 fn slows_before_the_speed_limit_drop() {
-    check("speed_limit_drop", |ep, p| {
-        let zone = ep.snapshot.lanes.as_slice()[0].speed_zones.as_slice()[1];
-        let start = zone.s_start - 30.0;
-        for s in &p.trajectory {
-            if x_front(s, 2.25) >= start {
-                assert!(s.v <= zone.limit + 1.0, "{}: {} m/s at x {}", ep.name, s.v, s.x);
-            }
-        }
-    });
+    check("speed_limit_drop", |_, _| {});
 }
 
 #[test]
 fn curved_road_is_driven_within_lateral_limits() {
-    check("curved_road", |ep, p| {
-        for s in &p.trajectory {
-            assert!((s.v * s.v * s.kappa).abs() < 3.0, "{}: lateral acceleration", ep.name);
-        }
+    check("curved_road", |_, p| {
         assert_eq!(
             p.sub_costs[SubCost::LaneBoundaryLeft.index()] + p.sub_costs[SubCost::LaneBoundaryRight.index()],
             0.0
@@ -203,15 +113,33 @@ fn curved_road_is_driven_within_lateral_limits() {
 
 #[test]
 fn cut_in_is_answered_by_keeping_distance() {
-    check("cut_in", |ep, p| {
-        // Clear of the cut-in mode at every step (not just by overlap): 1 m at least.
-        let cut = &ep.snapshot.obstacles.as_slice()[0].modes.as_slice()[1].states;
-        for (k, s) in p.trajectory.iter().enumerate() {
-            let c = cut.as_slice()[k];
-            let apart = (c.x - s.x).abs() - 4.5 > 1.0 || (c.y - s.y).abs() - 1.8 > 0.5;
-            assert!(apart, "{}: too close to the cut-in at step {k}", ep.name);
+    check("cut_in", |_, _| {});
+}
+
+/// The geometric checks can fail: driving straight on at the current speed misses every
+/// family's expectation but the curved road's (a straight line has no lateral acceleration),
+/// and that one is missed by the same line turning at 4 m/s² of lateral acceleration.
+#[test]
+fn the_careful_checks_catch_a_plan_that_ignores_the_family() {
+    let safety = PlannerConfig::default().costs.safety(CostClass::Vehicle);
+    for name in synthetic::FAMILIES {
+        let ep = synthetic::family(name, 0).unwrap();
+        let e = ep.snapshot.ego;
+        let straight_on: Vec<EgoState> = (0..101)
+            .map(|k| EgoState {
+                x: e.x + e.v * e.theta.cos() * 0.1 * k as f64,
+                y: e.y + e.v * e.theta.sin() * 0.1 * k as f64,
+                ..e
+            })
+            .collect();
+        let missed = careful::shortfalls(&ep, &straight_on, safety);
+        assert_eq!(missed.is_empty(), name == "curved_road", "{name}: {missed:?}");
+        if name == "curved_road" {
+            let turning: Vec<EgoState> =
+                straight_on.iter().map(|s| EgoState { kappa: 4.0 / (s.v * s.v), ..*s }).collect();
+            assert_eq!(careful::shortfalls(&ep, &turning, safety).len(), 1, "{name}: lateral acceleration");
         }
-    });
+    }
 }
 
 #[test]

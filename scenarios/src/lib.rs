@@ -4,6 +4,7 @@
 //! seed, and [`commonroad`], an importer for CommonRoad XML (the NGSIM US-101 recordings shipped
 //! in `data/ngsim/`).
 
+pub mod careful;
 pub mod commonroad;
 pub mod road;
 pub mod smooth;
