@@ -1,9 +1,9 @@
 //! The committed weight files on the built-in synthetic families, with the planner settings
 //! they were learned with (`learner/planner.toml`): NGSIM has no pedestrians, signals, stop
 //! lines or limit drops, so these are the only check that the learned files keep the rules
-//! there. Before the regulariser was kept to the parameters the data move (2026-12-21), the
-//! `w` files' refined plans ran the red light, the stop sign and the occupied crosswalk by
-//! 0.1–1.5 m and `w_b^t` B+M+J+I ran the limit drop, which this test fails on. Margins (the gap
+//! there. Before the regulariser was kept to the parameters the data move (2026-12-21), `w`
+//! B+M's and B+M+J+I's refined plans ran the red light, the stop sign and the occupied
+//! crosswalk by 0.1–1.5 m and `w_b^t` B+M+J+I ran the limit drop: this test fails on them. Margins (the gap
 //! to a cut-in) and progress (overtaking within a 5 s horizon) are the weights' to trade and
 //! are printed by `cargo run --release -p learner --example careful`, not asserted.
 

@@ -103,7 +103,8 @@ pub fn shortfalls(ep: &Episode, plan: &[EgoState], vehicle_safety: f64) -> Vec<S
             if let Some((k, s)) =
                 plan.iter().enumerate().find(|(_, s)| s.y + hw > lane_half + 1e-6 || s.y - hw < -lane_half - 1e-6)
             {
-                miss(Kind::Margin, "stays inside its lane", format!("y {:.2} at step {k}", s.y));
+                let out = (s.y.abs() + hw - lane_half) * 100.0;
+                miss(Kind::Margin, "stays inside its lane", format!("{out:.1} cm outside at step {k}"));
             }
         }
         "parked_car" => {
