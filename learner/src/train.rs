@@ -155,8 +155,8 @@ pub fn evaluate_each(
 /// touch, and the RMS normalisation turns any gradient, however small, into a full-rate step:
 /// each minibatch shrank those weights by `exp(−rate)`, so pedestrian, cyclist, signal and
 /// stop-line weights (never active on NGSIM) ended 20–2 600× below their hand-set values, and the
-/// rarely active overlap weights 7–20× below. A parameter without evidence now keeps its value,
-/// and its running RMS is left as it was.
+/// rarely active vehicle-overlap weights 20–900× below. A parameter without evidence now keeps
+/// its value, and its running RMS is left as it was.
 fn step(params: &mut [f64], data: &[f64], rms: &mut [f64], s: &Settings) {
     for ((p, &gd), r) in params.iter_mut().zip(data).zip(rms.iter_mut()) {
         if gd == 0.0 {
