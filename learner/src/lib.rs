@@ -9,6 +9,7 @@
 
 pub mod baselines;
 pub mod candidates;
+pub mod careful;
 pub mod curve;
 pub mod data;
 pub mod file;

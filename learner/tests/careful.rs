@@ -3,50 +3,25 @@
 //! lines or limit drops, so these are the only check that the learned files keep the rules
 //! there. Before the regulariser was kept to the parameters the data move (2026-12-21), `w`
 //! B+M's and B+M+J+I's refined plans ran the red light, the stop sign and the occupied
-//! crosswalk by 0.1–1.5 m and `w_b^t` B+M+J+I ran the limit drop: this test fails on them. Margins (the gap
-//! to a cut-in) and progress (overtaking within a 5 s horizon) are the weights' to trade and
-//! are printed by `cargo run --release -p learner --example careful`, not asserted.
+//! crosswalk by 0.1–1.5 m and `w_b^t` B+M+J+I ran the limit drop: this test fails on them.
+//! Margins (the gap to a cut-in) and progress (overtaking within a 5 s horizon) are the
+//! weights' to trade and are printed by `cargo run --release -p learner --example careful`,
+//! not asserted.
 
-use planner::config::CostClass;
-use planner::{Planner, Weights};
-use scenarios::careful::{self, Kind};
-use scenarios::synthetic;
+use planner::Weights;
+use scenarios::careful::Kind;
 
 #[test]
 fn no_committed_weight_file_breaks_a_rule_on_the_synthetic_families() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("weights");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
-        .collect();
-    files.sort();
+    let files =
+        learner::careful::weight_files(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("weights")).unwrap();
     assert_eq!(files.len(), 9, "the nine files of the tables: {files:?}");
-    let cfg = learner::planner_config();
-    let safety = cfg.costs.safety(CostClass::Vehicle);
-    let planner = Planner::new(cfg).unwrap();
-    let refine = planner::RefineConfig::default();
     let mut broken = Vec::new();
     for f in &files {
         let w = Weights::from_json(&std::fs::read_to_string(f).unwrap()).unwrap();
         let name = f.file_name().unwrap().to_string_lossy();
-        for family in synthetic::FAMILIES {
-            for seed in 0..3 {
-                let ep = synthetic::family(family, seed).unwrap();
-                let j = planner.plan_joint(&ep.snapshot, &w, &refine).unwrap();
-                for (stage, plan, status) in [
-                    ("τ*", &j.behaviour.trajectory, j.behaviour.status),
-                    ("refined", &j.trajectory.trajectory, j.status()),
-                ] {
-                    if status != ipc_types::PlanStatus::Ok {
-                        broken.push(format!("{name} {} {stage}: {status:?}", ep.name));
-                    }
-                    for m in careful::shortfalls(&ep, plan, safety).into_iter().filter(|m| m.kind == Kind::Rule) {
-                        broken.push(format!("{name} {} {stage}: {m}", ep.name));
-                    }
-                }
-            }
+        for x in learner::careful::check(&w).unwrap().into_iter().filter(|x| x.kind == Kind::Rule) {
+            broken.push(format!("{name} {} {}: {}", x.episode, x.stage, x.what));
         }
     }
     assert!(broken.is_empty(), "{}", broken.join("\n"));

@@ -85,8 +85,9 @@ fn yields_to_the_crossing_vehicle() {
     check("crossing_vehicle", |ep, p| {
         // The family is only a test of yielding if the car is in reach of the lane in the horizon.
         let car = &ep.snapshot.obstacles.as_slice()[0].modes.as_slice()[0].states;
-        let reach = 2.25f64.hypot(0.9);
-        let crosses = car.as_slice().iter().take(p.trajectory.len()).any(|c| c.y > -1.75 - reach && c.y < 1.75 + reach);
+        let reach = (ep.snapshot.ego_length / 2.0).hypot(ep.snapshot.ego_width / 2.0);
+        let half_lane = ep.snapshot.lanes.as_slice()[0].width / 2.0;
+        let crosses = car.as_slice().iter().take(p.trajectory.len()).any(|c| c.y.abs() < half_lane + reach);
         assert!(crosses, "{}: the car crosses within the horizon", ep.name);
     });
 }

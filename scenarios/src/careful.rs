@@ -49,19 +49,21 @@ pub fn shortfalls(ep: &Episode, plan: &[EgoState], vehicle_safety: f64) -> Vec<S
     let snap = &ep.snapshot;
     let (hl, hw) = (snap.ego_length / 2.0, snap.ego_width / 2.0);
     let front = |s: &EgoState| s.x + hl * s.theta.cos();
-    // The first obstacle's first mode: the family's protagonist.
+    // The first obstacle is the family's protagonist: its half extents and a mode's states.
+    let protagonist = snap.obstacles.as_slice().first();
+    let (ol, ow) = protagonist.map_or((0.0, 0.0), |o| (o.length / 2.0, o.width / 2.0));
     let states = |mode: usize| -> &[PredictedState] {
-        snap.obstacles
-            .as_slice()
-            .first()
-            .and_then(|o| o.modes.as_slice().get(mode))
-            .map(|m| m.states.as_slice())
-            .unwrap_or(&[])
+        protagonist.and_then(|o| o.modes.as_slice().get(mode)).map(|m| m.states.as_slice()).unwrap_or(&[])
     };
+    // The SDV's lane: centred on y = 0, its neighbour to the left one width up; on the straight
+    // lanes of the families with lines and zones, a lane's `s` is x from its first centre point.
+    let lane = snap.lanes.as_slice().first();
+    let width = lane.map_or(0.0, |l| l.width);
+    let x_of = |s: f64| s + lane.and_then(|l| l.centre.as_slice().first()).map_or(0.0, |p| p.x);
     match ep.family.as_str() {
         "lead_vehicle" => {
             for (k, (s, l)) in plan.iter().zip(states(0)).enumerate() {
-                if l.x - s.x <= 4.5 + 3.0 {
+                if l.x - s.x <= hl + ol + 3.0 {
                     miss(Kind::Margin, "follows at a safe gap", format!("gap {:.2} m at step {k}", l.x - s.x));
                     break;
                 }
@@ -69,13 +71,13 @@ pub fn shortfalls(ep: &Episode, plan: &[EgoState], vehicle_safety: f64) -> Vec<S
         }
         "overtake_slow" | "dead_end" => {
             if let Some(end) = plan.last()
-                && (end.y - 3.5).abs() >= 0.9
+                && (end.y - width).abs() >= 0.9
             {
                 miss(Kind::Progress, "ends in the left lane", format!("y {:.2} at the end", end.y));
             }
             if ep.family == "dead_end" {
-                let lane_end = snap.lanes.as_slice().first().map_or(f64::INFINITY, |l| l.distance_to_end);
-                if let Some((k, s)) = plan.iter().enumerate().find(|(_, s)| s.y < 1.75 && front(s) >= lane_end) {
+                let lane_end = lane.map_or(f64::INFINITY, |l| l.distance_to_end);
+                if let Some((k, s)) = plan.iter().enumerate().find(|(_, s)| s.y < width / 2.0 && front(s) >= lane_end) {
                     miss(
                         Kind::Rule,
                         "leaves the dead-end lane before its end",
@@ -99,7 +101,7 @@ pub fn shortfalls(ep: &Episode, plan: &[EgoState], vehicle_safety: f64) -> Vec<S
             if max_y <= 0.3 {
                 miss(Kind::Progress, "nudges left", format!("at most {max_y:.2} m"));
             }
-            let lane_half = snap.lanes.as_slice().first().map_or(0.0, |l| l.width / 2.0);
+            let lane_half = width / 2.0;
             if let Some((k, s)) =
                 plan.iter().enumerate().find(|(_, s)| s.y + hw > lane_half + 1e-6 || s.y - hw < -lane_half - 1e-6)
             {
@@ -113,9 +115,9 @@ pub fn shortfalls(ep: &Episode, plan: &[EgoState], vehicle_safety: f64) -> Vec<S
                 for s in plan {
                     // Alongside it (any longitudinal overlap of the footprints grown by the
                     // safety distance), the gap across the lane keeps the safety distance.
-                    if (s.x - car.x).abs() < hl + 2.25 + vehicle_safety {
+                    if (s.x - car.x).abs() < hl + ol + vehicle_safety {
                         beside += 1;
-                        let gap = (s.y - car.y).abs() - hw - 0.9;
+                        let gap = (s.y - car.y).abs() - hw - ow;
                         if gap < vehicle_safety - 0.05 {
                             miss(
                                 Kind::Margin,
@@ -137,9 +139,13 @@ pub fn shortfalls(ep: &Episode, plan: &[EgoState], vehicle_safety: f64) -> Vec<S
             }
         }
         "crosswalk_pedestrian" => {
-            if let Some(cw) = snap.crosswalks.as_slice().first().map(|c| c.corners[0].x) {
+            if let Some(c) = snap.crosswalks.as_slice().first() {
+                // The near edge, and how far across the road the crosswalk reaches.
+                let cw = c.corners.iter().map(|p| p.x).fold(f64::INFINITY, f64::min);
+                let across = c.corners.iter().map(|p| p.y.abs()).fold(0.0, f64::max);
                 for (k, (s, p)) in plan.iter().zip(states(0)).enumerate() {
-                    if p.y.abs() < 3.5 + 1.0 && front(s) > cw + 0.05 {
+                    // The pedestrian on the crosswalk or within 1 m of its ends.
+                    if p.y.abs() < across + 1.0 && front(s) > cw + 0.05 {
                         miss(
                             Kind::Rule,
                             "stays short of the crosswalk",
@@ -151,8 +157,7 @@ pub fn shortfalls(ep: &Episode, plan: &[EgoState], vehicle_safety: f64) -> Vec<S
             }
         }
         "red_light" | "stop_sign" => {
-            if let Some(line) = snap.stop_lines.as_slice().first().map(|l| l.s - 30.0) {
-                // The synthetic lanes start 30 m behind the SDV.
+            if let Some(line) = snap.stop_lines.as_slice().first().map(|l| x_of(l.s)) {
                 let max_front = plan.iter().map(front).fold(f64::MIN, f64::max);
                 if max_front > line {
                     miss(Kind::Rule, "stays short of the line", format!("front {max_front:.2} past {line:.2}"));
@@ -172,7 +177,7 @@ pub fn shortfalls(ep: &Episode, plan: &[EgoState], vehicle_safety: f64) -> Vec<S
             let reach = hl.hypot(hw);
             for (k, (s, c)) in plan.iter().zip(car).enumerate() {
                 // While the car is within reach of the lane, the front stays short of its path.
-                if c.y > -1.75 - reach && c.y < 1.75 + reach && front(s) >= x_cross - reach {
+                if c.y.abs() < width / 2.0 + reach && front(s) >= x_cross - reach {
                     miss(
                         Kind::Rule,
                         "yields to the crossing car",
@@ -183,8 +188,8 @@ pub fn shortfalls(ep: &Episode, plan: &[EgoState], vehicle_safety: f64) -> Vec<S
             }
         }
         "speed_limit_drop" => {
-            if let Some(zone) = snap.lanes.as_slice().first().and_then(|l| l.speed_zones.as_slice().get(1)) {
-                let start = zone.s_start - 30.0;
+            if let Some(zone) = lane.and_then(|l| l.speed_zones.as_slice().get(1)) {
+                let start = x_of(zone.s_start);
                 if let Some((k, s)) = plan.iter().enumerate().find(|(_, s)| front(s) >= start && s.v > zone.limit + 1.0)
                 {
                     miss(Kind::Rule, "slows before the limit drop", format!("{:.1} m/s at step {k}", s.v));
@@ -203,7 +208,7 @@ pub fn shortfalls(ep: &Episode, plan: &[EgoState], vehicle_safety: f64) -> Vec<S
         "cut_in" => {
             // Clear of the cut-in mode at every step, not just by overlap: 1 m along or 0.5 m across.
             for (k, (s, c)) in plan.iter().zip(states(1)).enumerate() {
-                let (along, across) = ((c.x - s.x).abs() - 4.5, (c.y - s.y).abs() - 1.8);
+                let (along, across) = ((c.x - s.x).abs() - hl - ol, (c.y - s.y).abs() - hw - ow);
                 if along <= 1.0 && across <= 0.5 {
                     miss(
                         Kind::Margin,
