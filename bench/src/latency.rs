@@ -21,8 +21,12 @@ use serde::Serialize;
 pub struct Row {
     pub stage: &'static str,
     pub workload: String,
-    /// `event` or `spin` (how the service and the client wait).
+    /// `event` or `spin` (how the service and the client wait), or `tail`: the service waits on
+    /// events, the client on events until `client_tail_us` before the deadline and then polls
+    /// ([`client::Wait::EventsThenSpin`]).
     pub mode: &'static str,
+    /// The client's polling stretch before the deadline in `tail` mode, µs (0 otherwise).
+    pub client_tail_us: u64,
     pub budget_ms: f64,
     pub swaps_hz: f64,
     /// The service slowed by a CPU hog on its core.
@@ -153,6 +157,15 @@ pub struct Case<'a> {
     pub show_late: bool,
     /// The hog's turns, µs (see [`hog`]).
     pub hog_duty_us: u64,
+    /// `Some(tail)`: the client polls for the last `tail` before the deadline (the service
+    /// waits on events; `launch.spin` is false).
+    pub client_tail: Option<Duration>,
+}
+
+impl Case<'_> {
+    fn mode(&self) -> &'static str {
+        if self.client_tail.is_some() { "tail" } else { mode(self.launch.spin) }
+    }
 }
 
 /// A row's `mode`: how the service and the client wait.
@@ -427,7 +440,10 @@ fn serve(case: &Case, kind: &str) -> Result<(Option<Hog>, ServiceProcess, Planne
     );
     let hog = if case.launch.hog { Some(Hog::start(case.hog_duty_us)?) } else { None };
     let svc = ServiceProcess::start(&name, case.config, case.launch)?;
-    let opts = client_options(case.launch.spin);
+    let opts = match case.client_tail {
+        Some(tail) => client::Options { wait: client::Wait::EventsThenSpin { tail }, ..Default::default() },
+        None => client_options(case.launch.spin),
+    };
     let c = PlannerClient::connect_with(&name, &opts).map_err(|e| e.to_string())?;
     Ok((hog, svc, c))
 }
@@ -515,7 +531,8 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     Ok(Row {
         stage: "latency",
         workload: case.workload.to_string(),
-        mode: mode(case.launch.spin),
+        mode: case.mode(),
+        client_tail_us: case.client_tail.map_or(0, |t| t.as_micros() as u64),
         budget_ms: case.budget.as_secs_f64() * 1e3,
         swaps_hz: case.swaps_hz,
         hog: case.launch.hog,
@@ -586,6 +603,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
             format!("iceoryx2, {} µs think", think.as_micros())
         },
         mode: mode(spin),
+        client_tail_us: 0,
         budget_ms: 0.0,
         swaps_hz: 0.0,
         hog: false,
@@ -823,7 +841,7 @@ pub fn paired_swaps(case: &Case) -> Result<SwapPair, String> {
     Ok(SwapPair {
         stage: "swap_pair",
         workload: case.workload.to_string(),
-        mode: mode(case.launch.spin),
+        mode: case.mode(),
         budget_ms: case.budget.as_secs_f64() * 1e3,
         swaps_hz: case.swaps_hz,
         reps: case.reps,

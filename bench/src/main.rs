@@ -104,9 +104,14 @@ struct LatencyArgs {
     /// `empty` (refused at validation: the transport floor of the service), `peer`, `paper`.
     #[arg(long, value_delimiter = ',', default_value = "empty,peer,paper")]
     workloads: Vec<String>,
-    /// `event` (both sides sleep on iceoryx2 events) and/or `spin` (both busy-poll).
+    /// `event` (both sides sleep on iceoryx2 events), `spin` (both busy-poll) and/or `tail`
+    /// (the service sleeps on events, the client too until `--tail-us` before the deadline,
+    /// then busy-polls).
     #[arg(long, value_delimiter = ',', default_value = "event,spin")]
     modes: Vec<String>,
+    /// The client's polling stretch before the deadline in `tail` mode, µs.
+    #[arg(long, default_value_t = 1000)]
+    tail_us: u64,
     /// Budgets of the requests, ms.
     #[arg(long, value_delimiter = ',', default_value = "5,10,20")]
     budgets: Vec<f64>,
@@ -261,9 +266,13 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
         );
         rows.push(serde_json::to_value(&s).map_err(|e| e.to_string())?);
     }
+    if let Some(m) = a.modes.iter().find(|m| !["event", "spin", "tail"].contains(&m.as_str())) {
+        return Err(format!("unknown mode `{m}` (event, spin, tail)"));
+    }
     let empty = latency::empty_world();
-    // iceoryx2's own floor, answering at once and after the think time of a plan.
-    for mode in &a.modes {
+    // iceoryx2's own floor, answering at once and after the think time of a plan (`tail` has
+    // none of its own: the echo server answers at once, long before any deadline).
+    for mode in a.modes.iter().filter(|m| *m != "tail") {
         let spin = mode == "spin";
         for think in [0u64, 5000] {
             let row = latency::floor(spin, a.reps, &empty, std::time::Duration::from_micros(think))?;
@@ -333,6 +342,7 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         reps: a.reps,
                         show_late: a.show_late,
                         hog_duty_us: a.hog_duty_us,
+                        client_tail: (mode == "tail").then(|| std::time::Duration::from_micros(a.tail_us)),
                     };
                     let r = latency::run_case(&case, inproc)?;
                     say!(

@@ -95,6 +95,16 @@ pub enum Wait {
     Events,
     /// Busy-poll (lowest latency, one core kept busy while waiting).
     Spin,
+    /// Sleep on the event until `tail` before the request's deadline, then busy-poll until the
+    /// answer or `tail` past the deadline (then sleep again). On a virtual machine a vCPU that
+    /// halted while its thread slept can take milliseconds to be woken by the host; spinning
+    /// through the stretch where the answer is due keeps the vCPU running, at the cost of
+    /// `tail` of one core per request at most (about 2 × `tail` when an answer is late).
+    /// Answers to weights requests, which have no deadline, are waited for on events.
+    EventsThenSpin {
+        /// How long before the deadline to start polling.
+        tail: Duration,
+    },
 }
 
 /// Options of a [`PlannerClient`] or [`WeightsClient`].
@@ -137,11 +147,14 @@ impl Endpoint {
 
     /// Waits for the one answer of `pending` until `timeout`; past `overdue` without one, runs
     /// the dead-node clean-up (every 5 ms) to find out whether the service is still there.
+    /// `deadline_ns` (on [`monotonic_ns`]; 0: none) is when the answer is due, for
+    /// [`Wait::EventsThenSpin`].
     fn await_answer<Req, Resp>(
         &self,
         pending: &PendingResponse<Ipc, Req, ListenerIdHeader, Resp, ()>,
         overdue: Duration,
         timeout: Duration,
+        deadline_ns: u64,
     ) -> Result<Response<Ipc, Resp, ()>, ClientError>
     where
         Req: Debug + ZeroCopySend,
@@ -149,6 +162,14 @@ impl Endpoint {
     {
         let start = Instant::now();
         let mut next_check = start + overdue;
+        let spin_window = match self.wait {
+            Wait::EventsThenSpin { tail } if deadline_ns != 0 => {
+                // The deadline on this process's `Instant` clock (both are CLOCK_MONOTONIC).
+                let due = start + Duration::from_nanos(deadline_ns.saturating_sub(monotonic_ns()));
+                Some((due.checked_sub(tail).unwrap_or(start), due + tail))
+            }
+            _ => None,
+        };
         loop {
             match pending.receive() {
                 Ok(Some(r)) => return Ok(r),
@@ -171,10 +192,24 @@ impl Endpoint {
             if now >= start + timeout {
                 return Err(ClientError::Timeout(timeout));
             }
-            match self.wait {
-                Wait::Spin => std::hint::spin_loop(),
-                Wait::Events => {
-                    let until = next_check.min(start + timeout);
+            let spin = match (self.wait, spin_window) {
+                (Wait::Spin, _) => true,
+                (_, Some((from, to))) => now >= from && now < to,
+                _ => false,
+            };
+            let until = next_check.min(start + timeout);
+            match spin_window {
+                _ if spin => std::hint::spin_loop(),
+                // Sleeps that end on time, so that the window opens when it should (a timed
+                // wait on the listener oversleeps by up to two scheduler ticks).
+                Some((from, _)) => {
+                    let until = if from > now { until.min(from) } else { until };
+                    transport::wait_precisely(
+                        &self.listener,
+                        until.saturating_duration_since(now).min(transport::POLL),
+                    );
+                }
+                None => {
                     let _ = self.listener.timed_wait(|_| {}, until.saturating_duration_since(now).min(transport::POLL));
                 }
             }
@@ -363,6 +398,9 @@ impl Request<'_> {
         if request.deadline_ns == 0 {
             request.deadline_ns = monotonic_ns().saturating_add(budget_us.saturating_mul(1000));
         }
+        // The service answers by the earlier of the two.
+        let request_deadline_ns =
+            request.deadline_ns.min(monotonic_ns().saturating_add(budget_us.saturating_mul(1000)));
         let c = self.client;
         let pending = self.sample.send().map_err(|e| ClientError::Transfer(format!("{e:?}")))?;
         if pending.number_of_server_connections() == 0 {
@@ -372,7 +410,8 @@ impl Request<'_> {
             return Err(ClientError::Transfer(format!("{e:?}")));
         }
         let timeout = budget * 2 + c.endpoint.slack;
-        let response = c.endpoint.await_answer(&pending, budget + Duration::from_millis(1), timeout)?;
+        let response =
+            c.endpoint.await_answer(&pending, budget + Duration::from_millis(1), timeout, request_deadline_ns)?;
         Ok(Answer { response })
     }
 }
@@ -520,7 +559,7 @@ impl WeightsClient {
             return Err(ClientError::ServiceGone(self.endpoint.names.base.clone()));
         }
         self.to_server.notify().map_err(|e| ClientError::Transfer(format!("{e:?}")))?;
-        let response = self.endpoint.await_answer(&pending, self.timeout / 2, self.timeout)?;
+        let response = self.endpoint.await_answer(&pending, self.timeout / 2, self.timeout, 0)?;
         let r = response.payload();
         if r.layout_version != LAYOUT_VERSION {
             return Err(ClientError::Protocol(format!("layout version {}", r.layout_version)));

@@ -71,6 +71,49 @@ fn plans_over_the_service_equal_plans_in_process() {
     assert_eq!(over, local);
 }
 
+/// CPU time of the calling thread.
+fn thread_cpu() -> Duration {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+    Duration::new(t.tv_sec as u64, t.tv_nsec as u32)
+}
+
+#[test]
+fn a_client_polling_before_the_deadline_gets_the_same_plans_and_polls_only_there() {
+    let name = unique("tail");
+    let dir = Scratch::new(&name);
+    let _svc = Service::start(&name, &[], &dir.0.join("stderr"));
+    let connect = |wait| {
+        let opts = client::Options { wait, ..client::Options::default() };
+        PlannerClient::connect_with(&name, &opts).unwrap()
+    };
+    let events = connect(client::Wait::Events);
+    // Polling from 2 ms before a 3 s deadline: the answers come long before it.
+    let late_tail = connect(client::Wait::EventsThenSpin { tail: Duration::from_millis(2) });
+    // A tail longer than the budget: polling from the moment of sending.
+    let whole = connect(client::Wait::EventsThenSpin { tail: Duration::from_secs(10) });
+    let planner = Planner::new(PlannerConfig::default()).unwrap();
+    let mut cpu = [Duration::ZERO; 3];
+    let mut wall = [Duration::ZERO; 3];
+    for ep in &synthetic::suite(0) {
+        let local = planner.plan_joint(&ep.snapshot, &Weights::hand_set(), &RefineConfig::default()).unwrap();
+        let local = comparable(local.to_wire(ep.snapshot.sequence).to_json());
+        for (i, c) in [&events, &late_tail, &whole].into_iter().enumerate() {
+            for _ in 0..5 {
+                let (c0, t0) = (thread_cpu(), std::time::Instant::now());
+                let a = c.plan_snapshot(&ep.snapshot, Duration::from_secs(3)).unwrap();
+                cpu[i] += thread_cpu() - c0;
+                wall[i] += t0.elapsed();
+                assert_eq!(comparable(a.plan().to_json()), local, "{} (client {i})", ep.name);
+            }
+        }
+    }
+    // Sleeping clients use little of their wait; the one polling throughout uses most of it. A
+    // window placed wrong (polling from the start, or never) moves a share across the middle.
+    let share = |i: usize| cpu[i].as_secs_f64() / wall[i].as_secs_f64();
+    assert!(share(0) < 0.5 && share(1) < 0.5, "sleeping clients' CPU shares {:.2} {:.2}", share(0), share(1));
+    assert!(share(2) > 0.5, "the polling client's CPU share {:.2}", share(2));
+}
+
 /// A service started with the learner's planner settings (`learner/planner.toml`) and learned
 /// weights plans an NGSIM drive as `planner plan` does with the same file and weights, and
 /// not as the default configuration does (so the file reached the planner).

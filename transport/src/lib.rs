@@ -193,5 +193,62 @@ pub fn clean_up_dead_nodes(node: &IpcNode) -> usize {
     node.try_cleanup_dead_nodes().cleanups as usize
 }
 
+/// Waits on `listener` for up to `timeout`, to within the kernel's timer slack, and drains
+/// its events. `Listener::timed_wait` cannot: iceoryx2 0.10's Linux listener is a Unix datagram
+/// socket with `SO_RCVTIMEO`, which the kernel counts in scheduler ticks, so a 1 ms wait lasts
+/// a tick or two (4–8 ms at HZ=250) unless an event comes. This polls the socket's descriptor
+/// with `ppoll` (nanoseconds) instead. Returns whether an event came.
+pub fn wait_precisely(listener: &IpcListener, timeout: Duration) -> bool {
+    // SAFETY: the descriptor is the listener's own and outlives this borrow of it.
+    let fd = unsafe { std::os::fd::BorrowedFd::borrow_raw(listener.file_descriptor().native_handle()) };
+    let mut fds = [rustix::event::PollFd::new(&fd, rustix::event::PollFlags::IN)];
+    let timeout = rustix::event::Timespec {
+        tv_sec: timeout.as_secs().min(i64::MAX as u64) as i64,
+        tv_nsec: i64::from(timeout.subsec_nanos()),
+    };
+    let ready = matches!(rustix::event::poll(&mut fds, Some(&timeout)), Ok(n) if n > 0);
+    if ready {
+        let _ = listener.try_wait(|_| {});
+    }
+    ready
+}
+
 /// How long a client waits on its listener between checks when it has nothing else to do.
 pub const POLL: Duration = Duration::from_millis(20);
+
+#[cfg(test)]
+mod tests {
+    use std::time::Instant;
+
+    use super::*;
+
+    #[test]
+    fn a_precise_wait_sleeps_out_its_time_or_returns_on_an_event_and_drains_it() {
+        let names = Names::new(&format!("t-precise-{}", std::process::id())).unwrap();
+        let node = node("transport-test").unwrap();
+        let service = events(&node, &names.to_clients).unwrap();
+        let listener = listener(&service, &names.to_clients).unwrap();
+        let notifier = notifier(&service, &names.to_clients).unwrap();
+        // No event: it returns false, and not before its time.
+        let t0 = Instant::now();
+        assert!(!wait_precisely(&listener, Duration::from_millis(3)));
+        assert!(t0.elapsed() >= Duration::from_millis(3));
+        // An event waiting: true, and the event is consumed (the next look finds none).
+        notifier.notify().unwrap();
+        assert!(wait_precisely(&listener, Duration::from_secs(5)));
+        assert!(!wait_precisely(&listener, Duration::ZERO));
+        // An event from another thread during the wait ends it.
+        let sender = std::thread::spawn({
+            let names = names.to_clients;
+            move || {
+                let node = super::node("transport-test-2").unwrap();
+                let service = events(&node, &names).unwrap();
+                let n = super::notifier(&service, &names).unwrap();
+                std::thread::sleep(Duration::from_millis(20));
+                n.notify().unwrap();
+            }
+        });
+        assert!(wait_precisely(&listener, Duration::from_secs(30)));
+        sender.join().unwrap();
+    }
+}
