@@ -140,7 +140,8 @@ impl CostClass {
 /// Parameters of the sub-costs (the weights are separate: see [`crate::Weights`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CostParams {
-    /// Circles covering the SDV footprint along its length.
+    /// Circles covering the SDV footprint along its length, at least: a long SDV gets more, so
+    /// that they bulge past its sides by at most [`crate::costs::obstacle::MAX_BULGE`] (0.2 m).
     pub ego_circles: usize,
     /// Safety distance by class, in [`CostClass`] order (vehicle/unknown, pedestrian,
     /// cyclist), m.

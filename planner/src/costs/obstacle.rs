@@ -4,8 +4,8 @@
 //! gradient, for the safety distance and the trajectory stage's side violations) is measured
 //! from a row of circles along its heading that covers its rectangle; whether it *overlaps* one
 //! is decided on the two rectangles themselves, because the circles bulge past the SDV's sides
-//! (by 0.16 m for a 4.5 × 1.8 m car in four circles, 1.5 m for a 20 m truck) and would call a
-//! vehicle alongside a collision. The safety-distance term is the squared violation of the
+//! (by 0.16 m for a 4.5 × 1.8 m car in four circles, at most [`MAX_BULGE`] for any SDV: a long
+//! one gets more circles) and would call a vehicle alongside a collision. The safety-distance term is the squared violation of the
 //! class's safety distance by the clearance, scaled by the SDV's speed and the mode's
 //! probability — the same function in both stages. The overlap slots take one of two forms
 //! ([`OverlapForm`]).
@@ -19,10 +19,18 @@ use super::{Context, Extents, Sink, StepState, extents, feat, positive};
 /// Most intermediate poses tested between two steps.
 const MAX_SUBSTEPS: usize = 16;
 
+/// Most circles of a [`Discs`].
+pub const MAX_DISCS: usize = 16;
+
+/// How far the circles may bulge past the SDV's sides, m: the clearance they measure is short
+/// of the rectangle's by at most this. Four circles on a 4.5 × 1.8 m car (the default
+/// `ego_circles`) bulge 0.16 m; a 19.8 × 2.6 m truck in four would bulge 1.5 m, and gets 14.
+pub const MAX_BULGE: f64 = 0.2;
+
 /// The SDV footprint: its rectangle, and circles that cover it.
 #[derive(Debug, Clone, Copy)]
 pub struct Discs {
-    pub offsets: [f64; 8],
+    pub offsets: [f64; MAX_DISCS],
     pub count: usize,
     pub radius: f64,
     /// Half the SDV's length and width: the rectangle the circles cover.
@@ -31,11 +39,17 @@ pub struct Discs {
 }
 
 impl Discs {
-    /// `n` equal circles whose union covers a `length × width` rectangle.
-    pub fn cover(length: f64, width: f64, n: usize) -> Self {
-        let n = n.clamp(1, 8);
+    /// Equal circles whose union covers a `length × width` rectangle: at least `min_n`, and
+    /// as many more as keep them from bulging past its sides by more than [`MAX_BULGE`] (up to
+    /// [`MAX_DISCS`]).
+    pub fn cover(length: f64, width: f64, min_n: usize) -> Self {
+        // Circles `s` apart bulge by hypot(s/2, w/2) − w/2; at most b needs s ≤ 2·√(b·(w + b)).
+        let spacing = 2.0 * (MAX_BULGE * (width + MAX_BULGE)).sqrt();
+        let by_bulge = (length / spacing - 1e-9).ceil();
+        let by_bulge = if by_bulge.is_finite() && by_bulge > 0.0 { by_bulge.min(MAX_DISCS as f64) as usize } else { 1 };
+        let n = min_n.max(by_bulge).clamp(1, MAX_DISCS);
         let seg = length / n as f64;
-        let mut offsets = [0.0; 8];
+        let mut offsets = [0.0; MAX_DISCS];
         for (k, o) in offsets.iter_mut().enumerate().take(n) {
             *o = -length / 2.0 + seg * (k as f64 + 0.5);
         }
@@ -364,4 +378,54 @@ pub fn side_excess_value(
     (half_length, half_width): (f64, f64),
 ) -> f64 {
     side_excess(a, e, (s, d), &extents(rel_sin, rel_cos, half_length, half_width)).0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Whether every point of the rectangle's boundary (and so, the circles being convex and
+    /// in a row, all of it) lies in some circle, sampled every 1 cm.
+    fn covers(d: &Discs) -> bool {
+        let (hl, hw) = (d.half_length, d.half_width);
+        let n = ((4.0 * (hl + hw)) / 0.01) as usize;
+        (0..=n).all(|i| {
+            let s = i as f64 / n as f64 * 4.0 * (hl + hw);
+            let (x, y) = if s < 2.0 * hl {
+                (-hl + s, hw)
+            } else if s < 2.0 * hl + 2.0 * hw {
+                (hl, hw - (s - 2.0 * hl))
+            } else if s < 4.0 * hl + 2.0 * hw {
+                (hl - (s - 2.0 * hl - 2.0 * hw), -hw)
+            } else {
+                (-hl, -hw + (s - 4.0 * hl - 2.0 * hw))
+            };
+            d.offsets[..d.count].iter().any(|&o| (x - o).hypot(y) <= d.radius + 1e-9)
+        })
+    }
+
+    #[test]
+    fn long_sdvs_get_more_circles_and_bulge_no_more_than_the_bound() {
+        let bulge = |d: &Discs| d.radius - d.half_width;
+        // The default car keeps its four circles 1.125 m apart, bulging 0.16 m.
+        let car = Discs::cover(4.5, 1.8, 4);
+        assert_eq!(car.count, 4);
+        assert_eq!(car.offsets[..4], [-1.6875, -0.5625, 0.5625, 1.6875]);
+        assert!((bulge(&car) - 0.1613).abs() < 1e-3, "{}", bulge(&car));
+        // The longest NGSIM truck, 19.812 × 2.5908 m: in four circles it bulged 1.50 m.
+        let four = (19.812f64 / 8.0).hypot(1.2954) - 1.2954;
+        assert!((four - 1.4994).abs() < 1e-3, "{four}");
+        let truck = Discs::cover(19.812, 2.5908, 4);
+        assert_eq!(truck.count, 14);
+        assert!(bulge(&truck) <= MAX_BULGE && bulge(&truck) > 0.15, "{}", bulge(&truck));
+        // One circle fewer would bulge past the bound: the count is the least that keeps it.
+        let fewer = (19.812f64 / 26.0).hypot(1.2954) - 1.2954;
+        assert!(fewer > MAX_BULGE, "{fewer}");
+        // A minimum above what the bound asks for is kept; the count is capped.
+        assert_eq!(Discs::cover(4.5, 1.8, 6).count, 6);
+        assert_eq!(Discs::cover(60.0, 2.5, 4).count, MAX_DISCS);
+        for d in [car, truck, Discs::cover(60.0, 2.5, 4), Discs::cover(2.0, 2.0, 1), Discs::cover(5.5, 1.8, 4)] {
+            assert!(covers(&d), "{d:?}");
+        }
+    }
 }
