@@ -1,15 +1,17 @@
 //! How a weight file drives the synthetic families (`learner::careful`), with the planner
 //! settings the weights were learned with: per stage, the expectations each plan misses, by
-//! kind (rule, margin, progress; progress only counted). With no argument, the hand-set
-//! weights and every file of `learner/weights/`:
-//! `cargo run --release -p learner --example careful -- [WEIGHTS.json...]`
+//! kind (rule, margin, progress; progress only counted unless `--progress`). With no file, the
+//! hand-set weights and every file of `learner/weights/`:
+//! `cargo run --release -p learner --example careful -- [--progress] [WEIGHTS.json...]`
 use std::collections::BTreeMap;
 
 use planner::Weights;
 use scenarios::careful::Kind;
 
 fn main() -> Result<(), String> {
-    let mut files: Vec<std::path::PathBuf> = std::env::args().skip(1).map(Into::into).collect();
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let progress = args.iter().any(|a| a == "--progress");
+    let mut files: Vec<std::path::PathBuf> = args.iter().filter(|a| *a != "--progress").map(Into::into).collect();
     let mut ws: Vec<(String, Weights)> = Vec::new();
     if files.is_empty() {
         ws.push(("hand-set".into(), Weights::hand_set()));
@@ -33,7 +35,7 @@ fn main() -> Result<(), String> {
                 "  {stage}: {}",
                 if counts.is_empty() { "every expectation met".into() } else { counts.join(", ") }
             );
-            for (k, v) in by_kind.iter().filter(|(k, _)| **k != Kind::Progress) {
+            for (k, v) in by_kind.iter().filter(|(k, _)| progress || **k != Kind::Progress) {
                 for line in v {
                     println!("    {k:?}  {line}");
                 }
