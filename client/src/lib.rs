@@ -160,12 +160,16 @@ impl Endpoint {
         Req: Debug + ZeroCopySend,
         Resp: Debug + ZeroCopySend,
     {
+        // Durations past a century are a century: `Instant + Duration` panics on overflow.
+        const FAR: Duration = Duration::from_secs(100 * 365 * 86_400);
         let start = Instant::now();
-        let mut next_check = start + overdue;
+        let end = start + timeout.min(FAR);
+        let mut next_check = start + overdue.min(FAR);
         let spin_window = match self.wait {
             Wait::EventsThenSpin { tail } if deadline_ns != 0 => {
                 // The deadline on this process's `Instant` clock (both are CLOCK_MONOTONIC).
-                let due = start + Duration::from_nanos(deadline_ns.saturating_sub(monotonic_ns()));
+                let due = start + Duration::from_nanos(deadline_ns.saturating_sub(monotonic_ns())).min(FAR);
+                let tail = tail.min(FAR);
                 Some((due.checked_sub(tail).unwrap_or(start), due + tail))
             }
             _ => None,
@@ -189,7 +193,7 @@ impl Endpoint {
                 }
                 next_check = now + Duration::from_millis(5);
             }
-            if now >= start + timeout {
+            if now >= end {
                 return Err(ClientError::Timeout(timeout));
             }
             let spin = match (self.wait, spin_window) {
@@ -197,7 +201,7 @@ impl Endpoint {
                 (_, Some((from, to))) => now >= from && now < to,
                 _ => false,
             };
-            let until = next_check.min(start + timeout);
+            let until = next_check.min(end);
             match spin_window {
                 _ if spin => std::hint::spin_loop(),
                 // Sleeps that end on time, so that the window opens when it should (a timed
@@ -409,9 +413,9 @@ impl Request<'_> {
         if let Err(e) = c.to_server.notify() {
             return Err(ClientError::Transfer(format!("{e:?}")));
         }
-        let timeout = budget * 2 + c.endpoint.slack;
-        let response =
-            c.endpoint.await_answer(&pending, budget + Duration::from_millis(1), timeout, request_deadline_ns)?;
+        let timeout = budget.saturating_mul(2).saturating_add(c.endpoint.slack);
+        let overdue = budget.saturating_add(Duration::from_millis(1));
+        let response = c.endpoint.await_answer(&pending, overdue, timeout, request_deadline_ns)?;
         Ok(Answer { response })
     }
 }

@@ -89,8 +89,9 @@ fn a_client_polling_before_the_deadline_gets_the_same_plans_and_polls_only_there
     let events = connect(client::Wait::Events);
     // Polling from 2 ms before a 3 s deadline: the answers come long before it.
     let late_tail = connect(client::Wait::EventsThenSpin { tail: Duration::from_millis(2) });
-    // A tail longer than the budget: polling from the moment of sending.
-    let whole = connect(client::Wait::EventsThenSpin { tail: Duration::from_secs(10) });
+    // A tail longer than the budget: polling from the moment of sending (the longest there is:
+    // no overflow on the way).
+    let whole = connect(client::Wait::EventsThenSpin { tail: Duration::MAX });
     let planner = Planner::new(PlannerConfig::default()).unwrap();
     let mut cpu = [Duration::ZERO; 3];
     let mut wall = [Duration::ZERO; 3];
@@ -107,6 +108,9 @@ fn a_client_polling_before_the_deadline_gets_the_same_plans_and_polls_only_there
             }
         }
     }
+    // The longest budget there is, too (the service caps it; the client's sums must not overflow).
+    let ep = &synthetic::suite(0)[0];
+    assert_eq!(whole.plan_snapshot(&ep.snapshot, Duration::MAX).unwrap().plan().cut, 0);
     // Sleeping clients use little of their wait; the one polling throughout uses most of it. A
     // window placed wrong (polling from the start, or never) moves a share across the middle.
     let share = |i: usize| cpu[i].as_secs_f64() / wall[i].as_secs_f64();
