@@ -96,11 +96,11 @@ pub enum Wait {
     /// Busy-poll (lowest latency, one core kept busy while waiting).
     Spin,
     /// Sleep on the event until `tail` before the request's deadline, then busy-poll until the
-    /// answer or `tail` past the deadline (then sleep again). On a virtual machine a vCPU that
-    /// halted while its thread slept can take milliseconds to be woken by the host; spinning
-    /// through the stretch where the answer is due keeps the vCPU running, at the cost of
-    /// `tail` of one core per request at most (about 2 × `tail` when an answer is late).
-    /// Answers to weights requests, which have no deadline, are waited for on events.
+    /// answer or `tail` past the deadline (then sleep again), at the cost of up to `tail` of one
+    /// core per request (about 2 × `tail` when an answer is late). For hosts where waking a
+    /// sleeping client is slow: on a 2-vCPU KVM guest it took 0.1–0.3 ms off the answer's way
+    /// back (`bench/README.md`). Answers to weights requests, which have no deadline, are
+    /// waited for on events.
     EventsThenSpin {
         /// How long before the deadline to start polling.
         tail: Duration,

@@ -111,11 +111,13 @@ fn a_client_polling_before_the_deadline_gets_the_same_plans_and_polls_only_there
     // The longest budget there is, too (the service caps it; the client's sums must not overflow).
     let ep = &synthetic::suite(0)[0];
     assert_eq!(whole.plan_snapshot(&ep.snapshot, Duration::MAX).unwrap().plan().cut, 0);
-    // Sleeping clients use little of their wait; the one polling throughout uses most of it. A
-    // window placed wrong (polling from the start, or never) moves a share across the middle.
+    // Sleeping clients use little of their wait; the one polling throughout uses many times
+    // more (a ratio: other tests' processes share the cores and may take the poller's). A
+    // window placed wrong (polling from the start, or never) moves a share across.
     let share = |i: usize| cpu[i].as_secs_f64() / wall[i].as_secs_f64();
-    assert!(share(0) < 0.5 && share(1) < 0.5, "sleeping clients' CPU shares {:.2} {:.2}", share(0), share(1));
-    assert!(share(2) > 0.5, "the polling client's CPU share {:.2}", share(2));
+    let sleeping = share(0).max(share(1));
+    assert!(sleeping < 0.5, "sleeping clients' CPU shares {:.2} {:.2}", share(0), share(1));
+    assert!(share(2) > 3.0 * sleeping, "the polling client's CPU share {:.2} against {sleeping:.2}", share(2));
 }
 
 /// A service started with the learner's planner settings (`learner/planner.toml`) and learned

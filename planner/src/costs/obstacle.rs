@@ -5,10 +5,10 @@
 //! from a row of circles along its heading that covers its rectangle; whether it *overlaps* one
 //! is decided on the two rectangles themselves, because the circles bulge past the SDV's sides
 //! (by 0.16 m for a 4.5 × 1.8 m car in four circles, at most [`MAX_BULGE`] for any SDV: a long
-//! one gets more circles) and would call a vehicle alongside a collision. The safety-distance term is the squared violation of the
-//! class's safety distance by the clearance, scaled by the SDV's speed and the mode's
-//! probability — the same function in both stages. The overlap slots take one of two forms
-//! ([`OverlapForm`]).
+//! one gets more circles) and would call a vehicle alongside a collision. The safety-distance
+//! term is the squared violation of the class's safety distance by the clearance, scaled by the
+//! SDV's speed and the mode's probability — the same function in both stages. The overlap slots
+//! take one of two forms ([`OverlapForm`]).
 
 use crate::config::CostClass;
 use crate::real::{Real, abs, c, viol2};
