@@ -1,6 +1,13 @@
 #!/usr/bin/env bash
-# Trains every variant and objective the tables need (resumable with --resume).
-cd "$(dirname "$0")/.." && cargo build --release -p learner
+# Trains every variant and objective the tables need (resumable with --resume: a file that
+# exists is continued, or kept if finished). `--fresh` retrains all nine from the hand-set
+# weights: it builds first (the binary embeds the PT file), then removes the old files.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release -p learner
+if [[ "${1:-}" == "--fresh" ]]; then
+    rm -f learner/weights/ngsim-*.json
+fi
 t() { echo "=== $* $(date -u +%H:%M:%S)"; ./target/release/planner-learner train --epochs 6 --pretrain 3 --resume "$@"; }
 t --variant w --objective bm --out learner/weights/ngsim-w-bm.json
 t --variant w --objective bm --target human --out learner/weights/ngsim-w-bm-human.json
