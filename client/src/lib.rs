@@ -196,14 +196,10 @@ impl Endpoint {
             if now >= end {
                 return Err(ClientError::Timeout(timeout));
             }
-            let spin = match (self.wait, spin_window) {
-                (Wait::Spin, _) => true,
-                (_, Some((from, to))) => now >= from && now < to,
-                _ => false,
-            };
+            let in_window = spin_window.is_some_and(|(from, to)| now >= from && now < to);
             let until = next_check.min(end);
             match spin_window {
-                _ if spin => std::hint::spin_loop(),
+                _ if self.wait == Wait::Spin || in_window => std::hint::spin_loop(),
                 // Sleeps that end on time, so that the window opens when it should (a timed
                 // wait on the listener oversleeps by up to two scheduler ticks).
                 Some((from, _)) => {

@@ -45,8 +45,8 @@ impl Discs {
     pub fn cover(length: f64, width: f64, min_n: usize) -> Self {
         // Circles `s` apart bulge by hypot(s/2, w/2) − w/2; at most b needs s ≤ 2·√(b·(w + b)).
         let spacing = 2.0 * (MAX_BULGE * (width + MAX_BULGE)).sqrt();
-        let by_bulge = (length / spacing - 1e-9).ceil();
-        let by_bulge = if by_bulge.is_finite() && by_bulge > 0.0 { by_bulge.min(MAX_DISCS as f64) as usize } else { 1 };
+        // `as` saturates (NaN and negatives to 0); the clamp bounds the count either way.
+        let by_bulge = (length / spacing - 1e-9).ceil() as usize;
         let n = min_n.max(by_bulge).clamp(1, MAX_DISCS);
         let seg = length / n as f64;
         let mut offsets = [0.0; MAX_DISCS];
