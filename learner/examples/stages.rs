@@ -36,7 +36,7 @@ fn main() -> Result<(), String> {
             let human = ep.human.as_deref()?;
             let j = planner.plan_joint(&ep.snapshot, &w, &refine).ok()?;
             let b = j.behaviour.id.behaviour;
-            let l2 = |t: &[ipc_types::EgoState]| metrics::of(t, b, &ep.snapshot, human, ep.human_behaviour).l2[2];
+            let l2 = |t: &[ipc_types::EgoState]| metrics::of(t, b, ep, human, ep.human_behaviour).l2[2];
             let star = w.weighted_sub_costs(b.index(), &j.behaviour.tensor);
             let refined = w.weighted_sub_costs(b.index(), &j.trajectory.tensor);
             let delta = std::array::from_fn(|k| refined[k] - star[k]);

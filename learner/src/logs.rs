@@ -87,6 +87,7 @@ impl Builder {
                     human: Some(human),
                     human_behaviour,
                     expected_behaviour: None,
+                    recorded: None,
                 };
                 out.push(Demonstration { episode, split: Split::Train, vehicle: stream as u32, step: s as usize });
             }

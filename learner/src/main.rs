@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use ipc_types::{Behaviour, EgoState};
 use learner::data::{self, Demonstration, Split};
 use learner::metrics::{self, Summary};
 use learner::train::{Objective, Stages};
@@ -76,6 +77,9 @@ enum Baseline {
     /// PT: the behaviour planner along the lane's path only, with max-margin weights learned
     /// that way (`--weights`, or the ones built in: `learner/weights/ngsim-pt-bm.json`).
     Pt,
+    /// The human's own recorded (smoothed) trajectory: a control for the overlap measure,
+    /// which it should pass wherever the recording is consistent.
+    Human,
 }
 
 /// The PT baseline's weights as committed (`learner/train-all.sh`), built in so that `eval
@@ -228,6 +232,12 @@ enum Command {
         path_only: bool,
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Write every episode's plan here as JSON (its scenario, ego vehicle, time step,
+        /// footprint, the plan's and the human's poses 0.1 s apart, and this evaluation's overlap
+        /// flags), for a check by other tools: `learner/tools/crcc_check.py` replays them through
+        /// CommonRoad's own collision checker.
+        #[arg(long)]
+        plans: Option<PathBuf>,
     },
     /// The planner settings learning and evaluation use, as a `planner-service --config` file
     /// (a `[planner]` table): a service that plans with learned weights should plan with these.
@@ -365,13 +375,35 @@ fn plan_path_only(d: &mut Demonstration) {
 /// order, and its summary.
 struct Evaluated {
     each: Vec<Option<metrics::Metrics>>,
+    /// The plan each metric was taken of (None where none was made, or not kept: the nearest
+    /// candidate's).
+    plans: Vec<Option<Vec<EgoState>>>,
     summary: Summary,
 }
 
 impl Evaluated {
     fn of(name: &str, each: Vec<Option<metrics::Metrics>>) -> Self {
+        let plans = vec![None; each.len()];
+        Self::with_plans(name, each, plans)
+    }
+
+    fn with_plans(name: &str, each: Vec<Option<metrics::Metrics>>, plans: Vec<Option<Vec<EgoState>>>) -> Self {
         let ms: Vec<metrics::Metrics> = each.iter().flatten().cloned().collect();
-        Evaluated { summary: metrics::summarise(name, &ms), each }
+        Evaluated { summary: metrics::summarise(name, &ms), each, plans }
+    }
+
+    /// Metrics and plans from one plan (and its behaviour) per demonstration.
+    fn from_plans(name: &str, demos: &[Demonstration], plans: Vec<Option<(Vec<EgoState>, Behaviour)>>) -> Self {
+        let each = demos
+            .iter()
+            .zip(&plans)
+            .map(|(d, p)| {
+                let (t, b) = p.as_ref()?;
+                let ep = &d.episode;
+                Some(metrics::of(t, *b, ep, ep.human.as_deref()?, ep.human_behaviour))
+            })
+            .collect();
+        Self::with_plans(name, each, plans.into_iter().map(|p| p.map(|(t, _)| t)).collect())
     }
 }
 
@@ -379,30 +411,40 @@ impl Evaluated {
 fn acc(train: &[Demonstration], demos: &[Demonstration]) -> Evaluated {
     let (idm, fit) = learner::baselines::fit_idm(train);
     say!("Oracle ACC: IDM fitted on {} train episodes (mean L2 at 3 s {fit:.2} m): {idm:?}", train.len());
-    let each = demos
+    let plans = demos
         .par_iter()
         .map(|d| {
             let ep = &d.episode;
+            ep.human.as_ref()?;
             let t = learner::baselines::acc(d, &idm)?;
-            let b = ep.human_behaviour.unwrap_or(ipc_types::Behaviour::KeepLane);
-            Some(metrics::of(&t, b, &ep.snapshot, ep.human.as_deref()?, ep.human_behaviour))
+            Some((t, ep.human_behaviour.unwrap_or(Behaviour::KeepLane)))
         })
         .collect();
-    Evaluated::of("Oracle ACC", each)
+    Evaluated::from_plans("Oracle ACC", demos, plans)
 }
 
 /// Constant velocity along the recorded heading at the recorded speed.
 fn cv(demos: &[Demonstration]) -> Evaluated {
-    let each = demos
+    let plans = demos
         .par_iter()
         .map(|d| {
-            let ep = &d.episode;
-            let human = ep.human.as_deref()?;
-            let cv = metrics::constant_velocity(&ep.snapshot.ego, 30);
-            Some(metrics::of(&cv, ipc_types::Behaviour::KeepLane, &ep.snapshot, human, ep.human_behaviour))
+            d.episode.human.as_ref()?;
+            Some((metrics::constant_velocity(&d.episode.snapshot.ego, 30), Behaviour::KeepLane))
         })
         .collect();
-    Evaluated::of("constant velocity", each)
+    Evaluated::from_plans("constant velocity", demos, plans)
+}
+
+/// The human's own recorded trajectory, as the importer smoothed it.
+fn human(demos: &[Demonstration]) -> Evaluated {
+    let plans = demos
+        .iter()
+        .map(|d| {
+            let h = d.episode.human.clone()?;
+            Some((h, d.episode.human_behaviour.unwrap_or(Behaviour::KeepLane)))
+        })
+        .collect();
+    Evaluated::from_plans("human (recorded)", demos, plans)
 }
 
 /// The sampled candidate nearest to the human at 3 s (what the candidate set can represent).
@@ -425,12 +467,40 @@ fn nearest(planner: &Planner, demos: &[Demonstration]) -> Evaluated {
 
 /// The behaviour planner (`stages`) with `w` on `demos`.
 fn planned(planner: &Planner, demos: &[Demonstration], w: &Weights, stages: Stages, name: &str) -> Evaluated {
-    let each = learner::train::evaluate_each(planner, demos, w, stages);
-    let failed = each.iter().filter(|m| m.is_none()).count();
+    let plans = learner::train::plan_each(planner, demos, w, stages);
+    let failed = plans.iter().filter(|m| m.is_none()).count();
     if failed > 0 {
         eprintln!("{name}: {failed} episodes could not be planned");
     }
-    Evaluated::of(name, each)
+    Evaluated::from_plans(name, demos, plans)
+}
+
+/// `eval --plans`: each planned episode's plan and the human's, with what another checker needs
+/// to find the same moment in the scenario file (`snapshot.sequence` is the file's time step for
+/// CommonRoad episodes). Poses are `[x, y, θ]` 0.1 s apart from now, to 3 s.
+fn plans_json(method: &str, demos: &[Demonstration], ev: &Evaluated) -> serde_json::Value {
+    let poses = |t: &[EgoState]| -> Vec<[f64; 3]> {
+        t.iter().take(metrics::steps(metrics::AT_S[2]) + 1).map(|s| [s.x, s.y, s.theta]).collect()
+    };
+    let episodes: Vec<serde_json::Value> = demos
+        .iter()
+        .zip(&ev.plans)
+        .zip(&ev.each)
+        .filter_map(|((d, p), m)| {
+            let (p, m) = (p.as_ref()?, m.as_ref()?);
+            let ep = &d.episode;
+            Some(serde_json::json!({
+                "episode": ep.name,
+                "time_step": ep.snapshot.sequence,
+                "length": ep.snapshot.ego_length,
+                "width": ep.snapshot.ego_width,
+                "plan": poses(p),
+                "human": ep.human.as_deref().map(poses),
+                "overlap": m.overlap,
+            }))
+        })
+        .collect();
+    serde_json::json!({ "method": method, "seconds": metrics::AT_S, "episodes": episodes })
 }
 
 fn read_weights(p: &std::path::Path) -> Result<Weights, String> {
@@ -684,10 +754,15 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Eval { episodes, weights, baseline, split, joint, behaviour_only: _, path_only, json } => {
+        Command::Eval { episodes, weights, baseline, split, joint, behaviour_only: _, path_only, json, plans } => {
             let split = split_named(&split)?;
-            if weights.is_some() && matches!(baseline, Some(Baseline::Cv | Baseline::Acc | Baseline::Nearest)) {
+            if weights.is_some()
+                && matches!(baseline, Some(Baseline::Cv | Baseline::Acc | Baseline::Nearest | Baseline::Human))
+            {
                 return Err("--weights goes with no --baseline, or with --baseline pt".into());
+            }
+            if plans.is_some() && matches!(baseline, Some(Baseline::Nearest)) {
+                return Err("--plans: the nearest candidate's plans are not kept (its metrics are)".into());
             }
             let all = load(&episodes, data::MIN_FUTURE_S)?;
             let train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
@@ -701,6 +776,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 Some(Baseline::Cv) => cv(&demos),
                 Some(Baseline::Acc) => acc(&train, &demos),
                 Some(Baseline::Nearest) => nearest(&planner, &demos),
+                Some(Baseline::Human) => human(&demos),
                 Some(Baseline::Pt) => {
                     let w = match &weights {
                         Some(p) => read_weights(p)?,
@@ -732,6 +808,12 @@ fn run(cli: Cli) -> Result<(), String> {
                 }
                 let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
                 std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+            }
+            if let Some(p) = plans {
+                let doc = plans_json(&summary.method, &demos, &evaluated);
+                let text = serde_json::to_string(&doc).map_err(|e| e.to_string())?;
+                std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+                say!("plans of {} episodes written to {}", evaluated.plans.iter().flatten().count(), p.display());
             }
             Ok(())
         }

@@ -39,7 +39,7 @@ pub fn of(planner: &Planner, d: &Demonstration) -> Option<Reach> {
     let human = ep.human.as_deref()?;
     let prepared = planner.prepare_with(&ep.snapshot, ObstacleScope::All).ok()?;
     let human_overlaps =
-        metrics::of(human, ep.human_behaviour.unwrap_or(Behaviour::KeepLane), &ep.snapshot, human, None).overlap[2];
+        metrics::of(human, ep.human_behaviour.unwrap_or(Behaviour::KeepLane), ep, human, None).overlap[2];
     let mut best: Option<(f64, Behaviour, Vec<EgoState>)> = None;
     let mut clear_candidate = false;
     let mut t = Box::new([0.0; TENSOR_LEN]);
@@ -55,13 +55,13 @@ pub fn of(planner: &Planner, d: &Demonstration) -> Option<Reach> {
             best = Some((e, id.behaviour, traj.clone()));
         }
     }
-    let nearest = best.map(|(_, b, tr)| metrics::of(&tr, b, &ep.snapshot, human, ep.human_behaviour));
+    let nearest = best.map(|(_, b, tr)| metrics::of(&tr, b, ep, human, ep.human_behaviour));
     // Only where it is in question: the rectangle check over every candidate costs far more.
     let clear_within_3s = (!human_overlaps && !clear_candidate).then(|| {
         all_ids(&prepared).into_iter().any(|id| {
             traj.clear();
             prepared.evaluate_id(id, &mut t, Some(&mut traj))
-                && !metrics::of(&traj, id.behaviour, &ep.snapshot, human, None).overlap[2]
+                && !metrics::of(&traj, id.behaviour, ep, human, None).overlap[2]
         })
     });
     Some(Reach { nearest, human_overlaps, clear_candidate, clear_within_3s })

@@ -6,6 +6,7 @@
 
 use std::time::Instant;
 
+use ipc_types::{Behaviour, EgoState};
 use planner::{Planner, Weights};
 use rayon::prelude::*;
 
@@ -125,26 +126,43 @@ pub fn evaluate_each(
     w: &Weights,
     stages: Stages,
 ) -> Vec<Option<metrics::Metrics>> {
+    plan_each(planner, demos, w, stages)
+        .into_iter()
+        .zip(demos)
+        .map(|(p, d)| {
+            let (traj, b) = p?;
+            let ep = &d.episode;
+            Some(metrics::of(&traj, b, ep, ep.human.as_deref()?, ep.human_behaviour))
+        })
+        .collect()
+}
+
+/// Each demonstration's plan under `w` (states 0.1 s apart, state 0 now) and its behaviour, in
+/// order; None where it could not be planned or has no recorded human to be judged against.
+pub fn plan_each(
+    planner: &Planner,
+    demos: &[Demonstration],
+    w: &Weights,
+    stages: Stages,
+) -> Vec<Option<(Vec<EgoState>, Behaviour)>> {
     let refine = planner::RefineConfig::default();
-    let ms: Vec<Option<metrics::Metrics>> = demos
+    demos
         .par_iter()
         .map(|d| {
             let ep = &d.episode;
-            let human = ep.human.as_deref()?;
-            let (traj, b) = match stages {
+            ep.human.as_ref()?;
+            match stages {
                 Stages::Behaviour => {
                     let plan = planner.plan(&ep.snapshot, w).ok()?;
-                    (plan.trajectory, plan.id.behaviour)
+                    Some((plan.trajectory, plan.id.behaviour))
                 }
                 Stages::Joint => {
                     let j = planner.plan_joint(&ep.snapshot, w, &refine).ok()?;
-                    (j.trajectory.trajectory, j.behaviour.id.behaviour)
+                    Some((j.trajectory.trajectory, j.behaviour.id.behaviour))
                 }
-            };
-            Some(metrics::of(&traj, b, &ep.snapshot, human, ep.human_behaviour))
+            }
         })
-        .collect();
-    ms
+        .collect()
 }
 
 /// One exponentiated-gradient step on RMS-normalised gradients: `p ← p · exp(−rate · g / √r)`

@@ -12,6 +12,7 @@
 use std::collections::HashMap;
 use std::io::Read;
 use std::path::Path;
+use std::sync::Arc;
 
 use ipc_types::{
     Behaviour, EgoState, Lane, MAX_LANE_POINTS, MAX_LANES, MAX_OBSTACLES, MAX_PREDICTION_STEPS, NO_LANE, Obstacle,
@@ -19,8 +20,8 @@ use ipc_types::{
 };
 use serde::Deserialize;
 
-use crate::Episode;
 use crate::smooth::{self, Smoothed};
+use crate::{Episode, RecordedTrack, RecordedTraffic};
 
 /// US-101 is posted at 65 mph.
 pub const US101_SPEED_LIMIT: f64 = 65.0 * 0.44704;
@@ -159,6 +160,8 @@ struct Track {
     states: Vec<Recorded>,
     /// Distances between the smoothed and the recorded positions, m.
     residuals: Vec<f64>,
+    /// `[x, y, θ]` as recorded.
+    raw: Vec<[f64; 3]>,
 }
 
 impl Track {
@@ -182,6 +185,8 @@ pub struct Recording {
     lanelets: Vec<XLanelet>,
     chains: Vec<Chain>,
     tracks: Vec<Track>,
+    /// The same tracks as recorded, for judging plans ([`crate::RecordedTraffic`]).
+    recorded: Arc<Vec<RecordedTrack>>,
 }
 
 /// How far smoothing moved the recorded positions ([`Recording::smoothing_residuals`]).
@@ -226,7 +231,13 @@ impl Recording {
         }
         let chains = build_chains(&root.lanelets);
         let tracks: Vec<Track> = root.obstacles.iter().filter_map(track).collect();
-        Ok(Recording { name: name.to_string(), lanelets: root.lanelets, chains, tracks })
+        let recorded = Arc::new(
+            tracks
+                .iter()
+                .map(|t| RecordedTrack { id: t.id, length: t.length, width: t.width, t0: t.t0, poses: t.raw.clone() })
+                .collect(),
+        );
+        Ok(Recording { name: name.to_string(), lanelets: root.lanelets, chains, tracks, recorded })
     }
 
     pub fn name(&self) -> &str {
@@ -245,7 +256,7 @@ impl Recording {
     pub fn episode(&self, vehicle: u32, step: usize) -> Option<Episode> {
         let ego = self.tracks.iter().find(|t| t.id == vehicle)?;
         (step < ego.states.len()).then_some(())?;
-        episode_at(&self.name, ego, step, &self.tracks, &self.chains, &self.lanelets)
+        episode_at(&self.name, ego, step, self)
     }
 }
 
@@ -279,7 +290,7 @@ pub fn parse(xml: &str, name: &str) -> Result<Vec<Episode>, ImportError> {
         if ego.states.len() < START + MIN_FUTURE_STEPS + 1 {
             continue;
         }
-        if let Some(ep) = episode_at(&rec.name, ego, START, &rec.tracks, &rec.chains, &rec.lanelets) {
+        if let Some(ep) = episode_at(&rec.name, ego, START, &rec) {
             out.push(ep);
         }
     }
@@ -325,6 +336,7 @@ fn track(o: &XObstacle) -> Option<Track> {
         t0,
         states,
         residuals,
+        raw,
     })
 }
 
@@ -453,14 +465,8 @@ fn trimmed(poly: &[Point2], from: f64) -> Vec<Point2> {
 const STEP: f64 = 0.1;
 
 /// The episode of `ego` at its recorded step `start`.
-fn episode_at(
-    name: &str,
-    ego: &Track,
-    start: usize,
-    tracks: &[Track],
-    chains: &[Chain],
-    lanelets: &[XLanelet],
-) -> Option<Episode> {
+fn episode_at(name: &str, ego: &Track, start: usize, rec: &Recording) -> Option<Episode> {
+    let (tracks, chains, lanelets) = (&rec.tracks[..], &rec.chains[..], &rec.lanelets[..]);
     let me = *ego.states.get(start)?;
     let (x, y, theta) = (me.x, me.y, me.theta);
     let t_now = ego.t0 + start as i64;
@@ -563,5 +569,6 @@ fn episode_at(
         human: Some(human),
         human_behaviour: behaviour,
         expected_behaviour: None,
+        recorded: Some(RecordedTraffic { tracks: Arc::clone(&rec.recorded), ego: ego.id, time_step: t_now }),
     })
 }

@@ -11,6 +11,7 @@ pub mod smooth;
 pub mod synthetic;
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use ipc_types::{Behaviour, EgoState, Snapshot};
 
@@ -25,6 +26,52 @@ pub struct Episode {
     pub human_behaviour: Option<Behaviour>,
     /// What a careful driver does here (synthetic families only).
     pub expected_behaviour: Option<Behaviour>,
+    /// The road users as recorded, where the episode comes from a recording: what a plan is
+    /// judged against. The snapshot's obstacles are the planner's input, smoothed and cut to the
+    /// nearest [`ipc_types::MAX_OBSTACLES`] present now; the recording keeps every vehicle of the
+    /// file at its recorded positions, those that appear later too.
+    pub recorded: Option<RecordedTraffic>,
+}
+
+/// One vehicle as the file records it: an oriented rectangle at consecutive steps from `t0`.
+#[derive(Debug, Clone)]
+pub struct RecordedTrack {
+    pub id: u32,
+    pub length: f64,
+    pub width: f64,
+    /// The file's time step of `poses[0]`.
+    pub t0: i64,
+    /// `[x, y, θ]` of the rectangle's centre, as recorded (not smoothed).
+    pub poses: Vec<[f64; 3]>,
+}
+
+impl RecordedTrack {
+    /// The recorded pose at the file's time step `t`.
+    pub fn at(&self, t: i64) -> Option<[f64; 3]> {
+        usize::try_from(t - self.t0).ok().and_then(|i| self.poses.get(i)).copied()
+    }
+}
+
+/// The traffic of an episode as recorded: every track of its file but the SDV's own, read at the
+/// episode's time step plus `k` (0.1 s steps). Shared by all episodes of a file.
+#[derive(Debug, Clone)]
+pub struct RecordedTraffic {
+    pub tracks: Arc<Vec<RecordedTrack>>,
+    /// The SDV's own track, left out.
+    pub ego: u32,
+    /// The file's time step of the snapshot.
+    pub time_step: i64,
+}
+
+impl RecordedTraffic {
+    /// Every other road user at `k` steps from now: `(pose, length, width)`.
+    pub fn at(&self, k: usize) -> impl Iterator<Item = ([f64; 3], f64, f64)> + '_ {
+        let t = self.time_step + k as i64;
+        self.tracks
+            .iter()
+            .filter(move |tr| tr.id != self.ego)
+            .filter_map(move |tr| Some((tr.at(t)?, tr.length, tr.width)))
+    }
 }
 
 /// The episode a user names: a built-in family (with `seed`), or a CommonRoad file and, in it,

@@ -200,6 +200,7 @@ pub fn family(name: &str, seed: u64) -> Option<Episode> {
         human: None,
         human_behaviour: None,
         expected_behaviour: expected,
+        recorded: None,
     })
 }
 
