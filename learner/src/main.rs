@@ -163,6 +163,11 @@ enum Command {
         /// bm chooses max-margin weights for the planner B+M+J evaluates).
         #[arg(long, value_enum)]
         select: Option<Stages>,
+        /// Start from these weights instead of the hand-set ones (expanded to the variant's
+        /// layout: a `w` file can start `w_b` or `w_b^t`). The start is validated too and served
+        /// if no epoch beats it. With `--resume` and a checkpoint, the checkpoint is the start.
+        #[arg(long)]
+        init: Option<PathBuf>,
         #[command(flatten)]
         knobs: Knobs,
     },
@@ -547,6 +552,7 @@ fn run(cli: Cli) -> Result<(), String> {
             push,
             path_only,
             select,
+            init,
             knobs,
         } => {
             let mut train = Vec::new();
@@ -577,8 +583,16 @@ fn run(cli: Cli) -> Result<(), String> {
             };
             let mut s = settings(&knobs, objective, epochs, pretrain);
             s.select = select;
+            s.init = init.as_ref().map(|p| p.display().to_string());
             let stages = s.validated_with();
-            let mut w0 = Weights::hand_set().expand_to(variant.layout()).map_err(|e| e.to_string())?;
+            let start = match &init {
+                Some(p) => read_weights(p)?,
+                None => Weights::hand_set(),
+            };
+            let mut w0 = start.expand_to(variant.layout()).map_err(|e| match &init {
+                Some(p) => format!("--init {}: {e}", p.display()),
+                None => e.to_string(),
+            })?;
             let mut from = None;
             let mut history = Vec::new();
             let mut best = None;
@@ -597,6 +611,10 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             let (before, _) = learner::train::evaluate(&planner, &validation, &w0, stages, "start");
             print(&before);
+            // A start that is itself learned competes with the epochs for being served.
+            if init.is_some() && from.is_none() && before.episodes > 0 {
+                best = Some((0, before.l2_3s, w0.clone()));
+            }
             let sources: Vec<String> = episodes.iter().map(|p| p.display().to_string()).collect();
             let pusher = match &push {
                 Some(name) => {

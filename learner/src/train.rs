@@ -50,6 +50,10 @@ pub struct Settings {
     /// behaviour planner for max-margin and both stages for joint training.
     #[serde(default)]
     pub select: Option<Stages>,
+    /// The weight file training started from, expanded to the variant's layout (`None`: the
+    /// hand-set weights). Recorded, not read: the caller hands `train` its start.
+    #[serde(default)]
+    pub init: Option<String>,
 }
 
 impl Settings {
@@ -76,6 +80,7 @@ impl Default for Settings {
             hinge: Hinge::default(),
             unrolled: Unrolled::default(),
             select: None,
+            init: None,
         }
     }
 }

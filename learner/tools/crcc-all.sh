@@ -3,7 +3,8 @@
 # beside the learner's test (learner/tools/crcc_check.py), and one Markdown table of the lot.
 #   learner/tools/crcc-all.sh OUT_DIR [SPLIT...]     (default splits: test)
 # Needs: pip install commonroad-drivability-checker==2025.4.0 commonroad-io==2024.3
-# (PYTHON names the interpreter that has them; default python3).
+# (PYTHON names the interpreter that has them; default python3). ONLY=REGEX keeps the runs
+# whose name (human, cv, acc, pt, hand-b, hand-bj, w-bmi-bj, ...) matches.
 set -euo pipefail
 out=${1:?usage: crcc-all.sh OUT_DIR [SPLIT...]}
 shift
@@ -18,6 +19,7 @@ results=()
 run() { # NAME SPLIT eval-args...
   local name=$1 split=$2
   shift 2
+  [[ -z "${ONLY:-}" || "$name" =~ ^(${ONLY})$ ]] || return 0
   "$eval" eval --split "$split" --plans "$out/$name-$split.plans.json" "$@" >"$out/$name-$split.eval.txt" 2>&1
   local rc=0
   "$py" learner/tools/crcc_check.py "$out/$name-$split.plans.json" --json "$out/$name-$split.crcc.json" \
