@@ -397,6 +397,16 @@ impl Evaluated {
         Evaluated { summary: metrics::summarise(name, &ms), each, plans }
     }
 
+    /// A baseline's plan (and behaviour) for each demonstration that has a recorded human to be
+    /// judged against, in parallel.
+    fn planned_by<F>(name: &str, demos: &[Demonstration], plan: F) -> Self
+    where
+        F: Fn(&Demonstration) -> Option<(Vec<EgoState>, Behaviour)> + Sync,
+    {
+        let plans = demos.par_iter().map(|d| d.episode.human.as_ref().and_then(|_| plan(d))).collect();
+        Self::from_plans(name, demos, plans)
+    }
+
     /// Metrics and plans from one plan (and its behaviour) per demonstration.
     fn from_plans(name: &str, demos: &[Demonstration], plans: Vec<Option<(Vec<EgoState>, Behaviour)>>) -> Self {
         let each = demos
@@ -416,40 +426,23 @@ impl Evaluated {
 fn acc(train: &[Demonstration], demos: &[Demonstration]) -> Evaluated {
     let (idm, fit) = learner::baselines::fit_idm(train);
     say!("Oracle ACC: IDM fitted on {} train episodes (mean L2 at 3 s {fit:.2} m): {idm:?}", train.len());
-    let plans = demos
-        .par_iter()
-        .map(|d| {
-            let ep = &d.episode;
-            ep.human.as_ref()?;
-            let t = learner::baselines::acc(d, &idm)?;
-            Some((t, ep.human_behaviour.unwrap_or(Behaviour::KeepLane)))
-        })
-        .collect();
-    Evaluated::from_plans("Oracle ACC", demos, plans)
+    Evaluated::planned_by("Oracle ACC", demos, |d| {
+        Some((learner::baselines::acc(d, &idm)?, d.episode.human_behaviour.unwrap_or(Behaviour::KeepLane)))
+    })
 }
 
 /// Constant velocity along the recorded heading at the recorded speed.
 fn cv(demos: &[Demonstration]) -> Evaluated {
-    let plans = demos
-        .par_iter()
-        .map(|d| {
-            d.episode.human.as_ref()?;
-            Some((metrics::constant_velocity(&d.episode.snapshot.ego, 30), Behaviour::KeepLane))
-        })
-        .collect();
-    Evaluated::from_plans("constant velocity", demos, plans)
+    Evaluated::planned_by("constant velocity", demos, |d| {
+        Some((metrics::constant_velocity(&d.episode.snapshot.ego, 30), Behaviour::KeepLane))
+    })
 }
 
 /// The human's own recorded trajectory, as the importer smoothed it.
 fn human(demos: &[Demonstration]) -> Evaluated {
-    let plans = demos
-        .iter()
-        .map(|d| {
-            let h = d.episode.human.clone()?;
-            Some((h, d.episode.human_behaviour.unwrap_or(Behaviour::KeepLane)))
-        })
-        .collect();
-    Evaluated::from_plans("human (recorded)", demos, plans)
+    Evaluated::planned_by("human (recorded)", demos, |d| {
+        Some((d.episode.human.clone()?, d.episode.human_behaviour.unwrap_or(Behaviour::KeepLane)))
+    })
 }
 
 /// The sampled candidate nearest to the human at 3 s (what the candidate set can represent).

@@ -51,3 +51,54 @@ fn eval_writes_every_episode_of_every_method() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `eval --plans` writes the plans the metrics were taken of, with what another checker needs
+/// to find the same moment in the file: for the human baseline each plan is the human's own
+/// trajectory, every plan starts at the SDV's current pose, and a vehicle's episodes 1 s apart
+/// are 10 of the file's steps apart. The nearest candidate's plans are not kept, and asking for
+/// them is refused.
+#[test]
+fn eval_writes_the_plans_it_judged() {
+    let dir = std::env::temp_dir().join(format!("learner-plans-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(scenarios::ngsim_dir().join("USA_US101-6_1_T-1.xml.gz"), dir.join("copy.xml.gz")).unwrap();
+    for baseline in ["human", "cv"] {
+        let plans = dir.join(format!("{baseline}.plans.json"));
+        let doc = eval(&dir, &["--baseline", baseline, "--plans", plans.to_str().unwrap()], &dir.join("m.json"));
+        let p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&plans).unwrap()).unwrap();
+        let eps = p["episodes"].as_array().unwrap();
+        let rows = doc["per_episode"].as_array().unwrap();
+        assert_eq!(eps.len(), doc["episodes"].as_u64().unwrap() as usize, "{baseline}");
+        let mut steps = std::collections::HashMap::new();
+        for (e, r) in eps.iter().zip(rows) {
+            let name = e["episode"].as_str().unwrap();
+            assert_eq!(name, r["episode"].as_str().unwrap());
+            assert_eq!(e["overlap"], r["metrics"]["overlap"], "{name}");
+            let (plan, human) = (e["plan"].as_array().unwrap(), e["human"].as_array().unwrap());
+            assert_eq!(plan.len(), 31, "{name}: poses to 3 s");
+            assert_eq!(plan[0], human[0], "{name}: both start at the SDV's pose");
+            if baseline == "human" {
+                assert_eq!(plan, human, "{name}");
+            } else {
+                assert_ne!(plan[30], human[30], "{name}: constant velocity is not the human");
+            }
+            let (vehicle, start) = name.rsplit_once('@').unwrap_or((name, "0"));
+            let start: i64 = start.parse().unwrap();
+            let t = e["time_step"].as_i64().unwrap();
+            // Every episode of a vehicle has the same offset between its start and the file's step.
+            let offset = *steps.entry(vehicle.to_string()).or_insert(t - start);
+            assert_eq!(t - start, offset, "{name}");
+        }
+        assert!(steps.len() >= 10, "{baseline}: {} vehicles", steps.len());
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_planner-learner"))
+        .args(["eval", "--episodes"])
+        .arg(&dir)
+        .args(["--baseline", "nearest", "--plans"])
+        .arg(dir.join("n.json"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--plans"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
