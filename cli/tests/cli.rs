@@ -36,8 +36,13 @@ impl Drop for Scratch {
 #[test]
 fn the_demo_plans_every_family_through_the_service_and_draws_each() {
     let out = Scratch::new("demo");
+    // A budget no cycle comes near on any machine: this test checks that the service's plans
+    // are this process's, bit for bit; what a budget cuts is tested with the deadlines. At the
+    // demo's 50 ms a slow host cut one.
     let o = planner(&[
         "demo",
+        "--budget-ms",
+        "5000",
         "--ngsim-files",
         "1",
         "--learn",
