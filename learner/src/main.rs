@@ -597,7 +597,16 @@ fn run(cli: Cli) -> Result<(), String> {
                 say!("resuming after epoch {} from {}", c.resume.epoch, out.display());
                 // A file from before selection serves its last epoch.
                 let (epoch, served) = c.selected.unwrap_or((c.resume.epoch, c.weights.clone()));
-                best = c.history.iter().find(|e| e.epoch == epoch).map(|e| (epoch, e.validation.l2_3s, served));
+                best = match c.history.iter().find(|e| e.epoch == epoch) {
+                    Some(e) => Some((epoch, e.validation.l2_3s, served)),
+                    // The start (epoch 0, an `--init` file) has no row in the history: its
+                    // figure is found again, as the first run found it (evaluation is
+                    // deterministic), so that it still competes with the epochs to come.
+                    None => {
+                        let (start, _) = learner::train::evaluate(&planner, &validation, &served, stages, "start");
+                        (start.episodes > 0).then_some((epoch, start.l2_3s, served))
+                    }
+                };
                 w0 = c.weights;
                 from = Some(c.resume);
                 history = c.history;

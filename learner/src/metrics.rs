@@ -189,7 +189,7 @@ mod tests {
         use std::sync::Arc;
 
         use ipc_types::{Obstacle, PredictedState, PredictionMode};
-        use scenarios::{RecordedTrack, RecordedTraffic};
+        use scenarios::{RecordedFile, RecordedTrack, RecordedTraffic};
 
         let mut ep = scenarios::synthetic::family("lead_vehicle", 1).expect("a built-in family");
         // 10 m/s along +x from the origin, 4 × 2 m: at step k the SDV spans x = k − 2 … k + 2.
@@ -204,8 +204,8 @@ mod tests {
         let track = |id: u32, t0: i64, poses: Vec<[f64; 3]>| RecordedTrack { id, length: l, width: w, t0, poses };
         let with = |ep: &Episode, tracks: &[&RecordedTrack], time_step: i64| {
             let mut e = ep.clone();
-            let tracks = Arc::new(tracks.iter().map(|&t| t.clone()).collect());
-            e.recorded = Some(RecordedTraffic { tracks, ego: 1, time_step });
+            let file = Arc::new(RecordedFile::new(tracks.iter().map(|&t| t.clone()).collect()));
+            e.recorded = Some(RecordedTraffic { file, ego: 1, time_step });
             e
         };
         // The SDV's own track, exactly where the plan is, and a car 60 m ahead at its speed.

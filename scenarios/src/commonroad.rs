@@ -21,7 +21,7 @@ use ipc_types::{
 use serde::Deserialize;
 
 use crate::smooth::{self, Smoothed};
-use crate::{Episode, RecordedTrack, RecordedTraffic};
+use crate::{Episode, RecordedFile, RecordedTrack, RecordedTraffic};
 
 /// US-101 is posted at 65 mph.
 pub const US101_SPEED_LIMIT: f64 = 65.0 * 0.44704;
@@ -158,10 +158,6 @@ struct Track {
     width: f64,
     t0: i64,
     states: Vec<Recorded>,
-    /// Distances between the smoothed and the recorded positions, m.
-    residuals: Vec<f64>,
-    /// `[x, y, θ]` as recorded.
-    raw: Vec<[f64; 3]>,
 }
 
 impl Track {
@@ -185,8 +181,9 @@ pub struct Recording {
     lanelets: Vec<XLanelet>,
     chains: Vec<Chain>,
     tracks: Vec<Track>,
-    /// The same tracks as recorded, for judging plans ([`crate::RecordedTraffic`]).
-    recorded: Arc<Vec<RecordedTrack>>,
+    /// The same tracks as recorded, in the same order, for judging plans
+    /// ([`crate::RecordedTraffic`]).
+    recorded: Arc<RecordedFile>,
 }
 
 /// How far smoothing moved the recorded positions ([`Recording::smoothing_residuals`]).
@@ -214,7 +211,11 @@ impl Recording {
     /// The distance between each smoothed position and the recorded one, every state of every
     /// track: what smoothing changed (for the docs and the tests).
     pub fn smoothing_residuals(&self) -> Vec<f64> {
-        self.tracks.iter().flat_map(|t| t.residuals.iter().copied()).collect()
+        let raw = self.recorded.tracks();
+        let moved = |(t, r): (&Track, &RecordedTrack)| {
+            t.states.iter().zip(&r.poses).map(|(s, p)| (s.x - p[0]).hypot(s.y - p[1])).collect::<Vec<_>>()
+        };
+        self.tracks.iter().zip(raw).flat_map(moved).collect()
     }
 
     /// Reads a `.xml` or `.xml.gz` file.
@@ -230,13 +231,8 @@ impl Recording {
             return Err(ImportError::NoLanelets);
         }
         let chains = build_chains(&root.lanelets);
-        let tracks: Vec<Track> = root.obstacles.iter().filter_map(track).collect();
-        let recorded = Arc::new(
-            tracks
-                .iter()
-                .map(|t| RecordedTrack { id: t.id, length: t.length, width: t.width, t0: t.t0, poses: t.raw.clone() })
-                .collect(),
-        );
+        let (tracks, raw): (Vec<Track>, Vec<RecordedTrack>) = root.obstacles.iter().filter_map(track).unzip();
+        let recorded = Arc::new(RecordedFile::new(raw));
         Ok(Recording { name: name.to_string(), lanelets: root.lanelets, chains, tracks, recorded })
     }
 
@@ -256,7 +252,7 @@ impl Recording {
     pub fn episode(&self, vehicle: u32, step: usize) -> Option<Episode> {
         let ego = self.tracks.iter().find(|t| t.id == vehicle)?;
         (step < ego.states.len()).then_some(())?;
-        episode_at(&self.name, ego, step, self)
+        episode_at(ego, step, self)
     }
 }
 
@@ -290,14 +286,15 @@ pub fn parse(xml: &str, name: &str) -> Result<Vec<Episode>, ImportError> {
         if ego.states.len() < START + MIN_FUTURE_STEPS + 1 {
             continue;
         }
-        if let Some(ep) = episode_at(&rec.name, ego, START, &rec) {
+        if let Some(ep) = episode_at(ego, START, &rec) {
             out.push(ep);
         }
     }
     Ok(out)
 }
 
-fn track(o: &XObstacle) -> Option<Track> {
+/// A vehicle's smoothed track and, beside it, its poses as recorded.
+fn track(o: &XObstacle) -> Option<(Track, RecordedTrack)> {
     if o.role.as_deref().is_some_and(|r| r != "dynamic") {
         return None;
     }
@@ -327,17 +324,9 @@ fn track(o: &XObstacle) -> Option<Track> {
     }
     let column = |k: usize| raw.iter().map(|r| r[k]).collect::<Vec<f64>>();
     let states = smooth::smooth(&column(0), &column(1), &column(2), STEP);
-    let residuals = states.iter().zip(&raw).map(|(s, r)| (s.x - r[0]).hypot(s.y - r[1])).collect();
-    Some(Track {
-        id: u32::try_from(o.id).unwrap_or(0),
-        class,
-        length: rect.length,
-        width: rect.width,
-        t0,
-        states,
-        residuals,
-        raw,
-    })
+    let id = u32::try_from(o.id).unwrap_or(0);
+    let (length, width) = (rect.length, rect.width);
+    Some((Track { id, class, length, width, t0, states }, RecordedTrack { id, length, width, t0, poses: raw }))
 }
 
 fn build_chains(lanelets: &[XLanelet]) -> Vec<Chain> {
@@ -465,7 +454,8 @@ fn trimmed(poly: &[Point2], from: f64) -> Vec<Point2> {
 const STEP: f64 = 0.1;
 
 /// The episode of `ego` at its recorded step `start`.
-fn episode_at(name: &str, ego: &Track, start: usize, rec: &Recording) -> Option<Episode> {
+fn episode_at(ego: &Track, start: usize, rec: &Recording) -> Option<Episode> {
+    let name = &rec.name;
     let (tracks, chains, lanelets) = (&rec.tracks[..], &rec.chains[..], &rec.lanelets[..]);
     let me = *ego.states.get(start)?;
     let (x, y, theta) = (me.x, me.y, me.theta);
@@ -569,6 +559,6 @@ fn episode_at(name: &str, ego: &Track, start: usize, rec: &Recording) -> Option<
         human: Some(human),
         human_behaviour: behaviour,
         expected_behaviour: None,
-        recorded: Some(RecordedTraffic { tracks: Arc::clone(&rec.recorded), ego: ego.id, time_step: t_now }),
+        recorded: Some(RecordedTraffic { file: Arc::clone(&rec.recorded), ego: ego.id, time_step: t_now }),
     })
 }

@@ -52,11 +52,59 @@ impl RecordedTrack {
     }
 }
 
+/// Every vehicle of one file as recorded, indexed by time step so that the road users present at
+/// a step are found without scanning the whole file (a US-101 file holds hundreds of tracks, a
+/// step a few dozen of them). Shared by all episodes of the file.
+#[derive(Debug, Clone, Default)]
+pub struct RecordedFile {
+    tracks: Vec<RecordedTrack>,
+    /// The file's first time step.
+    t_first: i64,
+    /// `present[starts[i]..starts[i + 1]]`: the tracks recorded at step `t_first + i`.
+    starts: Vec<usize>,
+    present: Vec<u32>,
+}
+
+impl RecordedFile {
+    pub fn new(tracks: Vec<RecordedTrack>) -> Self {
+        let span = |t: &RecordedTrack| (t.t0, t.t0 + t.poses.len() as i64);
+        let t_first = tracks.iter().map(|t| span(t).0).min().unwrap_or(0);
+        let t_end = tracks.iter().map(|t| span(t).1).max().unwrap_or(0).max(t_first);
+        let steps = usize::try_from(t_end - t_first).unwrap_or(0);
+        let mut per_step = vec![Vec::new(); steps];
+        for (i, t) in tracks.iter().enumerate() {
+            let (a, b) = span(t);
+            for list in &mut per_step[(a - t_first) as usize..(b - t_first) as usize] {
+                list.push(i as u32);
+            }
+        }
+        let mut starts = Vec::with_capacity(steps + 1);
+        starts.push(0);
+        let mut present = Vec::new();
+        for list in per_step {
+            present.extend(list);
+            starts.push(present.len());
+        }
+        RecordedFile { tracks, t_first, starts, present }
+    }
+
+    pub fn tracks(&self) -> &[RecordedTrack] {
+        &self.tracks
+    }
+
+    /// The tracks recorded at the file's time step `t`, in file order.
+    pub fn at(&self, t: i64) -> impl Iterator<Item = &RecordedTrack> + '_ {
+        let i = usize::try_from(t - self.t_first).ok().filter(|&i| i + 1 < self.starts.len());
+        let ids = i.map_or(&[][..], |i| &self.present[self.starts[i]..self.starts[i + 1]]);
+        ids.iter().map(|&k| &self.tracks[k as usize])
+    }
+}
+
 /// The traffic of an episode as recorded: every track of its file but the SDV's own, read at the
-/// episode's time step plus `k` (0.1 s steps). Shared by all episodes of a file.
+/// episode's time step plus `k` (0.1 s steps).
 #[derive(Debug, Clone)]
 pub struct RecordedTraffic {
-    pub tracks: Arc<Vec<RecordedTrack>>,
+    pub file: Arc<RecordedFile>,
     /// The SDV's own track, left out.
     pub ego: u32,
     /// The file's time step of the snapshot.
@@ -67,10 +115,7 @@ impl RecordedTraffic {
     /// Every other road user at `k` steps from now: `(pose, length, width)`.
     pub fn at(&self, k: usize) -> impl Iterator<Item = ([f64; 3], f64, f64)> + '_ {
         let t = self.time_step + k as i64;
-        self.tracks
-            .iter()
-            .filter(move |tr| tr.id != self.ego)
-            .filter_map(move |tr| Some((tr.at(t)?, tr.length, tr.width)))
+        self.file.at(t).filter(move |tr| tr.id != self.ego).filter_map(move |tr| Some((tr.at(t)?, tr.length, tr.width)))
     }
 }
 
@@ -145,5 +190,35 @@ impl Rng {
     /// Uniform in `[lo, hi)`.
     pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The index finds at each step exactly the tracks a scan of every track finds, gaps between
+    /// tracks and steps outside the file included.
+    #[test]
+    fn the_step_index_finds_what_a_scan_finds() {
+        let track = |id: u32, t0: i64, n: usize| RecordedTrack {
+            id,
+            length: 4.0,
+            width: 2.0,
+            t0,
+            poses: (0..n).map(|k| [k as f64, id as f64, 0.0]).collect(),
+        };
+        let tracks = vec![track(7, 10, 5), track(3, 12, 1), track(9, 20, 4), track(4, 8, 0), track(5, 11, 9)];
+        let file = RecordedFile::new(tracks.clone());
+        let mut seen = 0;
+        for t in 0..30 {
+            let by_index: Vec<(u32, [f64; 3])> =
+                file.at(t).map(|tr| (tr.id, tr.at(t).unwrap_or([f64::NAN; 3]))).collect();
+            let by_scan: Vec<(u32, [f64; 3])> = tracks.iter().filter_map(|tr| Some((tr.id, tr.at(t)?))).collect();
+            assert_eq!(by_index, by_scan, "step {t}");
+            seen += by_scan.len();
+        }
+        assert_eq!(seen, 5 + 1 + 4 + 9, "every recorded pose is found once");
+        assert_eq!(RecordedFile::new(Vec::new()).at(0).count(), 0);
     }
 }
