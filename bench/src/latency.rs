@@ -460,6 +460,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     for i in 0..case.reps + 20 {
         let mut r = c.request_with(case.snapshot).map_err(|e| e.to_string())?;
         r.ids(i as u64, 1);
+        let client_before = transport::sched::ThreadTimes::now();
         let t0 = Instant::now();
         let sent_ns = ipc_types::monotonic_ns();
         let answer = match r.exchange(case.budget) {
@@ -481,6 +482,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         };
         let round = t0.elapsed();
         let got_ns = ipc_types::monotonic_ns();
+        let client = client_before.zip(transport::sched::ThreadTimes::now()).map(|(a, b)| b.since(a));
         if i < 20 {
             continue;
         }
@@ -511,15 +513,23 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         late += u64::from(is_late);
         if (is_late || missed) && case.show_late {
             let t = plan.timings;
+            let resp = answer.response();
+            // Where the planning thread's wall time went: on a CPU, waiting behind other
+            // threads of this machine, or neither (the vCPU itself held, or the thread asleep).
+            let (cpu, waited) = (resp.planner_cpu_ns / 1000, resp.planner_waited_ns / 1000);
+            let held = (t.total_us as u64).saturating_sub(cpu + waited);
+            let c = client.unwrap_or_default();
             eprintln!(
-                "{}: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}) + back {to_client_us} µs, cut {:#x}, outcome {}",
+                "{}: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}: on a CPU {cpu}, waiting for one {waited}, neither {held}) + back {to_client_us} µs; client thread on a CPU {}, waiting for one {} µs; cut {:#x}, outcome {}",
                 if is_late { "late" } else { "missed" },
                 t.prepare_us,
                 t.behaviour_us,
                 t.trajectory_us,
                 t.total_us,
+                c.cpu_ns / 1000,
+                c.waited_ns / 1000,
                 plan.cut,
-                answer.response().outcome
+                resp.outcome
             );
         }
     }

@@ -153,6 +153,11 @@ pub struct PlanResponse {
     /// When the service received the request and when it sent this, on [`monotonic_ns`].
     pub received_ns: u64,
     pub sent_ns: u64,
+    /// The planning thread's time on a CPU and its time runnable but waiting for one while it
+    /// planned this request, ns (0 where the kernel does not say): with `sent_ns −
+    /// received_ns` they tell a slow plan from a planner held off the CPU.
+    pub planner_cpu_ns: u64,
+    pub planner_waited_ns: u64,
     /// Why, for anything but `Planned`: UTF-8, NUL-padded ([`read_reason`]).
     pub reason: [u8; REASON_LEN],
     /// The plan, for `Planned`.

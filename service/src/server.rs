@@ -88,6 +88,11 @@ pub trait PlanStep {
         deadline: Instant,
         out: &mut Plan,
     ) -> Result<(), PlanFailure>;
+
+    /// The planning thread's scheduler times during the last `plan` (zero if unknown).
+    fn last_thread_times(&self) -> transport::sched::ThreadTimes {
+        transport::sched::ThreadTimes::default()
+    }
 }
 
 /// The planner on its own thread pool, with what it learned of the trajectory stage's cost and
@@ -98,6 +103,8 @@ pub struct PlannerStep {
     pub refine: planner::RefineConfig,
     pub times: planner::joint::StageTimes,
     pub workspace: planner::Workspace,
+    /// What the scheduler did to the planning thread during the last plan.
+    pub thread_times: transport::sched::ThreadTimes,
 }
 
 impl PlanStep for PlannerStep {
@@ -109,7 +116,14 @@ impl PlanStep for PlannerStep {
         out: &mut Plan,
     ) -> Result<(), PlanFailure> {
         let (planner, refine, times, ws) = (&self.planner, &self.refine, &mut self.times, &mut self.workspace);
-        let joint = self.pool.install(|| planner.plan_until_in(snapshot, weights, refine, deadline, times, ws));
+        // Read on the pool's thread, which is the one that plans.
+        let (joint, thread_times) = self.pool.install(|| {
+            let before = transport::sched::ThreadTimes::now();
+            let joint = planner.plan_until_in(snapshot, weights, refine, deadline, times, ws);
+            let during = before.zip(transport::sched::ThreadTimes::now()).map(|(a, b)| b.since(a));
+            (joint, during.unwrap_or_default())
+        });
+        self.thread_times = thread_times;
         match joint {
             Ok(j) => {
                 let _span = tracing::debug_span!("wire").entered();
@@ -122,6 +136,10 @@ impl PlanStep for PlannerStep {
             Err(e @ planner::PlanError::Deadline(_)) => Err(PlanFailure::Late(e)),
             Err(e) => Err(PlanFailure::Failed(e)),
         }
+    }
+
+    fn last_thread_times(&self) -> transport::sched::ThreadTimes {
+        self.thread_times
     }
 }
 
@@ -359,7 +377,8 @@ impl Server {
             Err(PlanFailure::Failed(_)) => PlanOutcome::Failed,
             Err(PlanFailure::Late(_)) => PlanOutcome::Late,
         };
-        let sent = match self.respond(&w.request, w.received_ns, outcome, |reason| match &planned {
+        let times = step.last_thread_times();
+        let sent = match self.respond_timed(&w.request, w.received_ns, outcome, times, |reason| match &planned {
             Ok(()) => Ok(()),
             Err(PlanFailure::Invalid(e) | PlanFailure::Failed(e) | PlanFailure::Late(e)) => write!(reason, "{e}"),
         }) {
@@ -414,6 +433,18 @@ impl Server {
         outcome: PlanOutcome,
         reason: impl FnOnce(&mut ReasonWriter) -> std::fmt::Result,
     ) -> Option<u64> {
+        self.respond_timed(request, received_ns, outcome, transport::sched::ThreadTimes::default(), reason)
+    }
+
+    /// [`Self::respond`] for a request that was planned, with the planning thread's times.
+    fn respond_timed(
+        &mut self,
+        request: &PlanActiveRequest,
+        received_ns: u64,
+        outcome: PlanOutcome,
+        times: transport::sched::ThreadTimes,
+        reason: impl FnOnce(&mut ReasonWriter) -> std::fmt::Result,
+    ) -> Option<u64> {
         let c = match outcome {
             PlanOutcome::Planned => &mut self.stats.counts.planned,
             PlanOutcome::Busy => &mut self.stats.counts.busy,
@@ -435,6 +466,7 @@ impl Server {
         p.layout_version = LAYOUT_VERSION;
         p.outcome = outcome.code();
         p.received_ns = received_ns;
+        (p.planner_cpu_ns, p.planner_waited_ns) = (times.cpu_ns, times.waited_ns);
         if outcome == PlanOutcome::Planned {
             p.plan = *self.scratch;
         } else {

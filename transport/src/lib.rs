@@ -13,6 +13,8 @@
 //! Request-response has no wake-up of its own in iceoryx2 0.10 (only a listener can wait), hence
 //! the events. Every port here is of `ipc::Service`: single-threaded ports, one thread each.
 
+pub mod sched;
+
 use std::time::Duration;
 
 use iceoryx2::node::Node;

@@ -1,0 +1,75 @@
+//! What the kernel's scheduler did to the calling thread (`/proc/thread-self/schedstat`): its
+//! time on a CPU and its time runnable but waiting for one. An answer that comes late either
+//! ran long, waited behind other threads of the machine, or neither (the vCPU itself was held);
+//! these two figures tell the three apart.
+
+use std::io::Read;
+
+/// A thread's scheduler times so far, ns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ThreadTimes {
+    /// Time on a CPU.
+    pub cpu_ns: u64,
+    /// Time runnable, waiting on a run queue.
+    pub waited_ns: u64,
+}
+
+impl ThreadTimes {
+    /// The calling thread's times, or `None` where the kernel does not keep them (not Linux,
+    /// or a kernel without `CONFIG_SCHED_INFO`). No heap: the path and the text fit on the stack.
+    pub fn now() -> Option<Self> {
+        let mut f = std::fs::File::open("/proc/thread-self/schedstat").ok()?;
+        let mut buf = [0u8; 96];
+        let n = f.read(&mut buf).ok()?;
+        Self::parse(buf.get(..n)?)
+    }
+
+    /// `"<cpu ns> <waited ns> <time slices>\n"`.
+    fn parse(text: &[u8]) -> Option<Self> {
+        let mut fields = text.split(|b| b.is_ascii_whitespace()).filter(|f| !f.is_empty());
+        let mut number = || -> Option<u64> { std::str::from_utf8(fields.next()?).ok()?.parse().ok() };
+        Some(ThreadTimes { cpu_ns: number()?, waited_ns: number()? })
+    }
+
+    /// The times between `earlier` and `self`.
+    pub fn since(self, earlier: Self) -> Self {
+        ThreadTimes {
+            cpu_ns: self.cpu_ns.saturating_sub(earlier.cpu_ns),
+            waited_ns: self.waited_ns.saturating_sub(earlier.waited_ns),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_the_kernels_format() {
+        let t = ThreadTimes::parse(b"123456 7890 12\n");
+        assert_eq!(t, Some(ThreadTimes { cpu_ns: 123456, waited_ns: 7890 }));
+        assert_eq!(ThreadTimes::parse(b"12\n"), None);
+        assert_eq!(ThreadTimes::parse(b"x 1 2"), None);
+    }
+
+    /// Spinning 20 ms adds about that much CPU time; sleeping adds none. Where the kernel keeps
+    /// no such times (not Linux), there is nothing to check.
+    #[test]
+    fn counts_the_threads_own_cpu_time() {
+        let Some(a) = ThreadTimes::now() else { return };
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < std::time::Duration::from_millis(20) {
+            std::hint::spin_loop();
+        }
+        let Some(b) = ThreadTimes::now() else { panic!("read once, then not") };
+        let spun = b.since(a);
+        let wall = t0.elapsed().as_nanos() as u64;
+        // Spinning, the thread was on a CPU or waiting for one the whole time, but for what the
+        // host took (steal, which it does not count): a wide margin for a shared host.
+        assert!(spun.cpu_ns + spun.waited_ns >= wall / 10, "{spun:?} over {wall} ns");
+        assert!(spun.cpu_ns <= wall + 5_000_000, "{spun:?} over {wall} ns");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let Some(c) = ThreadTimes::now() else { panic!("read, then not") };
+        assert!(c.since(b).cpu_ns < 10_000_000, "sleeping 20 ms counted {:?}", c.since(b));
+    }
+}
