@@ -520,7 +520,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
             let held = (t.total_us as u64).saturating_sub(cpu + waited);
             let c = client.unwrap_or_default();
             eprintln!(
-                "{}: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}: on a CPU {cpu}, waiting for one {waited}, neither {held}) + back {to_client_us} µs; client thread on a CPU {}, waiting for one {} µs; cut {:#x}, outcome {}",
+                "{}: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}: on a CPU {cpu}, waiting for one {waited}, neither {held}) + back {to_client_us} µs; client thread on a CPU {}, waiting for one {} µs; cut {:#x}, outcome {}; answered at {got_ns} ns (CLOCK_MONOTONIC)",
                 if is_late { "late" } else { "missed" },
                 t.prepare_us,
                 t.behaviour_us,

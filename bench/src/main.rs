@@ -194,7 +194,13 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 }
 
 fn main() -> ExitCode {
-    match Cli::parse().command {
+    let command = Cli::parse().command;
+    if matches!(command, Command::Echo { .. } | Command::Hog { .. } | Command::Inproc { .. }) {
+        // A helper this bench started: it goes when the bench goes, even when the bench is
+        // killed (a hog or echo server left behind would skew every later measurement).
+        let _ = rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::KILL));
+    }
+    match command {
         Command::Behaviour { workload, threads, reps, modes, json } => behaviour(workload, threads, reps, modes, json),
         Command::Trajectory { workload, reps, budgets, budget_reps, json } => {
             trajectory(workload, reps, budgets, budget_reps, json)
