@@ -183,3 +183,19 @@ fn the_request_path_allocates_nothing() {
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The planning step reads its thread's scheduler times before and after each plan
+/// (`PlannerStep`, outside the ready plan of the test above): that read allocates nothing either.
+#[test]
+fn reading_the_planning_threads_times_allocates_nothing() {
+    let readable = transport::sched::ThreadTimes::now().is_some();
+    let before = allocations();
+    let mut read = 0;
+    for _ in 0..100 {
+        read += usize::from(transport::sched::ThreadTimes::now().is_some());
+    }
+    assert_eq!(allocations() - before, 0, "allocations in 100 reads ({read} of them read)");
+    // It means something only where the kernel keeps the times (Linux with schedstat).
+    assert_eq!(read, if readable { 100 } else { 0 });
+    assert!(readable || !std::path::Path::new("/proc/thread-self/schedstat").exists());
+}
