@@ -586,6 +586,11 @@ fn run(cli: Cli) -> Result<(), String> {
                 Some(p) => format!("--init {}: {e}", p.display()),
                 None => e.to_string(),
             })?;
+            // A learned start is a new file of its own layout: one version above the file it
+            // came from, so that a service that took that file takes this one too.
+            if init.is_some() {
+                w0.version += 1;
+            }
             let mut from = None;
             let mut history = Vec::new();
             let mut best = None;
