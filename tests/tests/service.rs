@@ -61,6 +61,14 @@ fn plans_over_the_service_equal_plans_in_process() {
         let local = local.to_wire(ep.snapshot.sequence);
         assert_eq!(a.plan().cut, 0, "{}", ep.name);
         assert_eq!(comparable(a.plan().to_json()), comparable(local.to_json()), "{}", ep.name);
+        // The answer says what the scheduler did to the planning thread: some time on a CPU,
+        // and on a CPU and waiting for one no longer than the service held the request.
+        if std::path::Path::new("/proc/thread-self/schedstat").exists() {
+            let r = a.response();
+            let (cpu, waited, held) = (r.planner_cpu_ns, r.planner_waited_ns, r.sent_ns - r.received_ns);
+            assert!(cpu > 0, "{}: no CPU time reported", ep.name);
+            assert!(cpu + waited <= held + 200_000, "{}: {cpu} + {waited} ns over {held} ns", ep.name);
+        }
     }
     // planner-client prints the same JSON as planner.
     let over = run(

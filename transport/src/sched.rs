@@ -16,12 +16,19 @@ pub struct ThreadTimes {
 
 impl ThreadTimes {
     /// The calling thread's times, or `None` where the kernel does not keep them (not Linux,
-    /// or a kernel without `CONFIG_SCHED_INFO`). No heap: the path and the text fit on the stack.
+    /// or a kernel without `CONFIG_SCHED_INFO`). No heap: the path and the text fit on the
+    /// stack. The time on a CPU is the thread's CPU clock, exact to the call; schedstat's own
+    /// figure for it lags a running thread by up to a scheduler tick (4 ms at HZ=250). Its
+    /// waiting time is current whenever the thread runs (it grows only while it does not).
     pub fn now() -> Option<Self> {
         let mut f = std::fs::File::open("/proc/thread-self/schedstat").ok()?;
         let mut buf = [0u8; 96];
         let n = f.read(&mut buf).ok()?;
-        Self::parse(buf.get(..n)?)
+        let waited_ns = Self::parse(buf.get(..n)?)?.waited_ns;
+        let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+        let cpu_ns =
+            u64::try_from(t.tv_sec).ok()?.checked_mul(1_000_000_000)?.checked_add(u64::try_from(t.tv_nsec).ok()?)?;
+        Some(ThreadTimes { cpu_ns, waited_ns })
     }
 
     /// `"<cpu ns> <waited ns> <time slices>\n"`.
