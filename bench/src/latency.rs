@@ -263,7 +263,9 @@ impl ServiceProcess {
             Command::new(&exe)
         };
         // As deployed: accepted weights persisted (an fsync per swap), every request logged.
-        cmd.args(["--name", name, "--threads", &threads, "--stats-every", "3600", "--config"]).arg(&cfg_path);
+        // `--exit-with-parent`: a killed bench leaves no service planning beside the next run.
+        cmd.args(["--name", name, "--threads", &threads, "--stats-every", "3600", "--exit-with-parent", "--config"])
+            .arg(&cfg_path);
         if persist {
             cmd.arg("--state-dir").arg(dir.join("state"));
         }

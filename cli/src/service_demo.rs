@@ -47,7 +47,7 @@ impl Served {
             cmd.arg("serve");
         }
         let mut child = cmd
-            .args(["--name", name, "--stats-every", "3600"])
+            .args(["--name", name, "--stats-every", "3600", "--exit-with-parent"])
             .arg("--state-dir")
             .arg(dir.join("state"))
             .arg("--log-dir")

@@ -44,6 +44,10 @@ pub struct Cli {
     /// Budget of a request that gives none, ms.
     #[arg(long)]
     pub default_budget_ms: Option<f64>,
+    /// Stop as on SIGTERM when the process that started this one dies, even by SIGKILL (for
+    /// supervisors, benches and test harnesses: no service is left behind).
+    #[arg(long)]
+    pub exit_with_parent: bool,
 }
 
 /// The keys a `--config` file may hold.
@@ -78,6 +82,8 @@ pub struct Config {
     pub weights: Option<PathBuf>,
     pub threads: usize,
     pub stats_every: f64,
+    /// `--exit-with-parent`.
+    pub exit_with_parent: bool,
     pub settings: Settings,
     pub log: Limits,
     pub planner: planner::PlannerConfig,
@@ -133,6 +139,7 @@ impl Config {
             weights: cli.weights.or(file.weights),
             threads,
             stats_every,
+            exit_with_parent: cli.exit_with_parent,
             settings: Settings {
                 queue,
                 per_client: file.per_client.unwrap_or(defaults.per_client).max(1),

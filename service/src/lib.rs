@@ -53,6 +53,18 @@ pub fn run(cfg: Config) -> ExitCode {
     }
 }
 
+/// The kernel sends SIGTERM (handled as above) when the parent dies. A parent that died before
+/// the request was made shows as a changed parent pid: stop at once.
+fn exit_with_parent(stop: &AtomicBool) -> Result<(), String> {
+    use rustix::process::{Signal, getppid, set_parent_process_death_signal};
+    let before = getppid();
+    set_parent_process_death_signal(Some(Signal::TERM)).map_err(|e| format!("--exit-with-parent: {e}"))?;
+    if getppid() != before {
+        stop.store(true, Ordering::Relaxed);
+    }
+    Ok(())
+}
+
 fn serve(cfg: Config) -> Result<(), String> {
     let stop = Arc::new(AtomicBool::new(false));
     let reload = Arc::new(AtomicBool::new(false));
@@ -61,6 +73,9 @@ fn serve(cfg: Config) -> Result<(), String> {
     }
     signal_hook::flag::register(signal_hook::consts::SIGHUP, reload.clone())
         .map_err(|e| format!("signal handler: {e}"))?;
+    if cfg.exit_with_parent {
+        exit_with_parent(&stop)?;
+    }
 
     let (store, origin, skipped) =
         WeightsStore::open(cfg.state_dir.as_deref(), cfg.weights.as_deref()).map_err(|e| e.to_string())?;

@@ -107,6 +107,9 @@ fn spawn(name: &str, args: &[String], stderr: &Path) -> Child {
     let mut child = Command::new(bin("planner-service"))
         .arg("--name")
         .arg(name)
+        // A killed test run leaves no service behind (each starts on a test's own thread,
+        // which outlives it).
+        .arg("--exit-with-parent")
         .args(args)
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())

@@ -443,3 +443,54 @@ fn planner_client_exit_codes() {
     assert!(String::from_utf8_lossy(&o.stdout).starts_with("version 12"), "{o:?}");
     assert_eq!(code(&["push", "--service", &name, "--weights", wfile.to_str().unwrap()]), Some(1), "not newer");
 }
+
+/// `--exit-with-parent`: when the process that started the service is killed (SIGKILL: it
+/// cleans nothing up), the service stops as on SIGTERM, flushing its log and removing its ports.
+#[test]
+fn a_service_stops_when_the_process_that_started_it_is_killed() {
+    use std::io::{BufRead, BufReader};
+    let name = unique("orphan");
+    let dir = Scratch::new(&name);
+    let log = dir.0.join("log");
+    let stderr = std::fs::File::create(dir.0.join("stderr")).unwrap();
+    // A parent of its own that this test can kill: a shell that starts the service and waits.
+    let mut parent = Command::new("sh")
+        .arg("-c")
+        .arg("\"$0\" --name \"$1\" --log-dir \"$2\" --exit-with-parent & echo $!; wait")
+        .arg(bin("planner-service"))
+        .arg(&name)
+        .arg(&log)
+        .stdout(std::process::Stdio::piped())
+        .stderr(stderr)
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(parent.stdout.take().unwrap()).lines();
+    let pid: u32 = lines.next().unwrap().unwrap().trim().parse().unwrap();
+    assert!(lines.any(|l| l.is_ok_and(|l| l.starts_with("planner-service ready"))));
+    let c = PlannerClient::connect(&name).unwrap();
+    let ep = synthetic::family("lead_vehicle", 0).unwrap();
+    c.plan_snapshot(&ep.snapshot, BUDGET).unwrap().plan();
+    drop(c);
+    parent.kill().unwrap();
+    parent.wait().unwrap();
+    // Gone (or a zombie waiting for whoever adopted it) within 20 s.
+    let gone = || match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        Ok(stat) => stat.rsplit(')').next().is_some_and(|rest| rest.trim_start().starts_with('Z')),
+    };
+    let until = std::time::Instant::now() + Duration::from_secs(20);
+    while !gone() && std::time::Instant::now() < until {
+        thread::sleep(Duration::from_millis(20));
+    }
+    let text = std::fs::read_to_string(dir.0.join("stderr")).unwrap_or_default();
+    if !gone() {
+        let _ = Command::new("kill").arg("-9").arg(pid.to_string()).status();
+        panic!("the service outlived its parent by 20 s: {text}");
+    }
+    // It stopped the clean way: the request it served is in its closed log, its ports are gone.
+    assert!(text.contains("log closed: 1 records written, 0 dropped"), "{text}");
+    // A client that connects now finds no server port (a killed service's would stay until
+    // dead-node clean-up).
+    let after = PlannerClient::connect(&name).and_then(|c| c.plan_snapshot(&ep.snapshot, BUDGET).map(|_| ()));
+    assert!(matches!(after, Err(ClientError::ServiceGone(_) | ClientError::Connect(_))), "{after:?}");
+}
