@@ -121,7 +121,6 @@ fn serve(cfg: Config) -> Result<(), String> {
         refine: planner::RefineConfig::default(),
         times: Default::default(),
         workspace: planner::Workspace::new(),
-        thread_times: Default::default(),
     };
     // The serving loop runs on one of the planner's own threads: planning then starts there
     // without handing the work to another thread and back (iceoryx2 ports stay on the thread

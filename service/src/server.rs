@@ -79,20 +79,25 @@ pub enum PlanFailure {
     Late(planner::PlanError),
 }
 
+/// What a planning step did: the plan's fate (the plan itself is in the step's `out`) and the
+/// planning thread's scheduler times while it planned.
+#[derive(Debug)]
+pub struct Planned {
+    pub result: Result<(), PlanFailure>,
+    /// Zero where the step does not measure them.
+    pub thread_times: transport::sched::ThreadTimes,
+}
+
+impl From<Result<(), PlanFailure>> for Planned {
+    /// Without scheduler times.
+    fn from(result: Result<(), PlanFailure>) -> Self {
+        Planned { result, thread_times: transport::sched::ThreadTimes::default() }
+    }
+}
+
 /// The planning step: plans `snapshot` with `weights` by `deadline` into `out` (every field).
 pub trait PlanStep {
-    fn plan(
-        &mut self,
-        snapshot: &Snapshot,
-        weights: &Weights,
-        deadline: Instant,
-        out: &mut Plan,
-    ) -> Result<(), PlanFailure>;
-
-    /// The planning thread's scheduler times during the last `plan` (zero if unknown).
-    fn last_thread_times(&self) -> transport::sched::ThreadTimes {
-        transport::sched::ThreadTimes::default()
-    }
+    fn plan(&mut self, snapshot: &Snapshot, weights: &Weights, deadline: Instant, out: &mut Plan) -> Planned;
 }
 
 /// The planner on its own thread pool, with what it learned of the trajectory stage's cost and
@@ -103,18 +108,10 @@ pub struct PlannerStep {
     pub refine: planner::RefineConfig,
     pub times: planner::joint::StageTimes,
     pub workspace: planner::Workspace,
-    /// What the scheduler did to the planning thread during the last plan.
-    pub thread_times: transport::sched::ThreadTimes,
 }
 
 impl PlanStep for PlannerStep {
-    fn plan(
-        &mut self,
-        snapshot: &Snapshot,
-        weights: &Weights,
-        deadline: Instant,
-        out: &mut Plan,
-    ) -> Result<(), PlanFailure> {
+    fn plan(&mut self, snapshot: &Snapshot, weights: &Weights, deadline: Instant, out: &mut Plan) -> Planned {
         let (planner, refine, times, ws) = (&self.planner, &self.refine, &mut self.times, &mut self.workspace);
         // Read on the pool's thread, which is the one that plans.
         let (joint, thread_times) = self.pool.install(|| {
@@ -123,8 +120,7 @@ impl PlanStep for PlannerStep {
             let during = before.zip(transport::sched::ThreadTimes::now()).map(|(a, b)| b.since(a));
             (joint, during.unwrap_or_default())
         });
-        self.thread_times = thread_times;
-        match joint {
+        let result = match joint {
             Ok(j) => {
                 let _span = tracing::debug_span!("wire").entered();
                 j.write_wire(snapshot.sequence, out);
@@ -135,11 +131,8 @@ impl PlanStep for PlannerStep {
             Err(e @ planner::PlanError::InvalidSnapshot(_)) => Err(PlanFailure::Invalid(e)),
             Err(e @ planner::PlanError::Deadline(_)) => Err(PlanFailure::Late(e)),
             Err(e) => Err(PlanFailure::Failed(e)),
-        }
-    }
-
-    fn last_thread_times(&self) -> transport::sched::ThreadTimes {
-        self.thread_times
+        };
+        Planned { result, thread_times }
     }
 }
 
@@ -371,14 +364,14 @@ impl Server {
             let _span = tracing::debug_span!("plan", weights = weights.version).entered();
             step.plan(&r.snapshot, &weights, deadline, &mut self.scratch)
         };
+        let Planned { result: planned, thread_times } = planned;
         let outcome = match &planned {
             Ok(()) => PlanOutcome::Planned,
             Err(PlanFailure::Invalid(_)) => PlanOutcome::Invalid,
             Err(PlanFailure::Failed(_)) => PlanOutcome::Failed,
             Err(PlanFailure::Late(_)) => PlanOutcome::Late,
         };
-        let times = step.last_thread_times();
-        let sent = match self.respond_timed(&w.request, w.received_ns, outcome, times, |reason| match &planned {
+        let sent = match self.respond(&w.request, w.received_ns, outcome, thread_times, |reason| match &planned {
             Ok(()) => Ok(()),
             Err(PlanFailure::Invalid(e) | PlanFailure::Failed(e) | PlanFailure::Late(e)) => write!(reason, "{e}"),
         }) {
@@ -421,23 +414,14 @@ impl Server {
         outcome: PlanOutcome,
         why: std::fmt::Arguments,
     ) {
-        self.respond(request, received_ns, outcome, |reason| reason.write_fmt(why));
+        let unplanned = transport::sched::ThreadTimes::default();
+        self.respond(request, received_ns, outcome, unplanned, |reason| reason.write_fmt(why));
     }
 
     /// Writes and sends the response in place: the plan from the scratch plan for `Planned`,
-    /// the reason otherwise; then wakes the client. Returns when it was sent.
+    /// the reason otherwise, the planning thread's `times` (zero for a request not planned);
+    /// then wakes the client. Returns when it was sent.
     fn respond(
-        &mut self,
-        request: &PlanActiveRequest,
-        received_ns: u64,
-        outcome: PlanOutcome,
-        reason: impl FnOnce(&mut ReasonWriter) -> std::fmt::Result,
-    ) -> Option<u64> {
-        self.respond_timed(request, received_ns, outcome, transport::sched::ThreadTimes::default(), reason)
-    }
-
-    /// [`Self::respond`] for a request that was planned, with the planning thread's times.
-    fn respond_timed(
         &mut self,
         request: &PlanActiveRequest,
         received_ns: u64,

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use ipc_types::{Plan, PlanOutcome, PlanResponse, Snapshot, monotonic_ns, read_reason, zeroed_in_place};
 use planner::Weights;
-use service::server::{PlanFailure, PlanStep, Server, Settings};
+use service::server::{PlanStep, Planned, Server, Settings};
 use service::store::WeightsStore;
 use transport::{Names, PlanPendingResponse};
 
@@ -36,14 +36,14 @@ fn until_begun(begun: &AtomicU64, n: u64) {
 }
 
 impl PlanStep for Slow {
-    fn plan(&mut self, snapshot: &Snapshot, w: &Weights, _: Instant, out: &mut Plan) -> Result<(), PlanFailure> {
+    fn plan(&mut self, snapshot: &Snapshot, w: &Weights, _: Instant, out: &mut Plan) -> Planned {
         self.begun.fetch_add(1, Ordering::SeqCst);
         thread::sleep(STEP);
         if let Ok(mut order) = self.order.lock() {
             order.push(snapshot.sequence);
         }
         *out = Plan { sequence: snapshot.sequence, weights_version: w.version, ..Plan::default() };
-        Ok(())
+        Ok(()).into()
     }
 }
 

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use ipc_types::{Plan, Snapshot};
 use planner::Weights;
 use service::log::{Limits, LogHandle, LogReader, Position};
-use service::server::{PlanFailure, PlanStep, Server, Settings};
+use service::server::{PlanStep, Planned, Server, Settings};
 use service::store::WeightsStore;
 
 struct Counting;
@@ -52,11 +52,11 @@ fn allocations() -> u64 {
 struct Ready(Box<Plan>);
 
 impl PlanStep for Ready {
-    fn plan(&mut self, snapshot: &Snapshot, w: &Weights, _: Instant, out: &mut Plan) -> Result<(), PlanFailure> {
+    fn plan(&mut self, snapshot: &Snapshot, w: &Weights, _: Instant, out: &mut Plan) -> Planned {
         *out = *self.0;
         out.sequence = snapshot.sequence;
         out.weights_version = w.version;
-        Ok(())
+        Ok(()).into()
     }
 }
 
