@@ -102,3 +102,60 @@ fn eval_writes_the_plans_it_judged() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--plans"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `train --init F` interrupted after an epoch that did not beat its start, then resumed: it
+/// serves the same weights as a run that was never interrupted (the start, which every epoch
+/// of this absurd step size makes worse), with the same history but for its timings.
+#[test]
+fn an_interrupted_init_run_resumes_to_what_an_uninterrupted_one_serves() {
+    let dir = std::env::temp_dir().join(format!("learner-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // Two files: a train-split one and a small one said to be of a validation group.
+    let manifest = std::fs::read_to_string(scenarios::ngsim_dir().join("MANIFEST.csv")).unwrap();
+    let mut lines = manifest.lines();
+    let mut mine = vec![lines.next().unwrap().to_string()];
+    for (file, group) in [("USA_US101-6_1_T-1.xml", "G1"), ("USA_US101-1_1_T-1.xml", "G4")] {
+        let row = manifest.lines().find(|l| l.starts_with(&format!("{file},"))).unwrap();
+        let mut cols: Vec<&str> = row.split(',').collect();
+        cols[5] = group;
+        mine.push(cols.join(","));
+        std::fs::copy(scenarios::ngsim_dir().join(format!("{file}.gz")), dir.join(format!("{file}.gz"))).unwrap();
+    }
+    std::fs::write(dir.join("MANIFEST.csv"), mine.join("\n") + "\n").unwrap();
+    let init = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/ngsim-w-bm.json");
+    let train = |epochs: &str, out: &Path, resume: bool| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_planner-learner"));
+        cmd.arg("train").arg("--episodes").arg(&dir).args(["--epochs", epochs, "--limit", "8", "--batch", "8"]);
+        cmd.args(["--rate", "50", "--init"]).arg(&init).arg("--out").arg(out);
+        if resume {
+            cmd.arg("--resume");
+        }
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    let read = |p: &Path| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap() };
+    let (resumed, straight) = (dir.join("resumed.json"), dir.join("straight.json"));
+    train("1", &resumed, false);
+    assert_eq!(read(&resumed)["learned"]["selected_epoch"], 0, "the start is not the best after epoch 1");
+    let said = train("2", &resumed, true);
+    assert!(said.contains("resuming after epoch 1"), "{said}");
+    train("2", &straight, false);
+    let (a, b) = (read(&resumed), read(&straight));
+    assert_eq!(a["learned"]["selected_epoch"], b["learned"]["selected_epoch"]);
+    assert_eq!(a["weights"], b["weights"], "served weights");
+    assert_eq!(a["version"], b["version"]);
+    let untimed = |v: &serde_json::Value| -> Vec<serde_json::Value> {
+        let mut h = v["learned"]["history"].as_array().unwrap().clone();
+        for e in &mut h {
+            let e = e.as_object_mut().unwrap();
+            e.remove("seconds");
+            e.remove("examples_per_s");
+        }
+        h
+    };
+    assert_eq!(untimed(&a).len(), 2);
+    assert_eq!(untimed(&a), untimed(&b));
+    let _ = std::fs::remove_dir_all(&dir);
+}
