@@ -39,6 +39,8 @@ pub struct Row {
     pub log: bool,
     /// Whether the service persisted accepted weights (as deployed).
     pub persist: bool,
+    /// The planning threads' `SCHED_FIFO` priority (`--rt-priority`; 0: the normal scheduler).
+    pub service_rt_priority: u8,
     pub reps: usize,
     pub p50_ms: f64,
     pub p90_ms: f64,
@@ -211,12 +213,14 @@ pub struct Launch {
     pub log: bool,
     /// Accepted weights persisted (`--state-dir`: an fsync per version), as deployed.
     pub persist: bool,
+    /// `--rt-priority` of the planning threads (`None`: the normal scheduler, as by default).
+    pub rt_priority: Option<u8>,
 }
 
 impl Launch {
     /// As deployed: logging, [`ServiceProcess::threads`] planning threads.
     pub fn deployed(spin: bool, hog: bool) -> Self {
-        Launch { spin, hog, threads: ServiceProcess::threads(spin, hog), log: true, persist: true }
+        Launch { spin, hog, threads: ServiceProcess::threads(spin, hog), log: true, persist: true, rt_priority: None }
     }
 }
 
@@ -235,7 +239,7 @@ impl ServiceProcess {
     }
 
     pub fn start(name: &str, config: &PlannerConfig, how: Launch) -> Result<Self, String> {
-        let Launch { spin, hog, threads, log, persist } = how;
+        let Launch { spin, hog, threads, log, persist, rt_priority } = how;
         let dir = std::env::temp_dir().join(format!("bench-{name}"));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
@@ -274,6 +278,9 @@ impl ServiceProcess {
         }
         if spin {
             cmd.arg("--spin");
+        }
+        if let Some(p) = rt_priority {
+            cmd.arg("--rt-priority").arg(p.to_string());
         }
         let mut child = cmd
             .env("RUST_LOG", std::env::var("BENCH_SERVICE_LOG").unwrap_or_else(|_| "warn".into()))
@@ -552,6 +559,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         service_threads: case.launch.threads,
         log: case.launch.log,
         persist: case.launch.persist,
+        service_rt_priority: case.launch.rt_priority.unwrap_or(0),
         reps: case.reps,
         p50_ms: ms(&rtt, 0.5),
         p90_ms: ms(&rtt, 0.9),
@@ -623,6 +631,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         service_threads: 0,
         log: false,
         persist: false,
+        service_rt_priority: 0,
         reps,
         p50_ms: ms(&rtt, 0.5),
         p90_ms: ms(&rtt, 0.9),

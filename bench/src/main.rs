@@ -140,6 +140,11 @@ struct LatencyArgs {
     /// per version costs; deployed, they are).
     #[arg(long)]
     no_persist: bool,
+    /// Start the service with its planning threads under `SCHED_FIFO` at this priority
+    /// (`planner-service --rt-priority`; not with spin mode). Not with `--hog` either: a
+    /// real-time planner is not slowed by a normal-priority hog.
+    #[arg(long)]
+    service_rt_priority: Option<u8>,
     /// Instead of the table: the paper workload at 100 Hz with a 10 ms budget for this many
     /// minutes, with the service's resident memory at start (after 30 s) and at the end.
     #[arg(long)]
@@ -248,6 +253,9 @@ fn main() -> ExitCode {
 }
 
 fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
+    if a.service_rt_priority.is_some() && (a.hog || a.modes.iter().any(|m| m == "spin")) {
+        return Err("--service-rt-priority is for event and tail modes without --hog".into());
+    }
     if a.hog {
         latency::pin_self(1);
     }
@@ -343,6 +351,7 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                             threads,
                             log: !a.no_log,
                             persist: !a.no_persist,
+                            rt_priority: a.service_rt_priority,
                         },
                         swaps_hz: hz,
                         reps: a.reps,

@@ -44,6 +44,11 @@ pub struct Cli {
     /// Budget of a request that gives none, ms.
     #[arg(long)]
     pub default_budget_ms: Option<f64>,
+    /// Run the planning threads under `SCHED_FIFO` at this priority (1..=99): ahead of every
+    /// normal thread of their cores, the kernel's workers among them. Needs CAP_SYS_NICE or an
+    /// RLIMIT_RTPRIO; refused if not granted, and with `--spin`.
+    #[arg(long)]
+    pub rt_priority: Option<u8>,
     /// Stop as on SIGTERM when the process that started this one dies, even by SIGKILL (for
     /// supervisors, benches and test harnesses: no service is left behind).
     #[arg(long)]
@@ -65,6 +70,7 @@ pub struct FileConfig {
     pub per_client: Option<usize>,
     pub default_budget_ms: Option<f64>,
     pub max_budget_ms: Option<f64>,
+    pub rt_priority: Option<u8>,
     pub reserve_us: Option<u64>,
     pub log_segment_mb: Option<u64>,
     pub log_total_mb: Option<u64>,
@@ -84,6 +90,8 @@ pub struct Config {
     pub stats_every: f64,
     /// `--exit-with-parent`.
     pub exit_with_parent: bool,
+    /// `SCHED_FIFO` priority of the planning threads (`None`: the normal scheduler).
+    pub rt_priority: Option<u8>,
     pub settings: Settings,
     pub log: Limits,
     pub planner: planner::PlannerConfig,
@@ -132,6 +140,20 @@ impl Config {
             return Err(ConfigError::Value(format!("stats_every {stats_every} must be positive")));
         }
         let queue = cli.queue.or(file.queue).unwrap_or(defaults.queue).max(1);
+        let spin = cli.spin || file.spin.unwrap_or(false);
+        let rt_priority = cli.rt_priority.or(file.rt_priority);
+        match rt_priority {
+            Some(p) if !(1..=99).contains(&p) => {
+                return Err(ConfigError::Value(format!("rt_priority {p} is outside 1..=99")));
+            }
+            // A real-time thread that never blocks keeps its core from everything else.
+            Some(_) if spin => {
+                return Err(ConfigError::Value(
+                    "rt_priority with spin: a busy-polling real-time thread would hold its core".into(),
+                ));
+            }
+            _ => {}
+        }
         Ok(Config {
             name: cli.name.or(file.name).ok_or(ConfigError::NoName)?,
             state_dir: cli.state_dir.or(file.state_dir),
@@ -140,13 +162,14 @@ impl Config {
             threads,
             stats_every,
             exit_with_parent: cli.exit_with_parent,
+            rt_priority,
             settings: Settings {
                 queue,
                 per_client: file.per_client.unwrap_or(defaults.per_client).max(1),
                 default_budget_us,
                 max_budget_us,
                 reserve_us: file.reserve_us.unwrap_or(defaults.reserve_us),
-                spin: cli.spin || file.spin.unwrap_or(false),
+                spin,
             },
             log: Limits {
                 segment_bytes: file.log_segment_mb.map_or(limits.segment_bytes, |m| m << 20),
@@ -203,6 +226,13 @@ mod tests {
         assert!(matches!(Config::from_cli(Cli::default()), Err(ConfigError::NoName)));
         let cli = Cli { name: Some("x".into()), default_budget_ms: Some(-1.0), ..Cli::default() };
         assert!(matches!(Config::from_cli(cli), Err(ConfigError::Value(_))));
+        let rt = |p: u8, spin: bool| {
+            Config::from_cli(Cli { name: Some("x".into()), rt_priority: Some(p), spin, ..Cli::default() })
+        };
+        assert_eq!(rt(10, false).unwrap().rt_priority, Some(10));
+        assert!(matches!(rt(0, false), Err(ConfigError::Value(_))));
+        assert!(matches!(rt(100, false), Err(ConfigError::Value(_))));
+        assert!(matches!(rt(10, true), Err(ConfigError::Value(_))));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

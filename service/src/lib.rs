@@ -76,6 +76,20 @@ fn serve(cfg: Config) -> Result<(), String> {
     if cfg.exit_with_parent {
         exit_with_parent(&stop)?;
     }
+    // The planning threads first: a real-time priority this machine refuses is found before
+    // anything else starts.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.threads)
+        .thread_name(|i| format!("plan-{i}"))
+        .build()
+        .map_err(|e| format!("thread pool: {e}"))?;
+    if let Some(priority) = cfg.rt_priority {
+        // Every planning thread, the serving one among them (rayon's workers plan too).
+        for r in pool.broadcast(|_| transport::sched::set_realtime(priority)) {
+            r.map_err(|e| format!("--rt-priority: {e}"))?;
+        }
+        tracing::info!("planning threads at SCHED_FIFO priority {priority}");
+    }
 
     let (store, origin, skipped) =
         WeightsStore::open(cfg.state_dir.as_deref(), cfg.weights.as_deref()).map_err(|e| e.to_string())?;
@@ -109,11 +123,6 @@ fn serve(cfg: Config) -> Result<(), String> {
     }
 
     let planner = planner::Planner::new(cfg.planner.clone()).map_err(|e| format!("planner configuration: {e}"))?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(cfg.threads)
-        .thread_name(|i| format!("plan-{i}"))
-        .build()
-        .map_err(|e| format!("thread pool: {e}"))?;
     let pool = Arc::new(pool);
     let step = PlannerStep {
         planner,

@@ -494,3 +494,54 @@ fn a_service_stops_when_the_process_that_started_it_is_killed() {
     let after = PlannerClient::connect(&name).and_then(|c| c.plan_snapshot(&ep.snapshot, BUDGET).map(|_| ()));
     assert!(matches!(after, Err(ClientError::ServiceGone(_) | ClientError::Connect(_))), "{after:?}");
 }
+
+/// `--rt-priority N` puts every planning thread (and only those) under `SCHED_FIFO` at N, or,
+/// where this machine does not allow real-time priorities, refuses to start and says why.
+#[test]
+fn rt_priority_puts_the_planning_threads_and_only_those_under_sched_fifo() {
+    let name = unique("rt");
+    let dir = Scratch::new(&name);
+    // Asked of the kernel independently of the service: may this user run a SCHED_FIFO task?
+    let allowed = Command::new("chrt").args(["-f", "3", "true"]).status().is_ok_and(|s| s.success());
+    let refused = |mut cmd: Command| {
+        let o = cmd.args(["--name", &name, "--rt-priority", "3"]).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(err.contains("SCHED_FIFO priority 3") && err.contains("CAP_SYS_NICE"), "{err}");
+    };
+    if !allowed {
+        refused(Command::new(bin("planner-service")));
+        return;
+    }
+    // Allowed here (root, say): the refusal is seen as an unprivileged user, where there is one.
+    let as_nobody = ["--reuid=65534", "--regid=65534", "--clear-groups"];
+    if Command::new("setpriv")
+        .args(as_nobody)
+        .args(["chrt", "-f", "3", "true"])
+        .status()
+        .is_ok_and(|s| s.code() == Some(1))
+    {
+        let mut cmd = Command::new("setpriv");
+        cmd.args(as_nobody).arg(bin("planner-service"));
+        refused(cmd);
+    }
+    let log = dir.0.join("log");
+    let svc = Service::start(&name, &["--rt-priority", "3", "--log-dir", log.to_str().unwrap()], &dir.0.join("stderr"));
+    let c = PlannerClient::connect(&name).unwrap();
+    c.plan_snapshot(&synthetic::family("cut_in", 0).unwrap().snapshot, BUDGET).unwrap().plan();
+    // (name, rt_priority, policy) of every thread: fields 40 and 41 of its stat line.
+    let mut threads = Vec::new();
+    for task in std::fs::read_dir(format!("/proc/{}/task", svc.child.id())).unwrap() {
+        let task = task.unwrap().path();
+        let comm = std::fs::read_to_string(task.join("comm")).unwrap().trim().to_string();
+        let stat = std::fs::read_to_string(task.join("stat")).unwrap();
+        let fields: Vec<&str> = stat.rsplit(')').next().unwrap().split_whitespace().collect();
+        threads.push((comm, fields[37].parse::<u32>().unwrap(), fields[38].parse::<u32>().unwrap()));
+    }
+    let planning: Vec<_> = threads.iter().filter(|t| t.0.starts_with("plan-")).collect();
+    assert_eq!(planning.len(), 2, "{threads:?}");
+    assert!(planning.iter().all(|t| (t.1, t.2) == (3, 1)), "planning threads not SCHED_FIFO 3: {threads:?}");
+    let others: Vec<_> = threads.iter().filter(|t| !t.0.starts_with("plan-")).collect();
+    assert!(others.len() >= 3, "{threads:?}");
+    assert!(others.iter().all(|t| (t.1, t.2) == (0, 0)), "another thread real-time: {threads:?}");
+}

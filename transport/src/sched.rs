@@ -1,7 +1,8 @@
 //! What the kernel's scheduler did to the calling thread (`/proc/thread-self/schedstat`): its
 //! time on a CPU and its time runnable but waiting for one. An answer that comes late either
 //! ran long, waited behind other threads of the machine, or neither (the vCPU itself was held);
-//! these two figures tell the three apart.
+//! these two figures tell the three apart. And [`set_realtime`]: a thread put ahead of every
+//! normal one on its core, kernel threads included.
 
 use std::io::Read;
 
@@ -45,6 +46,33 @@ impl ThreadTimes {
             waited_ns: self.waited_ns.saturating_sub(earlier.waited_ns),
         }
     }
+}
+
+/// Why a thread could not be given a real-time priority.
+#[derive(Debug, thiserror::Error)]
+pub enum RealtimeError {
+    #[error("SCHED_FIFO priority {0} is outside 1..=99")]
+    OutOfRange(u8),
+    #[error(
+        "SCHED_FIFO priority {priority}: {source} (it needs CAP_SYS_NICE, or an RLIMIT_RTPRIO of at least {priority})"
+    )]
+    Refused { priority: u8, source: std::io::Error },
+}
+
+/// Puts the calling thread under `SCHED_FIFO` at `priority` (1..=99): it then runs whenever
+/// it is ready, ahead of every `SCHED_OTHER` thread of its core (the kernel's workers among
+/// them, which on a `PREEMPT_NONE` kernel otherwise keep a core for milliseconds), until it
+/// blocks. Only this thread: threads it starts later inherit it, threads already running do
+/// not. A thread that never blocks starves its core but for the kernel's real-time throttling.
+pub fn set_realtime(priority: u8) -> Result<(), RealtimeError> {
+    if !(1..=99).contains(&priority) {
+        return Err(RealtimeError::OutOfRange(priority));
+    }
+    let param = libc::sched_param { sched_priority: i32::from(priority) };
+    // SAFETY: a plain system call with a valid pointer to an initialised `sched_param`; pid 0
+    // is the calling thread (Linux schedules threads, not processes).
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 { Ok(()) } else { Err(RealtimeError::Refused { priority, source: std::io::Error::last_os_error() }) }
 }
 
 #[cfg(test)]
