@@ -41,6 +41,8 @@ pub struct Row {
     pub persist: bool,
     /// The planning threads' `SCHED_FIFO` priority (`--rt-priority`; 0: the normal scheduler).
     pub service_rt_priority: u8,
+    /// Requests per second (0: back to back).
+    pub rate_hz: f64,
     pub reps: usize,
     pub p50_ms: f64,
     pub p90_ms: f64,
@@ -162,6 +164,8 @@ pub struct Case<'a> {
     /// `Some(tail)`: the client polls for the last `tail` before the deadline (the service
     /// waits on events; `launch.spin` is false).
     pub client_tail: Option<Duration>,
+    /// Requests per second, each sent on its tick (0: each as soon as the last is answered).
+    pub rate_hz: f64,
 }
 
 impl Case<'_> {
@@ -466,7 +470,13 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     let (mut misses, mut late, mut refused, mut cut, mut unanswered) = (0, 0, 0, 0, 0);
     let steal0 = steal_ms();
     let budget_us = case.budget.as_micros() as u64;
+    let start = Instant::now();
     for i in 0..case.reps + 20 {
+        if case.rate_hz > 0.0 {
+            // On its tick; a tick missed (an answer later than the period) is not made up.
+            let tick = start + Duration::from_secs_f64(i as f64 / case.rate_hz);
+            thread::sleep(tick.saturating_duration_since(Instant::now()));
+        }
         let mut r = c.request_with(case.snapshot).map_err(|e| e.to_string())?;
         r.ids(i as u64, 1);
         let client_before = transport::sched::ThreadTimes::now();
@@ -560,6 +570,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         log: case.launch.log,
         persist: case.launch.persist,
         service_rt_priority: case.launch.rt_priority.unwrap_or(0),
+        rate_hz: case.rate_hz,
         reps: case.reps,
         p50_ms: ms(&rtt, 0.5),
         p90_ms: ms(&rtt, 0.9),
@@ -632,6 +643,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         log: false,
         persist: false,
         service_rt_priority: 0,
+        rate_hz: 0.0,
         reps,
         p50_ms: ms(&rtt, 0.5),
         p90_ms: ms(&rtt, 0.9),

@@ -145,6 +145,10 @@ struct LatencyArgs {
     /// real-time planner is not slowed by a normal-priority hog.
     #[arg(long)]
     service_rt_priority: Option<u8>,
+    /// Requests per second in the table's rows, each sent on its tick (0: back to back, each
+    /// as soon as the last is answered, which keeps the service busy all the time).
+    #[arg(long, default_value_t = 0.0)]
+    rate: f64,
     /// Instead of the table: the paper workload at 100 Hz with a 10 ms budget for this many
     /// minutes, with the service's resident memory at start (after 30 s) and at the end.
     #[arg(long)]
@@ -253,6 +257,9 @@ fn main() -> ExitCode {
 }
 
 fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
+    if !(a.rate.is_finite() && a.rate >= 0.0) {
+        return Err(format!("--rate {}: requests per second, 0 or more", a.rate));
+    }
     if a.service_rt_priority.is_some() && (a.hog || a.modes.iter().any(|m| m == "spin")) {
         return Err("--service-rt-priority is for event and tail modes without --hog".into());
     }
@@ -358,6 +365,7 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
                         show_late: a.show_late,
                         hog_duty_us: a.hog_duty_us,
                         client_tail: (mode == "tail").then(|| std::time::Duration::from_micros(a.tail_us)),
+                        rate_hz: a.rate,
                     };
                     let r = latency::run_case(&case, inproc)?;
                     say!(
