@@ -113,8 +113,7 @@ fn an_interrupted_init_run_resumes_to_what_an_uninterrupted_one_serves() {
     std::fs::create_dir_all(&dir).unwrap();
     // Two files: a train-split one and a small one said to be of a validation group.
     let manifest = std::fs::read_to_string(scenarios::ngsim_dir().join("MANIFEST.csv")).unwrap();
-    let mut lines = manifest.lines();
-    let mut mine = vec![lines.next().unwrap().to_string()];
+    let mut mine = vec![manifest.lines().next().unwrap().to_string()];
     for (file, group) in [("USA_US101-6_1_T-1.xml", "G1"), ("USA_US101-1_1_T-1.xml", "G4")] {
         let row = manifest.lines().find(|l| l.starts_with(&format!("{file},"))).unwrap();
         let mut cols: Vec<&str> = row.split(',').collect();

@@ -53,8 +53,9 @@ pub fn run(cfg: Config) -> ExitCode {
     }
 }
 
-/// The kernel sends SIGTERM (handled as above) when the parent dies. A parent that died before
-/// the request was made shows as a changed parent pid: stop at once.
+/// The kernel sends SIGTERM (handled as above) when the parent dies. A parent that died between
+/// the first read of its pid and the request shows as a changed parent pid: stop at once. (One
+/// that died before this process got here is not seen: its pid is already the adopter's.)
 fn exit_with_parent(stop: &AtomicBool) -> Result<(), String> {
     use rustix::process::{Signal, getppid, set_parent_process_death_signal};
     let before = getppid();

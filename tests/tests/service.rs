@@ -515,12 +515,13 @@ fn rt_priority_puts_the_planning_threads_and_only_those_under_sched_fifo() {
     }
     // Allowed here (root, say): the refusal is seen as an unprivileged user, where there is one.
     let as_nobody = ["--reuid=65534", "--regid=65534", "--clear-groups"];
-    if Command::new("setpriv")
-        .args(as_nobody)
-        .args(["chrt", "-f", "3", "true"])
-        .status()
-        .is_ok_and(|s| s.code() == Some(1))
-    {
+    let nobody = |args: &[&std::ffi::OsStr]| Command::new("setpriv").args(as_nobody).args(args).output();
+    let refused_to_nobody = nobody(&["chrt".as_ref(), "-f".as_ref(), "3".as_ref(), "true".as_ref()])
+        .is_ok_and(|o| o.status.code() == Some(1));
+    // (Where nobody cannot run this checkout's binaries, there is nothing to run as nobody.)
+    let runs_as_nobody =
+        nobody(&[bin("planner-service").as_os_str(), "--help".as_ref()]).is_ok_and(|o| o.status.success());
+    if refused_to_nobody && runs_as_nobody {
         let mut cmd = Command::new("setpriv");
         cmd.args(as_nobody).arg(bin("planner-service"));
         refused(cmd);
