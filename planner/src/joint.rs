@@ -222,3 +222,14 @@ impl Planner {
         self.prepare(snap)?.plan_joint(weights, cfg)
     }
 }
+
+impl Workspace {
+    /// Keeps a plan's own vectors (its trajectories, controls and tensors) for the next cycle's
+    /// plan, once the caller is done with it (the service, once it is on the wire): with it, a
+    /// warm cycle allocates nothing.
+    pub fn recycle_plan(&mut self, plan: JointPlan) {
+        let JointPlan { behaviour, trajectory } = plan;
+        self.behaviour.search.keep(behaviour.tensor, behaviour.trajectory);
+        self.refine.keep(trajectory);
+    }
+}

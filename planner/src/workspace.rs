@@ -1,57 +1,32 @@
-//! The buffers one planning thread keeps from cycle to cycle.
+//! The buffers one planning thread keeps from cycle to cycle, and the planner's calls that
+//! plan in them.
 
-use std::sync::Arc;
+use std::time::Instant;
 
-use ipc_types::Snapshot;
+use ipc_types::{Behaviour, Snapshot};
 
-use crate::behaviour::{BehaviourSet, LatProfiles, LonProfiles, Pools, Prepared, SearchScratch};
-use crate::joint::JointPlan;
+use crate::behaviour::{BehaviourPlan, Buffers, ObstacleScope, PlanError, Planner, Prepared};
 use crate::trajectory::RefineScratch;
-use crate::world::{BehaviourWorld, ObstaclePoses, PathCache, Projected, ProjectionCut, WorldBuffers};
+use crate::weights::Weights;
 
 /// What a planning thread keeps from one cycle to the next, so that a cycle refills the last
 /// one's buffers instead of allocating its own (a planning cycle otherwise allocates several
 /// megabytes on the paper workload, and a fresh allocation of that size costs page faults on
-/// the deadline's clock): the lanes' reference paths, kept outright while the lanes do not
-/// change ([`PathCache`]); the obstacles' poses; each behaviour's world, profiles and pools;
-/// the projections and their cuts; the search's per-worker buffers; the trajectory stage's
-/// problem, rollout, preconditioners, L-BFGS pairs and iterates ([`RefineScratch`]); and, handed
-/// back with [`Workspace::recycle_plan`], the last plan's own vectors. A warm cycle with the
-/// plan handed back allocates nothing (`planner/tests/workspace_alloc.rs`).
+/// the deadline's clock): the behaviour stage's paths, poses, worlds, profiles, pools,
+/// projections and search buffers; the trajectory stage's problem, rollout, preconditioners,
+/// L-BFGS pairs and iterates ([`RefineScratch`]); and, handed back with
+/// [`Workspace::recycle_plan`], the last plan's own vectors. A warm cycle with the plan handed
+/// back allocates nothing (`planner/tests/workspace_alloc.rs`).
 ///
 /// Owned by the thread that plans, passed to [`crate::Planner::plan_until_in`] and
-/// [`crate::Planner::prepare_in`]; not shared. Plans made with a workspace are bit for bit the
-/// plans made without one (`planner/tests/workspace.rs`), whatever it held before.
+/// [`Planner::prepare_in`]; not shared. Plans made with a workspace are bit for bit the plans
+/// made without one (`planner/tests/workspace.rs`), whatever it held before.
 #[derive(Debug, Default)]
 pub struct Workspace {
-    pub(crate) paths: PathCache,
-    pub(crate) poses: Arc<ObstaclePoses>,
-    pub(crate) projected: Vec<Projected>,
-    /// The last cycle's behaviour sets, whose buffers the next one takes.
-    pub(crate) spare: Vec<SpareSet>,
-    /// The (emptied) list the sets were in, and the projection cuts.
-    pub(crate) sets: Vec<BehaviourSet>,
-    pub(crate) cuts: Vec<ProjectionCut>,
-    /// The behaviour stage's search.
-    pub(crate) search: SearchScratch,
+    /// The behaviour stage's.
+    pub(crate) behaviour: Buffers,
     /// The trajectory stage's.
     pub(crate) refine: RefineScratch,
-}
-
-/// One behaviour set's buffers.
-#[derive(Debug, Default)]
-pub(crate) struct SpareSet {
-    pub world: WorldBuffers,
-    pub lon: LonProfiles,
-    pub lat: LatProfiles,
-    pub pools: Pools,
-}
-
-impl SpareSet {
-    /// A behaviour set's buffers (its world gives up its shares of the paths and poses).
-    pub(crate) fn of(world: BehaviourWorld, lon: LonProfiles, lat: LatProfiles, pools: Pools) -> Self {
-        SpareSet { world: world.into_buffers(), lon, lat, pools }
-    }
 }
 
 impl Workspace {
@@ -61,36 +36,30 @@ impl Workspace {
 
     /// Keeps `prepared`'s buffers for the next cycle (its worlds' shares of the paths and poses
     /// are given up, so that those can be refilled in place).
-    pub fn recycle(&mut self, mut prepared: Prepared) {
-        self.search = prepared.take_scratch();
-        self.keep_sets(std::mem::take(&mut prepared.sets));
-    }
-
-    /// Keeps the sets' buffers, and their emptied list.
-    pub(crate) fn keep_sets(&mut self, mut sets: Vec<BehaviourSet>) {
-        self.spare.clear();
-        for set in sets.drain(..) {
-            self.spare.push(SpareSet::of(set.world, set.lon, set.lat, set.pools));
-        }
-        self.sets = sets;
-    }
-
-    /// Keeps a plan's own vectors (its trajectories, controls and tensors) for the next cycle's
-    /// plan, once the caller is done with it (the service, once it is on the wire): with it, a
-    /// warm cycle allocates nothing.
-    pub fn recycle_plan(&mut self, plan: JointPlan) {
-        let JointPlan { behaviour, trajectory } = plan;
-        self.search.keep(behaviour.tensor, behaviour.trajectory);
-        self.refine.keep(trajectory);
+    pub fn recycle(&mut self, prepared: Prepared) {
+        self.behaviour.recycle(prepared);
     }
 }
 
-/// The obstacles' poses of `snapshot` up to step `n`, in `poses`' buffers when no world of the
-/// last cycle still holds them.
-pub(crate) fn refill_poses(poses: &mut Arc<ObstaclePoses>, snapshot: &Snapshot, n: usize) -> Arc<ObstaclePoses> {
-    match Arc::get_mut(poses) {
-        Some(p) => p.fill(snapshot, n),
-        None => *poses = Arc::new(ObstaclePoses::of(snapshot, n)),
+impl Planner {
+    /// As [`Self::prepare_only_until`], in the buffers of `ws` (the last cycle's, handed back
+    /// with [`Workspace::recycle`]): the same result, without allocating them again.
+    pub fn prepare_in(
+        &self,
+        snap: &Snapshot,
+        scope: ObstacleScope,
+        deadline: Option<Instant>,
+        only: &[Behaviour],
+        ws: &mut Workspace,
+    ) -> Result<Prepared, PlanError> {
+        self.prepare_into(snap, scope, deadline, only, &mut ws.behaviour)
     }
-    poses.clone()
+
+    /// As [`Self::plan`], in the buffers of the planning thread's workspace `ws`.
+    pub fn plan_in(&self, snap: &Snapshot, weights: &Weights, ws: &mut Workspace) -> Result<BehaviourPlan, PlanError> {
+        let prepared = self.prepare_in(snap, ObstacleScope::Candidates, None, Behaviour::ALL, ws)?;
+        let plan = prepared.argmin(weights);
+        ws.recycle(prepared);
+        plan
+    }
 }

@@ -8,6 +8,7 @@
 //! trajectory → wire form ([`wire`]).
 
 mod best;
+mod buffers;
 mod evaluate;
 pub mod pools;
 pub mod profiles;
@@ -22,6 +23,7 @@ use ipc_types::{Behaviour, EgoState, NUM_SUB_COSTS, PlanStatus, Snapshot, Snapsh
 use rayon::prelude::*;
 use smallvec::SmallVec;
 
+pub(crate) use buffers::Buffers;
 pub use pools::{Near, Pools};
 pub use profiles::{LatParams, LatProfiles, LonParams, LonProfiles};
 pub(crate) use search::SearchScratch;
@@ -30,8 +32,8 @@ use crate::config::{ConfigError, PlannerConfig, PruneMode};
 use crate::costs::{self, Discs};
 use crate::path::PathError;
 use crate::weights::{TENSOR_LEN, Weights};
-use crate::workspace::{SpareSet, Workspace, refill_poses};
 use crate::world::{self, BehaviourWorld, Coverage, ProjectionCut};
+use buffers::{SpareSet, refill_poses};
 use evaluate::Costing;
 use profiles::{lateral_profiles, longitudinal_profiles, longitudinal_rows};
 
@@ -296,18 +298,19 @@ impl Planner {
         deadline: Option<Instant>,
         only: &[Behaviour],
     ) -> Result<Prepared, PlanError> {
-        self.prepare_in(snap, scope, deadline, only, &mut Workspace::new())
+        self.prepare_into(snap, scope, deadline, only, &mut Buffers::default())
     }
 
-    /// As [`Self::prepare_only_until`], in the buffers of `ws` (the last cycle's, handed back
-    /// with [`Workspace::recycle`]): the same result, without allocating them again.
-    pub fn prepare_in(
+    /// As [`Self::prepare_only_until`], in the buffers `ws` (the last cycle's, handed back with
+    /// [`Buffers::recycle`]; [`Self::prepare_in`] with a workspace is the public way in): the
+    /// same result, without allocating them again.
+    pub(crate) fn prepare_into(
         &self,
         snap: &Snapshot,
         scope: ObstacleScope,
         deadline: Option<Instant>,
         only: &[Behaviour],
-        ws: &mut Workspace,
+        ws: &mut Buffers,
     ) -> Result<Prepared, PlanError> {
         let t0 = Instant::now();
         snap.validate()?;
@@ -448,14 +451,6 @@ impl Planner {
     /// Prepares the snapshot and returns the argmin candidate with its trajectory.
     pub fn plan(&self, snap: &Snapshot, weights: &Weights) -> Result<BehaviourPlan, PlanError> {
         self.prepare(snap)?.argmin(weights)
-    }
-
-    /// As [`Self::plan`], in the buffers of the planning thread's workspace `ws`.
-    pub fn plan_in(&self, snap: &Snapshot, weights: &Weights, ws: &mut Workspace) -> Result<BehaviourPlan, PlanError> {
-        let prepared = self.prepare_in(snap, ObstacleScope::Candidates, None, Behaviour::ALL, ws)?;
-        let plan = prepared.argmin(weights);
-        ws.recycle(prepared);
-        plan
     }
 }
 
