@@ -143,7 +143,7 @@ impl Config {
         let spin = cli.spin || file.spin.unwrap_or(false);
         let rt_priority = cli.rt_priority.or(file.rt_priority);
         match rt_priority {
-            Some(p) if !(1..=99).contains(&p) => {
+            Some(p) if !transport::sched::REALTIME_PRIORITIES.contains(&p) => {
                 return Err(ConfigError::Value(format!("rt_priority {p} is outside 1..=99")));
             }
             // A real-time thread that never blocks keeps its core from everything else.

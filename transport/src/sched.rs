@@ -48,6 +48,9 @@ impl ThreadTimes {
     }
 }
 
+/// The `SCHED_FIFO` priorities Linux has.
+pub const REALTIME_PRIORITIES: std::ops::RangeInclusive<u8> = 1..=99;
+
 /// Why a thread could not be given a real-time priority.
 #[derive(Debug, thiserror::Error)]
 pub enum RealtimeError {
@@ -65,7 +68,7 @@ pub enum RealtimeError {
 /// blocks. Only this thread: threads it starts later inherit it, threads already running do
 /// not. A thread that never blocks starves its core but for the kernel's real-time throttling.
 pub fn set_realtime(priority: u8) -> Result<(), RealtimeError> {
-    if !(1..=99).contains(&priority) {
+    if !REALTIME_PRIORITIES.contains(&priority) {
         return Err(RealtimeError::OutOfRange(priority));
     }
     let param = libc::sched_param { sched_priority: i32::from(priority) };
