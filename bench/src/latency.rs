@@ -228,6 +228,37 @@ impl Launch {
     }
 }
 
+/// Where one bench process keeps its services' state, logs and configs: one directory per
+/// bench, named by its pid, so that [`sweep_stale_runs`] can tell a killed bench's leftovers
+/// (its pid gone) from a running bench's.
+pub fn run_dir(base: &Path, pid: u32) -> PathBuf {
+    base.join(format!("planner-bench.{pid}"))
+}
+
+/// Removes the directories of [`run_dir`] under `base` whose bench is no longer running: a
+/// bench killed before its services' `Drop` ran leaves its episode logs (up to 256 MiB a
+/// service) behind, and the next run clears them. Returns the directories removed.
+pub fn sweep_stale_runs(base: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(base) else { return Vec::new() };
+    let mut removed = Vec::new();
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(pid) =
+            name.to_str().and_then(|n| n.strip_prefix("planner-bench.")).and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        // Not this process's own, and no process of that pid: a bench that is gone.
+        if pid != std::process::id()
+            && !Path::new(&format!("/proc/{pid}")).exists()
+            && std::fs::remove_dir_all(e.path()).is_ok()
+        {
+            removed.push(e.path());
+        }
+    }
+    removed
+}
+
 /// A `planner-service` child, stopped with SIGTERM on drop.
 pub struct ServiceProcess {
     pub child: Child,
@@ -244,7 +275,7 @@ impl ServiceProcess {
 
     pub fn start(name: &str, config: &PlannerConfig, how: Launch) -> Result<Self, String> {
         let Launch { spin, hog, threads, log, persist, rt_priority } = how;
-        let dir = std::env::temp_dir().join(format!("bench-{name}"));
+        let dir = run_dir(&std::env::temp_dir(), std::process::id()).join(name);
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
         #[derive(Serialize)]

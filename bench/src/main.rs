@@ -266,6 +266,16 @@ fn latency_cmd(a: &LatencyArgs) -> Result<(), String> {
     if a.hog {
         latency::pin_self(1);
     }
+    for d in latency::sweep_stale_runs(&std::env::temp_dir()) {
+        say!("removed {}, left by a bench that is no longer running", d.display());
+    }
+    let result = latency_rows(a);
+    // Each service removed its own directory when it was stopped; this is their parent.
+    let _ = std::fs::remove_dir(latency::run_dir(&std::env::temp_dir(), std::process::id()));
+    result
+}
+
+fn latency_rows(a: &LatencyArgs) -> Result<(), String> {
     if let Some(minutes) = a.soak {
         return soak(minutes, a.hog, a.json.as_deref());
     }
