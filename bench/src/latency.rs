@@ -303,7 +303,9 @@ impl ServiceProcess {
         };
         // As deployed: accepted weights persisted (an fsync per swap), every request logged.
         // `--exit-with-parent`: a killed bench leaves no service planning beside the next run.
-        cmd.args(["--name", name, "--threads", &threads, "--stats-every", "3600", "--exit-with-parent", "--config"])
+        cmd.args(["--name", name, "--threads", &threads, "--stats-every", "3600"])
+            .arg(format!("--exit-with-parent={}", std::process::id()))
+            .arg("--config")
             .arg(&cfg_path);
         if persist {
             cmd.arg("--state-dir").arg(dir.join("state"));

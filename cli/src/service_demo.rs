@@ -47,7 +47,8 @@ impl Served {
             cmd.arg("serve");
         }
         let mut child = cmd
-            .args(["--name", name, "--stats-every", "3600", "--exit-with-parent"])
+            .args(["--name", name, "--stats-every", "3600"])
+            .arg(format!("--exit-with-parent={}", std::process::id()))
             .arg("--state-dir")
             .arg(dir.join("state"))
             .arg("--log-dir")

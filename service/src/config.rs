@@ -50,9 +50,11 @@ pub struct Cli {
     #[arg(long)]
     pub rt_priority: Option<u8>,
     /// Stop as on SIGTERM when the process that started this one dies, even by SIGKILL (for
-    /// supervisors, benches and test harnesses: no service is left behind).
-    #[arg(long)]
-    pub exit_with_parent: bool,
+    /// supervisors, benches and test harnesses: no service is left behind). With
+    /// `=PID`, the starter's pid: if this process's parent is another by the time the watch is
+    /// set, the starter died before it could be watched, and the service stops at once.
+    #[arg(long, value_name = "PID", num_args = 0..=1, require_equals = true, default_missing_value = "0")]
+    pub exit_with_parent: Option<u32>,
 }
 
 /// The keys a `--config` file may hold.
@@ -88,8 +90,9 @@ pub struct Config {
     pub weights: Option<PathBuf>,
     pub threads: usize,
     pub stats_every: f64,
-    /// `--exit-with-parent`.
+    /// `--exit-with-parent`, and the starter's pid if it was given (`=PID`).
     pub exit_with_parent: bool,
+    pub parent_pid: Option<u32>,
     /// `SCHED_FIFO` priority of the planning threads (`None`: the normal scheduler).
     pub rt_priority: Option<u8>,
     pub settings: Settings,
@@ -161,7 +164,8 @@ impl Config {
             weights: cli.weights.or(file.weights),
             threads,
             stats_every,
-            exit_with_parent: cli.exit_with_parent,
+            exit_with_parent: cli.exit_with_parent.is_some(),
+            parent_pid: cli.exit_with_parent.filter(|&p| p != 0),
             rt_priority,
             settings: Settings {
                 queue,

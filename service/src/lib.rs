@@ -53,17 +53,28 @@ pub fn run(cfg: Config) -> ExitCode {
     }
 }
 
-/// The kernel sends SIGTERM (handled as above) when the parent dies. A parent that died between
-/// the first read of its pid and the request shows as a changed parent pid: stop at once. (One
-/// that died before this process got here is not seen: its pid is already the adopter's.)
-fn exit_with_parent(stop: &AtomicBool) -> Result<(), String> {
-    use rustix::process::{Signal, getppid, set_parent_process_death_signal};
+/// The kernel sends SIGTERM (handled as above) when the parent dies. A parent that died before
+/// the request was made is found by its pid: the one given (`--exit-with-parent=PID`), else
+/// the one read just before the request (a parent that died before this process got that far
+/// is then not seen: its pid is already the adopter's). Returns whether it is gone already:
+/// then nothing is started.
+fn exit_with_parent(expected: Option<u32>) -> Result<bool, String> {
+    use rustix::process::{Pid, Signal, getppid, set_parent_process_death_signal};
     let before = getppid();
     set_parent_process_death_signal(Some(Signal::TERM)).map_err(|e| format!("--exit-with-parent: {e}"))?;
-    if getppid() != before {
-        stop.store(true, Ordering::Relaxed);
+    let now = getppid();
+    let expected = match expected {
+        Some(pid) => Pid::from_raw(pid as i32),
+        None => before,
+    };
+    if now != expected {
+        tracing::warn!(
+            "--exit-with-parent: the process that started this one ({}) is gone already (parent now {}): stopping",
+            Pid::as_raw(expected),
+            Pid::as_raw(now)
+        );
     }
-    Ok(())
+    Ok(now != expected)
 }
 
 fn serve(cfg: Config) -> Result<(), String> {
@@ -74,8 +85,8 @@ fn serve(cfg: Config) -> Result<(), String> {
     }
     signal_hook::flag::register(signal_hook::consts::SIGHUP, reload.clone())
         .map_err(|e| format!("signal handler: {e}"))?;
-    if cfg.exit_with_parent {
-        exit_with_parent(&stop)?;
+    if cfg.exit_with_parent && exit_with_parent(cfg.parent_pid)? {
+        return Ok(());
     }
     // The planning threads first: a real-time priority this machine refuses is found before
     // anything else starts.

@@ -109,7 +109,7 @@ fn spawn(name: &str, args: &[String], stderr: &Path) -> Child {
         .arg(name)
         // A killed test run leaves no service behind (each starts on a test's own thread,
         // which outlives it).
-        .arg("--exit-with-parent")
+        .arg(format!("--exit-with-parent={}", std::process::id()))
         .args(args)
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())

@@ -456,7 +456,7 @@ fn a_service_stops_when_the_process_that_started_it_is_killed() {
     // A parent of its own that this test can kill: a shell that starts the service and waits.
     let mut parent = Command::new("sh")
         .arg("-c")
-        .arg("\"$0\" --name \"$1\" --log-dir \"$2\" --exit-with-parent & echo $!; wait")
+        .arg("\"$0\" --name \"$1\" --log-dir \"$2\" --exit-with-parent=$$ & echo $!; wait")
         .arg(bin("planner-service"))
         .arg(&name)
         .arg(&log)
@@ -492,6 +492,40 @@ fn a_service_stops_when_the_process_that_started_it_is_killed() {
     // A client that connects now finds no server port (a killed service's would stay until
     // dead-node clean-up).
     let after = PlannerClient::connect(&name).and_then(|c| c.plan_snapshot(&ep.snapshot, BUDGET).map(|_| ()));
+    assert!(matches!(after, Err(ClientError::ServiceGone(_) | ClientError::Connect(_))), "{after:?}");
+}
+
+/// `--exit-with-parent=PID`: a service whose starter died before the service could watch it
+/// (its parent is no longer PID) does not start: it says why and exits 0, no port opened.
+#[test]
+fn a_service_whose_starter_is_gone_before_it_can_watch_it_does_not_start() {
+    let name = unique("orphaned");
+    // A pid that started processes and is gone: a child that has exited and been reaped.
+    let mut starter = Command::new("true").spawn().unwrap();
+    let gone = starter.id();
+    starter.wait().unwrap();
+    let mut service = Command::new(bin("planner-service"))
+        .args(["--name", &name])
+        .arg(format!("--exit-with-parent={gone}"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let until = std::time::Instant::now() + Duration::from_secs(20);
+    while service.try_wait().unwrap().is_none() && std::time::Instant::now() < until {
+        thread::sleep(Duration::from_millis(20));
+    }
+    if service.try_wait().unwrap().is_none() {
+        let _ = service.kill();
+        panic!("a service whose starter ({gone}) was gone kept running for 20 s");
+    }
+    let o = service.wait_with_output().unwrap();
+    let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(err.contains(&format!("started this one ({gone}) is gone already")), "{err}");
+    assert!(!out.contains("ready"), "{out}");
+    let after = PlannerClient::connect(&name)
+        .and_then(|c| c.plan_snapshot(&synthetic::family("lead_vehicle", 0).unwrap().snapshot, BUDGET).map(|_| ()));
     assert!(matches!(after, Err(ClientError::ServiceGone(_) | ClientError::Connect(_))), "{after:?}");
 }
 
