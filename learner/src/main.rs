@@ -118,6 +118,11 @@ struct Knobs {
     /// human's controls (the paper's) or the human's controls themselves.
     #[arg(long, value_enum, default_value = "optimum")]
     imitation_start: learner::imitation::Start,
+    /// A lower bound on one sub-cost's weights, in every behaviour and time bucket, held from
+    /// the start and after every step (repeatable; NAME as `planner sub-costs` lists it), e.g.
+    /// `--floor distance_vehicle=2`.
+    #[arg(long = "floor", value_name = "NAME=MIN", value_parser = learner::train::Floor::parse)]
+    floors: Vec<learner::train::Floor>,
 }
 
 #[derive(Subcommand)]
@@ -526,6 +531,7 @@ fn settings(knobs: &Knobs, objective: Objective, epochs: usize, pretrain: usize)
             start: knobs.imitation_start,
             ..learner::imitation::Settings::default()
         },
+        floors: knobs.floors.clone(),
         ..Default::default()
     }
 }
@@ -591,6 +597,8 @@ fn run(cli: Cli) -> Result<(), String> {
             if init.is_some() {
                 w0.version += 1;
             }
+            // The start held to the floors too: it is validated, and may be served.
+            w0 = learner::train::with_floors(&w0, &s.floors);
             let mut from = None;
             let mut history = Vec::new();
             let mut best = None;

@@ -6,8 +6,8 @@
 
 use std::time::Instant;
 
-use ipc_types::{Behaviour, EgoState};
-use planner::{Planner, Weights};
+use ipc_types::{Behaviour, EgoState, NUM_BEHAVIOURS, NUM_TIME_BUCKETS, SubCost};
+use planner::{Planner, WeightLayout, Weights};
 use rayon::prelude::*;
 
 use crate::data::Demonstration;
@@ -54,6 +54,92 @@ pub struct Settings {
     /// hand-set weights). Recorded, not read: the caller hands `train` its start.
     #[serde(default)]
     pub init: Option<String>,
+    /// Lower bounds on sub-costs' weights, held from the start and after every step, for every
+    /// behaviour and time bucket of the layout (`--floor NAME=MIN`).
+    #[serde(default)]
+    pub floors: Vec<Floor>,
+}
+
+/// A lower bound on one sub-cost's weights. Demonstrations of dense traffic, where humans keep
+/// well inside the planner's safety distance to the next lane's cars, drive its weight 500×
+/// below hand-set, and the learned planner then tucks in behind a car that cuts in closer than
+/// a careful driver would: a floor keeps what the data cannot teach. The exponentiated-gradient
+/// step followed by `max(min, ·)` is the step projected onto the bound.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "FloorRecord", into = "FloorRecord")]
+pub struct Floor {
+    pub sub_cost: SubCost,
+    pub min: f64,
+}
+
+/// [`Floor`] as a weight file records it: the sub-cost by its name.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct FloorRecord {
+    sub_cost: String,
+    min: f64,
+}
+
+impl From<Floor> for FloorRecord {
+    fn from(f: Floor) -> Self {
+        FloorRecord { sub_cost: f.sub_cost.name().into(), min: f.min }
+    }
+}
+
+impl TryFrom<FloorRecord> for Floor {
+    type Error = String;
+    fn try_from(r: FloorRecord) -> Result<Self, String> {
+        let k = SubCost::from_name(&r.sub_cost).ok_or_else(|| format!("no sub-cost is named `{}`", r.sub_cost))?;
+        Floor::new(k, r.min)
+    }
+}
+
+impl Floor {
+    /// A floor of `min` (finite and positive: weights are) on `sub_cost`.
+    pub fn new(sub_cost: SubCost, min: f64) -> Result<Self, String> {
+        if min.is_finite() && min > 0.0 {
+            Ok(Floor { sub_cost, min })
+        } else {
+            Err(format!("floor of `{}`: {min} is not a positive number", sub_cost.name()))
+        }
+    }
+
+    /// `NAME=MIN`, as `--floor` takes it.
+    pub fn parse(arg: &str) -> Result<Self, String> {
+        let (name, min) = arg.split_once('=').ok_or_else(|| format!("`{arg}`: expected NAME=MIN"))?;
+        let k = SubCost::from_name(name.trim())
+            .ok_or_else(|| format!("`{name}` is no sub-cost (`planner sub-costs` lists them by name)"))?;
+        let min: f64 = min.trim().parse().map_err(|e| format!("`{arg}`: {min} is not a number ({e})"))?;
+        Floor::new(k, min)
+    }
+}
+
+/// `w` with every parameter raised to its floor (the version kept).
+pub fn with_floors(w: &Weights, floors: &[Floor]) -> Weights {
+    let mins = parameter_floors(w.layout(), floors);
+    let params: Vec<f64> = w.parameters().iter().zip(&mins).map(|(p, m)| p.max(*m)).collect();
+    match Weights::from_parameters(w.layout(), &params) {
+        Ok(mut raised) => {
+            raised.version = w.version;
+            raised
+        }
+        // Raising finite non-negative parameters to finite positive floors keeps them valid.
+        Err(_) => w.clone(),
+    }
+}
+
+/// Each parameter's lower bound under `floors` in `layout` (0: none; the highest where two
+/// floors name one sub-cost).
+pub fn parameter_floors(layout: WeightLayout, floors: &[Floor]) -> Vec<f64> {
+    let mut mins = vec![0.0f64; layout.parameter_count()];
+    for f in floors {
+        for b in 0..NUM_BEHAVIOURS {
+            for t in 0..NUM_TIME_BUCKETS {
+                let m = &mut mins[layout.parameter_index(b, f.sub_cost.index(), t)];
+                *m = (*m).max(f.min);
+            }
+        }
+    }
+    mins
 }
 
 impl Settings {
@@ -81,6 +167,7 @@ impl Default for Settings {
             unrolled: Unrolled::default(),
             select: None,
             init: None,
+            floors: Vec::new(),
         }
     }
 }
@@ -180,14 +267,16 @@ pub fn plan_each(
 /// stop-line weights (never active on NGSIM) ended 20–2 600× below their hand-set values, and the
 /// rarely active vehicle-overlap weights 20–900× below. A parameter without evidence now keeps
 /// its value, and its running RMS is left as it was.
-fn step(params: &mut [f64], data: &[f64], rms: &mut [f64], s: &Settings) {
-    for ((p, &gd), r) in params.iter_mut().zip(data).zip(rms.iter_mut()) {
+///
+/// Then each parameter is held at or above its floor (`mins`, from [`parameter_floors`]).
+fn step(params: &mut [f64], data: &[f64], rms: &mut [f64], mins: &[f64], s: &Settings) {
+    for (((p, &gd), r), &min) in params.iter_mut().zip(data).zip(rms.iter_mut()).zip(mins) {
         if gd == 0.0 {
             continue;
         }
         let gi = gd + s.l2 * *p;
         *r = 0.9 * *r + 0.1 * gi * gi;
-        *p *= (-s.rate * gi / (r.sqrt() + 1e-12)).exp();
+        *p = (*p * (-s.rate * gi / (r.sqrt() + 1e-12)).exp()).max(min);
     }
 }
 
@@ -266,12 +355,14 @@ pub fn train(
     let mut w = w0.clone();
     let layout = w.layout();
     let mut params = w.parameters().to_vec();
+    let mins = parameter_floors(layout, &s.floors);
     let (first, mut rms) = match resume {
         Some(r) if r.rms.len() == params.len() => (r.epoch + 1, r.rms.clone()),
         _ => {
-            // A zero weight would stay zero under multiplicative steps.
-            for p in &mut params {
-                *p = p.max(1e-3);
+            // A zero weight would stay zero under multiplicative steps; a start below a floor
+            // is raised to it.
+            for (p, &min) in params.iter_mut().zip(&mins) {
+                *p = p.max(1e-3).max(min);
             }
             (1, vec![0.0; params.len()])
         }
@@ -337,7 +428,7 @@ pub fn train(
             } else {
                 g_mm.iter().map(|m| m / n as f64).collect()
             };
-            step(&mut params, &g, &mut rms, s);
+            step(&mut params, &g, &mut rms, &mins, s);
         }
         if let Ok(mut next) = Weights::from_parameters(layout, &params) {
             next.version = w0.version + (epoch + 1 - first) as u64;
@@ -362,7 +453,83 @@ pub fn train(
 
 #[cfg(test)]
 mod tests {
-    use super::{Settings, batches, step};
+    use super::{Floor, Settings, batches, parameter_floors, step, with_floors};
+    use ipc_types::{NUM_BEHAVIOURS, NUM_SUB_COSTS, NUM_TIME_BUCKETS, SubCost};
+    use planner::{WeightLayout, Weights};
+
+    #[test]
+    fn a_floor_holds_a_weight_the_data_push_down_and_leaves_the_rest_as_without_it() {
+        let s = Settings::default();
+        let data = [0.3, 0.3, -0.2];
+        let run = |mins: &[f64; 3]| {
+            let (mut p, mut rms) = ([20.0, 20.0, 1.0], [0.0; 3]);
+            for _ in 0..200 {
+                step(&mut p, &data, &mut rms, mins, &s);
+            }
+            p
+        };
+        let free = run(&[0.0; 3]);
+        let held = run(&[5.0, 0.0, 0.5]);
+        // Without it the weight falls well below 5 (else this test would show nothing) ...
+        assert!(free[0] < 1.0, "{free:?}");
+        // ... with it the weight sits on the floor, and the others go as they would anyway
+        // (parameter 2 rises above its floor: a floor is no pull).
+        assert_eq!(held[0], 5.0);
+        assert_eq!(held[1], free[1]);
+        assert_eq!(held[2], free[2]);
+        assert!(free[2] > 0.5);
+    }
+
+    #[test]
+    fn a_floor_covers_every_behaviour_and_time_bucket_of_its_sub_cost_in_every_layout() {
+        let floors = [
+            Floor::new(SubCost::DistanceVehicle, 2.0).unwrap(),
+            Floor::new(SubCost::Headway, 0.5).unwrap(),
+            Floor::new(SubCost::Headway, 0.7).unwrap(),
+        ];
+        for layout in [WeightLayout::Global, WeightLayout::PerBehaviour, WeightLayout::PerBehaviourTime] {
+            let mins = parameter_floors(layout, &floors);
+            assert_eq!(mins.len(), layout.parameter_count());
+            // Recounted from the layout's own shape, not from parameter_index.
+            let per = match layout {
+                WeightLayout::Global => 1,
+                WeightLayout::PerBehaviour => NUM_BEHAVIOURS,
+                WeightLayout::PerBehaviourTime => NUM_BEHAVIOURS * NUM_TIME_BUCKETS,
+            };
+            assert_eq!(mins.iter().filter(|&&m| m == 2.0).count(), per, "{layout:?}");
+            assert_eq!(mins.iter().filter(|&&m| m == 0.7).count(), per, "{layout:?}: the higher of two floors");
+            assert_eq!(mins.iter().filter(|&&m| m == 0.0).count(), layout.parameter_count() - 2 * per);
+            // The weights the planner reads: every entry of both sub-costs, raised.
+            let low = Weights::from_parameters(layout, &vec![0.01; layout.parameter_count()]).unwrap();
+            let w = with_floors(&low, &floors);
+            for b in 0..NUM_BEHAVIOURS {
+                for t in 0..NUM_TIME_BUCKETS {
+                    for k in 0..NUM_SUB_COSTS {
+                        let want = match SubCost::from_index(k) {
+                            Some(SubCost::DistanceVehicle) => 2.0,
+                            Some(SubCost::Headway) => 0.7,
+                            _ => 0.01,
+                        };
+                        assert_eq!(w.get(b, k, t), want, "{layout:?} b {b} k {k} t {t}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn floors_are_given_and_recorded_by_sub_cost_name() {
+        let f = Floor::parse("distance_vehicle=2.5").unwrap();
+        assert_eq!(f, Floor { sub_cost: SubCost::DistanceVehicle, min: 2.5 });
+        let json = serde_json::to_string(&f).unwrap();
+        assert_eq!(json, r#"{"sub_cost":"distance_vehicle","min":2.5}"#);
+        assert_eq!(serde_json::from_str::<Floor>(&json).unwrap(), f);
+        for bad in ["distance_vehicle", "no_such=1", "headway=0", "headway=-1", "headway=nan", "headway=x"] {
+            assert!(Floor::parse(bad).is_err(), "{bad}");
+        }
+        assert!(serde_json::from_str::<Floor>(r#"{"sub_cost":"no_such","min":1}"#).is_err());
+        assert!(serde_json::from_str::<Floor>(r#"{"sub_cost":"headway","min":-1}"#).is_err());
+    }
 
     #[test]
     fn a_step_moves_only_the_parameters_the_data_touch_and_regularises_those() {
@@ -374,7 +541,7 @@ mod tests {
         // 2 up.
         let data = [0.0, 0.2, -0.4];
         for _ in 0..50 {
-            step(&mut p, &data, &mut rms, &s);
+            step(&mut p, &data, &mut rms, &[0.0; 3], &s);
         }
         assert_eq!(p[0], start[0], "no evidence, no decay");
         assert_eq!(rms[0], 0.0, "nor a running RMS");

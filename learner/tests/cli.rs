@@ -103,15 +103,12 @@ fn eval_writes_the_plans_it_judged() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `train --init F` interrupted after an epoch that did not beat its start, then resumed: it
-/// serves the same weights as a run that was never interrupted (the start, which every epoch
-/// of this absurd step size makes worse), with the same history but for its timings.
-#[test]
-fn an_interrupted_init_run_resumes_to_what_an_uninterrupted_one_serves() {
-    let dir = std::env::temp_dir().join(format!("learner-resume-{}", std::process::id()));
+/// A directory of two NGSIM files with its own manifest: a train-split one and a small one
+/// said to be of a validation group.
+fn two_file_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    // Two files: a train-split one and a small one said to be of a validation group.
     let manifest = std::fs::read_to_string(scenarios::ngsim_dir().join("MANIFEST.csv")).unwrap();
     let mut mine = vec![manifest.lines().next().unwrap().to_string()];
     for (file, group) in [("USA_US101-6_1_T-1.xml", "G1"), ("USA_US101-1_1_T-1.xml", "G4")] {
@@ -122,6 +119,55 @@ fn an_interrupted_init_run_resumes_to_what_an_uninterrupted_one_serves() {
         std::fs::copy(scenarios::ngsim_dir().join(format!("{file}.gz")), dir.join(format!("{file}.gz"))).unwrap();
     }
     std::fs::write(dir.join("MANIFEST.csv"), mine.join("\n") + "\n").unwrap();
+    dir
+}
+
+/// `train --floor NAME=MIN`: the weights written (served and latest) keep every floor, which a
+/// run without them, on the same data and steps, falls below; the file records the floors by
+/// name.
+#[test]
+fn train_keeps_the_floors_it_is_given() {
+    let dir = two_file_dir("learner-floor");
+    let train = |out: &Path, floors: &[&str]| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_planner-learner"));
+        cmd.arg("train").arg("--episodes").arg(&dir).args(["--epochs", "2", "--limit", "8", "--batch", "8"]);
+        cmd.args(["--rate", "2"]).args(floors).arg("--out").arg(out);
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
+        v
+    };
+    let weight = |w: &serde_json::Value, k: &str| w[k].as_f64().unwrap_or(f64::NAN);
+    let free = train(&dir.join("free.json"), &[]);
+    let held =
+        train(&dir.join("held.json"), &["--floor", "curvature=0.5", "--floor", "lateral_acceleration_violation=0.25"]);
+    // Without floors both fall below them (else the floors would be seen to hold by accident).
+    assert!(weight(&free["weights"], "curvature") < 0.5, "{}", free["weights"]);
+    assert!(weight(&free["weights"], "lateral_acceleration_violation") < 0.25, "{}", free["weights"]);
+    // The served weights, and the last epoch's where another epoch is served.
+    let mut written = vec![&held["weights"]];
+    written.extend(held["learned"].get("latest").map(|l| &l["weights"]));
+    for w in written {
+        assert!(weight(w, "curvature") >= 0.5, "{w}");
+        assert!(weight(w, "lateral_acceleration_violation") >= 0.25, "{w}");
+    }
+    assert_eq!(
+        held["learned"]["settings"]["floors"],
+        serde_json::json!([
+            { "sub_cost": "curvature", "min": 0.5 },
+            { "sub_cost": "lateral_acceleration_violation", "min": 0.25 }
+        ])
+    );
+    assert_eq!(free["learned"]["settings"]["floors"], serde_json::json!([]));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `train --init F` interrupted after an epoch that did not beat its start, then resumed: it
+/// serves the same weights as a run that was never interrupted (the start, which every epoch
+/// of this absurd step size makes worse), with the same history but for its timings.
+#[test]
+fn an_interrupted_init_run_resumes_to_what_an_uninterrupted_one_serves() {
+    let dir = two_file_dir("learner-resume");
     let init = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/ngsim-w-bm.json");
     let train = |epochs: &str, out: &Path, resume: bool| {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_planner-learner"));
