@@ -551,7 +551,15 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         if !planned {
             refused += 1;
             if case.show_late && case.workload != "empty" {
-                eprintln!("no plan: {}", ipc_types::read_reason(&answer.response().reason));
+                let resp = answer.response();
+                eprintln!(
+                    "no plan: {}; received at {} ns, sent at {} ns (CLOCK_MONOTONIC); planning thread on a CPU {} µs, waiting for one {} µs",
+                    ipc_types::read_reason(&resp.reason),
+                    resp.received_ns,
+                    resp.sent_ns,
+                    resp.planner_cpu_ns / 1000,
+                    resp.planner_waited_ns / 1000
+                );
             }
         } else if plan.cut != 0 {
             cut += 1;
