@@ -26,3 +26,31 @@ fn no_committed_weight_file_breaks_a_rule_on_the_synthetic_families() {
     }
     assert!(broken.is_empty(), "{}", broken.join("\n"));
 }
+
+/// The floored file (`weights/floored/`, `train --floor distance_vehicle=1`) is there for the
+/// margin the nine lack: it keeps every rule *and* every margin (the cut-in's 1 m along or
+/// 0.5 m across among them) in both stages. Its weights keep the floor it records.
+#[test]
+fn the_floored_file_keeps_every_rule_and_margin_on_the_synthetic_families() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/floored/ngsim-w-bmi-floor1.json");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let file: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        file["learned"]["settings"]["floors"],
+        serde_json::json!([{ "sub_cost": "distance_vehicle", "min": 1.0 }])
+    );
+    let w = Weights::from_json(&text).unwrap();
+    let k = ipc_types::SubCost::DistanceVehicle.index();
+    for b in 0..ipc_types::NUM_BEHAVIOURS {
+        for t in 0..ipc_types::NUM_TIME_BUCKETS {
+            assert!(w.get(b, k, t) >= 1.0, "b {b} t {t}: {}", w.get(b, k, t));
+        }
+    }
+    let missed: Vec<String> = learner::careful::check(&w)
+        .unwrap()
+        .into_iter()
+        .filter(|x| matches!(x.kind, Kind::Rule | Kind::Margin))
+        .map(|x| format!("{:?} {} {}: {}", x.kind, x.episode, x.stage, x.what))
+        .collect();
+    assert!(missed.is_empty(), "{}", missed.join("\n"));
+}
