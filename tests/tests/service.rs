@@ -444,6 +444,13 @@ fn planner_client_exit_codes() {
     assert_eq!(code(&["push", "--service", &name, "--weights", wfile.to_str().unwrap()]), Some(1), "not newer");
 }
 
+/// A client of `name` finds no server to plan with: the service is gone and took its ports.
+fn assert_no_server(name: &str) {
+    let snapshot = &synthetic::family("lead_vehicle", 0).unwrap().snapshot;
+    let after = PlannerClient::connect(name).and_then(|c| c.plan_snapshot(snapshot, BUDGET).map(|_| ()));
+    assert!(matches!(after, Err(ClientError::ServiceGone(_) | ClientError::Connect(_))), "{after:?}");
+}
+
 /// `--exit-with-parent`: when the process that started the service is killed (SIGKILL: it
 /// cleans nothing up), the service stops as on SIGTERM, flushing its log and removing its ports.
 #[test]
@@ -491,8 +498,7 @@ fn a_service_stops_when_the_process_that_started_it_is_killed() {
     assert!(text.contains("log closed: 1 records written, 0 dropped"), "{text}");
     // A client that connects now finds no server port (a killed service's would stay until
     // dead-node clean-up).
-    let after = PlannerClient::connect(&name).and_then(|c| c.plan_snapshot(&ep.snapshot, BUDGET).map(|_| ()));
-    assert!(matches!(after, Err(ClientError::ServiceGone(_) | ClientError::Connect(_))), "{after:?}");
+    assert_no_server(&name);
 }
 
 /// `--exit-with-parent=PID`: a service whose starter died before the service could watch it
@@ -524,9 +530,7 @@ fn a_service_whose_starter_is_gone_before_it_can_watch_it_does_not_start() {
     assert_eq!(o.status.code(), Some(0), "{err}");
     assert!(err.contains(&format!("started this one ({gone}) is gone already")), "{err}");
     assert!(!out.contains("ready"), "{out}");
-    let after = PlannerClient::connect(&name)
-        .and_then(|c| c.plan_snapshot(&synthetic::family("lead_vehicle", 0).unwrap().snapshot, BUDGET).map(|_| ()));
-    assert!(matches!(after, Err(ClientError::ServiceGone(_) | ClientError::Connect(_))), "{after:?}");
+    assert_no_server(&name);
 }
 
 /// `--rt-priority N` puts every planning thread (and only those) under `SCHED_FIFO` at N, or,
