@@ -45,8 +45,9 @@ pub struct Cli {
     #[arg(long)]
     pub default_budget_ms: Option<f64>,
     /// Run the planning threads under `SCHED_FIFO` at this priority (1..=99): ahead of every
-    /// normal thread of their cores, the kernel's workers among them. Needs CAP_SYS_NICE or an
-    /// RLIMIT_RTPRIO; refused if not granted, and with `--spin`.
+    /// normal thread of their cores, the kernel's workers among them. The serving thread keeps
+    /// it; the others hold it only while they plan. Needs CAP_SYS_NICE or an RLIMIT_RTPRIO;
+    /// refused if not granted, and with `--spin`.
     #[arg(long)]
     pub rt_priority: Option<u8>,
     /// Stop as on SIGTERM when the process that started this one dies, even by SIGKILL (for

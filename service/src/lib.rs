@@ -95,12 +95,17 @@ fn serve(cfg: Config) -> Result<(), String> {
         .thread_name(|i| format!("plan-{i}"))
         .build()
         .map_err(|e| format!("thread pool: {e}"))?;
+    // Every planning thread's id, for raising them while they plan (`--rt-priority`).
+    let mut planning_threads = Vec::with_capacity(cfg.threads);
+    for (tid, r) in pool.broadcast(|_| {
+        let tid = transport::sched::thread_id();
+        (tid, cfg.rt_priority.map_or(Ok(()), transport::sched::set_realtime))
+    }) {
+        r.map_err(|e| format!("--rt-priority: {e}"))?;
+        planning_threads.push(tid);
+    }
     if let Some(priority) = cfg.rt_priority {
-        // Every planning thread, the serving one among them (rayon's workers plan too).
-        for r in pool.broadcast(|_| transport::sched::set_realtime(priority)) {
-            r.map_err(|e| format!("--rt-priority: {e}"))?;
-        }
-        tracing::info!("planning threads at SCHED_FIFO priority {priority}");
+        tracing::info!("planning threads at SCHED_FIFO priority {priority} while they plan");
     }
 
     let (store, origin, skipped) =
@@ -142,6 +147,7 @@ fn serve(cfg: Config) -> Result<(), String> {
         refine: planner::RefineConfig::default(),
         times: Default::default(),
         workspace: planner::Workspace::new(),
+        rt: cfg.rt_priority.map(|priority| server::Realtime { priority, helpers: planning_threads }),
     };
     // The serving loop runs on one of the planner's own threads: planning then starts there
     // without handing the work to another thread and back (iceoryx2 ports stay on the thread
@@ -166,6 +172,9 @@ fn serve_requests(
     mut step: PlannerStep,
     stop: &AtomicBool,
 ) -> Result<(), String> {
+    if let Some(rt) = &mut step.rt {
+        rt.serve_from_here();
+    }
     let mut server = Server::new(names, cfg.settings.clone(), store.clone(), log).map_err(|e| e.to_string())?;
     tracing::info!(
         "serving `{}` ({} planning threads, {})",

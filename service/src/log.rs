@@ -112,6 +112,13 @@ pub const WRITER_PERIOD: Duration = Duration::from_millis(10);
 /// With no plan started for this long, the writer writes without waiting for one.
 pub const QUIET: Duration = Duration::from_millis(20);
 
+/// The writer starts the disk write of every this many bytes as it goes (`sync_file_range`,
+/// without waiting), so that the fsync of a full segment finds little left to do. One fsync of
+/// a whole 64 MiB segment took the CPU for 1.1–1.6 ms in the kernel, in one piece, on this
+/// kernel (`PREEMPT_NONE`), and the client woken on that core waited behind it
+/// (`bench/README.md`); in 1 MiB pieces each is a few tens of µs.
+pub const WRITE_BEHIND: u64 = 1 << 20;
+
 /// The planning thread's end of the log.
 pub struct LogHandle {
     shared: Arc<Shared>,
@@ -243,6 +250,8 @@ struct Writer {
     /// would allocate one, and a record is one write anyway).
     file: File,
     bytes: u64,
+    /// Where the disk write was last started up to ([`WRITE_BEHIND`]).
+    started: u64,
     /// The record being written, `[len][crc]` and payload, kept from record to record.
     buf: Vec<u8>,
     /// Where full segments go to be fsynced ([`Syncer`]).
@@ -288,6 +297,7 @@ impl Writer {
             seq,
             file,
             bytes: MAGIC.len() as u64,
+            started: 0,
             buf: Vec::with_capacity(64 << 10),
             syncer: None,
         })
@@ -360,6 +370,10 @@ impl Writer {
         self.buf[4..8].copy_from_slice(&crc);
         self.file.write_all(&self.buf)?;
         self.bytes += self.buf.len() as u64;
+        if self.bytes - self.started >= WRITE_BEHIND {
+            start_writing(&self.file, self.started, self.bytes - self.started);
+            self.started = self.bytes;
+        }
         Ok(())
     }
 
@@ -379,6 +393,7 @@ impl Writer {
         let full = std::mem::replace(&mut self.file, next);
         self.seq += 1;
         self.bytes = MAGIC.len() as u64;
+        self.started = 0;
         match &self.syncer {
             Some(s) => {
                 if let Err(mpsc::SendError(f)) = s.to.send(full) {
@@ -410,6 +425,21 @@ impl Writer {
             }
         }
     }
+}
+
+/// Starts writing bytes `from..from + len` of `f` to the disk without waiting for them (Linux's
+/// `sync_file_range(SYNC_FILE_RANGE_WRITE)`; elsewhere nothing). Only a hint: durability is the
+/// segment's fsync, which still follows, so a failure here is ignored.
+fn start_writing(f: &File, from: u64, len: u64) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        let (Ok(from), Ok(len)) = (i64::try_from(from), i64::try_from(len)) else { return };
+        // SAFETY: a plain system call on a descriptor this `File` owns and keeps open.
+        let _ = unsafe { libc::sync_file_range(f.as_raw_fd(), from, len, libc::SYNC_FILE_RANGE_WRITE) };
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = (f, from, len);
 }
 
 /// `header`, snapshot and plan, each postcard-encoded, one after the other.
@@ -620,6 +650,32 @@ mod tests {
             assert_eq!(r.plan.sequence, r.snapshot.sequence);
             assert_eq!(r.header.stream, 7);
         }
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// Past [`WRITE_BEHIND`] bytes the writer starts the disk write as it goes; every record is
+    /// still read back whole, in two segments and across the rotation.
+    #[test]
+    fn records_past_the_write_behind_stride_are_read_back_whole() {
+        let dir = scratch("write-behind");
+        let mut buf = Vec::new();
+        let mut slot: Box<Slot> = bytemuck::zeroed_box();
+        fill(&mut slot, 0);
+        encode(&slot, &mut buf).unwrap();
+        let per_record = 8 + buf.len() as u64;
+        let n = (3 * WRITE_BEHIND / per_record + 1) as usize;
+        let limits = Limits { segment_bytes: 2 * WRITE_BEHIND, total_bytes: 1 << 30, slots: 16 };
+        let log = LogHandle::start(&dir, limits).unwrap();
+        for i in 0..n {
+            while !log.enqueue(|s| fill(s, i as u64)) {
+                thread::sleep(Duration::from_millis(1));
+            }
+        }
+        log.close();
+        assert_eq!(segments(&dir).unwrap().len(), 2, "{n} records of {per_record} bytes");
+        let records = LogReader::new(&dir, Position::default()).read_to_end().unwrap();
+        assert_eq!(records.len(), n);
+        assert!(records.iter().enumerate().all(|(i, r)| r.snapshot.sequence == i as u64));
         let _ = fs::remove_dir_all(&dir);
     }
 

@@ -108,11 +108,49 @@ pub struct PlannerStep {
     pub refine: planner::RefineConfig,
     pub times: planner::joint::StageTimes,
     pub workspace: planner::Workspace,
+    /// `--rt-priority`: the serving thread stays at it, the others are raised for each plan.
+    pub rt: Option<Realtime>,
+}
+
+/// The planning threads' real-time priority. The serving thread keeps it throughout: between
+/// requests it blocks on its listener. The pool's other threads (`helpers`) hold it only while
+/// a plan is made: a rayon worker out of work spins for a while before it sleeps, and at a
+/// real-time priority that spinning keeps every normal thread off its core, the client waiting
+/// for this answer among them (`bench/README.md`). While they plan, the kernel's own threads
+/// cannot take their cores from them.
+#[derive(Debug, Clone)]
+pub struct Realtime {
+    pub priority: u8,
+    /// Thread ids of the pool's threads (from [`transport::sched::thread_id`]); the serving
+    /// thread takes its own out ([`Realtime::serve_from_here`]).
+    pub helpers: Vec<i32>,
+}
+
+impl Realtime {
+    /// Called on the serving thread: keeps it real-time and lowers the others until a plan.
+    pub fn serve_from_here(&mut self) {
+        let me = transport::sched::thread_id();
+        self.helpers.retain(|&t| t != me);
+        self.set_helpers(None);
+    }
+
+    /// Raises (`Some`) or lowers (`None`) the helpers; no heap. A refusal (the permission was
+    /// checked at start, so it should not come) leaves them as they were: they still plan.
+    fn set_helpers(&self, priority: Option<u8>) {
+        for &t in &self.helpers {
+            if let Err(e) = transport::sched::set_priority_of(t, priority) {
+                tracing::warn!("planning thread {t}: {e}");
+            }
+        }
+    }
 }
 
 impl PlanStep for PlannerStep {
     fn plan(&mut self, snapshot: &Snapshot, weights: &Weights, deadline: Instant, out: &mut Plan) -> Planned {
         let (planner, refine, times, ws) = (&self.planner, &self.refine, &mut self.times, &mut self.workspace);
+        if let Some(rt) = &self.rt {
+            rt.set_helpers(Some(rt.priority));
+        }
         // Read on the pool's thread, which is the one that plans.
         let (joint, thread_times) = self.pool.install(|| {
             let before = transport::sched::ThreadTimes::now();
@@ -120,6 +158,10 @@ impl PlanStep for PlannerStep {
             let during = before.zip(transport::sched::ThreadTimes::now()).map(|(a, b)| b.since(a));
             (joint, during.unwrap_or_default())
         });
+        // Before the answer is sent: the client may be woken on a helper's core.
+        if let Some(rt) = &self.rt {
+            rt.set_helpers(None);
+        }
         let result = match joint {
             Ok(j) => {
                 let _span = tracing::debug_span!("wire").entered();
@@ -509,5 +551,46 @@ impl Server {
         self.stats.counts = Counts::default();
         self.stats.latency.reset();
         line
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use transport::sched::{priority_of, set_priority_of, set_realtime, thread_id};
+
+    /// The serving thread takes itself out of the helpers and keeps its priority; a helper is
+    /// under `SCHED_FIFO` at the priority while raised for a plan, and normal before and after.
+    #[test]
+    fn helpers_are_raised_for_a_plan_and_lowered_after() {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+        let helper = std::thread::spawn(move || {
+            let _ = tx.send(thread_id());
+            let _ = done_rx.recv();
+        });
+        let helper_tid = rx.recv().unwrap();
+        let me = thread_id();
+        if let Err(e) = set_realtime(2) {
+            // Not allowed here: nothing to raise (the refusal is the service's start-up error).
+            assert!(matches!(e, transport::sched::RealtimeError::Refused { .. }), "{e}");
+            let _ = done_tx.send(());
+            helper.join().unwrap();
+            return;
+        }
+        set_priority_of(helper_tid, Some(5)).unwrap();
+        let mut rt = Realtime { priority: 3, helpers: vec![me, helper_tid] };
+        rt.serve_from_here();
+        assert_eq!(rt.helpers, vec![helper_tid]);
+        assert_eq!(priority_of(me), Some(2), "the serving thread keeps its priority");
+        assert_eq!(priority_of(helper_tid), None, "a helper is normal between plans");
+        rt.set_helpers(Some(rt.priority));
+        assert_eq!(priority_of(helper_tid), Some(3));
+        rt.set_helpers(None);
+        assert_eq!(priority_of(helper_tid), None);
+        assert_eq!(priority_of(me), Some(2));
+        set_priority_of(me, None).unwrap();
+        let _ = done_tx.send(());
+        helper.join().unwrap();
     }
 }

@@ -533,10 +533,12 @@ fn a_service_whose_starter_is_gone_before_it_can_watch_it_does_not_start() {
     assert_no_server(&name);
 }
 
-/// `--rt-priority N` puts every planning thread (and only those) under `SCHED_FIFO` at N, or,
-/// where this machine does not allow real-time priorities, refuses to start and says why.
+/// `--rt-priority N` puts the serving thread (and only that one) under `SCHED_FIFO` at N
+/// between plans, the other planning thread being raised only while it plans (the service's
+/// unit tests check the raising), or, where this machine does not allow real-time priorities,
+/// refuses to start and says why.
 #[test]
-fn rt_priority_puts_the_planning_threads_and_only_those_under_sched_fifo() {
+fn rt_priority_keeps_the_serving_thread_and_only_that_one_under_sched_fifo_between_plans() {
     let name = unique("rt");
     let dir = Scratch::new(&name);
     // Asked of the kernel independently of the service: may this user run a SCHED_FIFO task?
@@ -567,19 +569,48 @@ fn rt_priority_puts_the_planning_threads_and_only_those_under_sched_fifo() {
     let log = dir.0.join("log");
     let svc = Service::start(&name, &["--rt-priority", "3", "--log-dir", log.to_str().unwrap()], &dir.0.join("stderr"));
     let c = PlannerClient::connect(&name).unwrap();
-    c.plan_snapshot(&synthetic::family("cut_in", 0).unwrap().snapshot, BUDGET).unwrap().plan();
+    let snapshot = synthetic::family("cut_in", 0).unwrap().snapshot;
+    c.plan_snapshot(&snapshot, BUDGET).unwrap().plan();
     // (name, rt_priority, policy) of every thread: fields 40 and 41 of its stat line.
-    let mut threads = Vec::new();
-    for task in std::fs::read_dir(format!("/proc/{}/task", svc.child.id())).unwrap() {
-        let task = task.unwrap().path();
-        let comm = std::fs::read_to_string(task.join("comm")).unwrap().trim().to_string();
-        let stat = std::fs::read_to_string(task.join("stat")).unwrap();
-        let fields: Vec<&str> = stat.rsplit(')').next().unwrap().split_whitespace().collect();
-        threads.push((comm, fields[37].parse::<u32>().unwrap(), fields[38].parse::<u32>().unwrap()));
-    }
+    let pid = svc.child.id();
+    let threads_now = || {
+        let mut threads = Vec::new();
+        for task in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+            let task = task.unwrap().path();
+            let comm = std::fs::read_to_string(task.join("comm")).unwrap().trim().to_string();
+            let stat = std::fs::read_to_string(task.join("stat")).unwrap();
+            let fields: Vec<&str> = stat.rsplit(')').next().unwrap().split_whitespace().collect();
+            threads.push((comm, fields[37].parse::<u32>().unwrap(), fields[38].parse::<u32>().unwrap()));
+        }
+        threads
+    };
+    let threads = threads_now();
+    // While plans are made, both planning threads are seen at SCHED_FIFO 3 at least once.
+    let planning = AtomicBool::new(true);
+    let both_seen = std::thread::scope(|s| {
+        let watcher = s.spawn(|| {
+            let mut seen = false;
+            while planning.load(Ordering::Relaxed) && !seen {
+                let t = threads_now();
+                seen = t.iter().filter(|t| t.0.starts_with("plan-") && (t.1, t.2) == (3, 1)).count() == 2;
+            }
+            seen
+        });
+        for _ in 0..200 {
+            if watcher.is_finished() {
+                break;
+            }
+            c.plan_snapshot(&snapshot, BUDGET).unwrap().plan();
+        }
+        planning.store(false, Ordering::Relaxed);
+        watcher.join().unwrap()
+    });
+    assert!(both_seen, "the helper was never seen raised in 200 plans");
     let planning: Vec<_> = threads.iter().filter(|t| t.0.starts_with("plan-")).collect();
     assert_eq!(planning.len(), 2, "{threads:?}");
-    assert!(planning.iter().all(|t| (t.1, t.2) == (3, 1)), "planning threads not SCHED_FIFO 3: {threads:?}");
+    let realtime: Vec<_> = planning.iter().filter(|t| (t.1, t.2) == (3, 1)).collect();
+    assert_eq!(realtime.len(), 1, "not one planning thread at SCHED_FIFO 3 after a plan: {threads:?}");
+    assert!(planning.iter().all(|t| (t.1, t.2) == (3, 1) || (t.1, t.2) == (0, 0)), "{threads:?}");
     let others: Vec<_> = threads.iter().filter(|t| !t.0.starts_with("plan-")).collect();
     assert!(others.len() >= 3, "{threads:?}");
     assert!(others.iter().all(|t| (t.1, t.2) == (0, 0)), "another thread real-time: {threads:?}");

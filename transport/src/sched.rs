@@ -78,6 +78,39 @@ pub fn set_realtime(priority: u8) -> Result<(), RealtimeError> {
     if rc == 0 { Ok(()) } else { Err(RealtimeError::Refused { priority, source: std::io::Error::last_os_error() }) }
 }
 
+/// The calling thread's id, as the kernel knows it: what [`set_priority_of`] takes.
+pub fn thread_id() -> i32 {
+    // SAFETY: `gettid` takes nothing and cannot fail.
+    unsafe { libc::gettid() }
+}
+
+/// Puts thread `tid` (of this process, from [`thread_id`]) under `SCHED_FIFO` at `priority`,
+/// or back under the normal scheduler with `None`, whichever thread calls. One system call and
+/// no heap: cheap enough to raise a thread for each plan and lower it after.
+pub fn set_priority_of(tid: i32, priority: Option<u8>) -> Result<(), RealtimeError> {
+    let (policy, p) = match priority {
+        Some(p) if REALTIME_PRIORITIES.contains(&p) => (libc::SCHED_FIFO, p),
+        Some(p) => return Err(RealtimeError::OutOfRange(p)),
+        None => (libc::SCHED_OTHER, 0),
+    };
+    let param = libc::sched_param { sched_priority: i32::from(p) };
+    // SAFETY: a plain system call with a valid pointer to an initialised `sched_param`.
+    let rc = unsafe { libc::sched_setscheduler(tid, policy, &param) };
+    if rc == 0 { Ok(()) } else { Err(RealtimeError::Refused { priority: p, source: std::io::Error::last_os_error() }) }
+}
+
+/// Thread `tid`'s real-time priority: `Some(priority)` under `SCHED_FIFO`,
+/// `None` under any other policy (or if the kernel will not say).
+pub fn priority_of(tid: i32) -> Option<u8> {
+    // SAFETY: plain system calls with a valid pointer to a `sched_param` they fill in.
+    let mut param = libc::sched_param { sched_priority: 0 };
+    let policy = unsafe { libc::sched_getscheduler(tid) };
+    if policy != libc::SCHED_FIFO || unsafe { libc::sched_getparam(tid, &mut param) } != 0 {
+        return None;
+    }
+    u8::try_from(param.sched_priority).ok()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
