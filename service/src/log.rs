@@ -113,10 +113,10 @@ pub const WRITER_PERIOD: Duration = Duration::from_millis(10);
 pub const QUIET: Duration = Duration::from_millis(20);
 
 /// The writer starts the disk write of every this many bytes as it goes (`sync_file_range`,
-/// without waiting), so that the fsync of a full segment finds little left to do. One fsync of
-/// a whole 64 MiB segment took the CPU for 1.1–1.6 ms in the kernel, in one piece, on this
-/// kernel (`PREEMPT_NONE`), and the client woken on that core waited behind it
-/// (`bench/README.md`); in 1 MiB pieces each is a few tens of µs.
+/// without waiting), so that the fsync of a full segment finds little left to do. The fsync of
+/// a whole 16 MiB segment (the bench's size) held a CPU for up to 1.6 ms in the kernel, in one
+/// piece (`PREEMPT_NONE`), and a client woken on that core waited behind it; with this, the
+/// fsync thread's longest stretch was 0.18 ms (`bench/README.md`).
 pub const WRITE_BEHIND: u64 = 1 << 20;
 
 /// The planning thread's end of the log.
