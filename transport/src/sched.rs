@@ -68,14 +68,8 @@ pub enum RealtimeError {
 /// blocks. Only this thread: threads it starts later inherit it, threads already running do
 /// not. A thread that never blocks starves its core but for the kernel's real-time throttling.
 pub fn set_realtime(priority: u8) -> Result<(), RealtimeError> {
-    if !REALTIME_PRIORITIES.contains(&priority) {
-        return Err(RealtimeError::OutOfRange(priority));
-    }
-    let param = libc::sched_param { sched_priority: i32::from(priority) };
-    // SAFETY: a plain system call with a valid pointer to an initialised `sched_param`; pid 0
-    // is the calling thread (Linux schedules threads, not processes).
-    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    if rc == 0 { Ok(()) } else { Err(RealtimeError::Refused { priority, source: std::io::Error::last_os_error() }) }
+    // Thread id 0 is the calling thread (Linux schedules threads, not processes).
+    set_priority_of(0, Some(priority))
 }
 
 /// The calling thread's id, as the kernel knows it: what [`set_priority_of`] takes.
@@ -84,8 +78,9 @@ pub fn thread_id() -> i32 {
     unsafe { libc::gettid() }
 }
 
-/// Puts thread `tid` (of this process, from [`thread_id`]) under `SCHED_FIFO` at `priority`,
-/// or back under the normal scheduler with `None`, whichever thread calls. One system call and
+/// Puts thread `tid` (of this process, from [`thread_id`]; 0: the calling thread) under
+/// `SCHED_FIFO` at `priority`, or back under the normal scheduler with `None`, whichever thread
+/// calls. One system call and
 /// no heap: cheap enough to raise a thread for each plan and lower it after.
 pub fn set_priority_of(tid: i32, priority: Option<u8>) -> Result<(), RealtimeError> {
     let (policy, p) = match priority {
