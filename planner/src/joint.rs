@@ -4,7 +4,7 @@ use std::time::{Duration, Instant};
 
 use ipc_types::{Behaviour, CUT_NO_REFINEMENT, CUT_REFINEMENT, Plan, PlanStatus, RefinementStatus, Snapshot};
 
-use crate::behaviour::{BehaviourPlan, ObstacleScope, PlanError, Planner, Prepared};
+use crate::behaviour::{BehaviourPlan, ObstacleScope, PlanError, Planner, Prepared, Stop};
 use crate::costs::sum_over_time;
 use crate::trajectory::{RefineConfig, TrajectoryPlan, refine, refine_in};
 use crate::weights::Weights;
@@ -177,6 +177,26 @@ impl Planner {
         times: &mut StageTimes,
         ws: &mut Workspace,
     ) -> Result<JointPlan, PlanError> {
+        self.plan_until_in_then(snap, weights, cfg, deadline, times, ws, |plan| plan)
+    }
+
+    /// As [`Self::plan_until_in`], handing the plan to `then` as soon as it is made, on this
+    /// thread, and returning what `then` returns: a caller that sends the plan from `then` (the
+    /// service) sends it before this waits for the pool's other threads. One that the kernel
+    /// descheduled in the middle of a task of the behaviour search (the search goes on without
+    /// it past its share of the budget) then delays only the return from here, not the answer.
+    /// (The preparation's parallel phases still wait for every thread.)
+    #[allow(clippy::too_many_arguments)]
+    pub fn plan_until_in_then<R>(
+        &self,
+        snap: &Snapshot,
+        weights: &Weights,
+        cfg: &RefineConfig,
+        deadline: Instant,
+        times: &mut StageTimes,
+        ws: &mut Workspace,
+        then: impl FnOnce(Result<JointPlan, PlanError>) -> R,
+    ) -> R {
         let start = Instant::now();
         let share = deadline.saturating_duration_since(start).mul_f64(0.75);
         let behaviour_deadline = start + share;
@@ -188,22 +208,35 @@ impl Planner {
         // than none.
         let prepared = self.prepare_in(snap, ObstacleScope::Candidates, Some(behaviour_deadline), only, ws);
         times.observe_prepare(all, start.elapsed(), prepared.is_ok());
-        let prepared = prepared?;
-        let mut behaviour = prepared.argmin_until_or(weights, Some(behaviour_deadline), Some(deadline))?;
-        // Leaving behaviours out is cutting the search.
-        behaviour.cut |= !all;
-        let left = deadline.saturating_duration_since(Instant::now());
-        let trajectory = if left >= times.refine_floor() {
-            let cfg = RefineConfig { budget: Some(left), ..cfg.clone() };
-            let t = refine_in(&prepared, &behaviour, weights, &cfg, &mut ws.refine);
-            times.observe(Some(&t));
-            t
-        } else {
-            times.observe(None);
-            ws.refine.unrefined(&behaviour, prepared.config().dt, RefinementStatus::NoTime)
+        let prepared = match prepared {
+            Ok(p) => p,
+            Err(e) => return then(Err(e)),
         };
+        let stop = Stop { deadline: Some(behaviour_deadline), last: Some(deadline) };
+        let refine_scratch = &mut ws.refine;
+        let out = prepared.with_scratch(|scratch| {
+            rayon::in_place_scope(|scope| {
+                let mut behaviour = match prepared.argmin_in(scope, weights, stop, scratch) {
+                    Ok(b) => b,
+                    Err(e) => return then(Err(e)),
+                };
+                // Leaving behaviours out is cutting the search.
+                behaviour.cut |= !all;
+                let left = deadline.saturating_duration_since(Instant::now());
+                let trajectory = if left >= times.refine_floor() {
+                    let cfg = RefineConfig { budget: Some(left), ..cfg.clone() };
+                    let t = refine_in(&prepared, &behaviour, weights, &cfg, refine_scratch);
+                    times.observe(Some(&t));
+                    t
+                } else {
+                    times.observe(None);
+                    refine_scratch.unrefined(&behaviour, prepared.config().dt, RefinementStatus::NoTime)
+                };
+                then(Ok(JointPlan { behaviour, trajectory }))
+            })
+        });
         ws.recycle(prepared);
-        Ok(JointPlan { behaviour, trajectory })
+        out
     }
 }
 

@@ -1,7 +1,8 @@
 //! A workspace keeps a planning cycle's buffers: once warm, preparing a snapshot of the same
 //! size, and planning it through both stages, allocates a small fraction of what doing so from
 //! nothing does (under 1/10 to prepare, under 1/16 for the whole cycle), and with the plan
-//! handed back it allocates nothing at all. Bytes are counted
+//! handed back it allocates nothing at all on one thread, and on two one small block (the
+//! search helper's job). Bytes are counted
 //! by a global allocator over every thread (rayon's workers prepare too); this file holds one
 //! test so that nothing else allocates meanwhile.
 
@@ -85,42 +86,55 @@ fn a_warm_workspace_prepares_without_reallocating_the_cycle() {
         eprintln!("prepare: {alone} -> {warm} B; whole cycle: {cycle_alone} -> {cycle_warm} B");
 
         // As the service plans (in its pool, handing each plan back once it is sent): a warm
-        // cycle allocates nothing at all. What is left is rayon's: its queue of jobs sent into
-        // the pool takes a new 1.5 KB block every 63 jobs (one job per cycle here), so at most two
-        // in 64 cycles.
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        // A workspace of its own: the one above was warmed on the global pool's threads.
-        let mut ws = Workspace::new();
-        let mut cycle = || {
-            let p = pool.install(|| planner.plan_until_in(snap, &w, &cfg, far(), &mut StageTimes::default(), &mut ws));
-            ws.recycle_plan(p.unwrap());
-        };
-        // Warm up with one of the pool's two threads held busy, as a descheduled vCPU would
-        // be: the other then does every task of the search, and the second worker's buffers
-        // are never touched. The cycles counted below, with both threads free, must still not
-        // allocate: each worker's buffers are sized before the search, not when first needed.
-        let (hold, started) = (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)));
-        let (h, st) = (hold.clone(), started.clone());
-        pool.spawn(move || {
-            st.store(true, Ordering::SeqCst);
-            while h.load(Ordering::SeqCst) {
+        // cycle on one thread allocates nothing at all. What is left is rayon's: its queue of
+        // jobs sent into the pool takes a new 1.5 KB block every 63 jobs (one job per cycle
+        // here), so at most two in 64 cycles. On two threads, each cycle also boxes one job of a
+        // few hundred bytes: the search's helper, spawned so that it may outlive the answer
+        // (`Planner::plan_until_in_then`).
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            // A workspace of its own: the one above was warmed on the global pool's threads.
+            let mut ws = Workspace::new();
+            let mut cycle = || {
+                let p =
+                    pool.install(|| planner.plan_until_in(snap, &w, &cfg, far(), &mut StageTimes::default(), &mut ws));
+                ws.recycle_plan(p.unwrap());
+            };
+            // Warm up with one of the pool's two threads held busy, as a descheduled vCPU would
+            // be: the other then does every task of the search, and the second worker's buffers
+            // are never touched. The cycles counted below, with both threads free, must still not
+            // allocate: each worker's buffers are sized before the search, not when first needed.
+            let (hold, started) = (Arc::new(AtomicBool::new(threads > 1)), Arc::new(AtomicBool::new(threads == 1)));
+            if threads > 1 {
+                let (h, st) = (hold.clone(), started.clone());
+                pool.spawn(move || {
+                    st.store(true, Ordering::SeqCst);
+                    while h.load(Ordering::SeqCst) {
+                        std::thread::yield_now();
+                    }
+                });
+            }
+            while !started.load(Ordering::SeqCst) {
                 std::thread::yield_now();
             }
-        });
-        while !started.load(Ordering::SeqCst) {
-            std::thread::yield_now();
+            for _ in 0..3 {
+                cycle();
+            }
+            hold.store(false, Ordering::SeqCst);
+            const CYCLES: u64 = 64;
+            let (before, bytes_before) = (COUNT.load(Ordering::Relaxed), BYTES.load(Ordering::Relaxed));
+            for _ in 0..CYCLES {
+                cycle();
+            }
+            let count = COUNT.load(Ordering::Relaxed) - before;
+            let bytes = BYTES.load(Ordering::Relaxed) - bytes_before;
+            eprintln!("{threads} thread(s): {count} allocations, {bytes} B in {CYCLES} warm cycles");
+            let (jobs, job_bytes) = if threads == 1 { (0, 0) } else { (CYCLES, CYCLES * 256) };
+            assert!(
+                count <= jobs + CYCLES / 32,
+                "{count} allocations in {CYCLES} warm cycles on {threads} thread(s): some cycle allocates"
+            );
+            assert!(bytes <= job_bytes + 2 * 2048, "{bytes} B in {CYCLES} warm cycles on {threads} thread(s)");
         }
-        for _ in 0..3 {
-            cycle();
-        }
-        hold.store(false, Ordering::SeqCst);
-        const CYCLES: u64 = 64;
-        let before = COUNT.load(Ordering::Relaxed);
-        for _ in 0..CYCLES {
-            cycle();
-        }
-        let count = COUNT.load(Ordering::Relaxed) - before;
-        eprintln!("{count} allocations in {CYCLES} warm cycles");
-        assert!(count * 32 <= CYCLES, "{count} allocations in {CYCLES} warm cycles: some cycle allocates");
     }
 }

@@ -95,9 +95,18 @@ impl From<Result<(), PlanFailure>> for Planned {
     }
 }
 
-/// The planning step: plans `snapshot` with `weights` by `deadline` into `out` (every field).
+/// The planning step: plans `snapshot` with `weights` by `deadline` into `out` (every field),
+/// and hands `out` and what became of the plan to `answer` as soon as the plan is made, before
+/// any clean-up of its own; returns what `answer` returns.
 pub trait PlanStep {
-    fn plan(&mut self, snapshot: &Snapshot, weights: &Weights, deadline: Instant, out: &mut Plan) -> Planned;
+    fn plan<T>(
+        &mut self,
+        snapshot: &Snapshot,
+        weights: &Weights,
+        deadline: Instant,
+        out: &mut Plan,
+        answer: impl FnOnce(&Plan, Planned) -> T,
+    ) -> T;
 }
 
 /// The planner on its own thread pool, with what it learned of the trajectory stage's cost and
@@ -146,35 +155,62 @@ impl Realtime {
 }
 
 impl PlanStep for PlannerStep {
-    fn plan(&mut self, snapshot: &Snapshot, weights: &Weights, deadline: Instant, out: &mut Plan) -> Planned {
-        let (planner, refine, times, ws) = (&self.planner, &self.refine, &mut self.times, &mut self.workspace);
-        if let Some(rt) = &self.rt {
+    fn plan<T>(
+        &mut self,
+        snapshot: &Snapshot,
+        weights: &Weights,
+        deadline: Instant,
+        out: &mut Plan,
+        answer: impl FnOnce(&Plan, Planned) -> T,
+    ) -> T {
+        let (planner, refine, times, ws, rt) =
+            (&self.planner, &self.refine, &mut self.times, &mut self.workspace, &self.rt);
+        if let Some(rt) = rt {
             rt.set_helpers(Some(rt.priority));
         }
-        // Read on the pool's thread, which is the one that plans.
-        let (joint, thread_times) = self.pool.install(|| {
-            let before = transport::sched::ThreadTimes::now();
-            let joint = planner.plan_until_in(snapshot, weights, refine, deadline, times, ws);
-            let during = before.zip(transport::sched::ThreadTimes::now()).map(|(a, b)| b.since(a));
-            (joint, during.unwrap_or_default())
-        });
-        // Before the answer is sent: the client may be woken on a helper's core.
-        if let Some(rt) = &self.rt {
-            rt.set_helpers(None);
-        }
-        let result = match joint {
-            Ok(j) => {
-                let _span = tracing::debug_span!("wire").entered();
-                j.write_wire(snapshot.sequence, out);
-                // Its vectors are the next plan's.
-                ws.recycle_plan(j);
-                Ok(())
+        let finish = |joint: Result<planner::JointPlan, planner::PlanError>, thread_times| {
+            // Before the answer is sent: the client may be woken on a helper's core.
+            if let Some(rt) = rt {
+                rt.set_helpers(None);
             }
-            Err(e @ planner::PlanError::InvalidSnapshot(_)) => Err(PlanFailure::Invalid(e)),
-            Err(e @ planner::PlanError::Deadline(_)) => Err(PlanFailure::Late(e)),
-            Err(e) => Err(PlanFailure::Failed(e)),
+            let (result, joint) = match joint {
+                Ok(j) => {
+                    let _span = tracing::debug_span!("wire").entered();
+                    j.write_wire(snapshot.sequence, out);
+                    (Ok(()), Some(j))
+                }
+                Err(e @ planner::PlanError::InvalidSnapshot(_)) => (Err(PlanFailure::Invalid(e)), None),
+                Err(e @ planner::PlanError::Deadline(_)) => (Err(PlanFailure::Late(e)), None),
+                Err(e) => (Err(PlanFailure::Failed(e)), None),
+            };
+            (answer(out, Planned { result, thread_times }), joint)
         };
-        Planned { result, thread_times }
+        let times_since = |before: Option<transport::sched::ThreadTimes>| {
+            before.zip(transport::sched::ThreadTimes::now()).map(|(a, b)| b.since(a)).unwrap_or_default()
+        };
+        let (answered, joint) = if self.pool.current_thread_index().is_some() {
+            // On one of the pool's threads (the service's serving thread is one): the answer
+            // goes out from inside the plan, before the pool's other threads are waited for. One
+            // that the kernel stopped in a task of the search then delays the next request's
+            // start, not this answer.
+            let before = transport::sched::ThreadTimes::now();
+            planner.plan_until_in_then(snapshot, weights, refine, deadline, times, ws, |joint| {
+                finish(joint, times_since(before))
+            })
+        } else {
+            // Elsewhere: planned in the pool (its times read on its thread), answered here.
+            let (joint, thread_times) = self.pool.install(|| {
+                let before = transport::sched::ThreadTimes::now();
+                let joint = planner.plan_until_in(snapshot, weights, refine, deadline, times, ws);
+                (joint, times_since(before))
+            });
+            finish(joint, thread_times)
+        };
+        // Its vectors are the next plan's.
+        if let Some(j) = joint {
+            ws.recycle_plan(j);
+        }
+        answered
     }
 }
 
@@ -402,23 +438,26 @@ impl Server {
         }
         // One version of the weights for the whole plan.
         let weights = self.store.load();
-        let planned = {
+        let Server { scratch, stats, to_clients, .. } = self;
+        let (outcome, sent) = {
             let _span = tracing::debug_span!("plan", weights = weights.version).entered();
-            step.plan(&r.snapshot, &weights, deadline, &mut self.scratch)
-        };
-        let Planned { result: planned, thread_times } = planned;
-        let outcome = match &planned {
-            Ok(()) => PlanOutcome::Planned,
-            Err(PlanFailure::Invalid(_)) => PlanOutcome::Invalid,
-            Err(PlanFailure::Failed(_)) => PlanOutcome::Failed,
-            Err(PlanFailure::Late(_)) => PlanOutcome::Late,
-        };
-        let sent = match self.respond(&w.request, w.received_ns, outcome, thread_times, |reason| match &planned {
-            Ok(()) => Ok(()),
-            Err(PlanFailure::Invalid(e) | PlanFailure::Failed(e) | PlanFailure::Late(e)) => write!(reason, "{e}"),
-        }) {
-            Some(sent_ns) => sent_ns,
-            None => monotonic_ns(),
+            step.plan(&r.snapshot, &weights, deadline, scratch, |plan, planned| {
+                let Planned { result: planned, thread_times } = planned;
+                let outcome = match &planned {
+                    Ok(()) => PlanOutcome::Planned,
+                    Err(PlanFailure::Invalid(_)) => PlanOutcome::Invalid,
+                    Err(PlanFailure::Failed(_)) => PlanOutcome::Failed,
+                    Err(PlanFailure::Late(_)) => PlanOutcome::Late,
+                };
+                let answer = Answer { request: &w.request, received_ns: w.received_ns, outcome, times: thread_times };
+                let sent = respond(stats, to_clients, answer, Some(plan), |reason| match &planned {
+                    Ok(()) => Ok(()),
+                    Err(PlanFailure::Invalid(e) | PlanFailure::Failed(e) | PlanFailure::Late(e)) => {
+                        write!(reason, "{e}")
+                    }
+                });
+                (outcome, sent.unwrap_or_else(monotonic_ns))
+            })
         };
         let service_us = sent.saturating_sub(w.received_ns) / 1000;
         let _ = self.stats.latency.record(service_us.max(1));
@@ -456,59 +495,9 @@ impl Server {
         outcome: PlanOutcome,
         why: std::fmt::Arguments,
     ) {
-        let unplanned = transport::sched::ThreadTimes::default();
-        self.respond(request, received_ns, outcome, unplanned, |reason| reason.write_fmt(why));
-    }
-
-    /// Writes and sends the response in place: the plan from the scratch plan for `Planned`,
-    /// the reason otherwise, the planning thread's `times` (zero for a request not planned);
-    /// then wakes the client. Returns when it was sent.
-    fn respond(
-        &mut self,
-        request: &PlanActiveRequest,
-        received_ns: u64,
-        outcome: PlanOutcome,
-        times: transport::sched::ThreadTimes,
-        reason: impl FnOnce(&mut ReasonWriter) -> std::fmt::Result,
-    ) -> Option<u64> {
-        let c = match outcome {
-            PlanOutcome::Planned => &mut self.stats.counts.planned,
-            PlanOutcome::Busy => &mut self.stats.counts.busy,
-            PlanOutcome::Expired => &mut self.stats.counts.expired,
-            PlanOutcome::Invalid => &mut self.stats.counts.invalid,
-            PlanOutcome::Failed => &mut self.stats.counts.failed,
-            PlanOutcome::Late => &mut self.stats.counts.late,
-        };
-        *c += 1;
-        let mut response = match request.loan_uninit() {
-            Ok(r) => r,
-            Err(e) => {
-                tracing::warn!("loaning a response: {e:?}");
-                self.stats.counts.unsent += 1;
-                return None;
-            }
-        };
-        let p: &mut PlanResponse = zeroed_in_place(response.payload_mut());
-        p.layout_version = LAYOUT_VERSION;
-        p.outcome = outcome.code();
-        p.received_ns = received_ns;
-        (p.planner_cpu_ns, p.planner_waited_ns) = (times.cpu_ns, times.waited_ns);
-        if outcome == PlanOutcome::Planned {
-            p.plan = *self.scratch;
-        } else {
-            let _ = reason(&mut ReasonWriter::new(&mut p.reason));
-        }
-        let sent_ns = monotonic_ns();
-        p.sent_ns = sent_ns;
-        // SAFETY: `zeroed_in_place` initialised every byte of the payload.
-        let response = unsafe { response.assume_init() };
-        if let Err(e) = response.send() {
-            tracing::debug!("sending a response: {e:?}");
-            self.stats.counts.unsent += 1;
-            return None;
-        }
-        transport::wake(&self.to_clients, *request.user_header());
-        Some(sent_ns)
+        let times = transport::sched::ThreadTimes::default();
+        let answer = Answer { request, received_ns, outcome, times };
+        respond(&mut self.stats, &self.to_clients, answer, None, |reason| reason.write_fmt(why));
     }
 
     /// The stats line of the interval since the last one; resets the interval.
@@ -554,6 +543,67 @@ impl Server {
     }
 }
 
+/// A response to write: to which request, received when, with what outcome and the planning
+/// thread's times (zero for a request not planned).
+struct Answer<'a> {
+    request: &'a PlanActiveRequest,
+    received_ns: u64,
+    outcome: PlanOutcome,
+    times: transport::sched::ThreadTimes,
+}
+
+/// Writes and sends the response in place: `plan` for `Planned`, the reason otherwise; then
+/// wakes the client. Returns when it was sent. (A function of the server's parts, not a method:
+/// the planning step calls it while the server's scratch plan is lent to it.)
+fn respond(
+    stats: &mut Stats,
+    to_clients: &IpcNotifier,
+    a: Answer,
+    plan: Option<&Plan>,
+    reason: impl FnOnce(&mut ReasonWriter) -> std::fmt::Result,
+) -> Option<u64> {
+    let Answer { request, received_ns, outcome, times } = a;
+    let c = match outcome {
+        PlanOutcome::Planned => &mut stats.counts.planned,
+        PlanOutcome::Busy => &mut stats.counts.busy,
+        PlanOutcome::Expired => &mut stats.counts.expired,
+        PlanOutcome::Invalid => &mut stats.counts.invalid,
+        PlanOutcome::Failed => &mut stats.counts.failed,
+        PlanOutcome::Late => &mut stats.counts.late,
+    };
+    *c += 1;
+    let mut response = match request.loan_uninit() {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::warn!("loaning a response: {e:?}");
+            stats.counts.unsent += 1;
+            return None;
+        }
+    };
+    let p: &mut PlanResponse = zeroed_in_place(response.payload_mut());
+    p.layout_version = LAYOUT_VERSION;
+    p.outcome = outcome.code();
+    p.received_ns = received_ns;
+    (p.planner_cpu_ns, p.planner_waited_ns) = (times.cpu_ns, times.waited_ns);
+    match plan {
+        Some(plan) if outcome == PlanOutcome::Planned => p.plan = *plan,
+        _ => {
+            let _ = reason(&mut ReasonWriter::new(&mut p.reason));
+        }
+    }
+    let sent_ns = monotonic_ns();
+    p.sent_ns = sent_ns;
+    // SAFETY: `zeroed_in_place` initialised every byte of the payload.
+    let response = unsafe { response.assume_init() };
+    if let Err(e) = response.send() {
+        tracing::debug!("sending a response: {e:?}");
+        stats.counts.unsent += 1;
+        return None;
+    }
+    transport::wake(to_clients, *request.user_header());
+    Some(sent_ns)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -592,5 +642,42 @@ mod tests {
         set_priority_of(me, None).unwrap();
         let _ = done_tx.send(());
         helper.join().unwrap();
+    }
+
+    /// The planner step answers on the thread that called it: on one of its pool's threads (as
+    /// the service's serving thread is) from inside the plan, elsewhere after planning in the
+    /// pool. Both answers are the same plan, bit for bit. (That the first goes out without
+    /// waiting for a stopped helper is `planner/tests/stalled_helper.rs`.)
+    #[test]
+    fn the_step_answers_the_same_plan_on_its_pools_thread_and_elsewhere() {
+        let pool = std::sync::Arc::new(rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap());
+        let mut step = PlannerStep {
+            planner: planner::Planner::new(planner::PlannerConfig::default()).unwrap(),
+            pool: pool.clone(),
+            refine: planner::RefineConfig::default(),
+            times: planner::joint::StageTimes::default(),
+            workspace: planner::Workspace::new(),
+            rt: None,
+        };
+        let snap = scenarios::synthetic::family("cut_in", 0).unwrap().snapshot;
+        let w = Weights::hand_set();
+        let far = || Instant::now() + Duration::from_secs(60);
+        let plan = |step: &mut PlannerStep| {
+            let mut out = Plan::new_boxed();
+            let (on_pool, planned, wire) = step.plan(&snap, &w, far(), &mut out, |p, planned| {
+                (rayon::current_thread_index().is_some(), planned.result.is_ok(), *p)
+            });
+            assert!(planned);
+            (on_pool, wire)
+        };
+        let (inside_on_pool, mut inside) = pool.install(|| plan(&mut step));
+        let (outside_on_pool, outside) = plan(&mut step);
+        // The stage times, and how many candidates the bounds let through (which bound is
+        // known when depends on the scheduling), are not the plan.
+        (inside.timings, inside.candidates_costed) = (outside.timings, outside.candidates_costed);
+        assert!(inside_on_pool, "called on the pool's thread, answered there");
+        assert!(!outside_on_pool, "called elsewhere, answered on the caller's thread");
+        assert_eq!(inside.sequence, snap.sequence);
+        assert_eq!(bytemuck::bytes_of(&inside), bytemuck::bytes_of(&outside));
     }
 }

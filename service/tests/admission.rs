@@ -36,14 +36,21 @@ fn until_begun(begun: &AtomicU64, n: u64) {
 }
 
 impl PlanStep for Slow {
-    fn plan(&mut self, snapshot: &Snapshot, w: &Weights, _: Instant, out: &mut Plan) -> Planned {
+    fn plan<T>(
+        &mut self,
+        snapshot: &Snapshot,
+        w: &Weights,
+        _: Instant,
+        out: &mut Plan,
+        answer: impl FnOnce(&Plan, Planned) -> T,
+    ) -> T {
         self.begun.fetch_add(1, Ordering::SeqCst);
         thread::sleep(STEP);
         if let Ok(mut order) = self.order.lock() {
             order.push(snapshot.sequence);
         }
         *out = Plan { sequence: snapshot.sequence, weights_version: w.version, ..Plan::default() };
-        Ok(()).into()
+        answer(out, Ok(()).into())
     }
 }
 

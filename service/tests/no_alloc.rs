@@ -52,11 +52,18 @@ fn allocations() -> u64 {
 struct Ready(Box<Plan>);
 
 impl PlanStep for Ready {
-    fn plan(&mut self, snapshot: &Snapshot, w: &Weights, _: Instant, out: &mut Plan) -> Planned {
+    fn plan<T>(
+        &mut self,
+        snapshot: &Snapshot,
+        w: &Weights,
+        _: Instant,
+        out: &mut Plan,
+        answer: impl FnOnce(&Plan, Planned) -> T,
+    ) -> T {
         *out = *self.0;
         out.sequence = snapshot.sequence;
         out.weights_version = w.version;
-        Ok(()).into()
+        answer(out, Ok(()).into())
     }
 }
 

@@ -494,27 +494,64 @@ impl Prepared {
         deadline: Option<Instant>,
         last: Option<Instant>,
     ) -> Result<BehaviourPlan, PlanError> {
-        let t0 = Instant::now();
-        let stop = Stop { deadline, last };
+        self.argmin_until_or_then(weights, deadline, last, |plan| plan)
+    }
+
+    /// [`Self::argmin_until_or`], handing the plan to `then` as soon as it is made, on this
+    /// thread, and returning what `then` returns. Past `deadline` the search goes on without a
+    /// helper thread that is still in a task (one the kernel has descheduled, say) and counts
+    /// as cut; this waits for it only after `then`, so a caller that sends the plan from `then`
+    /// is not held up by it. Before the deadline, or without one, every task is waited for, and
+    /// the plan is the argmin whatever the thread count.
+    pub fn argmin_until_or_then<R>(
+        &self,
+        weights: &Weights,
+        deadline: Option<Instant>,
+        last: Option<Instant>,
+        then: impl FnOnce(Result<BehaviourPlan, PlanError>) -> R,
+    ) -> R {
+        self.with_scratch(|scratch| {
+            rayon::in_place_scope(|scope| then(self.argmin_in(scope, weights, Stop { deadline, last }, scratch)))
+        })
+    }
+
+    /// Calls `f` with the search's buffers: the workspace's, or fresh ones when another search
+    /// of this `Prepared` has them.
+    pub(crate) fn with_scratch<R>(&self, f: impl FnOnce(&mut SearchScratch) -> R) -> R {
         let (mut guard, mut fresh) = (self.scratch.0.try_lock().ok(), None);
         let scratch = match guard.as_deref_mut() {
             Some(s) => s,
             None => fresh.insert(SearchScratch::default()),
         };
-        let first = self.search(weights, self.cfg.prune, self.cfg.branch_and_bound, true, stop, scratch);
+        f(scratch)
+    }
+
+    /// [`Self::argmin_until_or`] in `scope`: the search's helper jobs are spawned in it, and
+    /// one left behind past the deadline (see `search`) may still run when this returns.
+    pub(crate) fn argmin_in<'s>(
+        &'s self,
+        scope: &rayon::Scope<'s>,
+        weights: &'s Weights,
+        stop: Stop,
+        scratch: &'s mut SearchScratch,
+    ) -> Result<BehaviourPlan, PlanError> {
+        let t0 = Instant::now();
+        let search::ScratchParts { keys, first, fallback, near, kept } = scratch.parts();
+        let bb = self.cfg.branch_and_bound;
+        let first = self.search(scope, weights, self.cfg.prune, bb, true, stop, keys, first);
         let (mut best, mut costed, mut cut) = (first.best, first.costed, first.cut);
         let mut status = PlanStatus::Ok;
         if best.is_none() && !cut {
             // Nothing feasible: return the least-cost candidate anyway and say so. The bounds
             // hold whatever the feasibility, and this is when a deadline matters most.
-            let fallback = self.search(weights, PruneMode::CostAll, self.cfg.branch_and_bound, false, stop, scratch);
+            let fallback = self.search(scope, weights, PruneMode::CostAll, bb, false, stop, keys, fallback);
             (best, costed, cut) = (fallback.best, costed + fallback.costed, fallback.cut);
             status = PlanStatus::NoFeasibleCandidate;
         }
         let (_, id) = best.ok_or(if cut { PlanError::Deadline("searching") } else { PlanError::Undrivable })?;
-        let (mut tensor, mut trajectory) = scratch.plan_buffers();
+        let (mut tensor, mut trajectory) = search::plan_buffers(kept);
         trajectory.reserve(self.cfg.steps() + 1);
-        self.evaluate_id_in(id, &mut tensor, Some(&mut trajectory), scratch.near());
+        self.evaluate_id_in(id, &mut tensor, Some(&mut trajectory), near);
         let total = weights.dot(id.behaviour.index(), &tensor);
         let sub_costs = costs::sum_over_time(&tensor);
         if status == PlanStatus::Ok && overlaps(&sub_costs) {

@@ -2,6 +2,7 @@
 //! branch and bound on lower bounds of the candidates' totals.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Mutex, PoisonError};
 
 use ipc_types::{EgoState, SubCost};
 use rayon::prelude::*;
@@ -30,10 +31,13 @@ pub(super) struct Searched {
 #[derive(Debug, Default)]
 pub(crate) struct SearchScratch {
     keys: Vec<(usize, usize)>,
-    tasks: Vec<(f64, usize, usize)>,
-    workers: Vec<Worker>,
+    /// One per search of a plan: the first, and the fallback's when nothing is feasible. Each
+    /// stays lent to its helpers until the plan's scope ends, so the fallback needs its own.
+    rounds: [Round; 2],
+    /// For costing the chosen candidate again, with its states.
+    near: Near,
     /// The last plan's tensor and trajectory, handed back with [`SearchScratch::keep`].
-    kept: Option<(Box<[f64; TENSOR_LEN]>, Vec<EgoState>)>,
+    kept: Kept,
 }
 
 impl SearchScratch {
@@ -42,20 +46,54 @@ impl SearchScratch {
         self.kept = Some((tensor, trajectory));
     }
 
-    /// The kept tensor and (emptied) trajectory, or new ones.
-    pub(super) fn plan_buffers(&mut self) -> (Box<[f64; TENSOR_LEN]>, Vec<EgoState>) {
-        let (tensor, mut trajectory) = self.kept.take().unwrap_or_else(|| (Box::new([0.0; TENSOR_LEN]), Vec::new()));
-        trajectory.clear();
-        (tensor, trajectory)
+    /// Its parts, each borrowed on its own (the rounds for as long as their helpers may run).
+    pub(super) fn parts(&mut self) -> ScratchParts<'_> {
+        let [first, fallback] = &mut self.rounds;
+        ScratchParts { keys: &mut self.keys, first, fallback, near: &mut self.near, kept: &mut self.kept }
     }
+}
 
-    /// A near-obstacle list for evaluating one candidate outside the search.
-    pub(super) fn near(&mut self) -> &mut Near {
-        if self.workers.is_empty() {
-            self.workers.push(Worker::default());
-        }
-        &mut self.workers[0].near
-    }
+/// [`SearchScratch`] split.
+pub(super) struct ScratchParts<'a> {
+    pub keys: &'a mut Vec<(usize, usize)>,
+    pub first: &'a mut Round,
+    pub fallback: &'a mut Round,
+    pub near: &'a mut Near,
+    pub kept: &'a mut Kept,
+}
+
+/// The last plan's tensor and trajectory.
+pub(super) type Kept = Option<(Box<[f64; TENSOR_LEN]>, Vec<EgoState>)>;
+
+/// The kept tensor and (emptied) trajectory, or new ones.
+pub(super) fn plan_buffers(kept: &mut Kept) -> (Box<[f64; TENSOR_LEN]>, Vec<EgoState>) {
+    let (tensor, mut trajectory) = kept.take().unwrap_or_else(|| (Box::new([0.0; TENSOR_LEN]), Vec::new()));
+    trajectory.clear();
+    (tensor, trajectory)
+}
+
+/// One search's shared state: the ordered tasks, the cursor over them, the best total so far,
+/// and each thread's buffers (`workers[0]` the calling thread's) and each helper's published
+/// result (`helpers[i]` that of `workers[i + 1]`).
+#[derive(Debug, Default)]
+pub(super) struct Round {
+    tasks: Vec<(f64, usize, usize)>,
+    workers: Vec<Worker>,
+    helpers: Vec<Published>,
+    cursor: AtomicUsize,
+    best_bits: AtomicU64,
+    cut: AtomicBool,
+}
+
+/// What a helper thread has found so far, readable while it works: the calling thread goes on
+/// without a helper that the kernel has descheduled mid-task, with its results up to then.
+#[derive(Debug, Default)]
+struct Published {
+    /// Set before the helper claims a task, cleared once that task's result is published.
+    busy: AtomicBool,
+    /// The helper's best candidate and its count of candidates costed in full, at its last
+    /// improvement or finished task.
+    result: Mutex<(Option<(f64, CandidateId)>, usize)>,
 }
 
 /// One worker's buffers.
@@ -90,6 +128,116 @@ impl Default for Worker {
 /// Steps between the states the ordering estimate looks at.
 const ESTIMATE_STRIDE: usize = 10;
 
+/// The lower of two (total, id) pairs; ties go to the lower id, so the minimum is one whatever
+/// the order the threads found them in.
+fn better(a: Option<(f64, CandidateId)>, b: Option<(f64, CandidateId)>) -> Option<(f64, CandidateId)> {
+    match (a, b) {
+        (None, x) | (x, None) => x,
+        (Some(x), Some(y)) => Some(if y.0 < x.0 || (y.0 == x.0 && y.1 < x.1) { y } else { x }),
+    }
+}
+
+/// Phase 2 of a search, as each thread sees it: everything shared, borrowed for the plan's
+/// scope `'s` (a helper may still be in a task when the calling thread has answered).
+#[derive(Clone, Copy)]
+struct Costs<'s> {
+    prepared: &'s Prepared,
+    weights: &'s Weights,
+    tasks: &'s [(f64, usize, usize)],
+    cursor: &'s AtomicUsize,
+    best_bits: &'s AtomicU64,
+    cut: &'s AtomicBool,
+    stop: Stop,
+    prune: PruneMode,
+    bound: bool,
+    require_feasible: bool,
+}
+
+impl Costs<'_> {
+    /// Takes tasks strictly in order from the shared cursor (rather than a share of the list),
+    /// so no thread spends its time on the worst profiles while the best total is still
+    /// unknown; which thread costs what varies, the minimum does not. A helper (`publish`)
+    /// marks itself busy before it claims a task and publishes what it found as it goes.
+    fn work(&self, wk: &mut Worker, publish: Option<&Published>) -> (Option<(f64, CandidateId)>, usize) {
+        let (mut best, mut costed) = (None, 0);
+        loop {
+            if self.stop.now(found(self.best_bits)) {
+                if self.cursor.load(Ordering::Relaxed) < self.tasks.len() {
+                    self.cut.store(true, Ordering::Relaxed);
+                }
+                break;
+            }
+            // Busy before the claim (both SeqCst): a thread that sees the cursor run out and
+            // then this flag clear knows every claimed task's result is published.
+            if let Some(p) = publish {
+                p.busy.store(true, Ordering::SeqCst);
+            }
+            let i = self.cursor.fetch_add(1, Ordering::SeqCst);
+            let Some(task) = self.tasks.get(i) else {
+                if let Some(p) = publish {
+                    p.busy.store(false, Ordering::SeqCst);
+                }
+                break;
+            };
+            best = better(best, self.task(wk, &mut costed, task, best, publish));
+            if let Some(p) = publish {
+                *p.result.lock().unwrap_or_else(PoisonError::into_inner) = (best, costed);
+                p.busy.store(false, Ordering::SeqCst);
+            }
+        }
+        (best, costed)
+    }
+
+    /// One longitudinal profile with every lateral one: the best of them, if any.
+    fn task(
+        &self,
+        wk: &mut Worker,
+        costed: &mut usize,
+        &(_, si, li): &(f64, usize, usize),
+        prior: Option<(f64, CandidateId)>,
+        publish: Option<&Published>,
+    ) -> Option<(f64, CandidateId)> {
+        let Worker { tensor, near, killers, .. } = wk;
+        let p = self.prepared;
+        let set = &p.sets[si];
+        let b = set.world.behaviour;
+        let wb = self.weights.behaviour(b.index());
+        let lon_cost = lon_only_cost(set, li, wb);
+        // The longitudinal part alone already loses: no lateral profile can win.
+        if self.bound && exceeds_best(lon_cost, self.best_bits) {
+            return None;
+        }
+        near.reset(set, li);
+        let cx = Costing { set, cfg: &p.cfg, discs: &p.discs, ego: &p.ego, prune: self.prune };
+        let mut local: Option<(f64, CandidateId)> = None;
+        for lj in 0..set.lat.params.len() {
+            if self.stop.now(found(self.best_bits)) {
+                self.cut.store(true, Ordering::Relaxed);
+                break;
+            }
+            if self.bound && !screen(&cx, (li, lj), near, wb, (lon_cost, self.best_bits), killers) {
+                continue;
+            }
+            let bnd = self.bound.then_some((wb, self.best_bits, lon_cost));
+            let o = evaluate(&cx, (li, lj), near, tensor, bnd, None);
+            *costed += usize::from(o.finished);
+            if !o.finished || (self.require_feasible && !o.feasible) {
+                continue;
+            }
+            let total: f64 = wb.iter().zip(tensor.iter()).map(|(w, c)| w * c).sum();
+            let id = CandidateId { behaviour: b, lon: li as u32, lat: lj as u32 };
+            if local.is_none_or(|(bt, bid)| total < bt || (total == bt && id < bid)) {
+                local = Some((total, id));
+                if let Some(p) = publish {
+                    *p.result.lock().unwrap_or_else(PoisonError::into_inner) = (better(prior, local), *costed);
+                }
+            }
+            self.best_bits.fetch_min(ordered(total), Ordering::Relaxed);
+        }
+        local
+    }
+}
+
 impl Prepared {
     /// Lowest-cost feasible (or, with `require_feasible = false`, any) candidate, costing under
     /// `prune` (the fallback for when nothing is feasible costs everything); and how many
@@ -97,24 +245,31 @@ impl Prepared {
     /// which ones depends on the thread count, the minimum does not). Past `stop.deadline` no
     /// candidate is started: the search ends with the best so far, or, with none yet, goes on
     /// until it has one or `stop.last` passes.
-    pub(super) fn search(
-        &self,
-        weights: &Weights,
+    ///
+    /// The pool's other threads cost candidates as jobs spawned in `scope`. Without a deadline
+    /// (or before it) this waits for each to finish its task; past it, it goes on without a
+    /// helper still in one, with that helper's results so far, and the search counts as cut: a
+    /// helper descheduled mid-task (the kernel's own threads can keep a core for milliseconds)
+    /// then holds up only the end of `scope`, after the caller has answered.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn search<'s>(
+        &'s self,
+        scope: &rayon::Scope<'s>,
+        weights: &'s Weights,
         prune: PruneMode,
         bound: bool,
         require_feasible: bool,
         stop: Stop,
-        scratch: &mut SearchScratch,
+        keys: &mut Vec<(usize, usize)>,
+        round: &'s mut Round,
     ) -> Searched {
         let deadline = stop.deadline;
-        let cut = AtomicBool::new(false);
         // Phase 1, per longitudinal profile: its near-obstacle lists, and an estimate of its best
         // candidate (the longitudinal-only part plus every 10th step of the lateral profile that
         // goes straight back to the path). Phase 2 costs candidates in that order, so a good total
         // is found early and the bounds bite; the order changes the time, never the answer.
         let costing =
             |si: usize| Costing { set: &self.sets[si], cfg: &self.cfg, discs: &self.discs, ego: &self.ego, prune };
-        let SearchScratch { keys, tasks, workers: scratches, .. } = scratch;
         keys.clear();
         for (si, set) in self.sets.iter().enumerate() {
             for li in 0..set.lon.len() {
@@ -125,21 +280,23 @@ impl Prepared {
             }
         }
         let workers = rayon::current_num_threads().max(1);
-        scratches.resize_with(workers, Worker::default);
+        round.workers.resize_with(workers, Worker::default);
+        round.helpers.resize_with(workers - 1, Published::default);
         let stride = self.sets.iter().map(|s| s.lon.stride).max().unwrap_or(0);
-        for w in scratches.iter_mut() {
+        for w in round.workers.iter_mut() {
             w.killers.reset();
             // Which worker gets which profiles depends on the scheduling (one may take them
             // all while the other is descheduled), so each has room for the most any needs:
             // a buffer grown when first needed would allocate in whichever cycle that is.
             w.reserve(stride, keys.len());
         }
-        tasks.clear();
+        round.tasks.clear();
         if bound {
             // Each worker takes profiles from a shared cursor and keeps its estimates in its own
             // list; the sort below fixes the order, whoever estimated what.
             let next = AtomicUsize::new(0);
-            scratches.par_iter_mut().with_max_len(1).for_each(|wk| {
+            let keys = &*keys;
+            round.workers.par_iter_mut().with_max_len(1).for_each(|wk| {
                 wk.estimates.clear();
                 while let Some(&(si, li)) = keys.get(next.fetch_add(1, Ordering::Relaxed)) {
                     if passed(deadline) {
@@ -159,86 +316,70 @@ impl Prepared {
                     wk.estimates.push((est, si, li));
                 }
             });
-            for wk in scratches.iter() {
-                tasks.extend_from_slice(&wk.estimates);
+            for wk in round.workers.iter() {
+                round.tasks.extend_from_slice(&wk.estimates);
             }
         } else {
             // No bound: the order does not matter.
-            tasks.extend(keys.iter().map(|&(si, li)| (0.0, si, li)));
+            round.tasks.extend(keys.iter().map(|&(si, li)| (0.0, si, li)));
         }
         // (si, li) is unique, so the order is total and an unstable sort (which needs no
         // buffer) gives the one order.
-        tasks.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-        let tasks = &*tasks;
-        let best_bits = AtomicU64::new(ordered(f64::INFINITY));
-        // Workers take tasks strictly in order from a shared cursor (rather than splitting the
-        // list), so no thread spends its time on the worst profiles while the best total is
-        // still unknown. Which thread costs what varies; the minimum does not.
-        let cursor = AtomicUsize::new(0);
-        let run_task = |tensor: &mut [f64; TENSOR_LEN],
-                        near: &mut Near,
-                        killers: &mut Killers,
-                        costed: &mut usize,
-                        &(_, si, li): &(f64, usize, usize)| {
-            let set = &self.sets[si];
-            let b = set.world.behaviour;
-            let wb = weights.behaviour(b.index());
-            let lon_cost = lon_only_cost(set, li, wb);
-            // The longitudinal part alone already loses: no lateral profile can win.
-            if bound && exceeds_best(lon_cost, &best_bits) {
-                return None;
-            }
-            near.reset(set, li);
-            let cx = costing(si);
-            let mut local: Option<(f64, CandidateId)> = None;
-            for lj in 0..set.lat.params.len() {
-                if stop.now(found(&best_bits)) {
-                    cut.store(true, Ordering::Relaxed);
-                    break;
-                }
-                if bound && !screen(&cx, (li, lj), near, wb, (lon_cost, &best_bits), killers) {
-                    continue;
-                }
-                let bnd = bound.then_some((wb, &best_bits, lon_cost));
-                let o = evaluate(&cx, (li, lj), near, tensor, bnd, None);
-                *costed += usize::from(o.finished);
-                if !o.finished || (require_feasible && !o.feasible) {
-                    continue;
-                }
-                let total: f64 = wb.iter().zip(tensor.iter()).map(|(w, c)| w * c).sum();
-                let id = CandidateId { behaviour: b, lon: li as u32, lat: lj as u32 };
-                if local.is_none_or(|(bt, bid)| total < bt || (total == bt && id < bid)) {
-                    local = Some((total, id));
-                }
-                best_bits.fetch_min(ordered(total), Ordering::Relaxed);
-            }
-            local
+        round.tasks.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        *round.cursor.get_mut() = 0;
+        *round.best_bits.get_mut() = ordered(f64::INFINITY);
+        *round.cut.get_mut() = false;
+        for h in round.helpers.iter_mut() {
+            *h.busy.get_mut() = false;
+            *h.result.get_mut().unwrap_or_else(PoisonError::into_inner) = (None, 0);
+        }
+        let Round { tasks, workers, helpers, cursor, best_bits, cut } = round;
+        let costs = Costs {
+            prepared: self,
+            weights,
+            tasks: &tasks[..],
+            cursor,
+            best_bits,
+            cut,
+            stop,
+            prune,
+            bound,
+            require_feasible,
         };
-        let better = |a: Option<(f64, CandidateId)>, b: Option<(f64, CandidateId)>| match (a, b) {
-            (None, x) | (x, None) => x,
-            (Some(x), Some(y)) => Some(if y.0 < x.0 || (y.0 == x.0 && y.1 < x.1) { y } else { x }),
+        let helpers = &helpers[..];
+        let Some((mine, theirs)) = workers.split_first_mut() else {
+            return Searched { best: None, costed: 0, cut: false };
         };
-        let found = scratches
-            .par_iter_mut()
-            .with_max_len(1)
-            .map(|wk| {
-                let Worker { tensor, near, killers, .. } = wk;
-                let (mut best, mut costed): (Option<(f64, CandidateId)>, usize) = (None, 0);
-                loop {
-                    if stop.now(found(&best_bits)) {
-                        if cursor.load(Ordering::Relaxed) < tasks.len() {
-                            cut.store(true, Ordering::Relaxed);
-                        }
-                        break;
-                    }
-                    let i = cursor.fetch_add(1, Ordering::Relaxed);
-                    let Some(task) = tasks.get(i) else { break };
-                    best = better(best, run_task(tensor, near, killers, &mut costed, task));
+        for (wk, publish) in theirs.iter_mut().zip(helpers) {
+            scope.spawn(move |_| {
+                costs.work(wk, Some(publish));
+            });
+        }
+        let (mut best, mut costed) = costs.work(mine, None);
+        // The helpers' last tasks. A helper that has not started (its job still queued, the
+        // thread asleep or busy elsewhere) is not busy: this thread did its share.
+        let mut left_behind = false;
+        'helpers: for p in helpers {
+            while p.busy.load(Ordering::SeqCst) {
+                if stop.now(found(best_bits)) {
+                    left_behind = true;
+                    break 'helpers;
                 }
-                (best, costed)
-            })
-            .reduce(|| (None, 0), |a, b| (better(a.0, b.0), a.1 + b.1));
-        Searched { best: found.0, costed: found.1, cut: cut.into_inner() }
+                // Not a sleep: it may be this core that the helper waits for.
+                std::thread::yield_now();
+            }
+        }
+        for p in helpers {
+            // Held only for a copy; a helper caught in it (left behind there) is counted out.
+            if let Ok(r) = p.result.try_lock() {
+                best = better(best, r.0);
+                costed += r.1;
+            }
+        }
+        if left_behind {
+            cut.store(true, Ordering::Relaxed);
+        }
+        Searched { best, costed, cut: cut.load(Ordering::Relaxed) }
     }
 }
 
