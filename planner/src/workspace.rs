@@ -16,7 +16,8 @@ use crate::weights::Weights;
 /// projections and search buffers; the trajectory stage's problem, rollout, preconditioners,
 /// L-BFGS pairs and iterates ([`RefineScratch`]); and, handed back with
 /// [`Workspace::recycle_plan`], the last plan's own vectors. A warm cycle with the plan handed
-/// back allocates nothing (`planner/tests/workspace_alloc.rs`).
+/// back allocates nothing on one thread, and on more one small block per helper thread (rayon's
+/// box for the search job spawned on it; `planner/tests/workspace_alloc.rs`).
 ///
 /// Owned by the thread that plans, passed to [`crate::Planner::plan_until_in`] and
 /// [`Planner::prepare_in`]; not shared. Plans made with a workspace are bit for bit the plans

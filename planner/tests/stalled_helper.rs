@@ -50,8 +50,15 @@ fn a_helper_stopped_mid_search_does_not_hold_up_the_answer() {
         .build()
         .unwrap();
     // Without branch and bound there is no ordering phase, and every candidate is costed: the
-    // search is all tasks, a wide window to stop the helper in.
-    let planner = Planner::new(PlannerConfig { branch_and_bound: false, ..PlannerConfig::default() }).unwrap();
+    // search is all tasks, a wide window to stop the helper in. With it (the default) the
+    // helper may be stopped in an ordering estimate too.
+    for branch_and_bound in [false, true] {
+        stopped_mid_search(&pool, &TIDS, branch_and_bound);
+    }
+}
+
+fn stopped_mid_search(pool: &rayon::ThreadPool, tids: &[AtomicI32; 2], branch_and_bound: bool) {
+    let planner = Planner::new(PlannerConfig { branch_and_bound, ..PlannerConfig::default() }).unwrap();
     let ep = synthetic::family("cut_in", 0).unwrap();
     let w = Weights::hand_set();
     let prepared = pool.install(|| planner.prepare(&ep.snapshot)).unwrap();
@@ -64,10 +71,10 @@ fn a_helper_stopped_mid_search_does_not_hold_up_the_answer() {
     t.sort();
     let search = t[1];
 
-    const TRIALS: u32 = 20;
+    let trials: u32 = if branch_and_bound { 60 } else { 20 };
     let serving = AtomicUsize::new(usize::MAX);
     let (mut stopped_before_answer, mut cut) = (0, 0);
-    for trial in 0..TRIALS {
+    for trial in 0..trials {
         HOLD.store(true, Ordering::SeqCst);
         STOPPED.store(false, Ordering::SeqCst);
         serving.store(usize::MAX, Ordering::SeqCst);
@@ -87,9 +94,14 @@ fn a_helper_stopped_mid_search_does_not_hold_up_the_answer() {
             while serving.load(Ordering::SeqCst) == usize::MAX {
                 std::thread::yield_now();
             }
-            // Spread over the search's first 80 %.
-            std::thread::sleep(search.mul_f64(0.1 + 0.7 * f64::from(trial) / f64::from(TRIALS)));
-            let helper = TIDS[1 - serving.load(Ordering::SeqCst)].load(Ordering::SeqCst);
+            // Spread over the search's first 80 %; with branch and bound, three in four over its
+            // first 20 %, where the ordering estimates are.
+            let at = match (branch_and_bound, trial % 4) {
+                (true, 1..) => 0.2 * f64::from(trial) / f64::from(trials),
+                _ => 0.1 + 0.7 * f64::from(trial) / f64::from(trials),
+            };
+            std::thread::sleep(search.mul_f64(at));
+            let helper = tids[1 - serving.load(Ordering::SeqCst)].load(Ordering::SeqCst);
             // SAFETY: signals a thread of this process's pool, whose handler is installed above.
             let sent = unsafe { libc::syscall(libc::SYS_tgkill, libc::getpid(), helper, libc::SIGUSR1) };
             assert_eq!(sent, 0);
@@ -121,8 +133,9 @@ fn a_helper_stopped_mid_search_does_not_hold_up_the_answer() {
         cut += u32::from(p.cut);
     }
     eprintln!(
-        "search {search:?}: the helper stopped before the answer in {stopped_before_answer} of {TRIALS}, {cut} cut"
+        "branch and bound {branch_and_bound}, search {search:?}: the helper stopped before the answer in \
+         {stopped_before_answer} of {trials}, {cut} cut"
     );
     // Otherwise the signal came too late to test anything.
-    assert!(stopped_before_answer >= TRIALS / 2, "stopped before the answer in {stopped_before_answer} of {TRIALS}");
+    assert!(stopped_before_answer >= trials / 2, "stopped before the answer in {stopped_before_answer} of {trials}");
 }

@@ -1,8 +1,8 @@
 //! A workspace keeps a planning cycle's buffers: once warm, preparing a snapshot of the same
 //! size, and planning it through both stages, allocates a small fraction of what doing so from
 //! nothing does (under 1/10 to prepare, under 1/16 for the whole cycle), and with the plan
-//! handed back it allocates nothing at all on one thread, and on two one small block (the
-//! search helper's job). Bytes are counted
+//! handed back it allocates nothing at all on one thread, and on two two small blocks (the
+//! search helper's jobs). Bytes are counted
 //! by a global allocator over every thread (rayon's workers prepare too); this file holds one
 //! test so that nothing else allocates meanwhile.
 
@@ -88,8 +88,8 @@ fn a_warm_workspace_prepares_without_reallocating_the_cycle() {
         // As the service plans (in its pool, handing each plan back once it is sent): a warm
         // cycle on one thread allocates nothing at all. What is left is rayon's: its queue of
         // jobs sent into the pool takes a new 1.5 KB block every 63 jobs (one job per cycle
-        // here), so at most two in 64 cycles. On two threads, each cycle also boxes one job of a
-        // few hundred bytes: the search's helper, spawned so that it may outlive the answer
+        // here), so at most two in 64 cycles. On two threads, each cycle also boxes two jobs of a
+        // hundred-odd bytes: the search's helper, spawned so that it may outlive the answer
         // (`Planner::plan_until_in_then`).
         for threads in [1, 2] {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
@@ -129,7 +129,8 @@ fn a_warm_workspace_prepares_without_reallocating_the_cycle() {
             let count = COUNT.load(Ordering::Relaxed) - before;
             let bytes = BYTES.load(Ordering::Relaxed) - bytes_before;
             eprintln!("{threads} thread(s): {count} allocations, {bytes} B in {CYCLES} warm cycles");
-            let (jobs, job_bytes) = if threads == 1 { (0, 0) } else { (CYCLES, CYCLES * 256) };
+            // Two jobs per cycle on two threads: the helper's ordering estimates and its tasks.
+            let (jobs, job_bytes) = if threads == 1 { (0, 0) } else { (2 * CYCLES, 2 * CYCLES * 256) };
             assert!(
                 count <= jobs + CYCLES / 32,
                 "{count} allocations in {CYCLES} warm cycles on {threads} thread(s): some cycle allocates"

@@ -536,15 +536,15 @@ impl Prepared {
         scratch: &'s mut SearchScratch,
     ) -> Result<BehaviourPlan, PlanError> {
         let t0 = Instant::now();
-        let search::ScratchParts { keys, first, fallback, near, kept } = scratch.parts();
+        let search::ScratchParts { first, fallback, near, kept } = scratch.parts();
         let bb = self.cfg.branch_and_bound;
-        let first = self.search(scope, weights, self.cfg.prune, bb, true, stop, keys, first);
+        let first = self.search(scope, weights, self.cfg.prune, bb, true, stop, first);
         let (mut best, mut costed, mut cut) = (first.best, first.costed, first.cut);
         let mut status = PlanStatus::Ok;
         if best.is_none() && !cut {
             // Nothing feasible: return the least-cost candidate anyway and say so. The bounds
             // hold whatever the feasibility, and this is when a deadline matters most.
-            let fallback = self.search(scope, weights, PruneMode::CostAll, bb, false, stop, keys, fallback);
+            let fallback = self.search(scope, weights, PruneMode::CostAll, bb, false, stop, fallback);
             (best, costed, cut) = (fallback.best, costed + fallback.costed, fallback.cut);
             status = PlanStatus::NoFeasibleCandidate;
         }

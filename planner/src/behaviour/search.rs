@@ -5,7 +5,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError};
 
 use ipc_types::{EgoState, SubCost};
-use rayon::prelude::*;
+use std::time::Instant;
 
 use crate::config::{PlannerConfig, PruneMode};
 use crate::real::viol2;
@@ -30,7 +30,6 @@ pub(super) struct Searched {
 /// in fresh ones.
 #[derive(Debug, Default)]
 pub(crate) struct SearchScratch {
-    keys: Vec<(usize, usize)>,
     /// One per search of a plan: the first, and the fallback's when nothing is feasible. Each
     /// stays lent to its helpers until the plan's scope ends, so the fallback needs its own.
     rounds: [Round; 2],
@@ -49,13 +48,12 @@ impl SearchScratch {
     /// Its parts, each borrowed on its own (the rounds for as long as their helpers may run).
     pub(super) fn parts(&mut self) -> ScratchParts<'_> {
         let [first, fallback] = &mut self.rounds;
-        ScratchParts { keys: &mut self.keys, first, fallback, near: &mut self.near, kept: &mut self.kept }
+        ScratchParts { first, fallback, near: &mut self.near, kept: &mut self.kept }
     }
 }
 
 /// [`SearchScratch`] split.
 pub(super) struct ScratchParts<'a> {
-    pub keys: &'a mut Vec<(usize, usize)>,
     pub first: &'a mut Round,
     pub fallback: &'a mut Round,
     pub near: &'a mut Near,
@@ -72,17 +70,30 @@ pub(super) fn plan_buffers(kept: &mut Kept) -> (Box<[f64; TENSOR_LEN]>, Vec<EgoS
     (tensor, trajectory)
 }
 
-/// One search's shared state: the ordered tasks, the cursor over them, the best total so far,
-/// and each thread's buffers (`workers[0]` the calling thread's) and each helper's published
-/// result (`helpers[i]` that of `workers[i + 1]`).
+/// One search's shared state: the profiles to search (`keys`) and their ordering estimates
+/// (`estimates[i]` the bits of key `i`'s, written by whichever thread estimated it), the
+/// ordered tasks, the cursors over both, the best total so far, and each thread's buffers
+/// (`workers[0]` the calling thread's; `estimators[i]` and `helpers[i]` those of helper `i`
+/// in each phase, apart because a helper left behind in the first may still hold its own).
 #[derive(Debug, Default)]
 pub(super) struct Round {
+    keys: Vec<(usize, usize)>,
+    estimates: Vec<AtomicU64>,
+    next_estimate: AtomicUsize,
+    estimators: Vec<Estimator>,
+    estimating: Vec<AtomicBool>,
     tasks: Vec<(f64, usize, usize)>,
     workers: Vec<Worker>,
     helpers: Vec<Published>,
     cursor: AtomicUsize,
     best_bits: AtomicU64,
     cut: AtomicBool,
+}
+
+/// A helper's buffer for the ordering estimates.
+#[derive(Debug, Default)]
+struct Estimator {
+    near: Near,
 }
 
 /// What a helper thread has found so far, readable while it works: the calling thread goes on
@@ -102,26 +113,19 @@ struct Worker {
     tensor: Box<[f64; TENSOR_LEN]>,
     near: Near,
     killers: Killers,
-    estimates: Vec<(f64, usize, usize)>,
 }
 
 impl Worker {
-    /// Room for a task's steps and every profile's estimate.
-    fn reserve(&mut self, stride: usize, profiles: usize) {
+    /// Room for a task's steps.
+    fn reserve(&mut self, stride: usize) {
         self.near.reserve(stride);
         self.killers.reserve(stride);
-        self.estimates.reserve(profiles.saturating_sub(self.estimates.len()));
     }
 }
 
 impl Default for Worker {
     fn default() -> Self {
-        Worker {
-            tensor: Box::new([0.0; TENSOR_LEN]),
-            near: Near::default(),
-            killers: Killers::default(),
-            estimates: Vec::new(),
-        }
+        Worker { tensor: Box::new([0.0; TENSOR_LEN]), near: Near::default(), killers: Killers::default() }
     }
 }
 
@@ -238,6 +242,74 @@ impl Costs<'_> {
     }
 }
 
+/// Phase 1 of a search, as each thread sees it (see [`Costs`]).
+#[derive(Clone, Copy)]
+struct Estimation<'s> {
+    prepared: &'s Prepared,
+    weights: &'s Weights,
+    keys: &'s [(usize, usize)],
+    estimates: &'s [AtomicU64],
+    next: &'s AtomicUsize,
+    prune: PruneMode,
+    deadline: Option<Instant>,
+}
+
+impl Estimation<'_> {
+    /// Estimates profiles taken from the shared cursor, each into its own slot (so the order
+    /// is the same whoever estimated what). A helper (`busy`) marks itself busy before it
+    /// claims one and clear once its estimate is in. Returns how many it estimated.
+    fn work(&self, near: &mut Near, busy: Option<&AtomicBool>) -> u32 {
+        let p = self.prepared;
+        let mut done = 0;
+        loop {
+            if let Some(b) = busy {
+                b.store(true, Ordering::SeqCst);
+            }
+            let i = self.next.fetch_add(1, Ordering::SeqCst);
+            let Some(&(si, li)) = self.keys.get(i) else {
+                if let Some(b) = busy {
+                    b.store(false, Ordering::SeqCst);
+                }
+                break;
+            };
+            // Past the deadline no estimate: the slot's infinity puts it last (the search will
+            // stop anyway).
+            if !passed(self.deadline) {
+                let set = &p.sets[si];
+                let wb = self.weights.behaviour(set.world.behaviour.index());
+                near.reset(set, li);
+                let n = set.lon.stride - 1;
+                let lj = set.lat.straight;
+                let coarse = (ESTIMATE_STRIDE..=n).step_by(ESTIMATE_STRIDE);
+                let cx = Costing { set, cfg: &p.cfg, discs: &p.discs, ego: &p.ego, prune: self.prune };
+                let est = partial_cost(&cx, (li, lj), near, wb, coarse, None, None)
+                    .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
+                    + lon_estimate(set, li, wb, &p.cfg);
+                self.estimates[i].store(est.to_bits(), Ordering::SeqCst);
+                done += 1;
+            }
+            if let Some(b) = busy {
+                b.store(false, Ordering::SeqCst);
+            }
+        }
+        done
+    }
+}
+
+/// Waits while any of `busy` is set, yielding the core (the helper may be waiting for this
+/// one), until `give_up` says to go on without it; returns whether it did.
+fn wait_for<'a>(busy: impl IntoIterator<Item = &'a AtomicBool>, give_up: impl Fn() -> bool) -> bool {
+    for b in busy {
+        while b.load(Ordering::SeqCst) {
+            if give_up() {
+                return true;
+            }
+            std::thread::yield_now();
+        }
+    }
+    false
+}
+
 impl Prepared {
     /// Lowest-cost feasible (or, with `require_feasible = false`, any) candidate, costing under
     /// `prune` (the fallback for when nothing is feasible costs everything); and how many
@@ -260,72 +332,46 @@ impl Prepared {
         bound: bool,
         require_feasible: bool,
         stop: Stop,
-        keys: &mut Vec<(usize, usize)>,
         round: &'s mut Round,
     ) -> Searched {
         let deadline = stop.deadline;
-        // Phase 1, per longitudinal profile: its near-obstacle lists, and an estimate of its best
-        // candidate (the longitudinal-only part plus every 10th step of the lateral profile that
-        // goes straight back to the path). Phase 2 costs candidates in that order, so a good total
-        // is found early and the bounds bite; the order changes the time, never the answer.
-        let costing =
-            |si: usize| Costing { set: &self.sets[si], cfg: &self.cfg, discs: &self.discs, ego: &self.ego, prune };
-        keys.clear();
+        round.keys.clear();
         for (si, set) in self.sets.iter().enumerate() {
             for li in 0..set.lon.len() {
                 if prune == PruneMode::Skip && !set.lon.feasible[li] {
                     continue;
                 }
-                keys.push((si, li));
+                round.keys.push((si, li));
             }
         }
         let workers = rayon::current_num_threads().max(1);
         round.workers.resize_with(workers, Worker::default);
         round.helpers.resize_with(workers - 1, Published::default);
+        round.estimators.resize_with(workers - 1, Estimator::default);
+        round.estimating.resize_with(workers - 1, AtomicBool::default);
         let stride = self.sets.iter().map(|s| s.lon.stride).max().unwrap_or(0);
         for w in round.workers.iter_mut() {
             w.killers.reset();
             // Which worker gets which profiles depends on the scheduling (one may take them
             // all while the other is descheduled), so each has room for the most any needs:
             // a buffer grown when first needed would allocate in whichever cycle that is.
-            w.reserve(stride, keys.len());
+            w.reserve(stride);
         }
-        round.tasks.clear();
+        for e in round.estimators.iter_mut() {
+            e.near.reserve(stride);
+        }
         if bound {
-            // Each worker takes profiles from a shared cursor and keeps its estimates in its own
-            // list; the sort below fixes the order, whoever estimated what.
-            let next = AtomicUsize::new(0);
-            let keys = &*keys;
-            round.workers.par_iter_mut().with_max_len(1).for_each(|wk| {
-                wk.estimates.clear();
-                while let Some(&(si, li)) = keys.get(next.fetch_add(1, Ordering::Relaxed)) {
-                    if passed(deadline) {
-                        // No time to estimate: last in the order (the search will stop anyway).
-                        wk.estimates.push((f64::INFINITY, si, li));
-                        continue;
-                    }
-                    let set = &self.sets[si];
-                    let wb = weights.behaviour(set.world.behaviour.index());
-                    wk.near.reset(set, li);
-                    let n = set.lon.stride - 1;
-                    let lj = set.lat.straight;
-                    let coarse = (ESTIMATE_STRIDE..=n).step_by(ESTIMATE_STRIDE);
-                    let est = partial_cost(&costing(si), (li, lj), &mut wk.near, wb, coarse, None, None)
-                        .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
-                        + lon_estimate(set, li, wb, &self.cfg);
-                    wk.estimates.push((est, si, li));
-                }
-            });
-            for wk in round.workers.iter() {
-                round.tasks.extend_from_slice(&wk.estimates);
+            if round.estimates.len() < round.keys.len() {
+                round.estimates.resize_with(round.keys.len(), AtomicU64::default);
             }
-        } else {
-            // No bound: the order does not matter.
-            round.tasks.extend(keys.iter().map(|&(si, li)| (0.0, si, li)));
+            for e in round.estimates.iter_mut() {
+                *e.get_mut() = f64::INFINITY.to_bits();
+            }
+            *round.next_estimate.get_mut() = 0;
+            for b in round.estimating.iter_mut() {
+                *b.get_mut() = false;
+            }
         }
-        // (si, li) is unique, so the order is total and an unstable sort (which needs no
-        // buffer) gives the one order.
-        round.tasks.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         *round.cursor.get_mut() = 0;
         *round.best_bits.get_mut() = ordered(f64::INFINITY);
         *round.cut.get_mut() = false;
@@ -333,7 +379,63 @@ impl Prepared {
             *h.busy.get_mut() = false;
             *h.result.get_mut().unwrap_or_else(PoisonError::into_inner) = (None, 0);
         }
-        let Round { tasks, workers, helpers, cursor, best_bits, cut } = round;
+        // From here on the parts are lent to the helpers' jobs, for the plan's scope.
+        let Round {
+            keys,
+            estimates,
+            next_estimate,
+            estimators,
+            estimating,
+            tasks,
+            workers,
+            helpers,
+            cursor,
+            best_bits,
+            cut,
+        } = round;
+        tasks.clear();
+        if bound {
+            // Phase 1, per longitudinal profile: its near-obstacle lists, and an estimate of its
+            // best candidate (the longitudinal-only part plus every 10th step of the lateral
+            // profile that goes straight back to the path). Phase 2 costs candidates in that
+            // order, so a good total is found early and the bounds bite; the order changes the
+            // time, never the answer. Helpers estimate in jobs of the plan's scope too, and one
+            // still in an estimate at the deadline is left behind (its profile goes last).
+            let ordering = Estimation {
+                prepared: self,
+                weights,
+                keys: &keys[..],
+                estimates: &estimates[..],
+                next: next_estimate,
+                prune,
+                deadline,
+            };
+            let estimating = &estimating[..];
+            for (e, busy) in estimators.iter_mut().zip(estimating) {
+                scope.spawn(move |_| {
+                    ordering.work(&mut e.near, Some(busy));
+                });
+            }
+            let t0 = Instant::now();
+            let mine = ordering.work(&mut workers[0].near, None);
+            // A helper's last estimate should take about as long as one of these: waited for
+            // up to four times that (and 20 µs), it is left behind (its profile goes last).
+            let patience = t0.elapsed() * 4 / mine.max(1) + std::time::Duration::from_micros(20);
+            let waiting = Instant::now();
+            wait_for(estimating, || passed(deadline) || waiting.elapsed() > patience);
+            tasks.extend(
+                keys.iter()
+                    .zip(estimates.iter())
+                    .map(|(&(si, li), e)| (f64::from_bits(e.load(Ordering::SeqCst)), si, li)),
+            );
+        } else {
+            // No bound: the order does not matter.
+            tasks.extend(keys.iter().map(|&(si, li)| (0.0, si, li)));
+        }
+        // (si, li) is unique, so the order is total and an unstable sort (which needs no
+        // buffer) gives the one order.
+        tasks.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let tasks: &'s Vec<_> = tasks;
         let costs = Costs {
             prepared: self,
             weights,
@@ -358,17 +460,7 @@ impl Prepared {
         let (mut best, mut costed) = costs.work(mine, None);
         // The helpers' last tasks. A helper that has not started (its job still queued, the
         // thread asleep or busy elsewhere) is not busy: this thread did its share.
-        let mut left_behind = false;
-        'helpers: for p in helpers {
-            while p.busy.load(Ordering::SeqCst) {
-                if stop.now(found(best_bits)) {
-                    left_behind = true;
-                    break 'helpers;
-                }
-                // Not a sleep: it may be this core that the helper waits for.
-                std::thread::yield_now();
-            }
-        }
+        let left_behind = wait_for(helpers.iter().map(|p| &p.busy), || stop.now(found(best_bits)));
         for p in helpers {
             // Held only for a copy; a helper caught in it (left behind there) is counted out.
             if let Ok(r) = p.result.try_lock() {
