@@ -183,9 +183,10 @@ impl Planner {
     /// As [`Self::plan_until_in`], handing the plan to `then` as soon as it is made, on this
     /// thread, and returning what `then` returns: a caller that sends the plan from `then` (the
     /// service) sends it before this waits for the pool's other threads. One that the kernel
-    /// descheduled in the middle of a task of the behaviour search (the search goes on without
-    /// it past its share of the budget) then delays only the return from here, not the answer.
-    /// (The preparation's parallel phases still wait for every thread.)
+    /// descheduled in the middle of an ordering estimate or a task of the behaviour search (the
+    /// search goes on without it, see `Prepared::argmin_until_or_then`) then delays only the
+    /// return from here, not the answer. (The preparation's parallel phases still wait for
+    /// every thread.)
     #[allow(clippy::too_many_arguments)]
     pub fn plan_until_in_then<R>(
         &self,

@@ -500,9 +500,11 @@ impl Prepared {
     /// [`Self::argmin_until_or`], handing the plan to `then` as soon as it is made, on this
     /// thread, and returning what `then` returns. Past `deadline` the search goes on without a
     /// helper thread that is still in a task (one the kernel has descheduled, say) and counts
-    /// as cut; this waits for it only after `then`, so a caller that sends the plan from `then`
-    /// is not held up by it. Before the deadline, or without one, every task is waited for, and
-    /// the plan is the argmin whatever the thread count.
+    /// as cut; one still in an ordering estimate is left behind sooner (its profile is searched
+    /// last, which changes the time, not the answer). This waits for them only after `then`, so
+    /// a caller that sends the plan from `then` is not held up by them. Before the deadline, or
+    /// without one, every task is waited for, and the plan is the argmin whatever the thread
+    /// count.
     pub fn argmin_until_or_then<R>(
         &self,
         weights: &Weights,
