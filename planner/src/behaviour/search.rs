@@ -257,7 +257,7 @@ struct Estimation<'s> {
 impl Estimation<'_> {
     /// Estimates profiles taken from the shared cursor, each into its own slot (so the order
     /// is the same whoever estimated what). A helper (`busy`) marks itself busy before it
-    /// claims one and clear once its estimate is in. Returns how many it estimated.
+    /// claims one and clears the mark once its estimate is in. Returns how many it estimated.
     fn work(&self, near: &mut Near, busy: Option<&AtomicBool>) -> u32 {
         let p = self.prepared;
         let mut done = 0;
