@@ -3,9 +3,9 @@
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError};
+use std::time::{Duration, Instant};
 
 use ipc_types::{EgoState, SubCost};
-use std::time::Instant;
 
 use crate::config::{PlannerConfig, PruneMode};
 use crate::real::viol2;
@@ -141,6 +141,29 @@ fn better(a: Option<(f64, CandidateId)>, b: Option<(f64, CandidateId)>) -> Optio
     }
 }
 
+/// The next item from a shared cursor, for phase 1 and 2 alike. A helper (`busy`) is marked
+/// busy before it claims (both SeqCst), and unmarked here when the items have run out, or by
+/// [`done`] once its item's result is in: a thread that sees the cursor run out and then every
+/// mark clear knows each claimed item's result is in.
+fn claim<'a, T>(cursor: &AtomicUsize, items: &'a [T], busy: Option<&AtomicBool>) -> Option<(usize, &'a T)> {
+    if let Some(b) = busy {
+        b.store(true, Ordering::SeqCst);
+    }
+    let i = cursor.fetch_add(1, Ordering::SeqCst);
+    let item = items.get(i);
+    if item.is_none() {
+        done(busy);
+    }
+    item.map(|t| (i, t))
+}
+
+/// A helper's claimed item is done (see [`claim`]).
+fn done(busy: Option<&AtomicBool>) {
+    if let Some(b) = busy {
+        b.store(false, Ordering::SeqCst);
+    }
+}
+
 /// Phase 2 of a search, as each thread sees it: everything shared, borrowed for the plan's
 /// scope `'s` (a helper may still be in a task when the calling thread has answered).
 #[derive(Clone, Copy)]
@@ -160,8 +183,8 @@ struct Costs<'s> {
 impl Costs<'_> {
     /// Takes tasks strictly in order from the shared cursor (rather than a share of the list),
     /// so no thread spends its time on the worst profiles while the best total is still
-    /// unknown; which thread costs what varies, the minimum does not. A helper (`publish`)
-    /// marks itself busy before it claims a task and publishes what it found as it goes.
+    /// unknown; which thread costs what varies, the minimum does not. A helper (`publish`) is
+    /// marked busy while in a task (see [`claim`]) and publishes what it found as it goes.
     fn work(&self, wk: &mut Worker, publish: Option<&Published>) -> (Option<(f64, CandidateId)>, usize) {
         let (mut best, mut costed) = (None, 0);
         loop {
@@ -171,23 +194,13 @@ impl Costs<'_> {
                 }
                 break;
             }
-            // Busy before the claim (both SeqCst): a thread that sees the cursor run out and
-            // then this flag clear knows every claimed task's result is published.
-            if let Some(p) = publish {
-                p.busy.store(true, Ordering::SeqCst);
-            }
-            let i = self.cursor.fetch_add(1, Ordering::SeqCst);
-            let Some(task) = self.tasks.get(i) else {
-                if let Some(p) = publish {
-                    p.busy.store(false, Ordering::SeqCst);
-                }
-                break;
-            };
+            let busy = publish.map(|p| &p.busy);
+            let Some((_, task)) = claim(self.cursor, self.tasks, busy) else { break };
             best = better(best, self.task(wk, &mut costed, task, best, publish));
             if let Some(p) = publish {
                 *p.result.lock().unwrap_or_else(PoisonError::into_inner) = (best, costed);
-                p.busy.store(false, Ordering::SeqCst);
             }
+            done(busy);
         }
         (best, costed)
     }
@@ -230,8 +243,9 @@ impl Costs<'_> {
             }
             let total: f64 = wb.iter().zip(tensor.iter()).map(|(w, c)| w * c).sum();
             let id = CandidateId { behaviour: b, lon: li as u32, lat: lj as u32 };
-            if local.is_none_or(|(bt, bid)| total < bt || (total == bt && id < bid)) {
-                local = Some((total, id));
+            let improved = better(local, Some((total, id)));
+            if improved != local {
+                local = improved;
                 if let Some(p) = publish {
                     *p.result.lock().unwrap_or_else(PoisonError::into_inner) = (better(prior, local), *costed);
                 }
@@ -255,23 +269,12 @@ struct Estimation<'s> {
 }
 
 impl Estimation<'_> {
-    /// Estimates profiles taken from the shared cursor, each into its own slot (so the order
-    /// is the same whoever estimated what). A helper (`busy`) marks itself busy before it
-    /// claims one and clears the mark once its estimate is in. Returns how many it estimated.
+    /// Estimates profiles taken from the shared cursor (see [`claim`]), each into its own slot
+    /// (so the order is the same whoever estimated what). Returns how many it estimated.
     fn work(&self, near: &mut Near, busy: Option<&AtomicBool>) -> u32 {
         let p = self.prepared;
-        let mut done = 0;
-        loop {
-            if let Some(b) = busy {
-                b.store(true, Ordering::SeqCst);
-            }
-            let i = self.next.fetch_add(1, Ordering::SeqCst);
-            let Some(&(si, li)) = self.keys.get(i) else {
-                if let Some(b) = busy {
-                    b.store(false, Ordering::SeqCst);
-                }
-                break;
-            };
+        let mut estimated = 0;
+        while let Some((i, &(si, li))) = claim(self.next, self.keys, busy) {
             // Past the deadline no estimate: the slot's infinity puts it last (the search will
             // stop anyway).
             if !passed(self.deadline) {
@@ -286,13 +289,11 @@ impl Estimation<'_> {
                     .map_or(f64::INFINITY, |c| c * ESTIMATE_STRIDE as f64)
                     + lon_estimate(set, li, wb, &p.cfg);
                 self.estimates[i].store(est.to_bits(), Ordering::SeqCst);
-                done += 1;
+                estimated += 1;
             }
-            if let Some(b) = busy {
-                b.store(false, Ordering::SeqCst);
-            }
+            done(busy);
         }
-        done
+        estimated
     }
 }
 
@@ -420,7 +421,7 @@ impl Prepared {
             let mine = ordering.work(&mut workers[0].near, None);
             // A helper's last estimate should take about as long as one of these: waited for
             // up to four times that (and 20 µs), it is left behind (its profile goes last).
-            let patience = t0.elapsed() * 4 / mine.max(1) + std::time::Duration::from_micros(20);
+            let patience = t0.elapsed() * 4 / mine.max(1) + Duration::from_micros(20);
             let waiting = Instant::now();
             wait_for(estimating, || passed(deadline) || waiting.elapsed() > patience);
             tasks.extend(
