@@ -111,6 +111,9 @@ struct Knobs {
     /// sampled candidates (`false`: the lattice alone, as the PT baseline is trained).
     #[arg(long, default_value_t = learner::maxmargin::Settings::default().refined_violator, action = clap::ArgAction::Set)]
     refined_violator: bool,
+    /// The refined violator's weight against the K sampled violators together.
+    #[arg(long, default_value_t = learner::maxmargin::Settings::default().refined_weight)]
+    refined_weight: f64,
     /// Weight of the imitation direction against the max-margin one.
     #[arg(long, default_value_t = learner::train::Settings::default().imitation_weight)]
     imitation_weight: f64,
@@ -518,6 +521,7 @@ fn settings(knobs: &Knobs, objective: Objective, epochs: usize, pretrain: usize)
         behaviour_offset: knobs.behaviour_offset,
         overlap_offset: knobs.overlap_offset,
         refined_violator: knobs.refined_violator,
+        refined_weight: knobs.refined_weight,
     };
     learner::train::Settings {
         objective,

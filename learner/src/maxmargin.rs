@@ -53,6 +53,14 @@ pub struct Settings {
     /// read as without.
     #[serde(default)]
     pub refined_violator: bool,
+    /// The refined violator's weight against the K sampled ones together (1: as much as all
+    /// of them). Weight files written before it was there read as 1.
+    #[serde(default = "one")]
+    pub refined_weight: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl Default for Settings {
@@ -63,6 +71,7 @@ impl Default for Settings {
             behaviour_offset: 2.0,
             overlap_offset: 5.0,
             refined_violator: true,
+            refined_weight: 1.0,
         }
     }
 }
@@ -217,25 +226,25 @@ fn hinge(c: &Costed, tb: Behaviour, target: &[f64; TENSOR_LEN], w: &Weights, s: 
     let mut loss = 0.0;
     let gh = w.parameter_gradient(tb.index(), target);
     // A violator's hinge against the target's cost, and its subgradient `∂target − ∂violator`.
-    let violate = |loss: &mut f64, grad: &mut [f64], score: f64, b: Behaviour, t: &[f64; TENSOR_LEN]| {
+    let violate = |loss: &mut f64, grad: &mut [f64], score: f64, b: Behaviour, t: &[f64; TENSOR_LEN], by: f64| {
         let hinge = human_cost - score;
         if hinge > 0.0 {
-            *loss += hinge;
+            *loss += by * hinge;
             let gk = w.parameter_gradient(b.index(), t);
             for ((g, h), k) in grad.iter_mut().zip(&gh).zip(&gk) {
-                *g += h - k;
+                *g += by * (h - k);
             }
         }
     };
     for &(score, i) in &top {
         let (b, t, _) = &c.candidates[i];
-        violate(&mut loss, &mut grad, score, *b, t);
+        violate(&mut loss, &mut grad, score, *b, t, 1.0);
     }
     let kf = k as f64;
     grad.iter_mut().for_each(|g| *g /= kf);
     loss /= kf;
     if let Some((b, t, d)) = &c.refined {
-        violate(&mut loss, &mut grad, w.dot(b.index(), t) - d, *b, t);
+        violate(&mut loss, &mut grad, w.dot(b.index(), t) - d, *b, t, s.refined_weight);
     }
     Term { loss, grad }
 }
@@ -277,7 +286,9 @@ mod tests {
         for (c, target, layout) in cases.iter().flat_map(|c| {
             [Target::Human, Target::Nearest, Target::Both].into_iter().flat_map(move |t| layouts.map(|l| (c, t, l)))
         }) {
-            let s = Settings { top_k: 2, target, ..Settings::default() };
+            // The refined violator at other than its default weight, where there is one.
+            let refined_weight = if c.refined.is_some() { 2.5 } else { 1.0 };
+            let s = Settings { top_k: 2, target, refined_weight, ..Settings::default() };
             let w = Weights::hand_set().expand_to(layout).unwrap();
             let t = term(c, &w, &s);
             // Brute force: every candidate's hinge against a target's cost, the two lowest
@@ -291,7 +302,7 @@ mod tests {
                 hinges.sort_by(|a, b| a.0.total_cmp(&b.0));
                 let refined =
                     c.refined.as_ref().map_or(0.0, |(b, t, d)| (target_cost - (w.dot(b.index(), t) - d)).max(0.0));
-                hinges.iter().take(2).map(|h| h.1).sum::<f64>() / 2.0 + refined
+                hinges.iter().take(2).map(|h| h.1).sum::<f64>() / 2.0 + refined_weight * refined
             };
             let (nb, nt, _) = &c.candidates[c.nearest];
             let (human, nearest) = (brute(w.dot(0, &c.human)), brute(w.dot(nb.index(), nt)));
