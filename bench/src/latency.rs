@@ -41,6 +41,8 @@ pub struct Row {
     pub persist: bool,
     /// The planning threads' `SCHED_FIFO` priority (`--rt-priority`; 0: the normal scheduler).
     pub service_rt_priority: u8,
+    /// The service started with `--lock-memory`.
+    pub service_lock_memory: bool,
     /// Requests per second (0: back to back).
     pub rate_hz: f64,
     pub reps: usize,
@@ -75,6 +77,9 @@ pub struct Row {
     /// Time the hypervisor ran something else on this machine's vCPUs during the row (steal in
     /// `/proc/stat`, summed over vCPUs), ms: stalls no program in the guest can prevent.
     pub steal_ms: f64,
+    /// Major page faults of the service's planning thread while it planned, summed over the
+    /// row's answers: each a read from disk it slept through.
+    pub major_faults: u64,
 }
 
 /// Steal time so far, summed over vCPUs, ms (`/proc/stat`, in USER_HZ = 100 ticks/s).
@@ -219,12 +224,22 @@ pub struct Launch {
     pub persist: bool,
     /// `--rt-priority` of the planning threads (`None`: the normal scheduler, as by default).
     pub rt_priority: Option<u8>,
+    /// `--lock-memory`: no page of the service paged out.
+    pub lock_memory: bool,
 }
 
 impl Launch {
     /// As deployed: logging, [`ServiceProcess::threads`] planning threads.
     pub fn deployed(spin: bool, hog: bool) -> Self {
-        Launch { spin, hog, threads: ServiceProcess::threads(spin, hog), log: true, persist: true, rt_priority: None }
+        Launch {
+            spin,
+            hog,
+            threads: ServiceProcess::threads(spin, hog),
+            log: true,
+            persist: true,
+            rt_priority: None,
+            lock_memory: false,
+        }
     }
 }
 
@@ -274,7 +289,7 @@ impl ServiceProcess {
     }
 
     pub fn start(name: &str, config: &PlannerConfig, how: Launch) -> Result<Self, String> {
-        let Launch { spin, hog, threads, log, persist, rt_priority } = how;
+        let Launch { spin, hog, threads, log, persist, rt_priority, lock_memory } = how;
         let dir = run_dir(&std::env::temp_dir(), std::process::id()).join(name);
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
@@ -318,6 +333,9 @@ impl ServiceProcess {
         }
         if let Some(p) = rt_priority {
             cmd.arg("--rt-priority").arg(p.to_string());
+        }
+        if lock_memory {
+            cmd.arg("--lock-memory");
         }
         let mut child = cmd
             .env("RUST_LOG", std::env::var("BENCH_SERVICE_LOG").unwrap_or_else(|_| "warn".into()))
@@ -500,7 +518,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
     let stop = Arc::new(AtomicBool::new(false));
     let swaps = (case.swaps_hz > 0.0).then(|| swapper(svc.name.clone(), case.swaps_hz, stop.clone(), None));
     let (mut rtt, mut over, mut to_service, mut to_client) = (hist(), hist(), hist(), hist());
-    let (mut misses, mut late, mut refused, mut cut, mut unanswered) = (0, 0, 0, 0, 0);
+    let (mut misses, mut late, mut refused, mut cut, mut unanswered, mut major_faults) = (0, 0, 0, 0, 0, 0);
     let steal0 = steal_ms();
     let budget_us = case.budget.as_micros() as u64;
     let start = Instant::now();
@@ -547,18 +565,20 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         let _ = to_client.record(to_client_us.max(1));
         let service_us = answer.service_us();
         let planned = answer.response().outcome == PlanOutcome::Planned.code();
+        major_faults += answer.response().planner_major_faults;
         let plan = &answer.response().plan;
         if !planned {
             refused += 1;
             if case.show_late && case.workload != "empty" {
                 let resp = answer.response();
                 eprintln!(
-                    "no plan: {}; received at {} ns, sent at {} ns (CLOCK_MONOTONIC); planning thread on a CPU {} µs, waiting for one {} µs",
+                    "no plan: {}; received at {} ns, sent at {} ns (CLOCK_MONOTONIC); planning thread on a CPU {} µs, waiting for one {} µs, major faults {}",
                     ipc_types::read_reason(&resp.reason),
                     resp.received_ns,
                     resp.sent_ns,
                     resp.planner_cpu_ns / 1000,
-                    resp.planner_waited_ns / 1000
+                    resp.planner_waited_ns / 1000,
+                    resp.planner_major_faults
                 );
             }
         } else if plan.cut != 0 {
@@ -575,19 +595,22 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
             let t = plan.timings;
             let resp = answer.response();
             // Where the planning thread's wall time went: on a CPU, waiting behind other
-            // threads of this machine, or neither (the vCPU itself held, or the thread asleep).
+            // threads of this machine, or neither (the vCPU itself held, or the thread asleep,
+            // e.g. in a major fault).
             let (cpu, waited) = (resp.planner_cpu_ns / 1000, resp.planner_waited_ns / 1000);
             let held = (t.total_us as u64).saturating_sub(cpu + waited);
             let c = client.unwrap_or_default();
             eprintln!(
-                "{}: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}: on a CPU {cpu}, waiting for one {waited}, neither {held}) + back {to_client_us} µs; client thread on a CPU {}, waiting for one {} µs; cut {:#x}, outcome {}; answered at {got_ns} ns (CLOCK_MONOTONIC)",
+                "{}: round trip {round_us} µs = to the service {to_service_us} + in it {service_us:.0} (prepare {:.0}, behaviour {:.0}, trajectory {:.0}, planner total {:.0}: on a CPU {cpu}, waiting for one {waited}, neither {held}; major faults {}) + back {to_client_us} µs; client thread on a CPU {}, waiting for one {} µs, major faults {}; cut {:#x}, outcome {}; answered at {got_ns} ns (CLOCK_MONOTONIC)",
                 if is_late { "late" } else { "missed" },
                 t.prepare_us,
                 t.behaviour_us,
                 t.trajectory_us,
                 t.total_us,
+                resp.planner_major_faults,
                 c.cpu_ns / 1000,
                 c.waited_ns / 1000,
+                c.major_faults,
                 plan.cut,
                 resp.outcome
             );
@@ -611,6 +634,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         log: case.launch.log,
         persist: case.launch.persist,
         service_rt_priority: case.launch.rt_priority.unwrap_or(0),
+        service_lock_memory: case.launch.lock_memory,
         rate_hz: case.rate_hz,
         reps: case.reps,
         p50_ms: ms(&rtt, 0.5),
@@ -631,6 +655,7 @@ pub fn run_case(case: &Case, inprocess: InProcess) -> Result<Row, String> {
         cut,
         unanswered,
         steal_ms: steal_ms() - steal0,
+        major_faults,
     })
 }
 
@@ -684,6 +709,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         log: false,
         persist: false,
         service_rt_priority: 0,
+        service_lock_memory: false,
         rate_hz: 0.0,
         reps,
         p50_ms: ms(&rtt, 0.5),
@@ -704,6 +730,7 @@ pub fn floor(spin: bool, reps: usize, snapshot: &Snapshot, think: Duration) -> R
         cut: 0,
         unanswered: 0,
         steal_ms: steal_ms() - steal0,
+        major_faults: 0,
     })
 }
 

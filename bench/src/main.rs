@@ -145,6 +145,9 @@ struct LatencyArgs {
     /// real-time planner is not slowed by a normal-priority hog.
     #[arg(long)]
     service_rt_priority: Option<u8>,
+    /// Start the service with `--lock-memory` (no page of it paged out).
+    #[arg(long)]
+    service_lock_memory: bool,
     /// Requests per second in the table's rows, each sent on its tick (0: back to back, each
     /// as soon as the last is answered, which keeps the service busy all the time).
     #[arg(long, default_value_t = 0.0)]
@@ -369,6 +372,7 @@ fn latency_rows(a: &LatencyArgs) -> Result<(), String> {
                             log: !a.no_log,
                             persist: !a.no_persist,
                             rt_priority: a.service_rt_priority,
+                            lock_memory: a.service_lock_memory,
                         },
                         swaps_hz: hz,
                         reps: a.reps,
@@ -379,7 +383,7 @@ fn latency_rows(a: &LatencyArgs) -> Result<(), String> {
                     };
                     let r = latency::run_case(&case, inproc)?;
                     say!(
-                        "latency  {:<6} {:<5} budget {:>4} ms swaps {:>3} Hz{}: p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms | in-process p50 {:.3} p99 {:.3} max {:.3} ms | transport p50 {:.0} p99 {:.0} µs (p99 there {:.0}, back {:.0}) | misses {} late {} cut {} no plan {} unanswered {} | steal {:.0} ms",
+                        "latency  {:<6} {:<5} budget {:>4} ms swaps {:>3} Hz{}: p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms | in-process p50 {:.3} p99 {:.3} max {:.3} ms | transport p50 {:.0} p99 {:.0} µs (p99 there {:.0}, back {:.0}) | misses {} late {} cut {} no plan {} unanswered {} | steal {:.0} ms | major faults {}",
                         r.workload,
                         r.mode,
                         r.budget_ms,
@@ -401,7 +405,8 @@ fn latency_rows(a: &LatencyArgs) -> Result<(), String> {
                         r.cut,
                         r.refused,
                         r.unanswered,
-                        r.steal_ms
+                        r.steal_ms,
+                        r.major_faults
                     );
                     rows.push(to_value(&r)?);
                     if hz > 0.0 && w != "empty" {

@@ -158,6 +158,9 @@ pub struct PlanResponse {
     /// received_ns` they tell a slow plan from a planner held off the CPU.
     pub planner_cpu_ns: u64,
     pub planner_waited_ns: u64,
+    /// The planning thread's major page faults while it planned this request (each a read
+    /// from disk, slept through: a page the process had not locked in memory).
+    pub planner_major_faults: u64,
     /// Why, for anything but `Planned`: UTF-8, NUL-padded ([`read_reason`]).
     pub reason: [u8; REASON_LEN],
     /// The plan, for `Planned`.

@@ -16,7 +16,7 @@ use crate::bounded::{CopyUsed, wire_item};
 /// [`WeightsMessage`](crate::WeightsMessage): the first field of each. A reader refuses a message
 /// of another version ([`SnapshotError::LayoutVersion`](crate::SnapshotError)) rather than
 /// misreading its bytes; any change of a field, capacity or order bumps it.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
 
 /// Lanes per snapshot.
 pub const MAX_LANES: usize = 8;

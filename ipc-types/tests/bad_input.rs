@@ -180,10 +180,11 @@ proptest! {
 fn wire_layouts_are_fixed() {
     use std::mem::{align_of, size_of};
     // Any change here changes what another process reads: bump LAYOUT_VERSION with it.
-    assert_eq!(LAYOUT_VERSION, 1);
+    assert_eq!(LAYOUT_VERSION, 2);
     assert_eq!((size_of::<Snapshot>(), align_of::<Snapshot>()), (347_088, 8));
     assert_eq!((size_of::<Plan>(), align_of::<Plan>()), (6_000, 8));
     assert_eq!((size_of::<WeightsMessage>(), align_of::<WeightsMessage>()), (15_144, 8));
+    assert_eq!((size_of::<ipc_types::PlanResponse>(), align_of::<ipc_types::PlanResponse>()), (6_304, 8));
     // The version leads each message, so a reader can check it before anything else.
     let s = Snapshot::new_boxed();
     let p = Plan::new_boxed();
@@ -207,8 +208,9 @@ fn another_layout_version_is_refused() {
     assert_eq!(w.parameters(), Err(WeightsMessageError::Count { layout: 0, expected: 30, got: 31 }));
     w.layout = 9;
     assert_eq!(w.parameters(), Err(WeightsMessageError::UnknownLayout(9)));
-    w.layout_version = 2;
-    assert_eq!(w.parameters(), Err(WeightsMessageError::LayoutVersion { got: 2, expected: LAYOUT_VERSION }));
+    w.layout_version = LAYOUT_VERSION + 1;
+    let got = LAYOUT_VERSION + 1;
+    assert_eq!(w.parameters(), Err(WeightsMessageError::LayoutVersion { got, expected: LAYOUT_VERSION }));
 }
 
 #[test]

@@ -50,6 +50,13 @@ pub struct Cli {
     /// refused if not granted, and with `--spin`.
     #[arg(long)]
     pub rt_priority: Option<u8>,
+    /// Lock every page of the process in memory (`mlockall`), so that none is paged out and
+    /// read back from disk in the middle of a plan: code that has not run for a minute can be
+    /// (DAMON's `pageout`, or memory pressure). The resident size grows to what the process
+    /// maps. Needs CAP_IPC_LOCK or an RLIMIT_MEMLOCK above that (`ulimit -l unlimited`);
+    /// refused at start if not granted.
+    #[arg(long)]
+    pub lock_memory: bool,
     /// Stop as on SIGTERM when the process that started this one dies, even by SIGKILL (for
     /// supervisors, benches and test harnesses: no service is left behind). With
     /// `=PID`, the starter's pid: if this process's parent is another by the time the watch is
@@ -74,6 +81,7 @@ pub struct FileConfig {
     pub default_budget_ms: Option<f64>,
     pub max_budget_ms: Option<f64>,
     pub rt_priority: Option<u8>,
+    pub lock_memory: Option<bool>,
     pub reserve_us: Option<u64>,
     pub log_segment_mb: Option<u64>,
     pub log_total_mb: Option<u64>,
@@ -96,6 +104,8 @@ pub struct Config {
     pub parent_pid: Option<u32>,
     /// `SCHED_FIFO` priority of the planning threads (`None`: the normal scheduler).
     pub rt_priority: Option<u8>,
+    /// Lock the process's memory at start (`--lock-memory`).
+    pub lock_memory: bool,
     pub settings: Settings,
     pub log: Limits,
     pub planner: planner::PlannerConfig,
@@ -168,6 +178,7 @@ impl Config {
             exit_with_parent: cli.exit_with_parent.is_some(),
             parent_pid: cli.exit_with_parent.filter(|&p| p != 0),
             rt_priority,
+            lock_memory: cli.lock_memory || file.lock_memory.unwrap_or(false),
             settings: Settings {
                 queue,
                 per_client: file.per_client.unwrap_or(defaults.per_client).max(1),
@@ -217,6 +228,16 @@ mod tests {
         let cli = Cli { config: Some(path.clone()), threads: Some(2), ..Cli::default() };
         let c = Config::from_cli(cli).unwrap();
         assert_eq!((c.name.as_str(), c.threads, c.settings.queue, c.log.total_bytes), ("from-file", 2, 3, 5 << 20));
+        assert!(!c.lock_memory);
+        let locked = |file: &str, flag: bool| {
+            std::fs::write(&path, file).unwrap();
+            Config::from_cli(Cli { config: Some(path.clone()), lock_memory: flag, ..Cli::default() })
+                .unwrap()
+                .lock_memory
+        };
+        assert!(locked("name = \"l\"\nlock_memory = true\n", false));
+        assert!(locked("name = \"l\"\n", true));
+        assert!(!locked("name = \"l\"\nlock_memory = false\n", false));
         let mut with_planner = String::from("name = \"p\"\n");
         with_planner.push_str(
             &toml::to_string(&Wrapper { planner: planner::PlannerConfig { horizon: 3.0, ..Default::default() } })

@@ -88,6 +88,11 @@ fn serve(cfg: Config) -> Result<(), String> {
     if cfg.exit_with_parent && exit_with_parent(cfg.parent_pid)? {
         return Ok(());
     }
+    // Before any thread or port: what is mapped from here on is locked as it is mapped.
+    if cfg.lock_memory {
+        transport::sched::lock_memory().map_err(|e| format!("--lock-memory: {e}"))?;
+        tracing::info!("memory locked: no page of the process is paged out");
+    }
     // The planning threads first: a real-time priority this machine refuses is found before
     // anything else starts.
     let pool = rayon::ThreadPoolBuilder::new()

@@ -228,6 +228,8 @@ pub struct Counts {
     pub misses: u64,
     /// Answers that could not be sent (the client had gone).
     pub unsent: u64,
+    /// Major page faults of the serving thread while it planned (each a read from disk).
+    pub major_faults: u64,
 }
 
 /// Latencies and counts, reset by each stats line.
@@ -510,7 +512,7 @@ impl Server {
             (k.written.load(std::sync::atomic::Ordering::Relaxed), k.dropped.load(std::sync::atomic::Ordering::Relaxed))
         });
         let line = format!(
-            "requests {} (planned {}, busy {}, expired {}, late {}, invalid {}, failed {}, unsent {}) p50 {:.3} ms p99 {:.3} ms max {:.3} ms, deadline misses {}, weights v{}, log written {} dropped {}",
+            "requests {} (planned {}, busy {}, expired {}, late {}, invalid {}, failed {}, unsent {}) p50 {:.3} ms p99 {:.3} ms max {:.3} ms, deadline misses {}, major faults in plans {} (in the process {}), weights v{}, log written {} dropped {}",
             c.requests,
             c.planned,
             c.busy,
@@ -523,6 +525,8 @@ impl Server {
             ms(h.value_at_quantile(0.99)),
             ms(h.max()),
             c.misses,
+            c.major_faults,
+            transport::sched::process_major_faults().unwrap_or(0),
             weights_version,
             written,
             dropped
@@ -537,6 +541,7 @@ impl Server {
         t.late += c.late;
         t.misses += c.misses;
         t.unsent += c.unsent;
+        t.major_faults += c.major_faults;
         self.stats.counts = Counts::default();
         self.stats.latency.reset();
         line
@@ -572,6 +577,7 @@ fn respond(
         PlanOutcome::Late => &mut stats.counts.late,
     };
     *c += 1;
+    stats.counts.major_faults += times.major_faults;
     let mut response = match request.loan_uninit() {
         Ok(r) => r,
         Err(e) => {
@@ -585,6 +591,7 @@ fn respond(
     p.outcome = outcome.code();
     p.received_ns = received_ns;
     (p.planner_cpu_ns, p.planner_waited_ns) = (times.cpu_ns, times.waited_ns);
+    p.planner_major_faults = times.major_faults;
     match plan {
         Some(plan) if outcome == PlanOutcome::Planned => p.plan = *plan,
         _ => {

@@ -615,3 +615,53 @@ fn rt_priority_keeps_the_serving_thread_and_only_that_one_under_sched_fifo_betwe
     assert!(others.len() >= 3, "{threads:?}");
     assert!(others.iter().all(|t| (t.1, t.2) == (0, 0)), "another thread real-time: {threads:?}");
 }
+
+/// `--lock-memory` locks every page the service maps: its locked size covers what it has
+/// resident (its code among it), and it plans as usual. Where the kernel does not allow it (a
+/// user without CAP_IPC_LOCK under a small RLIMIT_MEMLOCK), it refuses to start and says why.
+#[test]
+fn lock_memory_keeps_every_page_of_the_service_in_memory() {
+    let name = unique("lock");
+    let dir = Scratch::new(&name);
+    let root = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.trim_ascii() == b"0");
+    // A 64 KiB limit; root keeps CAP_IPC_LOCK through it, so the refusal is seen as nobody.
+    let mut cmd = Command::new("prlimit");
+    cmd.arg("--memlock=65536:65536");
+    if root {
+        cmd.args(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups"]);
+    }
+    let o = cmd.arg(bin("planner-service")).args(["--name", &name, "--lock-memory"]).output();
+    // (Where prlimit or setpriv is missing, or nobody cannot run this checkout's binaries,
+    // there is no refusal to see.)
+    if let Ok(o) = o {
+        let err = String::from_utf8_lossy(&o.stderr);
+        if !(o.status.code() == Some(127) || err.contains("failed to execute")) {
+            assert_eq!(o.status.code(), Some(1), "{err}");
+            assert!(err.contains("mlockall") && err.contains("CAP_IPC_LOCK"), "{err}");
+        }
+    }
+    let limit = Command::new("sh").args(["-c", "ulimit -l"]).output().map(|o| o.stdout).unwrap_or_default();
+    if !root && limit.trim_ascii() != b"unlimited" {
+        return;
+    }
+    let status = |svc: &Service, key: &str| -> u64 {
+        let text = std::fs::read_to_string(format!("/proc/{}/status", svc.child.id())).unwrap();
+        let line = text.lines().find(|l| l.starts_with(key)).unwrap_or_else(|| panic!("no {key} in {text}"));
+        line.split_whitespace().nth(1).unwrap().parse().unwrap()
+    };
+    let snapshot = synthetic::family("cut_in", 0).unwrap().snapshot;
+    for lock in [false, true] {
+        let args: &[&str] = if lock { &["--lock-memory"] } else { &[] };
+        let svc = Service::start(&name, args, &dir.0.join(format!("stderr-{lock}")));
+        let c = PlannerClient::connect(&name).unwrap();
+        let answer = c.plan_snapshot(&snapshot, BUDGET).unwrap();
+        assert!(answer.plan().candidates_costed > 0 && answer.plan().total_cost.is_finite());
+        let (locked, resident) = (status(&svc, "VmLck:"), status(&svc, "VmRSS:"));
+        if lock {
+            assert!(locked >= resident * 9 / 10, "{locked} kB locked of {resident} kB resident");
+            assert!(svc.log_text().contains("memory locked"), "{}", svc.log_text());
+        } else {
+            assert_eq!(locked, 0, "locked without being asked");
+        }
+    }
+}

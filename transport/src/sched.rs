@@ -1,8 +1,9 @@
 //! What the kernel's scheduler did to the calling thread (`/proc/thread-self/schedstat`): its
-//! time on a CPU and its time runnable but waiting for one. An answer that comes late either
-//! ran long, waited behind other threads of the machine, or neither (the vCPU itself was held);
-//! these two figures tell the three apart. And [`set_realtime`]: a thread put ahead of every
-//! normal one on its core, kernel threads included.
+//! time on a CPU and its time runnable but waiting for one, and its major page faults. An
+//! answer that comes late either ran long, waited behind other threads of the machine, or
+//! neither (the vCPU itself was held, or the thread slept, e.g. in a major fault); these
+//! figures tell them apart. And [`set_realtime`]: a thread put ahead of every normal one on its
+//! core, kernel threads included; [`lock_memory`]: no page of the process paged out.
 
 use std::io::Read;
 
@@ -13,6 +14,11 @@ pub struct ThreadTimes {
     pub cpu_ns: u64,
     /// Time runnable, waiting on a run queue.
     pub waited_ns: u64,
+    /// Page faults that had to wait for a read from disk (`getrusage`): the thread sleeps in
+    /// each, neither on a CPU nor waiting for one. Code and other file pages that went unused
+    /// for a while may have been paged out (DAMON's `pageout` scheme does that even with memory
+    /// to spare); [`lock_memory`] keeps them in.
+    pub major_faults: u64,
 }
 
 impl ThreadTimes {
@@ -29,14 +35,14 @@ impl ThreadTimes {
         let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
         let cpu_ns =
             u64::try_from(t.tv_sec).ok()?.checked_mul(1_000_000_000)?.checked_add(u64::try_from(t.tv_nsec).ok()?)?;
-        Some(ThreadTimes { cpu_ns, waited_ns })
+        Some(ThreadTimes { cpu_ns, waited_ns, major_faults: thread_major_faults()? })
     }
 
-    /// `"<cpu ns> <waited ns> <time slices>\n"`.
+    /// `"<cpu ns> <waited ns> <time slices>\n"` (the fault count is not in it).
     fn parse(text: &[u8]) -> Option<Self> {
         let mut fields = text.split(|b| b.is_ascii_whitespace()).filter(|f| !f.is_empty());
         let mut number = || -> Option<u64> { std::str::from_utf8(fields.next()?).ok()?.parse().ok() };
-        Some(ThreadTimes { cpu_ns: number()?, waited_ns: number()? })
+        Some(ThreadTimes { cpu_ns: number()?, waited_ns: number()?, major_faults: 0 })
     }
 
     /// The times between `earlier` and `self`.
@@ -44,8 +50,48 @@ impl ThreadTimes {
         ThreadTimes {
             cpu_ns: self.cpu_ns.saturating_sub(earlier.cpu_ns),
             waited_ns: self.waited_ns.saturating_sub(earlier.waited_ns),
+            major_faults: self.major_faults.saturating_sub(earlier.major_faults),
         }
     }
+}
+
+/// The calling thread's major page faults so far.
+fn thread_major_faults() -> Option<u64> {
+    // SAFETY: `getrusage` fills the `rusage` it is given, which is plain data.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid pointer to an `rusage`; RUSAGE_THREAD is the calling thread (Linux).
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) };
+    if rc == 0 { u64::try_from(usage.ru_majflt).ok() } else { None }
+}
+
+/// The whole process's major page faults so far (every thread, since it started).
+pub fn process_major_faults() -> Option<u64> {
+    // SAFETY: as in `thread_major_faults`, for the whole process.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid pointer to an `rusage`.
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    if rc == 0 { u64::try_from(usage.ru_majflt).ok() } else { None }
+}
+
+/// Why the process's memory could not be locked.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "locking the process's memory (mlockall): {source} (it needs CAP_IPC_LOCK, or an RLIMIT_MEMLOCK \
+     above what the process maps: `ulimit -l unlimited`)"
+)]
+pub struct LockMemoryError {
+    source: std::io::Error,
+}
+
+/// Locks every page the process maps now and will map (`mlockall(MCL_CURRENT | MCL_FUTURE)`),
+/// so that none is paged out: code that ran minutes ago is still in memory when it runs
+/// again, instead of a read from disk in the middle of a plan (a major fault, milliseconds).
+/// Pages are also faulted in as they are mapped, so the process's resident size grows to its
+/// mapped size.
+pub fn lock_memory() -> Result<(), LockMemoryError> {
+    // SAFETY: a plain system call on the calling process.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    if rc == 0 { Ok(()) } else { Err(LockMemoryError { source: std::io::Error::last_os_error() }) }
 }
 
 /// The `SCHED_FIFO` priorities Linux has.
@@ -113,9 +159,52 @@ mod tests {
     #[test]
     fn reads_the_kernels_format() {
         let t = ThreadTimes::parse(b"123456 7890 12\n");
-        assert_eq!(t, Some(ThreadTimes { cpu_ns: 123456, waited_ns: 7890 }));
+        assert_eq!(t, Some(ThreadTimes { cpu_ns: 123456, waited_ns: 7890, major_faults: 0 }));
         assert_eq!(ThreadTimes::parse(b"12\n"), None);
         assert_eq!(ThreadTimes::parse(b"x 1 2"), None);
+    }
+
+    /// Touching pages of a file that are not in memory counts major faults on this thread.
+    /// Where the kernel keeps the file's pages anyway (a file system in memory), there is
+    /// nothing to check.
+    #[test]
+    fn counts_the_threads_major_faults() {
+        use std::io::Write as _;
+        use std::os::fd::AsRawFd as _;
+        let Some(_) = ThreadTimes::now() else { return };
+        const PAGES: usize = 64;
+        let page = 4096;
+        // Beside the test binary: on the build's file system, not a /tmp that may be in memory.
+        let dir = std::env::current_exe().unwrap().parent().unwrap().to_path_buf();
+        let path = dir.join(format!("major-faults-{}.bin", std::process::id()));
+        let mut f = std::fs::File::create(&path).unwrap();
+        f.write_all(&vec![7u8; PAGES * page]).unwrap();
+        f.sync_all().unwrap();
+        drop(f);
+        let f = std::fs::File::open(&path).unwrap();
+        // SAFETY: plain system calls on a file this test owns; the mapping is read only and
+        // unmapped below, and only read through while mapped.
+        unsafe {
+            assert_eq!(libc::posix_fadvise(f.as_raw_fd(), 0, 0, libc::POSIX_FADV_DONTNEED), 0);
+            let len = PAGES * page;
+            let at = libc::mmap(std::ptr::null_mut(), len, libc::PROT_READ, libc::MAP_SHARED, f.as_raw_fd(), 0);
+            assert_ne!(at, libc::MAP_FAILED);
+            let mut resident = [0u8; PAGES];
+            assert_eq!(libc::mincore(at, len, resident.as_mut_ptr()), 0);
+            if resident.iter().all(|r| r & 1 == 0) {
+                let before = ThreadTimes::now().unwrap();
+                let mut sum = 0u64;
+                for i in 0..PAGES {
+                    sum += u64::from(std::ptr::read_volatile((at as *const u8).add(i * page)));
+                }
+                let after = ThreadTimes::now().unwrap();
+                assert_eq!(sum, 7 * PAGES as u64);
+                let faults = after.since(before).major_faults;
+                assert!((1..=PAGES as u64).contains(&faults), "{faults} major faults for {PAGES} pages read from disk");
+            }
+            libc::munmap(at, len);
+        }
+        let _ = std::fs::remove_file(&path);
     }
 
     /// Spinning 20 ms adds about that much CPU time; sleeping adds none. Where the kernel keeps
