@@ -41,6 +41,12 @@ use transport::{
     TransportError, WeightsClientPort,
 };
 
+/// Keeping this process's pages in memory, as `planner-service --lock-memory` does for the
+/// service: [`lock_memory`] (`mlockall`) at the start of a control loop, so that no page of it
+/// is paged out and read back from disk mid-cycle; [`LockMemoryError`] says what the machine
+/// refused.
+pub use transport::sched::{LockMemoryError, lock_memory};
+
 /// Why a request got no plan.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {

@@ -1,10 +1,10 @@
 //! A helper thread that stops in the middle of a task of the behaviour search (as a vCPU does
 //! when the kernel gives its core to one of its own threads for milliseconds) does not hold up
-//! the answer: past its deadline the search goes on without it, and the plan is handed on
-//! while the helper is still stopped. The helper is stopped for real, by a signal whose handler
-//! waits until the test lets it go, and it is let go only once the answer has come (or after
-//! ten seconds, which fails the test). Nothing here is timed except the spread of the moments
-//! the signal is sent.
+//! the answer: past its deadline the search goes on without it, with what the helper found up
+//! to then, and the plan is handed on while the helper is still stopped. The helper is stopped
+//! for real, by a signal whose handler waits until the test lets it go, and it is let go only
+//! once the answer has come (or after ten seconds, which fails the test). Nothing here is timed
+//! except the spread of the moments the signal is sent.
 
 use std::sync::atomic::{AtomicBool, AtomicI32, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
