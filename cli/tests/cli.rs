@@ -195,7 +195,7 @@ fn plan_prints_the_plan_as_json() {
     let behaviour = plan["behaviour"].as_str().unwrap();
     assert!(report.lines().any(|l| l.starts_with("behaviour") && l.contains(behaviour)), "{behaviour}:\n{report}");
     assert_eq!(plan["status"], "ok");
-    assert_eq!(plan["layout_version"], 1);
+    assert_eq!(plan["layout_version"], ipc_types::LAYOUT_VERSION);
     assert_eq!(plan["trajectory"].as_array().unwrap().len(), 101);
     let weights: serde_json::Value = serde_json::from_slice(&planner(&["weights"]).stdout).unwrap();
     let sub_costs = plan["sub_costs"].as_object().unwrap();
