@@ -57,19 +57,21 @@ impl ThreadTimes {
 
 /// The calling thread's major page faults so far.
 fn thread_major_faults() -> Option<u64> {
-    // SAFETY: `getrusage` fills the `rusage` it is given, which is plain data.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: a valid pointer to an `rusage`; RUSAGE_THREAD is the calling thread (Linux).
-    let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) };
-    if rc == 0 { u64::try_from(usage.ru_majflt).ok() } else { None }
+    major_faults(libc::RUSAGE_THREAD)
 }
 
 /// The whole process's major page faults so far (every thread, since it started).
 pub fn process_major_faults() -> Option<u64> {
-    // SAFETY: as in `thread_major_faults`, for the whole process.
+    major_faults(libc::RUSAGE_SELF)
+}
+
+/// `getrusage(who)`'s count of major faults.
+fn major_faults(who: libc::c_int) -> Option<u64> {
+    // SAFETY: `rusage` is plain data, and `getrusage` fills the one it is given (RUSAGE_THREAD:
+    // the calling thread, on Linux; RUSAGE_SELF: the process).
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
     // SAFETY: a valid pointer to an `rusage`.
-    let rc = unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    let rc = unsafe { libc::getrusage(who, &mut usage) };
     if rc == 0 { u64::try_from(usage.ru_majflt).ok() } else { None }
 }
 
