@@ -46,8 +46,12 @@ pub fn run(cfg: Config) -> ExitCode {
     match serve(cfg) {
         Ok(()) => ExitCode::SUCCESS,
         Err(why) => {
-            tracing::error!("{why}");
-            eprintln!("planner-service: {why}");
+            // Once: through the log where it shows errors, on stderr where `RUST_LOG` hides them.
+            if tracing::enabled!(tracing::Level::ERROR) {
+                tracing::error!("{why}");
+            } else {
+                eprintln!("planner-service: {why}");
+            }
             ExitCode::FAILURE
         }
     }

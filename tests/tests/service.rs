@@ -665,3 +665,27 @@ fn lock_memory_keeps_every_page_of_the_service_in_memory() {
         }
     }
 }
+
+/// A service that cannot start says why exactly once, on stderr, and exits 1: through its log
+/// by default, and plainly where `RUST_LOG` turns the log off (it used to print it twice).
+#[test]
+fn a_start_failure_is_said_once_whether_or_not_the_log_shows_errors() {
+    let name = unique("start-failure");
+    let dir = Scratch::new(&name);
+    let missing = dir.0.join("no-such-weights.json");
+    for filter in ["info", "off"] {
+        let o = Command::new(bin("planner-service"))
+            .env("RUST_LOG", filter)
+            .args(["--name", &name, "--state-dir"])
+            .arg(dir.0.join("state"))
+            .arg("--weights")
+            .arg(&missing)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "RUST_LOG={filter}: {err}");
+        let said = err.lines().filter(|l| l.contains("no-such-weights.json")).count();
+        assert_eq!(said, 1, "RUST_LOG={filter}: the reason {said} times in\n{err}");
+    }
+    assert_no_server(&name);
+}
