@@ -667,7 +667,7 @@ fn lock_memory_keeps_every_page_of_the_service_in_memory() {
 }
 
 /// A service that cannot start says why exactly once, on stderr, and exits 1: through its log
-/// by default, and plainly where `RUST_LOG` turns the log off (it used to print it twice).
+/// by default, and plainly where `RUST_LOG` turns the log off.
 #[test]
 fn a_start_failure_is_said_once_whether_or_not_the_log_shows_errors() {
     let name = unique("start-failure");
