@@ -10,6 +10,7 @@
 pub mod baselines;
 pub mod candidates;
 pub mod careful;
+pub mod compare;
 pub mod curve;
 pub mod data;
 pub mod file;

@@ -431,12 +431,28 @@ impl Evaluated {
 }
 
 /// Oracle ACC with IDM fitted on `train`, evaluated on `demos`.
-fn acc(train: &[Demonstration], demos: &[Demonstration]) -> Evaluated {
+fn acc(train: &[Demonstration], demos: &[Demonstration]) -> Result<Evaluated, String> {
+    // A directory without a manifest (or one of held-out files only) has no train split to fit
+    // on; fitting on nothing would pick the grid's first point at a mean of 0/0.
+    let vendored;
+    let (train, from) = if train.is_empty() {
+        let dir = scenarios::ngsim_dir();
+        let dir = dir.canonicalize().unwrap_or(dir);
+        let all = load(std::slice::from_ref(&dir), data::MIN_FUTURE_S)
+            .map_err(|e| format!("Oracle ACC: no train-split episodes given, and the vendored ones: {e}"))?;
+        vendored = all.into_iter().filter(|d| d.split == Split::Train).collect::<Vec<_>>();
+        (&vendored[..], format!(" of {} (none among the given episodes)", dir.display()))
+    } else {
+        (train, String::new())
+    };
+    if train.is_empty() {
+        return Err("Oracle ACC: no train-split episodes to fit its IDM on".into());
+    }
     let (idm, fit) = learner::baselines::fit_idm(train);
-    say!("Oracle ACC: IDM fitted on {} train episodes (mean L2 at 3 s {fit:.2} m): {idm:?}", train.len());
-    Evaluated::planned_by("Oracle ACC", demos, |d| {
+    say!("Oracle ACC: IDM fitted on {} train episodes{from} (mean L2 at 3 s {fit:.2} m): {idm:?}", train.len());
+    Ok(Evaluated::planned_by("Oracle ACC", demos, |d| {
         Some((learner::baselines::acc(d, &idm)?, d.episode.human_behaviour.unwrap_or(Behaviour::KeepLane)))
-    })
+    }))
 }
 
 /// Constant velocity along the recorded heading at the recorded speed.
@@ -479,6 +495,36 @@ fn planned(planner: &Planner, demos: &[Demonstration], w: &Weights, stages: Stag
         eprintln!("{name}: {failed} episodes could not be planned");
     }
     Evaluated::from_plans(name, demos, plans)
+}
+
+/// The orderings the tables are read for, each as a paired comparison on the episodes both
+/// rows planned (`report`): per layout B+M+J against B+M, B+M+J+I against B+M+J and against
+/// B+M, and B+M+J+I against each baseline. A pair whose row is missing is left out.
+fn comparisons(demos: &[Demonstration], rows: &[Evaluated]) -> Vec<learner::compare::Paired> {
+    let row = |name: &str| rows.iter().find(|r| r.summary.method == name);
+    let mut wanted: Vec<(String, String)> = Vec::new();
+    for v in ["w", "wb", "wbt"] {
+        let (bm, bmj, bmi) = (format!("B+M {v}"), format!("B+M+J {v}"), format!("B+M+J+I {v}"));
+        wanted.push((bm.clone(), bmj.clone()));
+        wanted.push((bmj, bmi.clone()));
+        wanted.push((bm, bmi.clone()));
+        for base in ["constant velocity", "Oracle ACC", "PT (lane path only)"] {
+            wanted.push((base.to_string(), bmi.clone()));
+        }
+    }
+    wanted
+        .iter()
+        .filter_map(|(a, b)| {
+            let (ra, rb) = (row(a)?, row(b)?);
+            let l2 = |r: &Evaluated, i: usize| r.each.get(i).and_then(|m| m.as_ref()).map(|m| m.l2[2]);
+            let each: Vec<(&str, Option<f64>, Option<f64>)> = demos
+                .iter()
+                .enumerate()
+                .map(|(i, d)| (learner::compare::drive_of(&d.episode.name), l2(ra, i), l2(rb, i)))
+                .collect();
+            learner::compare::paired(a, b, &each)
+        })
+        .collect()
 }
 
 /// `eval --plans`: each planned episode's plan and the human's, with what another checker needs
@@ -749,18 +795,19 @@ fn run(cli: Cli) -> Result<(), String> {
             let train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
             let demos: Vec<Demonstration> = all.into_iter().filter(|d| d.split == split).collect();
             let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
-            let mut rows = vec![cv(&demos).summary, acc(&train, &demos).summary];
+            // Every row with its per-episode metrics, for the paired comparisons.
+            let mut rows = vec![cv(&demos), acc(&train, &demos)?];
             let pt_path = weights_dir.join("ngsim-pt-bm.json");
             if pt_path.exists() {
                 let w = read_weights(&pt_path)?;
                 let mut pt = demos.clone();
                 pt.iter_mut().for_each(plan_path_only);
-                rows.push(learner::train::evaluate(&planner, &pt, &w, Stages::Behaviour, "PT (lane path only)").0);
+                rows.push(planned(&planner, &pt, &w, Stages::Behaviour, "PT (lane path only)"));
             }
-            rows.push(nearest(&planner, &demos).summary);
+            rows.push(nearest(&planner, &demos));
             let hand = Weights::hand_set();
-            rows.push(learner::train::evaluate(&planner, &demos, &hand, Stages::Behaviour, "hand-set B").0);
-            rows.push(learner::train::evaluate(&planner, &demos, &hand, Stages::Joint, "hand-set B+J").0);
+            rows.push(planned(&planner, &demos, &hand, Stages::Behaviour, "hand-set B"));
+            rows.push(planned(&planner, &demos, &hand, Stages::Joint, "hand-set B+J"));
             for v in ["w", "wb", "wbt"] {
                 for (file, stages, name) in [
                     ("bm", Stages::Behaviour, "B+M"),
@@ -778,13 +825,15 @@ fn run(cli: Cli) -> Result<(), String> {
                         continue;
                     }
                     let w = read_weights(&path)?;
-                    rows.push(learner::train::evaluate(&planner, &demos, &w, stages, &format!("{name} {v}")).0);
+                    rows.push(planned(&planner, &demos, &w, stages, &format!("{name} {v}")));
                 }
             }
+            let pairs = comparisons(&demos, &rows);
+            let rows: Vec<Summary> = rows.into_iter().map(|r| r.summary).collect();
             for r in &rows {
                 print(r);
             }
-            let md = learner::report::markdown(&rows, split.name());
+            let md = learner::report::markdown(&rows, &pairs, split.name());
             say!("\n{md}");
             if let Some(p) = markdown {
                 std::fs::write(&p, md).map_err(|e| format!("{}: {e}", p.display()))?;
@@ -811,7 +860,7 @@ fn run(cli: Cli) -> Result<(), String> {
             let stages = if joint { Stages::Joint } else { Stages::Behaviour };
             let evaluated = match baseline {
                 Some(Baseline::Cv) => cv(&demos),
-                Some(Baseline::Acc) => acc(&train, &demos),
+                Some(Baseline::Acc) => acc(&train, &demos)?,
                 Some(Baseline::Nearest) => nearest(&planner, &demos),
                 Some(Baseline::Human) => human(&demos),
                 Some(Baseline::Pt) => {

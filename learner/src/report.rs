@@ -1,9 +1,10 @@
 //! The paper's tables as Markdown: Table I/III (L2 to the human, comfort, progress, behaviour)
 //! and Table II/IV (overlap with the recorded traffic).
 
+use crate::compare::Paired;
 use crate::metrics::Summary;
 
-pub fn markdown(rows: &[Summary], split: &str) -> String {
+pub fn markdown(rows: &[Summary], pairs: &[Paired], split: &str) -> String {
     let mut s = format!(
         "Table I — {split} split: mean L2 to the human (m), mean |jerk| (m/s³), mean |lateral acceleration| \
          (m/s²), speed over the limit (km/h), progress in 3 s (m), behaviour differing from the human's (%)\n\n\
@@ -32,6 +33,31 @@ pub fn markdown(rows: &[Summary], split: &str) -> String {
     );
     for r in rows {
         s += &format!("| {} | {:.1} | {:.1} | {:.1} |\n", r.method, r.overlap_1s, r.overlap_2s, r.overlap_3s);
+    }
+    if !pairs.is_empty() {
+        s += &format!(
+            "\nPaired differences — {split} split: L2 at 3 s of the second row minus the first's over the episodes \
+             both planned (m), with a 95 % interval from {} resamples of the drives (a vehicle's episodes are \
+             resampled together); \"decided\" where the interval leaves out 0\n\n\
+             | first | second | episodes | drives | second − first | 95 % interval | nearer / farther | decided |\n\
+             |---|---|---|---|---|---|---|---|\n",
+            crate::compare::RESAMPLES
+        );
+        for p in pairs {
+            s += &format!(
+                "| {} | {} | {} | {} | {:+.3} | [{:+.3}, {:+.3}] | {} / {} | {} |\n",
+                p.a,
+                p.b,
+                p.episodes,
+                p.drives,
+                p.mean,
+                p.lo,
+                p.hi,
+                p.b_nearer,
+                p.b_farther,
+                if p.decided() { "yes" } else { "no" }
+            );
+        }
     }
     s
 }

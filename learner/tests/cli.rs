@@ -204,3 +204,80 @@ fn an_interrupted_init_run_resumes_to_what_an_uninterrupted_one_serves() {
     assert_eq!(untimed(&a), untimed(&b));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `report` on a directory outside data/ngsim: its paired-differences table agrees with the
+/// per-episode rows `eval --json` writes for the same two methods (the mean difference, the
+/// episodes and drives counted, which is nearer how often), and each interval holds its mean.
+/// Oracle ACC is fitted on the vendored train split, there being none among these episodes.
+#[test]
+fn report_pairs_what_eval_writes_episode_by_episode() {
+    let dir = std::env::temp_dir().join(format!("learner-report-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(scenarios::ngsim_dir().join("USA_US101-6_1_T-1.xml.gz"), dir.join("copy.xml.gz")).unwrap();
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights");
+    let md = dir.join("tables.md");
+    let o = Command::new(env!("CARGO_BIN_EXE_planner-learner"))
+        .args(["report", "--episodes"])
+        .arg(&dir)
+        .arg("--weights-dir")
+        .arg(&weights)
+        .arg("--markdown")
+        .arg(&md)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("none among the given episodes"), "{stdout}");
+    let md = std::fs::read_to_string(&md).unwrap();
+    let row = |a: &str, b: &str| -> Vec<String> {
+        let line = md
+            .lines()
+            .find(|l| l.starts_with(&format!("| {a} | {b} |")))
+            .unwrap_or_else(|| panic!("no pair {a} / {b} in\n{md}"));
+        line.split('|').map(|c| c.trim().to_string()).filter(|c| !c.is_empty()).collect()
+    };
+    let w = weights.join("ngsim-w-bm.json");
+    let w = w.to_str().unwrap();
+    let per = |args: &[&str], out: &str| -> Vec<(String, f64)> {
+        let doc = eval(&dir, args, &dir.join(out));
+        let rows = doc["per_episode"].as_array().unwrap();
+        rows.iter()
+            .map(|r| (r["episode"].as_str().unwrap().to_string(), r["metrics"]["l2"][2].as_f64().unwrap()))
+            .collect()
+    };
+    let (a, b) = (per(&["--weights", w], "b.json"), per(&["--weights", w, "--joint"], "j.json"));
+    assert_eq!(a.iter().map(|r| &r.0).collect::<Vec<_>>(), b.iter().map(|r| &r.0).collect::<Vec<_>>());
+    let diffs: Vec<f64> = a.iter().zip(&b).map(|(x, y)| y.1 - x.1).collect();
+    let mut drives: Vec<&str> = a.iter().map(|r| r.0.split('@').next().unwrap()).collect();
+    drives.sort();
+    drives.dedup();
+    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+    let r = row("B+M w", "B+M+J w");
+    assert_eq!(r[2], diffs.len().to_string(), "{r:?}");
+    assert_eq!(r[3], drives.len().to_string(), "{r:?}");
+    assert!(drives.len() > 1 && drives.len() < diffs.len(), "{} drives, {} episodes", drives.len(), diffs.len());
+    let shown: f64 = r[4].parse().unwrap();
+    assert!((shown - mean).abs() <= 0.0005 + 1e-9, "{r:?}: the rows' mean difference is {mean:+.4}");
+    let nearer = diffs.iter().filter(|d| **d < -0.01).count();
+    let farther = diffs.iter().filter(|d| **d > 0.01).count();
+    assert_eq!(r[6], format!("{nearer} / {farther}"), "{r:?}");
+    // Every pair's interval holds its mean, and "decided" says whether it leaves out 0.
+    let pairs: Vec<&str> = md.lines().skip_while(|l| !l.starts_with("Paired differences")).collect();
+    assert!(pairs.iter().filter(|l| l.starts_with("| B+M") || l.starts_with("| PT")).count() >= 9, "{md}");
+    for l in pairs.iter().filter(|l| l.starts_with("| ") && !l.starts_with("| first")) {
+        let c: Vec<&str> = l.split('|').map(str::trim).filter(|c| !c.is_empty()).collect();
+        let m: f64 = c[4].parse().unwrap();
+        let (lo, hi) = c[5].trim_matches(['[', ']']).split_once(',').unwrap();
+        let (lo, hi): (f64, f64) = (lo.trim().parse().unwrap(), hi.trim().parse().unwrap());
+        assert!(lo <= m + 5e-4 && m <= hi + 5e-4, "{l}");
+        let leaves_out_zero = lo > 0.0 || hi < 0.0;
+        if leaves_out_zero {
+            assert_eq!(c[7], "yes", "{l}");
+        }
+        if lo < 0.0 && hi > 0.0 {
+            assert_eq!(c[7], "no", "{l}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
