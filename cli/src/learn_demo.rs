@@ -1,4 +1,4 @@
-//! The demo's learning step: a short max-margin schedule on NGSIM training drives, the new
+//! The demo's learning step: a short max-margin schedule on NGSIM training episodes, the new
 //! weights pushed into the running service, and the test split before and after.
 
 use client::{PlannerClient, WeightsClient};
@@ -41,7 +41,7 @@ pub fn run(
     let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
     say!("");
     say!(
-        "learning: max-margin, then max-margin and imitation through the trajectory planner (B+M+J+I), on {} NGSIM training drives for {epochs} epochs (planner-learner train does the full schedule)",
+        "learning: max-margin, then max-margin and imitation through the trajectory planner (B+M+J+I), on {} NGSIM training episodes for {epochs} epochs (planner-learner train does the full schedule)",
         train_set.len()
     );
     // Larger and more frequent steps than the full schedule's: a few dozen steps must show.
@@ -101,8 +101,14 @@ pub fn run(
     }
     say!("");
     say!(
-        "test split (overlap group G6, {} drives) over a 5 s horizon; B: the behaviour planner's τ*, B+J: both stages:",
-        test.len()
+        "test split (overlap group G6, {} episodes of {} vehicles) over a 5 s horizon; B: the behaviour planner's τ*, B+J: both stages:",
+        test.len(),
+        {
+            let mut drives: Vec<&str> = test.iter().map(|d| learner::compare::drive_of(&d.episode.name)).collect();
+            drives.sort_unstable();
+            drives.dedup();
+            drives.len()
+        }
     );
     say!("{:<44} {:>5} {:>6} {:>6} {:>6} {:>9} {:>9}", "method", "n", "L2@1s", "L2@2s", "L2@3s", "overlap%", "behav≠%");
     for (stages, stage) in [(Stages::Behaviour, "B"), (Stages::Joint, "B+J")] {

@@ -79,7 +79,7 @@ fn the_demo_plans_every_family_through_the_service_and_draws_each() {
     assert!(rows.iter().all(|r| r.trim_end().ends_with("yes")), "{stdout}");
     assert!(stdout.contains(&format!("{episodes} plans, 0 without a plan; {episodes} equal bit for bit")), "{stdout}");
     assert!(stdout.contains("service stopped with SIGTERM: exit status: 0"), "{stdout}");
-    // The learning step: weights learned from 64 drives pushed, a test drive planned with them
+    // The learning step: weights learned from 64 episodes pushed, a test drive planned with them
     // by the service as in this process, the test split before and after.
     assert!(stdout.contains("-- learned weights v2 pushed into the running service"), "{stdout}");
     assert!(
