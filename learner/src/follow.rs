@@ -47,11 +47,13 @@ pub struct Gate {
     pub accepted: bool,
 }
 
-/// Whether `candidate` may replace `current`: no worse on mean L2 at 3 s over `validation`
-/// (the behaviour planner's plans), and no more overlaps at 3 s.
+/// Whether `candidate` may replace `current`: no worse on mean L2 at 3 s over `validation`, and
+/// no more overlaps at 3 s, judged on the plans of both stages: the service answers with the
+/// refined plan, and weights whose `τ*` comes nearer the human can still refine further from it
+/// (`w` B+M: 1.46 m at 3 s by `τ*`, 1.58 refined, on the test split).
 pub fn gate(planner: &Planner, validation: &[Demonstration], current: &Weights, candidate: &Weights) -> Gate {
-    let (a, _) = train::evaluate(planner, validation, current, Stages::Behaviour, "current");
-    let (b, _) = train::evaluate(planner, validation, candidate, Stages::Behaviour, "candidate");
+    let (a, _) = train::evaluate(planner, validation, current, Stages::Joint, "current");
+    let (b, _) = train::evaluate(planner, validation, candidate, Stages::Joint, "candidate");
     Gate {
         current_version: current.version,
         current_l2_3s: a.l2_3s,
@@ -198,8 +200,9 @@ mod tests {
         let e: Vec<f64> = demos
             .iter()
             .filter_map(|d| {
-                let p = planner.plan(&d.episode.snapshot, w).ok()?;
-                let (a, b) = (p.trajectory.get(30)?, d.episode.human.as_ref()?.get(30)?);
+                // Both stages, as the service plans.
+                let p = planner.plan_joint(&d.episode.snapshot, w, &planner::RefineConfig::default()).ok()?;
+                let (a, b) = (p.trajectory.trajectory.get(30)?, d.episode.human.as_ref()?.get(30)?);
                 Some((a.x - b.x).hypot(a.y - b.y))
             })
             .collect();
