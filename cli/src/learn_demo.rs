@@ -103,12 +103,7 @@ pub fn run(
     say!(
         "test split (overlap group G6, {} episodes of {} vehicles) over a 5 s horizon; B: the behaviour planner's τ*, B+J: both stages:",
         test.len(),
-        {
-            let mut drives: Vec<&str> = test.iter().map(|d| learner::compare::drive_of(&d.episode.name)).collect();
-            drives.sort_unstable();
-            drives.dedup();
-            drives.len()
-        }
+        learner::compare::drive_count(test.iter().map(|d| d.episode.name.as_str()))
     );
     say!("{:<44} {:>5} {:>6} {:>6} {:>6} {:>9} {:>9}", "method", "n", "L2@1s", "L2@2s", "L2@3s", "overlap%", "behav≠%");
     for (stages, stage) in [(Stages::Behaviour, "B"), (Stages::Joint, "B+J")] {

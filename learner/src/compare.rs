@@ -47,6 +47,14 @@ pub fn drive_of(episode: &str) -> &str {
     episode.rsplit_once('@').map_or(episode, |(d, _)| d)
 }
 
+/// How many drives `episodes` (names) come from.
+pub fn drive_count<'a>(episodes: impl IntoIterator<Item = &'a str>) -> usize {
+    let mut drives: Vec<&str> = episodes.into_iter().map(drive_of).collect();
+    drives.sort_unstable();
+    drives.dedup();
+    drives.len()
+}
+
 /// Compares `b` with `a`: `each` holds per episode its drive and both methods' L2 at 3 s
 /// (`None` where a method made no plan; such episodes are left out of both). `None` if no
 /// episode has both.
@@ -105,6 +113,7 @@ mod tests {
         assert_eq!(drive_of("USA_US101-2_1_T-1/vehicle-485@10"), "USA_US101-2_1_T-1/vehicle-485");
         assert_eq!(drive_of("log/stream-1f@30"), "log/stream-1f");
         assert_eq!(drive_of("no-start"), "no-start");
+        assert_eq!(drive_count(["f/vehicle-1@10", "f/vehicle-2@10", "f/vehicle-1@20", "g/vehicle-1@10"]), 3);
     }
 
     #[test]
