@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Learning from the service's log against learning from the XML files (learner/README.md, "From
 # the service's log"): the train split replayed through a planner-service in shadow mode, then
-# `w` B+M trained from that log, validated on data/ngsim; compare its validation L2 with
+# `w` B+M trained from that log as train-all.sh trains it, validated on data/ngsim; compare its validation L2 with
 # learner/weights/ngsim-w-bm.json's. Work directory: $1 (default out/from-log; 2.2 GB of log).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,7 +24,7 @@ target/release/planner-client replay --service "$NAME" --scenario "${FILES[@]}" 
 kill -TERM $SVC && wait $SVC || true
 trap - EXIT
 grep "log closed" "$R/service.err" || true
-target/release/planner-learner train --variant w --objective bm --epochs 6 --episodes "$R/log" --validate data/ngsim --out "$R/w-bm-log.json"
+target/release/planner-learner train --variant w --objective bm --select joint --epochs 6 --episodes "$R/log" --validate data/ngsim --out "$R/w-bm-log.json"
 echo "from the XML files: $(grep -o '"selected_epoch": [0-9]*' learner/weights/ngsim-w-bm.json) (learner/weights/ngsim-w-bm.json; its history has each epoch's validation)"
 target/release/planner-learner eval --weights "$R/w-bm-log.json" --split validation
 target/release/planner-learner eval --weights learner/weights/ngsim-w-bm.json --split validation

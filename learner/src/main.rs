@@ -608,12 +608,15 @@ fn run(cli: Cli) -> Result<(), String> {
             for d in &episodes {
                 train.extend(learner::sources::load_dir_only(d, Split::Test, data::HORIZON_S, Some(Split::Train))?);
             }
+            // Validation needs only the future its metric looks at (L2 at 3 s), not the learning
+            // horizon: every validation episode `eval` and `follow`'s gate judge, so an epoch is
+            // chosen on the same episodes its figures are reported on.
             let mut validation = Vec::new();
             for d in if validate.is_empty() { &episodes } else { &validate } {
                 validation.extend(learner::sources::load_dir_only(
                     d,
                     Split::Test,
-                    data::HORIZON_S,
+                    data::MIN_FUTURE_S,
                     Some(Split::Validation),
                 )?);
             }
@@ -676,6 +679,25 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             let (before, _) = learner::train::evaluate(&planner, &validation, &w0, stages, "start");
             print(&before);
+            // A resumed run compares its epochs with the checkpoint's: only on the same
+            // validation episodes. The checkpoint's weights are its last epoch's, so (evaluation
+            // being deterministic) they must give that epoch's figure again.
+            if from.is_some()
+                && let Some(last) = history.last()
+                && (last.validation.episodes != before.episodes || last.validation.l2_3s != before.l2_3s)
+            {
+                return Err(format!(
+                    "{}: its epochs were validated on {} episodes (L2 at 3 s {:.4} m after epoch {}), this run's \
+                     validation gives {} ({:.4} m) with the same weights: another validation set; train afresh \
+                     (without --resume)",
+                    out.display(),
+                    last.validation.episodes,
+                    last.validation.l2_3s,
+                    last.epoch,
+                    before.episodes,
+                    before.l2_3s
+                ));
+            }
             // A start that is itself learned competes with the epochs for being served.
             if init.is_some() && from.is_none() && before.episodes > 0 {
                 best = Some((0, before.l2_3s, w0.clone()));

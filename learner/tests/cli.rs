@@ -205,6 +205,43 @@ fn an_interrupted_init_run_resumes_to_what_an_uninterrupted_one_serves() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `train` validates each epoch on the episodes `eval --split validation` judges (every one
+/// with the 3 s of recorded future its metric needs, not only those with the 5 s learning
+/// horizon), with the same figure; and `--resume` refuses a checkpoint whose epochs were
+/// validated on another set, whose figures its new epochs could not be compared with.
+#[test]
+fn train_validates_on_what_eval_judges_and_resumes_only_on_the_same_set() {
+    let dir = two_file_dir("learner-validation");
+    let out = dir.join("w.json");
+    let train = |extra: &[&str]| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_planner-learner"));
+        cmd.arg("train").arg("--episodes").arg(&dir).args(["--limit", "8", "--batch", "8"]);
+        cmd.args(extra).arg("--out").arg(&out).output().unwrap()
+    };
+    let o = train(&["--epochs", "1"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let file: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let validated = &file["learned"]["history"][0]["validation"];
+    // With no `--init` the one epoch is what the file serves: judged again by `eval`.
+    assert_eq!(file["learned"]["selected_epoch"], 1);
+    let judged = eval(
+        &dir,
+        &["--weights", out.to_str().unwrap(), "--behaviour-only", "--split", "validation"],
+        &dir.join("v.json"),
+    );
+    // USA_US101-1 (6.1 s): far fewer start times with 5 s of future than with 3 s.
+    assert!(judged["episodes"].as_u64().unwrap() >= 4, "{judged}");
+    assert_eq!(validated["episodes"], judged["episodes"]);
+    assert_eq!(validated["l2_3s"], judged["l2_3s"]);
+    // Resumed against the vendored validation split (119 episodes): refused, file untouched.
+    let before = std::fs::read_to_string(&out).unwrap();
+    let o = train(&["--epochs", "2", "--resume", "--validate", scenarios::ngsim_dir().to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("another validation set"), "{err}");
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), before);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `report` on a directory outside data/ngsim: its paired-differences table agrees with the
 /// per-episode rows `eval --json` writes for the same two methods (the mean difference, the
 /// episodes and drives counted, which is nearer how often), and each interval holds its mean.
