@@ -32,6 +32,23 @@ pub struct Paired {
     /// Episodes where `b` is nearer to the human than `a` by more than 1 cm, and farther.
     pub b_nearer: usize,
     pub b_farther: usize,
+    /// Episodes where the human changes lanes, and their share of `mean` (their sum of `b − a`
+    /// over all `episodes`, m), so that `mean − lane_change_part` is the keep-lane episodes'
+    /// share: a planner kept in its lane can lose to one that changes lanes only there.
+    pub lane_change_episodes: usize,
+    pub lane_change_part: f64,
+}
+
+/// One episode of a comparison.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Episode<'a> {
+    /// The drive it comes from ([`drive_of`]).
+    pub drive: &'a str,
+    /// Each method's L2 at 3 s (`None` where it made no plan; the episode is then left out).
+    pub a: Option<f64>,
+    pub b: Option<f64>,
+    /// Whether the human changes lanes in it.
+    pub lane_change: bool,
 }
 
 impl Paired {
@@ -55,17 +72,20 @@ pub fn drive_count<'a>(episodes: impl IntoIterator<Item = &'a str>) -> usize {
     drives.len()
 }
 
-/// Compares `b` with `a`: `each` holds per episode its drive and both methods' L2 at 3 s
-/// (`None` where a method made no plan; such episodes are left out of both). `None` if no
-/// episode has both.
-pub fn paired(a: &str, b: &str, each: &[(&str, Option<f64>, Option<f64>)]) -> Option<Paired> {
+/// Compares `b` with `a` over `each` episode both planned. `None` if no episode has both.
+pub fn paired(a: &str, b: &str, each: &[Episode]) -> Option<Paired> {
     // Drives in order of first appearance, each with its differences.
     let mut drives: Vec<(&str, Vec<f64>)> = Vec::new();
-    for &(drive, la, lb) in each {
-        let (Some(la), Some(lb)) = (la, lb) else { continue };
-        match drives.iter_mut().find(|(d, _)| *d == drive) {
+    let (mut lane_change_episodes, mut lane_change_sum) = (0, 0.0);
+    for e in each {
+        let (Some(la), Some(lb)) = (e.a, e.b) else { continue };
+        if e.lane_change {
+            lane_change_episodes += 1;
+            lane_change_sum += lb - la;
+        }
+        match drives.iter_mut().find(|(d, _)| *d == e.drive) {
             Some((_, ds)) => ds.push(lb - la),
-            None => drives.push((drive, vec![lb - la])),
+            None => drives.push((e.drive, vec![lb - la])),
         }
     }
     let diffs: Vec<f64> = drives.iter().flat_map(|(_, ds)| ds.iter().copied()).collect();
@@ -97,6 +117,8 @@ pub fn paired(a: &str, b: &str, each: &[(&str, Option<f64>, Option<f64>)]) -> Op
         hi: quantile(0.975),
         b_nearer: diffs.iter().filter(|d| **d < -0.01).count(),
         b_farther: diffs.iter().filter(|d| **d > 0.01).count(),
+        lane_change_episodes,
+        lane_change_part: lane_change_sum / diffs.len() as f64,
     })
 }
 
@@ -104,8 +126,8 @@ pub fn paired(a: &str, b: &str, each: &[(&str, Option<f64>, Option<f64>)]) -> Op
 mod tests {
     use super::*;
 
-    fn each<'a>(rows: &'a [(&'a str, f64, f64)]) -> Vec<(&'a str, Option<f64>, Option<f64>)> {
-        rows.iter().map(|&(d, a, b)| (d, Some(a), Some(b))).collect()
+    fn each<'a>(rows: &'a [(&'a str, f64, f64)]) -> Vec<Episode<'a>> {
+        rows.iter().map(|&(drive, a, b)| Episode { drive, a: Some(a), b: Some(b), lane_change: false }).collect()
     }
 
     #[test]
@@ -143,18 +165,25 @@ mod tests {
 
     #[test]
     fn episodes_without_both_plans_are_left_out_and_the_result_repeats() {
-        let rows = vec![
-            ("d0", Some(1.0), Some(0.5)),
-            ("d0", None, Some(9.0)),
-            ("d1", Some(2.0), Some(1.0)),
-            ("d2", Some(1.0), None),
-            ("d2", Some(1.5), Some(1.6)),
-        ];
+        // The third and fifth, and the one left out, are lane changes.
+        let rows: Vec<Episode> = [
+            ("d0", Some(1.0), Some(0.5), false),
+            ("d0", None, Some(9.0), true),
+            ("d1", Some(2.0), Some(1.0), true),
+            ("d2", Some(1.0), None, false),
+            ("d2", Some(1.5), Some(1.6), true),
+        ]
+        .into_iter()
+        .map(|(drive, a, b, lane_change)| Episode { drive, a, b, lane_change })
+        .collect();
         let p = paired("a", "b", &rows).expect("episodes");
         assert_eq!((p.episodes, p.drives, p.b_nearer, p.b_farther), (3, 3, 2, 1));
         assert!((p.mean - (-0.5 - 1.0 + 0.1) / 3.0).abs() < 1e-12);
+        assert_eq!(p.lane_change_episodes, 2);
+        assert!((p.lane_change_part - (-1.0 + 0.1) / 3.0).abs() < 1e-12, "{p:?}");
         assert!(p.lo <= p.mean && p.mean <= p.hi && p.lo >= -1.0 && p.hi <= 0.1 + 1e-12, "{p:?}");
         assert_eq!(paired("a", "b", &rows), Some(p));
-        assert_eq!(paired("a", "b", &[("d0", None, Some(1.0))]), None);
+        let none = Episode { drive: "d0", a: None, b: Some(1.0), lane_change: true };
+        assert_eq!(paired("a", "b", &[none]), None);
     }
 }

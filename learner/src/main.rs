@@ -517,10 +517,15 @@ fn comparisons(demos: &[Demonstration], rows: &[Evaluated]) -> Vec<learner::comp
         .filter_map(|(a, b)| {
             let (ra, rb) = (row(a)?, row(b)?);
             let l2 = |r: &Evaluated, i: usize| r.each.get(i).and_then(|m| m.as_ref()).map(|m| m.l2[2]);
-            let each: Vec<(&str, Option<f64>, Option<f64>)> = demos
+            let each: Vec<learner::compare::Episode> = demos
                 .iter()
                 .enumerate()
-                .map(|(i, d)| (learner::compare::drive_of(&d.episode.name), l2(ra, i), l2(rb, i)))
+                .map(|(i, d)| learner::compare::Episode {
+                    drive: learner::compare::drive_of(&d.episode.name),
+                    a: l2(ra, i),
+                    b: l2(rb, i),
+                    lane_change: d.episode.human_behaviour.is_some_and(|h| h != Behaviour::KeepLane),
+                })
                 .collect();
             learner::compare::paired(a, b, &each)
         })
@@ -908,7 +913,10 @@ fn run(cli: Cli) -> Result<(), String> {
                 let per_episode: Vec<serde_json::Value> = demos
                     .iter()
                     .zip(&evaluated.each)
-                    .map(|(d, m)| serde_json::json!({ "episode": d.episode.name, "metrics": m }))
+                    .map(|(d, m)| {
+                        let human = d.episode.human_behaviour.map(Behaviour::name);
+                        serde_json::json!({ "episode": d.episode.name, "human_behaviour": human, "metrics": m })
+                    })
                     .collect();
                 let mut doc = serde_json::to_value(summary).map_err(|e| e.to_string())?;
                 if let serde_json::Value::Object(m) = &mut doc {

@@ -39,13 +39,13 @@ pub fn markdown(rows: &[Summary], pairs: &[Paired], split: &str) -> String {
             "\nPaired differences — {split} split: L2 at 3 s of the second row minus the first's over the episodes \
              both planned (m), with a 95 % interval from {} resamples of the drives (a vehicle's episodes are \
              resampled together); \"decided\" where the interval leaves out 0\n\n\
-             | first | second | episodes | drives | second − first | 95 % interval | nearer / farther | decided |\n\
-             |---|---|---|---|---|---|---|---|\n",
+             | first | second | episodes | drives | second − first | 95 % interval | nearer / farther | decided | of it, where the human changes lanes |\n\
+             |---|---|---|---|---|---|---|---|---|\n",
             crate::compare::RESAMPLES
         );
         for p in pairs {
             s += &format!(
-                "| {} | {} | {} | {} | {:+.3} | [{:+.3}, {:+.3}] | {} / {} | {} |\n",
+                "| {} | {} | {} | {} | {:+.3} | [{:+.3}, {:+.3}] | {} / {} | {} | {:+.3} ({} episodes) |\n",
                 p.a,
                 p.b,
                 p.episodes,
@@ -55,7 +55,9 @@ pub fn markdown(rows: &[Summary], pairs: &[Paired], split: &str) -> String {
                 p.hi,
                 p.b_nearer,
                 p.b_farther,
-                if p.decided() { "yes" } else { "no" }
+                if p.decided() { "yes" } else { "no" },
+                p.lane_change_part,
+                p.lane_change_episodes
             );
         }
     }

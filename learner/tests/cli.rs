@@ -244,7 +244,8 @@ fn train_validates_on_what_eval_judges_and_resumes_only_on_the_same_set() {
 
 /// `report` on a directory outside data/ngsim: its paired-differences table agrees with the
 /// per-episode rows `eval --json` writes for the same two methods (the mean difference, the
-/// episodes and drives counted, which is nearer how often), and each interval holds its mean.
+/// episodes and drives counted, which is nearer how often, the share of the episodes where the
+/// human changes lanes), and each interval holds its mean.
 /// Oracle ACC is fitted on the vendored train split, there being none among these episodes.
 #[test]
 fn report_pairs_what_eval_writes_episode_by_episode() {
@@ -276,11 +277,20 @@ fn report_pairs_what_eval_writes_episode_by_episode() {
     };
     let w = weights.join("ngsim-w-bm.json");
     let w = w.to_str().unwrap();
-    let per = |args: &[&str], out: &str| -> Vec<(String, f64)> {
+    // Each episode's name, L2 at 3 s, and whether the human changes lanes in it.
+    let per = |args: &[&str], out: &str| -> Vec<(String, f64, bool)> {
         let doc = eval(&dir, args, &dir.join(out));
         let rows = doc["per_episode"].as_array().unwrap();
         rows.iter()
-            .map(|r| (r["episode"].as_str().unwrap().to_string(), r["metrics"]["l2"][2].as_f64().unwrap()))
+            .map(|r| {
+                let human = r["human_behaviour"].as_str().unwrap();
+                assert!(["keep_lane", "change_left", "change_right"].contains(&human), "{r}");
+                (
+                    r["episode"].as_str().unwrap().to_string(),
+                    r["metrics"]["l2"][2].as_f64().unwrap(),
+                    human != "keep_lane",
+                )
+            })
             .collect()
     };
     let (a, b) = (per(&["--weights", w], "b.json"), per(&["--weights", w, "--joint"], "j.json"));
@@ -299,6 +309,14 @@ fn report_pairs_what_eval_writes_episode_by_episode() {
     let nearer = diffs.iter().filter(|d| **d < -0.01).count();
     let farther = diffs.iter().filter(|d| **d > 0.01).count();
     assert_eq!(r[6], format!("{nearer} / {farther}"), "{r:?}");
+    // The lane-change episodes' share of the mean, and how many there are.
+    let changes: Vec<f64> = a.iter().zip(&diffs).filter(|(x, _)| x.2).map(|(_, d)| *d).collect();
+    assert!(!changes.is_empty() && changes.len() < diffs.len(), "{} lane changes", changes.len());
+    let (part, n) = r[8].split_once(" (").unwrap();
+    assert_eq!(n, format!("{} episodes)", changes.len()), "{r:?}");
+    let part: f64 = part.parse().unwrap();
+    let want = changes.iter().sum::<f64>() / diffs.len() as f64;
+    assert!((part - want).abs() <= 0.0005 + 1e-9, "{r:?}: the lane changes' share is {want:+.4}");
     // Every pair's interval holds its mean, and "decided" says whether it leaves out 0.
     let pairs: Vec<&str> = md.lines().skip_while(|l| !l.starts_with("Paired differences")).collect();
     assert!(pairs.iter().filter(|l| l.starts_with("| B+M") || l.starts_with("| PT")).count() >= 9, "{md}");
