@@ -45,21 +45,48 @@ pub fn markdown(rows: &[Summary], pairs: &[Paired], split: &str) -> String {
         );
         for p in pairs {
             s += &format!(
-                "| {} | {} | {} | {} | {:+.3} | [{:+.3}, {:+.3}] | {} / {} | {} | {:+.3} ({} episodes) |\n",
+                "| {} | {} | {} | {} | {} | [{}, {}] | {} / {} | {} | {} ({} episodes) |\n",
                 p.a,
                 p.b,
                 p.episodes,
                 p.drives,
-                p.mean,
-                p.lo,
-                p.hi,
+                metres(p.mean),
+                metres(p.lo),
+                metres(p.hi),
                 p.b_nearer,
                 p.b_farther,
                 if p.decided() { "yes" } else { "no" },
-                p.lane_change_part,
+                metres(p.lane_change_part),
                 p.lane_change_episodes
             );
         }
     }
     s
+}
+
+/// A signed difference in metres to the millimetre; one too small for that in two significant
+/// digits, so that a decided difference never reads "+0.000" and a tiny one never "-0.000".
+fn metres(x: f64) -> String {
+    if x == 0.0 {
+        "+0.000".into()
+    } else if x.abs() >= 0.0005 {
+        format!("{x:+.3}")
+    } else {
+        format!("{x:+.1e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::metres;
+
+    #[test]
+    fn differences_too_small_for_millimetres_keep_their_sign_and_size() {
+        assert_eq!(metres(0.1114), "+0.111");
+        assert_eq!(metres(-0.0291), "-0.029");
+        assert_eq!(metres(0.0), "+0.000");
+        assert_eq!(metres(-0.0), "+0.000");
+        assert_eq!(metres(0.00012), "+1.2e-4");
+        assert_eq!(metres(-0.00004), "-4.0e-5");
+    }
 }
