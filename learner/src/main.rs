@@ -450,14 +450,14 @@ fn acc(train: &[Demonstration], demos: &[Demonstration]) -> Result<Evaluated, St
     }
     let (idm, fit) = learner::baselines::fit_idm(train);
     say!("Oracle ACC: IDM fitted on {} train episodes{from} (mean L2 at 3 s {fit:.2} m): {idm:?}", train.len());
-    Ok(Evaluated::planned_by("Oracle ACC", demos, |d| {
+    Ok(Evaluated::planned_by(ACC, demos, |d| {
         Some((learner::baselines::acc(d, &idm)?, d.episode.human_behaviour.unwrap_or(Behaviour::KeepLane)))
     }))
 }
 
 /// Constant velocity along the recorded heading at the recorded speed.
 fn cv(demos: &[Demonstration]) -> Evaluated {
-    Evaluated::planned_by("constant velocity", demos, |d| {
+    Evaluated::planned_by(CV, demos, |d| {
         Some((metrics::constant_velocity(&d.episode.snapshot.ego, 30), Behaviour::KeepLane))
     })
 }
@@ -497,18 +497,31 @@ fn planned(planner: &Planner, demos: &[Demonstration], w: &Weights, stages: Stag
     Evaluated::from_plans(name, demos, plans)
 }
 
+/// The baselines' rows, by the names the tables and the paired comparisons give them.
+const CV: &str = "constant velocity";
+const ACC: &str = "Oracle ACC";
+const PT: &str = "PT (lane path only)";
+/// The layouts' names in the weight files' names (`ngsim-{variant}-bm.json`) and the rows'.
+const VARIANTS: [&str; 3] = ["w", "wb", "wbt"];
+
+/// A learned row's name: the ablation (`B+M`, `B+M+J`, …) and the layout, as the tables give it
+/// and the paired comparisons find it.
+fn learned_row(ablation: &str, variant: &str) -> String {
+    format!("{ablation} {variant}")
+}
+
 /// The orderings the tables are read for, each as a paired comparison on the episodes both
 /// rows planned (`report`): per layout B+M+J against B+M, B+M+J+I against B+M+J and against
 /// B+M, and B+M+J+I against each baseline. A pair whose row is missing is left out.
 fn comparisons(demos: &[Demonstration], rows: &[Evaluated]) -> Vec<learner::compare::Paired> {
     let row = |name: &str| rows.iter().find(|r| r.summary.method == name);
     let mut wanted: Vec<(String, String)> = Vec::new();
-    for v in ["w", "wb", "wbt"] {
-        let (bm, bmj, bmi) = (format!("B+M {v}"), format!("B+M+J {v}"), format!("B+M+J+I {v}"));
+    for v in VARIANTS {
+        let (bm, bmj, bmi) = (learned_row("B+M", v), learned_row("B+M+J", v), learned_row("B+M+J+I", v));
         wanted.push((bm.clone(), bmj.clone()));
         wanted.push((bmj, bmi.clone()));
         wanted.push((bm, bmi.clone()));
-        for base in ["constant velocity", "Oracle ACC", "PT (lane path only)"] {
+        for base in [CV, ACC, PT] {
             wanted.push((base.to_string(), bmi.clone()));
         }
     }
@@ -829,13 +842,13 @@ fn run(cli: Cli) -> Result<(), String> {
                 let w = read_weights(&pt_path)?;
                 let mut pt = demos.clone();
                 pt.iter_mut().for_each(plan_path_only);
-                rows.push(planned(&planner, &pt, &w, Stages::Behaviour, "PT (lane path only)"));
+                rows.push(planned(&planner, &pt, &w, Stages::Behaviour, PT));
             }
             rows.push(nearest(&planner, &demos));
             let hand = Weights::hand_set();
             rows.push(planned(&planner, &demos, &hand, Stages::Behaviour, "hand-set B"));
             rows.push(planned(&planner, &demos, &hand, Stages::Joint, "hand-set B+J"));
-            for v in ["w", "wb", "wbt"] {
+            for v in VARIANTS {
                 for (file, stages, name) in [
                     ("bm", Stages::Behaviour, "B+M"),
                     // The paper's hinge (the human as the target), for comparison: `w` only.
@@ -852,7 +865,7 @@ fn run(cli: Cli) -> Result<(), String> {
                         continue;
                     }
                     let w = read_weights(&path)?;
-                    rows.push(planned(&planner, &demos, &w, stages, &format!("{name} {v}")));
+                    rows.push(planned(&planner, &demos, &w, stages, &learned_row(name, v)));
                 }
             }
             let pairs = comparisons(&demos, &rows);
@@ -895,7 +908,7 @@ fn run(cli: Cli) -> Result<(), String> {
                         Some(p) => read_weights(p)?,
                         None => Weights::from_json(PT_WEIGHTS).map_err(|e| format!("built-in PT weights: {e}"))?,
                     };
-                    planned(&planner, &demos, &w, stages, "PT (lane path only)")
+                    planned(&planner, &demos, &w, stages, PT)
                 }
                 None => {
                     let w = match &weights {
