@@ -525,19 +525,27 @@ fn comparisons(demos: &[Demonstration], rows: &[Evaluated]) -> Vec<learner::comp
             wanted.push((base.to_string(), bmi.clone()));
         }
     }
+    // What every pair shares per episode: its drive and whether the human changes lanes.
+    let shared: Vec<(&str, bool)> = demos
+        .iter()
+        .map(|d| {
+            let lane_change = d.episode.human_behaviour.is_some_and(|h| h != Behaviour::KeepLane);
+            (learner::compare::drive_of(&d.episode.name), lane_change)
+        })
+        .collect();
     wanted
         .iter()
         .filter_map(|(a, b)| {
             let (ra, rb) = (row(a)?, row(b)?);
             let l2 = |r: &Evaluated, i: usize| r.each.get(i).and_then(|m| m.as_ref()).map(|m| m.l2[2]);
-            let each: Vec<learner::compare::Episode> = demos
+            let each: Vec<learner::compare::Episode> = shared
                 .iter()
                 .enumerate()
-                .map(|(i, d)| learner::compare::Episode {
-                    drive: learner::compare::drive_of(&d.episode.name),
+                .map(|(i, &(drive, lane_change))| learner::compare::Episode {
+                    drive,
                     a: l2(ra, i),
                     b: l2(rb, i),
-                    lane_change: d.episode.human_behaviour.is_some_and(|h| h != Behaviour::KeepLane),
+                    lane_change,
                 })
                 .collect();
             learner::compare::paired(a, b, &each)

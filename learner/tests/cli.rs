@@ -18,14 +18,24 @@ fn eval(dir: &Path, args: &[&str], out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
 }
 
-#[test]
-fn eval_writes_every_episode_of_every_method() {
-    let dir = std::env::temp_dir().join(format!("learner-cli-{}", std::process::id()));
+/// An empty directory of this test process's own (parallel tests each name theirs).
+fn fresh_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    // One scenario outside data/ngsim (no manifest there: every episode is a test episode).
-    let src = scenarios::ngsim_dir().join("USA_US101-6_1_T-1.xml.gz");
-    std::fs::copy(&src, dir.join("copy.xml.gz")).unwrap();
+    dir
+}
+
+/// One NGSIM scenario outside data/ngsim, with no manifest: every episode is a test episode.
+fn one_file_dir(name: &str) -> std::path::PathBuf {
+    let dir = fresh_dir(name);
+    std::fs::copy(scenarios::ngsim_dir().join("USA_US101-6_1_T-1.xml.gz"), dir.join("copy.xml.gz")).unwrap();
+    dir
+}
+
+#[test]
+fn eval_writes_every_episode_of_every_method() {
+    let dir = one_file_dir("learner-cli");
     let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/ngsim-w-bm.json");
     let methods: [&[&str]; 5] = [
         &["--baseline", "cv"],
@@ -59,10 +69,7 @@ fn eval_writes_every_episode_of_every_method() {
 /// them is refused.
 #[test]
 fn eval_writes_the_plans_it_judged() {
-    let dir = std::env::temp_dir().join(format!("learner-plans-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::copy(scenarios::ngsim_dir().join("USA_US101-6_1_T-1.xml.gz"), dir.join("copy.xml.gz")).unwrap();
+    let dir = one_file_dir("learner-plans");
     for baseline in ["human", "cv"] {
         let plans = dir.join(format!("{baseline}.plans.json"));
         let doc = eval(&dir, &["--baseline", baseline, "--plans", plans.to_str().unwrap()], &dir.join("m.json"));
@@ -106,9 +113,7 @@ fn eval_writes_the_plans_it_judged() {
 /// A directory of two NGSIM files with its own manifest: a train-split one and a small one
 /// said to be of a validation group.
 fn two_file_dir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = fresh_dir(name);
     let manifest = std::fs::read_to_string(scenarios::ngsim_dir().join("MANIFEST.csv")).unwrap();
     let mut mine = vec![manifest.lines().next().unwrap().to_string()];
     for (file, group) in [("USA_US101-6_1_T-1.xml", "G1"), ("USA_US101-1_1_T-1.xml", "G4")] {
@@ -249,10 +254,7 @@ fn train_validates_on_what_eval_judges_and_resumes_only_on_the_same_set() {
 /// Oracle ACC is fitted on the vendored train split, there being none among these episodes.
 #[test]
 fn report_pairs_what_eval_writes_episode_by_episode() {
-    let dir = std::env::temp_dir().join(format!("learner-report-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::copy(scenarios::ngsim_dir().join("USA_US101-6_1_T-1.xml.gz"), dir.join("copy.xml.gz")).unwrap();
+    let dir = one_file_dir("learner-report");
     let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights");
     let md = dir.join("tables.md");
     let o = Command::new(env!("CARGO_BIN_EXE_planner-learner"))
