@@ -180,7 +180,7 @@ enum Command {
         knobs: Knobs,
     },
     /// The paper's tables (Table I/III: L2, comfort, progress, behaviour; Table II/IV: overlap)
-    /// on a split: the baselines, the hand-set weights, and for each variant B+M (the
+    /// on a split (or several, pooled): the baselines, the hand-set weights, and for each variant B+M (the
     /// behaviour planner with max-margin weights), B+M+J (both stages, the same weights) and
     /// B+M+J+I (both stages, jointly learned weights), from the files `ngsim-{variant}-bm.json`
     /// and `ngsim-{variant}-bmi.json` of `--weights-dir` (a missing file is a missing row).
@@ -189,8 +189,10 @@ enum Command {
         episodes: Vec<PathBuf>,
         #[arg(long, default_value = "learner/weights")]
         weights_dir: PathBuf,
-        #[arg(long, default_value = "test")]
-        split: String,
+        /// The split to report on; several are pooled, episode by episode (their drives stay
+        /// apart: no vehicle is in two splits).
+        #[arg(long, num_args = 1.., default_value = "test")]
+        split: Vec<String>,
         /// Also write the tables as Markdown here.
         #[arg(long)]
         markdown: Option<PathBuf>,
@@ -222,7 +224,8 @@ enum Command {
         #[command(flatten)]
         knobs: Knobs,
     },
-    /// Evaluate weights (the behaviour planner's plans) or a baseline on a split.
+    /// Evaluate weights (the behaviour planner's plans) or a baseline on a split (or several,
+    /// pooled).
     Eval {
         #[arg(long, num_args = 1.., default_value = "data/ngsim")]
         episodes: Vec<PathBuf>,
@@ -231,8 +234,8 @@ enum Command {
         weights: Option<PathBuf>,
         #[arg(long, value_enum)]
         baseline: Option<Baseline>,
-        #[arg(long, default_value = "test")]
-        split: String,
+        #[arg(long, num_args = 1.., default_value = "test")]
+        split: Vec<String>,
         /// Evaluate both stages (the trajectory planner's answer) rather than the behaviour
         /// planner's `τ*`.
         #[arg(long, conflicts_with = "behaviour_only")]
@@ -276,6 +279,24 @@ fn split_named(name: &str) -> Result<Split, String> {
         "validation" => Ok(Split::Validation),
         "test" => Ok(Split::Test),
         other => Err(format!("unknown split `{other}` (train, validation, test)")),
+    }
+}
+
+/// The splits `--split` names, each once, in the order train, validation, test.
+fn splits_named(names: &[String]) -> Result<Vec<Split>, String> {
+    let named = names.iter().map(|n| split_named(n)).collect::<Result<Vec<_>, _>>()?;
+    Ok([Split::Train, Split::Validation, Split::Test].into_iter().filter(|s| named.contains(s)).collect())
+}
+
+/// What the tables' titles call `splits`: "test split", "validation and test splits".
+fn splits_label(splits: &[Split]) -> String {
+    match splits {
+        [one] => format!("{} split", one.name()),
+        [rest @ .., last] => {
+            let rest: Vec<&str> = rest.iter().map(|s| s.name()).collect();
+            format!("{} and {} splits", rest.join(", "), last.name())
+        }
+        [] => "no split".into(),
     }
 }
 
@@ -838,10 +859,10 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Report { episodes, weights_dir, split, markdown } => {
-            let split = split_named(&split)?;
+            let splits = splits_named(&split)?;
             let all = load(&episodes, data::MIN_FUTURE_S)?;
             let train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
-            let demos: Vec<Demonstration> = all.into_iter().filter(|d| d.split == split).collect();
+            let demos: Vec<Demonstration> = all.into_iter().filter(|d| splits.contains(&d.split)).collect();
             let planner = Planner::new(learner::planner_config()).map_err(|e| e.to_string())?;
             // Every row with its per-episode metrics, for the paired comparisons.
             let mut rows = vec![cv(&demos), acc(&train, &demos)?];
@@ -881,7 +902,7 @@ fn run(cli: Cli) -> Result<(), String> {
             for r in &rows {
                 print(r);
             }
-            let md = learner::report::markdown(&rows, &pairs, split.name());
+            let md = learner::report::markdown(&rows, &pairs, &splits_label(&splits));
             say!("\n{md}");
             if let Some(p) = markdown {
                 std::fs::write(&p, md).map_err(|e| format!("{}: {e}", p.display()))?;
@@ -889,7 +910,7 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Eval { episodes, weights, baseline, split, joint, behaviour_only: _, path_only, json, plans } => {
-            let split = split_named(&split)?;
+            let splits = splits_named(&split)?;
             if weights.is_some()
                 && matches!(baseline, Some(Baseline::Cv | Baseline::Acc | Baseline::Nearest | Baseline::Human))
             {
@@ -900,7 +921,7 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             let all = load(&episodes, data::MIN_FUTURE_S)?;
             let train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
-            let mut demos: Vec<Demonstration> = all.into_iter().filter(|d| d.split == split).collect();
+            let mut demos: Vec<Demonstration> = all.into_iter().filter(|d| splits.contains(&d.split)).collect();
             if path_only || matches!(baseline, Some(Baseline::Pt)) {
                 demos.iter_mut().for_each(plan_path_only);
             }

@@ -4,9 +4,11 @@
 use crate::compare::Paired;
 use crate::metrics::Summary;
 
-pub fn markdown(rows: &[Summary], pairs: &[Paired], split: &str) -> String {
+/// The tables of `rows` and `pairs`, titled with what they were computed on (`splits`, e.g.
+/// "test split").
+pub fn markdown(rows: &[Summary], pairs: &[Paired], splits: &str) -> String {
     let mut s = format!(
-        "Table I — {split} split: mean L2 to the human (m), mean |jerk| (m/s³), mean |lateral acceleration| \
+        "Table I — {splits}: mean L2 to the human (m), mean |jerk| (m/s³), mean |lateral acceleration| \
          (m/s²), speed over the limit (km/h), progress in 3 s (m), behaviour differing from the human's (%)\n\n\
          | method | episodes | L2 1 s | L2 2 s | L2 3 s | L2 3 s median | jerk | lat. acc. | speed over | progress | behaviour differs |\n\
          |---|---|---|---|---|---|---|---|---|---|---|\n"
@@ -28,7 +30,7 @@ pub fn markdown(rows: &[Summary], pairs: &[Paired], split: &str) -> String {
         );
     }
     s += &format!(
-        "\nTable II — {split} split: episodes whose plan overlaps another road user's recorded footprint within \
+        "\nTable II — {splits}: episodes whose plan overlaps another road user's recorded footprint within \
          1, 2, 3 s (%)\n\n| method | 1 s | 2 s | 3 s |\n|---|---|---|---|\n"
     );
     for r in rows {
@@ -36,7 +38,7 @@ pub fn markdown(rows: &[Summary], pairs: &[Paired], split: &str) -> String {
     }
     if !pairs.is_empty() {
         s += &format!(
-            "\nPaired differences — {split} split: L2 at 3 s of the second row minus the first's over the episodes \
+            "\nPaired differences — {splits}: L2 at 3 s of the second row minus the first's over the episodes \
              both planned (m), with a 95 % interval from {} resamples of the drives (a vehicle's episodes are \
              resampled together); \"decided\" where the interval leaves out 0\n\n\
              | first | second | episodes | drives | second − first | 95 % interval | nearer / farther | decided | of it, where the human changes lanes |\n\

@@ -110,13 +110,13 @@ fn eval_writes_the_plans_it_judged() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A directory of two NGSIM files with its own manifest: a train-split one and a small one
-/// said to be of a validation group.
-fn two_file_dir(name: &str) -> std::path::PathBuf {
+/// A directory of NGSIM files with its own manifest, each file said to be of the overlap group
+/// given (G1: train, G4: validation, G6: test).
+fn dir_of(name: &str, files: &[(&str, &str)]) -> std::path::PathBuf {
     let dir = fresh_dir(name);
     let manifest = std::fs::read_to_string(scenarios::ngsim_dir().join("MANIFEST.csv")).unwrap();
     let mut mine = vec![manifest.lines().next().unwrap().to_string()];
-    for (file, group) in [("USA_US101-6_1_T-1.xml", "G1"), ("USA_US101-1_1_T-1.xml", "G4")] {
+    for (file, group) in files {
         let row = manifest.lines().find(|l| l.starts_with(&format!("{file},"))).unwrap();
         let mut cols: Vec<&str> = row.split(',').collect();
         cols[5] = group;
@@ -125,6 +125,11 @@ fn two_file_dir(name: &str) -> std::path::PathBuf {
     }
     std::fs::write(dir.join("MANIFEST.csv"), mine.join("\n") + "\n").unwrap();
     dir
+}
+
+/// A train-split file and a small one said to be of a validation group.
+fn two_file_dir(name: &str) -> std::path::PathBuf {
+    dir_of(name, &[("USA_US101-6_1_T-1.xml", "G1"), ("USA_US101-1_1_T-1.xml", "G4")])
 }
 
 /// `train --floor NAME=MIN`: the weights written (served and latest) keep every floor, which a
@@ -336,5 +341,77 @@ fn report_pairs_what_eval_writes_episode_by_episode() {
             assert_eq!(c[7], "no", "{l}");
         }
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--split` with several splits pools them: `eval`'s episodes are both splits' (its mean L2
+/// at 3 s the episode-weighted mean of the two splits' own evaluations), and `report`'s tables
+/// and pairs count every episode and every drive of both, under a title that names both. An
+/// unknown split is refused.
+#[test]
+fn eval_and_report_pool_the_splits_they_are_given() {
+    let dir = dir_of("learner-pool", &[("USA_US101-1_1_T-1.xml", "G4"), ("USA_US101-6_1_T-1.xml", "G6")]);
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights");
+    let w = weights.join("ngsim-w-bm.json");
+    let w = w.to_str().unwrap();
+    // Each episode's name and L2 at 3 s, and the aggregate's.
+    let per = |splits: &[&str], out: &str| -> (Vec<(String, f64)>, f64) {
+        let mut args = vec!["--weights", w, "--split"];
+        args.extend_from_slice(splits);
+        let doc = eval(&dir, &args, &dir.join(out));
+        let rows = doc["per_episode"].as_array().unwrap();
+        let rows = rows
+            .iter()
+            .map(|r| (r["episode"].as_str().unwrap().to_string(), r["metrics"]["l2"][2].as_f64().unwrap()))
+            .collect();
+        (rows, doc["l2_3s"].as_f64().unwrap())
+    };
+    let (v, _) = per(&["validation"], "v.json");
+    let (t, _) = per(&["test"], "t.json");
+    let (p, p_mean) = per(&["test", "validation"], "p.json");
+    assert!(!v.is_empty() && !t.is_empty(), "{} validation and {} test episodes", v.len(), t.len());
+    let mut both: Vec<&String> = v.iter().chain(&t).map(|r| &r.0).collect();
+    let mut pooled: Vec<&String> = p.iter().map(|r| &r.0).collect();
+    both.sort();
+    pooled.sort();
+    assert_eq!(pooled, both);
+    let want = v.iter().chain(&t).map(|r| r.1).sum::<f64>() / (v.len() + t.len()) as f64;
+    assert!((p_mean - want).abs() < 1e-9, "pooled mean {p_mean}, the two splits' {want}");
+    let mut drives: Vec<&str> = pooled.iter().map(|e| e.split('@').next().unwrap()).collect();
+    drives.sort();
+    drives.dedup();
+
+    let md = dir.join("tables.md");
+    let o = Command::new(env!("CARGO_BIN_EXE_planner-learner"))
+        .args(["report", "--episodes"])
+        .arg(&dir)
+        .arg("--weights-dir")
+        .arg(&weights)
+        .args(["--split", "validation", "test", "--markdown"])
+        .arg(&md)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(&md).unwrap();
+    assert!(md.starts_with("Table I — validation and test splits:"), "{md}");
+    let cells = |prefix: &str| -> Vec<String> {
+        let line = md.lines().find(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("no {prefix} in\n{md}"));
+        line.split('|').map(|c| c.trim().to_string()).filter(|c| !c.is_empty()).collect()
+    };
+    let row = cells("| B+M w |");
+    assert_eq!(row[1], p.len().to_string(), "{row:?}");
+    let shown: f64 = row[4].parse().unwrap();
+    assert!((shown - want).abs() <= 0.005 + 1e-9, "{row:?}: the pooled mean is {want:.4}");
+    let pair = cells("| B+M w | B+M+J w |");
+    assert_eq!(pair[2], p.len().to_string(), "{pair:?}");
+    assert_eq!(pair[3], drives.len().to_string(), "{pair:?}");
+
+    let o = Command::new(env!("CARGO_BIN_EXE_planner-learner"))
+        .args(["eval", "--episodes"])
+        .arg(&dir)
+        .args(["--weights", w, "--split", "test", "tset"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("unknown split `tset`"));
     let _ = std::fs::remove_dir_all(&dir);
 }
