@@ -26,6 +26,30 @@ fn fresh_dir(name: &str) -> std::path::PathBuf {
     dir
 }
 
+/// `report` on `dir` with the weight files of `weights` and `args` besides: its terminal
+/// output and its Markdown.
+fn report(dir: &Path, weights: &Path, args: &[&str]) -> (String, String) {
+    let md = dir.join("tables.md");
+    let o = Command::new(env!("CARGO_BIN_EXE_planner-learner"))
+        .args(["report", "--episodes"])
+        .arg(dir)
+        .arg("--weights-dir")
+        .arg(weights)
+        .args(args)
+        .arg("--markdown")
+        .arg(&md)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    (String::from_utf8_lossy(&o.stdout).into_owned(), std::fs::read_to_string(&md).unwrap())
+}
+
+/// The cells of the first row of Markdown `md` that starts with `prefix`.
+fn table_row(md: &str, prefix: &str) -> Vec<String> {
+    let line = md.lines().find(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("no {prefix} in\n{md}"));
+    line.split('|').map(|c| c.trim().to_string()).filter(|c| !c.is_empty()).collect()
+}
+
 /// One NGSIM scenario outside data/ngsim, with no manifest: every episode is a test episode.
 fn one_file_dir(name: &str) -> std::path::PathBuf {
     let dir = fresh_dir(name);
@@ -261,27 +285,8 @@ fn train_validates_on_what_eval_judges_and_resumes_only_on_the_same_set() {
 fn report_pairs_what_eval_writes_episode_by_episode() {
     let dir = one_file_dir("learner-report");
     let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights");
-    let md = dir.join("tables.md");
-    let o = Command::new(env!("CARGO_BIN_EXE_planner-learner"))
-        .args(["report", "--episodes"])
-        .arg(&dir)
-        .arg("--weights-dir")
-        .arg(&weights)
-        .arg("--markdown")
-        .arg(&md)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let stdout = String::from_utf8_lossy(&o.stdout);
+    let (stdout, md) = report(&dir, &weights, &[]);
     assert!(stdout.contains("none among the given episodes"), "{stdout}");
-    let md = std::fs::read_to_string(&md).unwrap();
-    let row = |a: &str, b: &str| -> Vec<String> {
-        let line = md
-            .lines()
-            .find(|l| l.starts_with(&format!("| {a} | {b} |")))
-            .unwrap_or_else(|| panic!("no pair {a} / {b} in\n{md}"));
-        line.split('|').map(|c| c.trim().to_string()).filter(|c| !c.is_empty()).collect()
-    };
     let w = weights.join("ngsim-w-bm.json");
     let w = w.to_str().unwrap();
     // Each episode's name, L2 at 3 s, and whether the human changes lanes in it.
@@ -307,7 +312,7 @@ fn report_pairs_what_eval_writes_episode_by_episode() {
     drives.sort();
     drives.dedup();
     let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
-    let r = row("B+M w", "B+M+J w");
+    let r = table_row(&md, "| B+M w | B+M+J w |");
     assert_eq!(r[2], diffs.len().to_string(), "{r:?}");
     assert_eq!(r[3], drives.len().to_string(), "{r:?}");
     assert!(drives.len() > 1 && drives.len() < diffs.len(), "{} drives, {} episodes", drives.len(), diffs.len());
@@ -381,28 +386,13 @@ fn eval_and_report_pool_the_splits_they_are_given() {
     drives.sort();
     drives.dedup();
 
-    let md = dir.join("tables.md");
-    let o = Command::new(env!("CARGO_BIN_EXE_planner-learner"))
-        .args(["report", "--episodes"])
-        .arg(&dir)
-        .arg("--weights-dir")
-        .arg(&weights)
-        .args(["--split", "validation", "test", "--markdown"])
-        .arg(&md)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let md = std::fs::read_to_string(&md).unwrap();
+    let (_, md) = report(&dir, &weights, &["--split", "validation", "test"]);
     assert!(md.starts_with("Table I — validation and test splits:"), "{md}");
-    let cells = |prefix: &str| -> Vec<String> {
-        let line = md.lines().find(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("no {prefix} in\n{md}"));
-        line.split('|').map(|c| c.trim().to_string()).filter(|c| !c.is_empty()).collect()
-    };
-    let row = cells("| B+M w |");
+    let row = table_row(&md, "| B+M w |");
     assert_eq!(row[1], p.len().to_string(), "{row:?}");
     let shown: f64 = row[4].parse().unwrap();
     assert!((shown - want).abs() <= 0.005 + 1e-9, "{row:?}: the pooled mean is {want:.4}");
-    let pair = cells("| B+M w | B+M+J w |");
+    let pair = table_row(&md, "| B+M w | B+M+J w |");
     assert_eq!(pair[2], p.len().to_string(), "{pair:?}");
     assert_eq!(pair[3], drives.len().to_string(), "{pair:?}");
 
