@@ -18,7 +18,9 @@ pub const HORIZON_S: f64 = 5.0;
 const STEP_S: f64 = 0.1;
 
 /// Which side of the split a file is on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 pub enum Split {
     Train,
     Validation,

@@ -180,10 +180,11 @@ enum Command {
         knobs: Knobs,
     },
     /// The paper's tables (Table I/III: L2, comfort, progress, behaviour; Table II/IV: overlap)
-    /// on a split (or several, pooled): the baselines, the hand-set weights, and for each variant B+M (the
-    /// behaviour planner with max-margin weights), B+M+J (both stages, the same weights) and
-    /// B+M+J+I (both stages, jointly learned weights), from the files `ngsim-{variant}-bm.json`
-    /// and `ngsim-{variant}-bmi.json` of `--weights-dir` (a missing file is a missing row).
+    /// on a split (or several, pooled): the baselines, the hand-set weights, and for each
+    /// variant B+M (the behaviour planner with max-margin weights), B+M+J (both stages, the same
+    /// weights) and B+M+J+I (both stages, jointly learned weights), from the files
+    /// `ngsim-{variant}-bm.json` and `ngsim-{variant}-bmi.json` of `--weights-dir` (a missing
+    /// file is a missing row).
     Report {
         #[arg(long, num_args = 1.., default_value = "data/ngsim")]
         episodes: Vec<PathBuf>,
@@ -191,8 +192,8 @@ enum Command {
         weights_dir: PathBuf,
         /// The split to report on; several are pooled, episode by episode (their drives stay
         /// apart: no vehicle is in two splits).
-        #[arg(long, num_args = 1.., default_value = "test")]
-        split: Vec<String>,
+        #[arg(long, value_enum, num_args = 1.., default_value = "test")]
+        split: Vec<Split>,
         /// Also write the tables as Markdown here.
         #[arg(long)]
         markdown: Option<PathBuf>,
@@ -234,8 +235,8 @@ enum Command {
         weights: Option<PathBuf>,
         #[arg(long, value_enum)]
         baseline: Option<Baseline>,
-        #[arg(long, num_args = 1.., default_value = "test")]
-        split: Vec<String>,
+        #[arg(long, value_enum, num_args = 1.., default_value = "test")]
+        split: Vec<Split>,
         /// Evaluate both stages (the trajectory planner's answer) rather than the behaviour
         /// planner's `τ*`.
         #[arg(long, conflicts_with = "behaviour_only")]
@@ -273,19 +274,11 @@ fn load(dirs: &[PathBuf], min_future_s: f64) -> Result<Vec<Demonstration>, Strin
     Ok(out)
 }
 
-fn split_named(name: &str) -> Result<Split, String> {
-    match name {
-        "train" => Ok(Split::Train),
-        "validation" => Ok(Split::Validation),
-        "test" => Ok(Split::Test),
-        other => Err(format!("unknown split `{other}` (train, validation, test)")),
-    }
-}
-
 /// The splits `--split` names, each once, in the order train, validation, test.
-fn splits_named(names: &[String]) -> Result<Vec<Split>, String> {
-    let named = names.iter().map(|n| split_named(n)).collect::<Result<Vec<_>, _>>()?;
-    Ok([Split::Train, Split::Validation, Split::Test].into_iter().filter(|s| named.contains(s)).collect())
+fn each_once(mut splits: Vec<Split>) -> Vec<Split> {
+    splits.sort();
+    splits.dedup();
+    splits
 }
 
 /// What the tables' titles call `splits`: "test split", "validation and test splits".
@@ -859,7 +852,7 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Report { episodes, weights_dir, split, markdown } => {
-            let splits = splits_named(&split)?;
+            let splits = each_once(split);
             let all = load(&episodes, data::MIN_FUTURE_S)?;
             let train: Vec<Demonstration> = all.iter().filter(|d| d.split == Split::Train).cloned().collect();
             let demos: Vec<Demonstration> = all.into_iter().filter(|d| splits.contains(&d.split)).collect();
@@ -910,7 +903,7 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Eval { episodes, weights, baseline, split, joint, behaviour_only: _, path_only, json, plans } => {
-            let splits = splits_named(&split)?;
+            let splits = each_once(split);
             if weights.is_some()
                 && matches!(baseline, Some(Baseline::Cv | Baseline::Acc | Baseline::Nearest | Baseline::Human))
             {

@@ -402,6 +402,6 @@ fn eval_and_report_pool_the_splits_they_are_given() {
         .args(["--weights", w, "--split", "test", "tset"])
         .output()
         .unwrap();
-    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("unknown split `tset`"));
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("invalid value 'tset'"));
     let _ = std::fs::remove_dir_all(&dir);
 }
